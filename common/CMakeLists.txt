@@ -1,0 +1,34 @@
+# locus_common: status, RNG, config schema and loading (and, later, the NN library).
+
+# locus_protobuf(OUT_SRCS proto...): compiles protos (paths relative to the project root) into
+# ${PROJECT_BINARY_DIR}, so that includes read "common/proto/x.pb.h" from both trees.
+function(locus_protobuf out_srcs)
+  set(srcs)
+  foreach(proto ${ARGN})
+    get_filename_component(stem ${proto} NAME_WE)
+    get_filename_component(dir ${proto} DIRECTORY)
+    set(cc ${PROJECT_BINARY_DIR}/${dir}/${stem}.pb.cc)
+    set(h ${PROJECT_BINARY_DIR}/${dir}/${stem}.pb.h)
+    add_custom_command(OUTPUT ${cc} ${h}
+      COMMAND protobuf::protoc --cpp_out=${PROJECT_BINARY_DIR} -I ${PROJECT_SOURCE_DIR}
+              ${PROJECT_SOURCE_DIR}/${proto}
+      DEPENDS ${PROJECT_SOURCE_DIR}/${proto} protobuf::protoc
+      COMMENT "protoc ${proto}" VERBATIM)
+    # Generated code is not held to the project's warning flags.
+    set_source_files_properties(${cc} PROPERTIES COMPILE_OPTIONS "-w")
+    list(APPEND srcs ${cc})
+  endforeach()
+  set(${out_srcs} ${srcs} PARENT_SCOPE)
+endfunction()
+
+locus_protobuf(LOCUS_COMMON_PROTO_SRCS common/proto/config.proto)
+
+add_library(locus_common STATIC
+  status.cc
+  rng.cc
+  config.cc
+  ${LOCUS_COMMON_PROTO_SRCS})
+locus_warnings(locus_common)
+target_include_directories(locus_common PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+target_link_libraries(locus_common PUBLIC protobuf::libprotobuf spdlog::spdlog fmt::fmt
+  Threads::Threads)

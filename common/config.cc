@@ -1,0 +1,145 @@
+#include "common/config.h"
+
+#include <google/protobuf/io/tokenizer.h>
+#include <google/protobuf/text_format.h>
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include <fmt/format.h>
+
+namespace locus {
+namespace {
+
+class CollectErrors : public google::protobuf::io::ErrorCollector {
+ public:
+  explicit CollectErrors(std::string_view source) : source_(source) {}
+  void AddError(int line, google::protobuf::io::ColumnNumber column,
+                const std::string& message) override {
+    if (first_.empty()) first_ = fmt::format("{}:{}:{}: {}", source_, line + 1, column + 1, message);
+  }
+  void AddWarning(int, google::protobuf::io::ColumnNumber, const std::string&) override {}
+  const std::string& first() const { return first_; }
+
+ private:
+  std::string source_;
+  std::string first_;
+};
+
+// Range checks that produce "prefix.field = value is out of range [lo, hi]".
+template <typename T>
+Status CheckRange(std::string_view prefix, std::string_view field, T value, T lo, T hi) {
+  if constexpr (std::is_floating_point_v<T>) {
+    if (!std::isfinite(value))
+      return InvalidArgument(fmt::format("{}.{} = {} must be finite", prefix, field, value));
+  }
+  if (value < lo || value > hi)
+    return InvalidArgument(
+        fmt::format("{}.{} = {} is out of range [{}, {}]", prefix, field, value, lo, hi));
+  return Status::Ok();
+}
+
+Status CheckPositive(std::string_view prefix, std::string_view field, double value) {
+  if (!std::isfinite(value) || value <= 0.0)
+    return InvalidArgument(
+        fmt::format("{}.{} = {} must be a finite number > 0", prefix, field, value));
+  return Status::Ok();
+}
+
+Status CheckNonNegative(std::string_view prefix, std::string_view field, double value) {
+  if (!std::isfinite(value) || value < 0.0)
+    return InvalidArgument(
+        fmt::format("{}.{} = {} must be a finite number >= 0", prefix, field, value));
+  return Status::Ok();
+}
+
+}  // namespace
+
+StatusOr<config::LocusConfig> ParseConfigText(std::string_view text, std::string_view source_name) {
+  config::LocusConfig config;
+  CollectErrors errors(source_name);
+  google::protobuf::TextFormat::Parser parser;
+  parser.RecordErrorsTo(&errors);
+  if (!parser.ParseFromString(std::string(text), &config)) {
+    return InvalidArgument(errors.first().empty() ? fmt::format("{}: parse error", source_name)
+                                                  : errors.first());
+  }
+  return config;
+}
+
+StatusOr<config::LocusConfig> LoadConfigFile(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return NotFound(fmt::format("config file '{}' cannot be read", path));
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  StatusOr<config::LocusConfig> config = ParseConfigText(buffer.str(), path);
+  if (!config.ok()) return config.status();
+  Status valid = ValidateConfig(*config);
+  if (!valid.ok()) return InvalidArgument(fmt::format("{}: {}", path, valid.message()));
+  return config;
+}
+
+Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view p) {
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "height", env.height(), 10, 100));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "width", env.width(), 10, 100));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "cell_size_m", env.cell_size_m()));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "num_agents", env.num_agents(), 1, 64));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "max_obstacles", env.max_obstacles(), 0, 1000));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "max_steps", env.max_steps(), 1, 100000));
+  const int max_window = std::min(env.height(), env.width());
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "window", env.window(), 3, max_window));
+  if (env.window() % 2 == 0)
+    return InvalidArgument(fmt::format("{}.window = {} must be odd", p, env.window()));
+  const auto& w = env.scenario_weights();
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "scenario_weights.reachable", w.reachable()));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "scenario_weights.unreachable", w.unreachable()));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "scenario_weights.absent", w.absent()));
+  if (w.reachable() + w.unreachable() + w.absent() <= 0.0)
+    return InvalidArgument(fmt::format("{}.scenario_weights: at least one weight must be > 0", p));
+  if (env.strength_values_size() > 0 && env.has_strength_range())
+    return InvalidArgument(
+        fmt::format("{}: set at most one of strength_values and strength_range", p));
+  for (int i = 0; i < env.strength_values_size(); ++i)
+    LOCUS_RETURN_IF_ERROR(
+        CheckPositive(p, fmt::format("strength_values[{}]", i), env.strength_values(i)));
+  if (env.has_strength_range()) {
+    LOCUS_RETURN_IF_ERROR(CheckPositive(p, "strength_range.min", env.strength_range().min()));
+    LOCUS_RETURN_IF_ERROR(CheckPositive(p, "strength_range.max", env.strength_range().max()));
+    if (env.strength_range().min() > env.strength_range().max())
+      return InvalidArgument(fmt::format("{}.strength_range: min = {} > max = {}", p,
+                                         env.strength_range().min(), env.strength_range().max()));
+  }
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "attenuation_mu", env.attenuation_mu()));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "detector_k", env.detector_k()));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "background_cpm", env.background_cpm()));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "min_distance_m", env.min_distance_m()));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "wrong_flag_penalty", env.wrong_flag_penalty()));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "reading_ref_cpm", env.reading_ref_cpm()));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange(p, "max_enclosure_interior", env.max_enclosure_interior(), 1, 8));
+  if (w.unreachable() > 0 && env.max_enclosure_interior() + 2 > std::min(env.height(), env.width()))
+    return InvalidArgument(fmt::format(
+        "{}.max_enclosure_interior = {} does not fit a closed ring in a {} x {} grid", p,
+        env.max_enclosure_interior(), env.height(), env.width()));
+  return Status::Ok();
+}
+
+Status ValidateConfig(const config::LocusConfig& config) {
+  LOCUS_RETURN_IF_ERROR(ValidateEnvConfig(config.env()));
+  const auto& eval = config.eval();
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange<int64_t>("eval", "interval_env_steps", eval.interval_env_steps(), 1, 1'000'000'000'000));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange<int64_t>("eval", "test_env_steps", eval.test_env_steps(), 1, 1'000'000'000));
+  return Status::Ok();
+}
+
+std::string ConfigToText(const config::LocusConfig& config) {
+  std::string out;
+  google::protobuf::TextFormat::Printer printer;
+  printer.PrintToString(config, &out);
+  return out;
+}
+
+}  // namespace locus

@@ -1,0 +1,260 @@
+#include "env/game.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <fmt/format.h>
+
+#include "common/check.h"
+#include "common/config.h"
+#include "env/grid.h"
+
+namespace locus::env {
+
+std::string_view ScenarioName(Scenario scenario) {
+  switch (scenario) {
+    case Scenario::kReachable: return "reachable";
+    case Scenario::kUnreachable: return "unreachable";
+    case Scenario::kAbsent: return "absent";
+  }
+  return "unknown";
+}
+
+bool ParseScenario(std::string_view name, Scenario* out) {
+  for (int s = 0; s < kNumScenarios; ++s) {
+    if (name == ScenarioName(static_cast<Scenario>(s))) {
+      *out = static_cast<Scenario>(s);
+      return true;
+    }
+  }
+  return false;
+}
+
+std::vector<float> ResampleWeights(int in, int out, config::Downsample filter) {
+  const double scale = static_cast<double>(in) / out;
+  const double support =
+      (filter == config::BILINEAR_ANTIALIAS && scale > 1.0) ? scale : 1.0;  // filter radius
+  std::vector<float> weights(static_cast<size_t>(in) * out, 0.0f);
+  for (int o = 0; o < out; ++o) {
+    const double center = (o + 0.5) * scale;  // input coordinates; cell i spans [i, i+1)
+    double total = 0.0;
+    std::vector<double> row(in, 0.0);
+    for (int i = 0; i < in; ++i) {
+      const double t = std::fabs(i + 0.5 - center) / support;
+      row[i] = std::max(0.0, 1.0 - t);
+      total += row[i];
+    }
+    LOCUS_CHECK(total > 0.0);
+    for (int i = 0; i < in; ++i) weights[o * in + i] = static_cast<float>(row[i] / total);
+  }
+  return weights;
+}
+
+namespace {
+std::vector<std::pair<int, int>> Taps(const std::vector<float>& weights, int in, int out) {
+  std::vector<std::pair<int, int>> taps(out);
+  for (int o = 0; o < out; ++o) {
+    int begin = in, end = 0;
+    for (int i = 0; i < in; ++i) {
+      if (weights[o * in + i] != 0.0f) {
+        begin = std::min(begin, i);
+        end = i + 1;
+      }
+    }
+    taps[o] = {begin, end};
+  }
+  return taps;
+}
+}  // namespace
+
+Game::Game(const config::EnvConfig& config) : config_(config) {
+  if (config_.strength_values_size() > 0) {
+    strengths_.assign(config_.strength_values().begin(), config_.strength_values().end());
+  } else if (!config_.has_strength_range()) {
+    strengths_ = {1e8, 5e8, 1e9};  // the paper's grid (config.proto documents this default)
+  }
+  const double max_strength =
+      config_.has_strength_range() ? config_.strength_range().max()
+                                   : *std::max_element(strengths_.begin(), strengths_.end());
+  const double d_min = config_.min_distance_m();
+  cpm_ref_ = config_.reading_ref_cpm() > 0.0
+                 ? config_.reading_ref_cpm()
+                 : config_.background_cpm() + config_.detector_k() * max_strength / (d_min * d_min);
+  const auto& w = config_.scenario_weights();
+  scenario_weights_ = {w.reachable(), w.unreachable(), w.absent()};
+  row_weights_ = ResampleWeights(height(), window(), config_.downsample());
+  col_weights_ = ResampleWeights(width(), window(), config_.downsample());
+  row_taps_ = Taps(row_weights_, height(), window());
+  col_taps_ = Taps(col_weights_, width(), window());
+}
+
+StatusOr<std::shared_ptr<const Game>> Game::Create(const config::EnvConfig& config) {
+  LOCUS_RETURN_IF_ERROR(ValidateEnvConfig(config));
+  return std::shared_ptr<const Game>(new Game(config));
+}
+
+void Game::AddObstaclePiece(Rng& rng, std::vector<uint8_t>& obstacle) const {
+  const int h = height(), w = width();
+  auto set = [&](int x, int y) {
+    if (x >= 0 && y >= 0 && x < w && y < h) obstacle[y * w + x] = 1;
+  };
+  const double kind = rng.Uniform();
+  if (kind < 0.5) {
+    // A straight wall, sometimes with a one-cell opening.
+    const bool horizontal = rng.Bernoulli(0.5);
+    const int span = horizontal ? w : h;
+    const int length = static_cast<int>(rng.UniformInt(3, std::max(3, span / 2)));
+    const int x0 = static_cast<int>(rng.UniformInt(0, w - 1));
+    const int y0 = static_cast<int>(rng.UniformInt(0, h - 1));
+    const int gap = (length >= 5 && rng.Bernoulli(0.5))
+                        ? static_cast<int>(rng.UniformInt(1, length - 2)) : -1;
+    for (int i = 0; i < length; ++i) {
+      if (i == gap) continue;
+      horizontal ? set(x0 + i, y0) : set(x0, y0 + i);
+    }
+  } else if (kind < 0.75) {
+    // A solid block.
+    const int bw = static_cast<int>(rng.UniformInt(1, 3));
+    const int bh = static_cast<int>(rng.UniformInt(1, 3));
+    const int x0 = static_cast<int>(rng.UniformInt(0, w - bw));
+    const int y0 = static_cast<int>(rng.UniformInt(0, h - bh));
+    for (int y = y0; y < y0 + bh; ++y)
+      for (int x = x0; x < x0 + bw; ++x) set(x, y);
+  } else {
+    // A hollow room (rectangle outline) with a one-cell door in one side.
+    const int rw = static_cast<int>(rng.UniformInt(4, std::min(8, w)));
+    const int rh = static_cast<int>(rng.UniformInt(4, std::min(8, h)));
+    const int x0 = static_cast<int>(rng.UniformInt(0, w - rw));
+    const int y0 = static_cast<int>(rng.UniformInt(0, h - rh));
+    const int side = static_cast<int>(rng.UniformInt(0, 3));
+    const int door = side < 2 ? static_cast<int>(rng.UniformInt(1, rw - 2))
+                              : static_cast<int>(rng.UniformInt(1, rh - 2));
+    for (int i = 0; i < rw; ++i) {
+      if (!(side == 0 && i == door)) set(x0 + i, y0);
+      if (!(side == 1 && i == door)) set(x0 + i, y0 + rh - 1);
+    }
+    for (int j = 1; j < rh - 1; ++j) {
+      if (!(side == 2 && j == door)) set(x0, y0 + j);
+      if (!(side == 3 && j == door)) set(x0 + rw - 1, y0 + j);
+    }
+  }
+}
+
+void Game::GenerateBoard(Rng& rng, Board* out, Scratch* scratch) const {
+  const int h = height(), w = width(), n = num_cells();
+  Board& board = *out;
+  board.height = h;
+  board.width = w;
+  board.scenario = static_cast<Scenario>(rng.Categorical(scenario_weights_));
+  board.strength = 0.0;
+  board.source = {};
+  if (board.has_source()) {
+    board.strength = config_.has_strength_range()
+                         ? std::exp(rng.Uniform(std::log(config_.strength_range().min()),
+                                                std::log(config_.strength_range().max())))
+                         : strengths_[rng.UniformInt(strengths_.size())];
+  }
+  std::vector<int>& label = scratch->label;
+  std::vector<int>& sizes = scratch->sizes;
+  std::vector<int>& candidates = scratch->candidates;
+  candidates.reserve(n);
+  for (int attempt = 0;; ++attempt) {
+    LOCUS_CHECK_MSG(attempt < 1000, "board generator failed to find a valid layout");
+    board.obstacle.assign(n, 0);
+    // Fewer pieces on retries so that a crowded draw cannot loop forever.
+    const int max_pieces = attempt < 50 ? config_.max_obstacles() : 0;
+    const int pieces = static_cast<int>(rng.UniformInt(0, max_pieces));
+    for (int i = 0; i < pieces; ++i) AddObstaclePiece(rng, board.obstacle);
+
+    int enclosure_x0 = -1, enclosure_y0 = -1, inner_w = 0, inner_h = 0;
+    if (board.scenario == Scenario::kUnreachable) {
+      const int max_inner = config_.max_enclosure_interior();
+      inner_w = static_cast<int>(rng.UniformInt(1, max_inner));
+      inner_h = static_cast<int>(rng.UniformInt(1, max_inner));
+      enclosure_x0 = static_cast<int>(rng.UniformInt(0, w - inner_w - 2));
+      enclosure_y0 = static_cast<int>(rng.UniformInt(0, h - inner_h - 2));
+      for (int y = enclosure_y0; y < enclosure_y0 + inner_h + 2; ++y) {
+        for (int x = enclosure_x0; x < enclosure_x0 + inner_w + 2; ++x) {
+          const bool ring = y == enclosure_y0 || y == enclosure_y0 + inner_h + 1 ||
+                            x == enclosure_x0 || x == enclosure_x0 + inner_w + 1;
+          board.obstacle[y * w + x] = ring ? 1 : 0;
+        }
+      }
+      board.source = {enclosure_x0 + 1 + static_cast<int>(rng.UniformInt(inner_w)),
+                      enclosure_y0 + 1 + static_cast<int>(rng.UniformInt(inner_h))};
+    }
+
+    const GridView grid(h, w, board.obstacle);
+    ConnectedComponents(grid, label, sizes, scratch->stack);
+    // The largest region outside the enclosure (its interior is a region of its own).
+    int best = -1;
+    for (int c = 0; c < static_cast<int>(sizes.size()); ++c) {
+      if (board.scenario == Scenario::kUnreachable &&
+          c == label[board.source.y * w + board.source.x])
+        continue;
+      if (best < 0 || sizes[c] > sizes[best]) best = c;
+    }
+    // Keep the play area a real area: at least a quarter of the grid and room for the team.
+    if (best < 0 || sizes[best] < std::max(n / 4, 2)) continue;
+    candidates.clear();
+    for (int i = 0; i < n; ++i)
+      if (label[i] == best) candidates.push_back(i);
+    if (board.scenario == Scenario::kReachable) {
+      const int s = candidates[rng.UniformInt(candidates.size())];
+      board.source = {s % w, s / w};
+      candidates.erase(std::find(candidates.begin(), candidates.end(), s));
+    }
+    // Distinct start cells when the region has room (agents may share cells later).
+    board.agents.clear();
+    for (int a = 0; a < num_agents(); ++a) {
+      const size_t pick = rng.UniformInt(candidates.size());
+      const int cell = candidates[pick];
+      board.agents.push_back({cell % w, cell / w});
+      if (candidates.size() > 1) {
+        candidates[pick] = candidates.back();
+        candidates.pop_back();
+      }
+    }
+    return;
+  }
+}
+
+Status Game::ValidateBoard(const Board& board) const {
+  const int h = height(), w = width();
+  if (board.height != h || board.width != w)
+    return InvalidArgument(fmt::format("board is {} x {}, the game is {} x {}", board.height,
+                                       board.width, h, w));
+  if (static_cast<int>(board.obstacle.size()) != h * w)
+    return InvalidArgument(fmt::format("board has {} obstacle cells, expected {}",
+                                       board.obstacle.size(), h * w));
+  if (static_cast<int>(board.agents.size()) != num_agents())
+    return InvalidArgument(fmt::format("board has {} agents, the game has {}",
+                                       board.agents.size(), num_agents()));
+  const GridView grid(h, w, board.obstacle);
+  for (size_t a = 0; a < board.agents.size(); ++a) {
+    const Cell c = board.agents[a];
+    if (!grid.inside(c.x, c.y) || grid.blocked(c.x, c.y))
+      return InvalidArgument(
+          fmt::format("agent {} starts at ({}, {}), which is off the grid or an obstacle", a, c.x,
+                      c.y));
+  }
+  if (!board.has_source()) return Status::Ok();
+  if (!std::isfinite(board.strength) || board.strength <= 0)
+    return InvalidArgument(fmt::format("source strength {} must be > 0", board.strength));
+  const Cell s = board.source;
+  if (!grid.inside(s.x, s.y) || grid.blocked(s.x, s.y))
+    return InvalidArgument(
+        fmt::format("source at ({}, {}) is off the grid or an obstacle", s.x, s.y));
+  std::vector<int> dist, queue;
+  BfsDistances(grid, s, dist, queue);
+  for (size_t a = 0; a < board.agents.size(); ++a) {
+    const bool reachable = dist[board.agents[a].y * w + board.agents[a].x] != kUnreachable;
+    if (board.scenario == Scenario::kReachable && !reachable)
+      return InvalidArgument(fmt::format("reachable board: agent {} cannot reach the source", a));
+    if (board.scenario == Scenario::kUnreachable && reachable)
+      return InvalidArgument(fmt::format("unreachable board: agent {} can reach the source", a));
+  }
+  return Status::Ok();
+}
+
+}  // namespace locus::env

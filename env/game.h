@@ -1,0 +1,105 @@
+// Game: the immutable description of the radiation localization environment (SPEC section 1).
+//
+// A Game holds the validated EnvConfig and everything derived from it once (observation shapes,
+// resampling weights, the strength set, cpm_ref), and draws random episode boards. It is shared,
+// immutable, between States: std::shared_ptr<const Game>.
+//
+// Config fields (common/proto/config.proto, EnvConfig) and their defaults:
+//   height, width          int     20, 20   grid size, 10..100
+//   cell_size_m            double  50       metres per cell side
+//   num_agents             int     4        team size N
+//   max_obstacles          int     6        wall / rectangle pieces per episode, drawn in 0..max
+//   max_steps              int     100      time-out (not a terminal state)
+//   window                 int     7        n of the n x n reduced maps (odd)
+//   scenario_weights       3 x double 1,1,1 reachable / unreachable / absent
+//   strength_values        double[] {1e8, 5e8, 1e9} (or strength_range, log-uniform)
+//   attenuation_mu         double  0.1      per obstacle cell on the line of sight
+//   detector_k             double  0.015    K
+//   background_cpm         double  50       B
+//   min_distance_m         double  10       d_min
+//   wrong_flag_penalty     double  500      Q
+//   reading_ref_cpm        double  0 (auto) cpm_ref of the readings normalisation
+//   downsample             enum    BILINEAR_ANTIALIAS
+//   flag_actions           bool    true     false masks actions 9 and 10 (ODMTL)
+//   max_enclosure_interior int     3        enclosure interior side, unreachable scenario
+#pragma once
+
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "common/proto/config.pb.h"
+#include "common/rng.h"
+#include "common/status.h"
+#include "env/types.h"
+
+namespace locus::env {
+
+class Game {
+ public:
+  // Validates `config` (errors name the field) and derives the constants.
+  static StatusOr<std::shared_ptr<const Game>> Create(const config::EnvConfig& config);
+
+  const config::EnvConfig& config() const { return config_; }
+  int height() const { return config_.height(); }
+  int width() const { return config_.width(); }
+  int num_cells() const { return config_.height() * config_.width(); }
+  int num_agents() const { return config_.num_agents(); }
+  int window() const { return config_.window(); }
+  int max_steps() const { return config_.max_steps(); }
+  double cpm_ref() const { return cpm_ref_; }
+  const std::vector<double>& strengths() const { return strengths_; }
+
+  // Floats per agent in ObservationTensor (9 n n), CriticObservationTensor (11 n n) and
+  // LayoutTensor (h w).
+  int actor_obs_size() const { return kActorChannels * window() * window(); }
+  int critic_obs_size() const { return kCriticChannels * window() * window(); }
+  int layout_size() const { return num_cells(); }
+
+  // Resampling weights of the global maps: out[i][j] = sum_{y,x} row(i, y) * col(j, x) * M[y][x].
+  // Rows of both matrices are non-negative and sum to 1.
+  float row_weight(int i, int y) const { return row_weights_[i * height() + y]; }
+  float col_weight(int j, int x) const { return col_weights_[j * width() + x]; }
+  // Non-zero tap range [begin, end) of output row i / column j.
+  std::pair<int, int> row_taps(int i) const { return row_taps_[i]; }
+  std::pair<int, int> col_taps(int j) const { return col_taps_[j]; }
+
+  // Draws a random board: scenario by scenario_weights, strength, obstacle pieces, and (for
+  // unreachable) a closed enclosure around the source; the agents start in the largest connected
+  // free region, which contains the source when it is reachable.
+  // `board` and `scratch` are overwritten; their storage is reused, so a warmed-up caller
+  // allocates nothing.
+  struct Scratch {
+    std::vector<int> label, sizes, stack, candidates;
+  };
+  void GenerateBoard(Rng& rng, Board* board, Scratch* scratch) const;
+  Board GenerateBoard(Rng& rng) const {
+    Board board;
+    Scratch scratch;
+    GenerateBoard(rng, &board, &scratch);
+    return board;
+  }
+
+  // Checks that `board` fits this game: size, agent count, cells on the grid and free, source
+  // free; reachable sources reachable from every agent and unreachable ones from none.
+  Status ValidateBoard(const Board& board) const;
+
+ private:
+  explicit Game(const config::EnvConfig& config);
+  void AddObstaclePiece(Rng& rng, std::vector<uint8_t>& obstacle) const;
+
+  config::EnvConfig config_;
+  double cpm_ref_ = 0.0;
+  std::vector<double> strengths_;
+  std::vector<double> scenario_weights_;
+  std::vector<float> row_weights_;  // n x h
+  std::vector<float> col_weights_;  // n x w
+  std::vector<std::pair<int, int>> row_taps_;
+  std::vector<std::pair<int, int>> col_taps_;
+};
+
+// Resampling weights from `in` cells to `out` cells (row-major out x in); see config.proto's
+// Downsample for the two filters.
+std::vector<float> ResampleWeights(int in, int out, config::Downsample filter);
+
+}  // namespace locus::env

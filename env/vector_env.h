@@ -1,0 +1,71 @@
+// VectorEnv: a batch of E environments stepped together, the unit an actor runs.
+//
+// Results are written in place into batch buffers owned by the VectorEnv (EnvPool style), laid
+// out env-major then agent: row r = e * N + a. An environment whose episode ends is reset at once
+// with the next seed of its own stream, DeriveSeed(seed, {stream_id, e}); the buffers then hold
+// the new episode's first observation, and the final critic observation and layout of the episode
+// that ended are kept in final_critic_obs() / final_layouts() so a time-out can be bootstrapped.
+// Step allocates nothing.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "common/rng.h"
+#include "env/game.h"
+#include "env/state.h"
+
+namespace locus::env {
+
+class VectorEnv {
+ public:
+  // `stream_id` separates the streams of different actors sharing one run seed.
+  VectorEnv(std::shared_ptr<const Game> game, int num_envs, uint64_t seed, uint64_t stream_id);
+  VectorEnv(const VectorEnv&) = delete;
+  VectorEnv& operator=(const VectorEnv&) = delete;
+
+  int num_envs() const { return static_cast<int>(envs_.size()); }
+  int num_agents() const { return game_->num_agents(); }
+  int rows() const { return num_envs() * num_agents(); }
+  const Game& game() const { return *game_; }
+  const State& env(int e) const { return envs_[e]; }
+
+  // Resets every environment and writes the first observations.
+  void Reset();
+  // Applies actions[e * N + a] (legal under mask()) to every environment, then writes rewards,
+  // flags and observations; finished episodes are reported in finished() and reset.
+  void Step(std::span<const int> actions);
+
+  std::span<const float> actor_obs() const { return actor_obs_; }    // rows x 9 n n
+  std::span<const float> critic_obs() const { return critic_obs_; }  // rows x 11 n n
+  std::span<const uint8_t> masks() const { return masks_; }          // rows x 11
+  std::span<const float> layouts() const { return layouts_; }        // E x h w
+  // Per env, for the last Step: team reward, terminal, timed out, and whether the env was reset
+  // (its layout changed, so a layout embedding must be recomputed).
+  std::span<const float> rewards() const { return rewards_; }
+  std::span<const uint8_t> terminals() const { return terminals_; }
+  std::span<const uint8_t> timeouts() const { return timeouts_; }
+  std::span<const uint8_t> resets() const { return resets_; }
+  // For envs that finished in the last Step: the critic observation and layout of their final
+  // state (rows x 11 n n and E x h w; other rows are stale).
+  std::span<const float> final_critic_obs() const { return final_critic_obs_; }
+  std::span<const float> final_layouts() const { return final_layouts_; }
+  // Episodes that finished in the last Step (capacity reserved: no allocation).
+  std::span<const EpisodeStats> finished() const { return finished_; }
+
+ private:
+  void ResetEnv(int e);
+  void WriteObservations(int e);
+
+  std::shared_ptr<const Game> game_;
+  std::vector<State> envs_;
+  std::vector<Rng> seed_streams_;
+  std::vector<float> actor_obs_, critic_obs_, layouts_, final_critic_obs_, final_layouts_;
+  std::vector<uint8_t> masks_, terminals_, timeouts_, resets_;
+  std::vector<float> rewards_;
+  std::vector<EpisodeStats> finished_;
+};
+
+}  // namespace locus::env

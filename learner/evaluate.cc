@@ -1,0 +1,120 @@
+#include "learner/evaluate.h"
+
+#include <vector>
+
+#include "common/check.h"
+#include "common/rng.h"
+
+namespace locus::learner {
+
+using nlohmann::json;
+
+void ScenarioSummary::Add(const env::EpisodeStats& stats) {
+  ++episodes;
+  successes += stats.success ? 1 : 0;
+  total_length += stats.length;
+  total_cost += static_cast<double>(stats.cost);
+  total_return += stats.episode_return;
+}
+
+json ScenarioSummary::ToJson() const {
+  return {{"episodes", episodes},       {"success_rate", success_rate()},
+          {"mean_length", mean_length()}, {"mean_cost", mean_cost()},
+          {"mean_return", mean_return()}};
+}
+
+void EvalSummary::Add(const env::EpisodeStats& stats) {
+  per_scenario[static_cast<int>(stats.scenario)].Add(stats);
+  overall.Add(stats);
+  env_steps += stats.length;
+}
+
+json EvalSummary::ToJson() const {
+  json scenarios = json::object();
+  for (int s = 0; s < env::kNumScenarios; ++s) {
+    if (per_scenario[s].episodes == 0) continue;
+    scenarios[std::string(env::ScenarioName(static_cast<env::Scenario>(s)))] =
+        per_scenario[s].ToJson();
+  }
+  return {{"episodes", overall.episodes},
+          {"env_steps", env_steps},
+          {"overall", overall.ToJson()},
+          {"scenarios", scenarios}};
+}
+
+namespace {
+
+json CellJson(env::Cell c) { return json::array({c.x, c.y}); }
+
+// One JSON Lines record per step; the episode's first record also carries the layout and the
+// start of the episode.
+void LogStep(std::ostream& out, int64_t episode, const env::State& state,
+             const std::vector<env::Cell>& previous_cells, const std::vector<uint8_t>& masks,
+             std::span<const int> actions) {
+  const env::Board& board = state.board();
+  const env::Game& game = state.game();
+  json record = {{"episode", episode},
+                 {"step", state.step()},
+                 {"scenario", env::ScenarioName(board.scenario)},
+                 {"grid", {game.height(), game.width()}},
+                 {"cell_size_m", game.config().cell_size_m()},
+                 {"source", board.has_source() ? CellJson(board.source) : json(nullptr)},
+                 {"strength", board.strength}};
+  if (state.step() == 1) {
+    json obstacles = json::array();
+    for (int y = 0; y < board.height; ++y)
+      for (int x = 0; x < board.width; ++x)
+        if (board.is_obstacle(x, y)) obstacles.push_back({x, y});
+    record["obstacles"] = std::move(obstacles);
+    record["episode_seed"] = std::to_string(state.stats().seed);  // string: 64-bit exact
+  }
+  json agents = json::array();
+  for (int a = 0; a < state.num_agents(); ++a) {
+    json mask = json::array();
+    for (int k = 0; k < env::kNumActions; ++k) mask.push_back(masks[a * env::kNumActions + k]);
+    agents.push_back({{"from", CellJson(previous_cells[a])},
+                      {"action", actions[a]},
+                      {"mask", std::move(mask)},
+                      {"cell", CellJson(state.agent_cell(a))},
+                      {"reading_cpm", state.last_reading(a)}});
+  }
+  record["agents"] = std::move(agents);
+  record["reward"] = state.reward();
+  record["done"] = state.done();
+  record["terminal"] = state.terminal();
+  record["timeout"] = state.timeout();
+  if (state.done()) record["success"] = state.success();
+  out << record.dump() << '\n';
+}
+
+}  // namespace
+
+EvalSummary Evaluate(std::shared_ptr<const env::Game> game, TeamPolicy& policy,
+                     const EvalOptions& options) {
+  EvalSummary summary;
+  env::State state(game);
+  const int n = game->num_agents();
+  std::vector<int> actions(n);
+  std::vector<uint8_t> masks(static_cast<size_t>(n) * env::kNumActions);
+  std::vector<env::Cell> previous(n);
+  for (int64_t episode = 0; episode < options.episodes; ++episode) {
+    state.Reset(DeriveSeed(options.seed, {static_cast<uint64_t>(episode)}));
+    policy.BeginEpisode(state);
+    while (!state.done()) {
+      for (int a = 0; a < n; ++a) {
+        previous[a] = state.agent_cell(a);
+        state.LegalActionMask(a, std::span<uint8_t>(masks).subspan(a * env::kNumActions,
+                                                                    env::kNumActions));
+      }
+      policy.Act(state, actions);
+      for (int a = 0; a < n; ++a)
+        LOCUS_CHECK_MSG(masks[a * env::kNumActions + actions[a]] != 0, "policy chose a masked action");
+      state.ApplyActions(actions);
+      if (options.episode_log) LogStep(*options.episode_log, episode, state, previous, masks, actions);
+    }
+    summary.Add(state.stats());
+  }
+  return summary;
+}
+
+}  // namespace locus::learner

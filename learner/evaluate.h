@@ -1,0 +1,80 @@
+// Evaluation of a policy on the environment: per-scenario success, length, cost and return, and
+// an optional per-step episode log (JSON Lines, format in docs/EPISODE_LOG.md).
+//
+// Episode i of an evaluation with seed S is State::Reset(DeriveSeed(S, {i})), so the same
+// (config, seed, episode count) evaluates every policy on the same boards.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <ostream>
+#include <span>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "env/state.h"
+#include "env/uniform_policy.h"
+
+namespace locus::learner {
+
+// A decision rule for a whole team, for evaluation.
+class TeamPolicy {
+ public:
+  virtual ~TeamPolicy() = default;
+  virtual std::string name() const = 0;
+  // Called once at the start of each episode, before the first Act.
+  virtual void BeginEpisode(const env::State& state) = 0;
+  // Writes one legal action per agent.
+  virtual void Act(const env::State& state, std::span<int> actions) = 0;
+};
+
+struct ScenarioSummary {
+  int64_t episodes = 0;
+  int64_t successes = 0;
+  double total_length = 0.0;
+  double total_cost = 0.0;
+  double total_return = 0.0;
+
+  void Add(const env::EpisodeStats& stats);
+  double success_rate() const { return episodes ? static_cast<double>(successes) / episodes : 0.0; }
+  double mean_length() const { return episodes ? total_length / episodes : 0.0; }
+  double mean_cost() const { return episodes ? total_cost / episodes : 0.0; }
+  double mean_return() const { return episodes ? total_return / episodes : 0.0; }
+  nlohmann::json ToJson() const;
+};
+
+struct EvalSummary {
+  std::array<ScenarioSummary, env::kNumScenarios> per_scenario;
+  ScenarioSummary overall;
+  int64_t env_steps = 0;
+
+  void Add(const env::EpisodeStats& stats);
+  // {"episodes", "env_steps", "overall": {...}, "scenarios": {"reachable": {...}, ...}};
+  // scenarios with no episode are left out.
+  nlohmann::json ToJson() const;
+};
+
+struct EvalOptions {
+  int64_t episodes = 100;
+  uint64_t seed = 1;
+  std::ostream* episode_log = nullptr;  // JSON Lines, one object per step, when set
+};
+
+// Runs `options.episodes` episodes of `policy` on `game`.
+EvalSummary Evaluate(std::shared_ptr<const env::Game> game, TeamPolicy& policy,
+                     const EvalOptions& options);
+
+// The uniform lawnmower baseline as a TeamPolicy.
+class UniformPolicy : public TeamPolicy {
+ public:
+  std::string name() const override { return "uniform"; }
+  void BeginEpisode(const env::State& state) override { sweep_.Reset(state); }
+  void Act(const env::State& state, std::span<int> actions) override { sweep_.Act(state, actions); }
+
+ private:
+  env::UniformSweep sweep_;
+};
+
+}  // namespace locus::learner

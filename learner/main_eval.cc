@@ -1,0 +1,102 @@
+// locus-eval: evaluates a policy (for now the `uniform` baseline) and prints a summary.
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <optional>
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+
+#include "common/config.h"
+#include "env/game.h"
+#include "learner/evaluate.h"
+
+namespace {
+
+int Fail(const std::string& message) {
+  std::fprintf(stderr, "locus-eval: error: %s\n", message.c_str());
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"locus-eval: evaluate a team policy on the radiation localization environment"};
+  std::string policy_name = "uniform";
+  std::string config_path;
+  int64_t episodes = 100;
+  std::optional<uint64_t> seed;
+  std::string scenario_name;
+  std::string episode_log_path;
+  bool json_output = false;
+  app.add_option("--policy", policy_name, "Policy to evaluate")
+      ->check(CLI::IsMember({"uniform"}));
+  app.add_option("--config", config_path, "Run config (text-format LocusConfig)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  app.add_option("--episodes", episodes, "Number of episodes")->check(CLI::Range(1, 100000000));
+  app.add_option("--seed", seed, "Evaluation seed (default: the config's seed)");
+  app.add_option("--scenario", scenario_name, "Evaluate only this scenario")
+      ->check(CLI::IsMember({"reachable", "unreachable", "absent"}));
+  app.add_option("--episode-log", episode_log_path, "Write one JSON object per step (JSON Lines)");
+  app.add_flag("--json", json_output, "Print the summary as JSON");
+  CLI11_PARSE(app, argc, argv);
+
+  auto config = locus::LoadConfigFile(config_path);
+  if (!config.ok()) return Fail(config.status().message());
+  locus::config::EnvConfig env_config = config->env();
+  if (!scenario_name.empty()) {
+    locus::env::Scenario scenario;
+    if (!locus::env::ParseScenario(scenario_name, &scenario))
+      return Fail("unknown scenario " + scenario_name);
+    auto* weights = env_config.mutable_scenario_weights();
+    weights->set_reachable(scenario == locus::env::Scenario::kReachable ? 1.0 : 0.0);
+    weights->set_unreachable(scenario == locus::env::Scenario::kUnreachable ? 1.0 : 0.0);
+    weights->set_absent(scenario == locus::env::Scenario::kAbsent ? 1.0 : 0.0);
+  }
+  auto game = locus::env::Game::Create(env_config);
+  if (!game.ok()) return Fail(game.status().message());
+
+  std::ofstream episode_log;
+  locus::learner::EvalOptions options;
+  options.episodes = episodes;
+  options.seed = seed.value_or(config->seed());
+  if (!episode_log_path.empty()) {
+    episode_log.open(episode_log_path);
+    if (!episode_log) return Fail(fmt::format("cannot write episode log '{}'", episode_log_path));
+    options.episode_log = &episode_log;
+  }
+
+  locus::learner::UniformPolicy policy;
+  const locus::learner::EvalSummary summary = locus::learner::Evaluate(*game, policy, options);
+  if (episode_log.is_open()) {
+    episode_log.close();
+    if (!episode_log) return Fail(fmt::format("writing episode log '{}' failed", episode_log_path));
+  }
+
+  nlohmann::json out = summary.ToJson();
+  out["policy"] = policy.name();
+  out["seed"] = options.seed;
+  out["config"] = config_path;
+  if (json_output) {
+    std::cout << out.dump(2) << std::endl;
+    return 0;
+  }
+  std::cout << fmt::format("policy {} | {} episodes | seed {}\n", policy.name(), episodes,
+                           options.seed);
+  std::cout << fmt::format("{:<12} {:>8} {:>9} {:>9} {:>9} {:>10}\n", "scenario", "episodes",
+                           "success", "length", "cost", "return");
+  auto row = [](const std::string& name, const locus::learner::ScenarioSummary& s) {
+    std::cout << fmt::format("{:<12} {:>8} {:>8.1f}% {:>9.2f} {:>9.2f} {:>10.2f}\n", name,
+                             s.episodes, 100.0 * s.success_rate(), s.mean_length(), s.mean_cost(),
+                             s.mean_return());
+  };
+  for (int s = 0; s < locus::env::kNumScenarios; ++s) {
+    if (summary.per_scenario[s].episodes == 0) continue;
+    row(std::string(locus::env::ScenarioName(static_cast<locus::env::Scenario>(s))),
+        summary.per_scenario[s]);
+  }
+  row("overall", summary.overall);
+  return 0;
+}
