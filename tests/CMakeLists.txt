@@ -1,15 +1,22 @@
-# Tests: one gtest binary per area, discovered by ctest; benchmarks print JSON.
+# Tests: one gtest binary per area (every *_test.cc of the folder), discovered by ctest;
+# benchmarks in bench/ print JSON.
 include(GoogleTest)
 
-function(locus_test name)
-  add_executable(${name} ${ARGN})
+function(locus_test name dir)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cc)
+  if(NOT sources)
+    return()
+  endif()
+  add_executable(${name} ${sources})
   locus_warnings(${name})
-  target_link_libraries(${name} PRIVATE locus_learner locus_env locus_common GTest::gtest_main GTest::gmock)
+  target_compile_definitions(${name} PRIVATE LOCUS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  target_link_libraries(${name} PRIVATE locus_learner locus_env locus_common GTest::gtest_main
+    GTest::gmock)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
-locus_test(common_test common/status_test.cc common/rng_test.cc common/config_test.cc)
-locus_test(env_test env/grid_test.cc env/state_test.cc env/conformance_test.cc
-  env/observation_test.cc env/reading_test.cc env/vector_env_test.cc env/uniform_test.cc)
+locus_test(common_test common)
+locus_test(env_test env)
+locus_test(learner_test learner)
 
 add_subdirectory(bench)

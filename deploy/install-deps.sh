@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package locus needs to build, test and run. Idempotent: installs only
+# what is missing (and runs `apt-get update` only then). Works as root or as a user with sudo.
+set -euo pipefail
+
+PACKAGES=(
+  # toolchain
+  build-essential cmake ninja-build pkg-config
+  # DDS: Fast DDS 2.9, the IDL code generator, and the `fastdds` CLI (discovery server)
+  libfastrtps-dev fastddsgen fastdds-tools
+  # numerics, serialization, logging
+  libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev
+  # command lines and JSON output
+  libcli11-dev nlohmann-json3-dev
+  # tests and benchmarks
+  libgtest-dev libgmock-dev libbenchmark-dev
+  # network namespaces for the multi-host tests
+  iproute2
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install-deps: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+if [ "$(id -u)" -eq 0 ]; then
+  as_root=()
+elif command -v sudo >/dev/null 2>&1; then
+  as_root=(sudo)
+else
+  echo "install-deps: missing packages (${missing[*]}) and not root, and sudo is not available." >&2
+  echo "install-deps: run this script as root, or install sudo." >&2
+  exit 1
+fi
+
+echo "install-deps: installing ${missing[*]}"
+"${as_root[@]}" env DEBIAN_FRONTEND=noninteractive apt-get update -q
+"${as_root[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
+  "${missing[@]}"

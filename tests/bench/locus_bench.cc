@@ -1,0 +1,170 @@
+// locus-bench: performance figures as JSON.
+//   locus-bench env [--config FILE] [--seconds S] [--json]
+//     Single-thread env steps per second with every agent's actor and critic observations and
+//     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "common/config.h"
+#include "common/rng.h"
+#include "env/game.h"
+#include "env/state.h"
+#include "env/vector_env.h"
+#include "tests/bench/alloc_counter.h"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+double Seconds(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
+// Picks a uniformly random legal action per row of `masks`.
+void RandomLegalActions(locus::Rng& rng, const uint8_t* masks, int rows, int* actions) {
+  for (int r = 0; r < rows; ++r) {
+    const uint8_t* m = masks + r * locus::env::kNumActions;
+    int legal[locus::env::kNumActions];
+    int count = 0;
+    for (int k = 0; k < locus::env::kNumActions; ++k)
+      if (m[k]) legal[count++] = k;
+    actions[r] = legal[rng.UniformInt(static_cast<uint64_t>(count))];
+  }
+}
+
+// One State stepped with random legal actions; all observations written every step.
+json BenchState(std::shared_ptr<const locus::env::Game> game, double min_seconds) {
+  const int n = game->num_agents();
+  locus::env::State state(game);
+  locus::Rng rng(7);
+  std::vector<float> actor(static_cast<size_t>(n) * game->actor_obs_size());
+  std::vector<float> critic(static_cast<size_t>(n) * game->critic_obs_size());
+  std::vector<uint8_t> masks(static_cast<size_t>(n) * locus::env::kNumActions);
+  std::vector<int> actions(n);
+  uint64_t episode = 0;
+  int64_t episodes = 0;
+  auto write_obs = [&] {
+    for (int a = 0; a < n; ++a) {
+      state.ObservationTensor(a, std::span<float>(actor).subspan(a * game->actor_obs_size(),
+                                                                 game->actor_obs_size()));
+      state.CriticObservationTensor(
+          a, std::span<float>(critic).subspan(a * game->critic_obs_size(), game->critic_obs_size()));
+      state.LegalActionMask(a, std::span<uint8_t>(masks).subspan(a * locus::env::kNumActions,
+                                                                  locus::env::kNumActions));
+    }
+  };
+  auto run = [&](int64_t steps) {
+    for (int64_t i = 0; i < steps; ++i) {
+      if (state.done()) {
+        state.Reset(++episode);
+        ++episodes;
+      }
+      write_obs();
+      RandomLegalActions(rng, masks.data(), n, actions.data());
+      state.ApplyActions(actions);
+    }
+  };
+  run(20000);  // warm-up: grows every reused buffer to its working size
+  int64_t steps = 0;
+  episodes = 0;
+  const int64_t allocs_before = locus::bench::AllocationCount();
+  const auto start = Clock::now();
+  auto now = start;
+  while (Seconds(start, now) < min_seconds) {
+    run(10000);
+    steps += 10000;
+    now = Clock::now();
+  }
+  const int64_t allocs = locus::bench::AllocationCount() - allocs_before;
+  const double seconds = Seconds(start, now);
+  return {{"env_steps", steps},
+          {"episodes", episodes},
+          {"seconds", seconds},
+          {"env_steps_per_sec", steps / seconds},
+          {"agent_steps_per_sec", steps * n / seconds},
+          {"ns_per_env_step", 1e9 * seconds / steps},
+          {"allocations", allocs},
+          {"allocations_per_step", static_cast<double>(allocs) / steps}};
+}
+
+// A VectorEnv of `num_envs` environments (the actor's unit), same measurement.
+json BenchVectorEnv(std::shared_ptr<const locus::env::Game> game, int num_envs,
+                    double min_seconds) {
+  locus::env::VectorEnv envs(game, num_envs, 1, 0);
+  locus::Rng rng(11);
+  std::vector<int> actions(envs.rows());
+  envs.Reset();
+  auto run = [&](int64_t iterations) {
+    for (int64_t i = 0; i < iterations; ++i) {
+      RandomLegalActions(rng, envs.masks().data(), envs.rows(), actions.data());
+      envs.Step(actions);
+    }
+  };
+  run(20000 / num_envs);
+  int64_t iterations = 0;
+  const int64_t allocs_before = locus::bench::AllocationCount();
+  const auto start = Clock::now();
+  auto now = start;
+  const int64_t chunk = std::max<int64_t>(1, 10000 / num_envs);
+  while (Seconds(start, now) < min_seconds) {
+    run(chunk);
+    iterations += chunk;
+    now = Clock::now();
+  }
+  const int64_t allocs = locus::bench::AllocationCount() - allocs_before;
+  const double seconds = Seconds(start, now);
+  const int64_t steps = iterations * num_envs;
+  return {{"num_envs", num_envs},
+          {"env_steps", steps},
+          {"seconds", seconds},
+          {"env_steps_per_sec", steps / seconds},
+          {"allocations_per_step", static_cast<double>(allocs) / steps}};
+}
+
+int Fail(const std::string& message) {
+  std::fprintf(stderr, "locus-bench: error: %s\n", message.c_str());
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"locus-bench: performance measurements printed as JSON"};
+  app.require_subcommand(1);
+  auto* env_cmd = app.add_subcommand("env", "environment steps per second, one thread");
+  std::string config_path;
+  double seconds = 3.0;
+  bool json_output = false;
+  env_cmd->add_option("--config", config_path, "Run config (default: the SPEC defaults)")
+      ->check(CLI::ExistingFile);
+  env_cmd->add_option("--seconds", seconds, "Minimum measuring time per case")
+      ->check(CLI::Range(0.1, 600.0));
+  env_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  CLI11_PARSE(app, argc, argv);
+
+  locus::config::LocusConfig config;
+  if (!config_path.empty()) {
+    auto loaded = locus::LoadConfigFile(config_path);
+    if (!loaded.ok()) return Fail(loaded.status().message());
+    config = *loaded;
+  }
+  auto game = locus::env::Game::Create(config.env());
+  if (!game.ok()) return Fail(game.status().message());
+  json out = {{"benchmark", "env"},
+              {"threads", 1},
+              {"grid", {(*game)->height(), (*game)->width()}},
+              {"num_agents", (*game)->num_agents()},
+              {"window", (*game)->window()},
+              {"observations", "actor 9 n n + critic 11 n n + mask, every agent, every step"},
+              {"state", BenchState(*game, seconds)},
+              {"vector_env", BenchVectorEnv(*game, 16, seconds)}};
+  std::cout << out.dump(2) << std::endl;
+  return 0;
+}
