@@ -12,7 +12,7 @@ endif()
 
 option(LOCUS_BUILD_TESTS "Build the GoogleTest suites and benchmarks" ON)
 option(LOCUS_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
-option(LOCUS_NATIVE "Tune for the build machine (-march=native)" OFF)
+option(LOCUS_NATIVE "Tune for the build machine (-march=native); off for portable binaries" ON)
 
 # Warnings for our own targets only (generated code is compiled without them).
 set(LOCUS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
@@ -26,6 +26,8 @@ if(LOCUS_NATIVE)
 endif()
 
 find_package(Threads REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(ZLIB REQUIRED)
 find_package(Protobuf 3.21 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)

@@ -21,14 +21,22 @@ function(locus_protobuf out_srcs)
   set(${out_srcs} ${srcs} PARENT_SCOPE)
 endfunction()
 
-locus_protobuf(LOCUS_COMMON_PROTO_SRCS common/proto/config.proto)
+locus_protobuf(LOCUS_COMMON_PROTO_SRCS common/proto/config.proto common/proto/model.proto)
 
 add_library(locus_common STATIC
   status.cc
   rng.cc
   config.cc
+  file_util.cc
+  nn/layers.cc
+  nn/sequential.cc
+  nn/models.cc
+  nn/losses.cc
+  nn/optim.cc
+  nn/threads.cc
+  nn/model_io.cc
   ${LOCUS_COMMON_PROTO_SRCS})
 locus_warnings(locus_common)
 target_include_directories(locus_common PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 target_link_libraries(locus_common PUBLIC protobuf::libprotobuf spdlog::spdlog fmt::fmt
-  Threads::Threads)
+  Eigen3::Eigen OpenMP::OpenMP_CXX ZLIB::ZLIB Threads::Threads)

@@ -10,6 +10,8 @@ PACKAGES=(
   libfastrtps-dev fastddsgen fastdds-tools
   # numerics, serialization, logging
   libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev
+  # CRC-32 of model files and checkpoints
+  zlib1g-dev
   # command lines and JSON output
   libcli11-dev nlohmann-json3-dev
   # tests and benchmarks

@@ -17,6 +17,7 @@
 #include "env/state.h"
 #include "env/vector_env.h"
 #include "tests/bench/alloc_counter.h"
+#include "tests/bench/bench_nn.h"
 
 namespace {
 
@@ -147,7 +148,16 @@ int main(int argc, char** argv) {
   env_cmd->add_option("--seconds", seconds, "Minimum measuring time per case")
       ->check(CLI::Range(0.1, 600.0));
   env_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* nn_cmd = app.add_subcommand("nn", "actor/critic inference and PPO update speed");
+  double nn_seconds = 2.0;
+  nn_cmd->add_option("--seconds", nn_seconds, "Measuring time per case")
+      ->check(CLI::Range(0.1, 600.0));
+  nn_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   CLI11_PARSE(app, argc, argv);
+  if (nn_cmd->parsed()) {
+    std::cout << locus::bench::BenchNn(nn_seconds).dump(2) << std::endl;
+    return 0;
+  }
 
   locus::config::LocusConfig config;
   if (!config_path.empty()) {

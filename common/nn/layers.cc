@@ -1,0 +1,364 @@
+#include "common/nn/layers.h"
+
+#include <Eigen/QR>
+#include <algorithm>
+#include <cstring>
+#include <limits>
+
+#include "common/check.h"
+
+namespace locus::nn {
+
+template <typename T>
+int64_t Layer<T>::num_params() const {
+  int64_t n = 0;
+  for (const ParamSpec& p : Params()) n += p.size();
+  return n;
+}
+
+template <typename T>
+void OrthogonalInit(Rng& rng, int64_t rows, int64_t cols, double gain, T* out) {
+  const int64_t big = std::max(rows, cols), small = std::min(rows, cols);
+  Eigen::MatrixXd a(big, small);
+  for (int64_t i = 0; i < big; ++i)
+    for (int64_t j = 0; j < small; ++j) a(i, j) = rng.Normal();
+  Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
+  Eigen::MatrixXd q = qr.householderQ() * Eigen::MatrixXd::Identity(big, small);
+  const Eigen::MatrixXd r = qr.matrixQR().topRows(small).template triangularView<Eigen::Upper>();
+  for (int64_t j = 0; j < small; ++j)
+    if (r(j, j) < 0) q.col(j) *= -1.0;  // unique Q: positive diagonal of R
+  for (int64_t i = 0; i < rows; ++i)
+    for (int64_t j = 0; j < cols; ++j)
+      out[i * cols + j] = static_cast<T>(gain * (rows >= cols ? q(i, j) : q(j, i)));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Conv2d
+
+template <typename T>
+Conv2d<T>::Conv2d(Shape in, int out_channels, int kernel, int stride, int padding)
+    : Layer<T>(in, Shape::NHWC(out_channels, (in.height + 2 * padding - kernel) / stride + 1,
+                               (in.width + 2 * padding - kernel) / stride + 1)),
+      kernel_(kernel),
+      stride_(stride),
+      padding_(padding),
+      patch_(int64_t{in.channels} * kernel * kernel) {
+  LOCUS_CHECK(kernel > 0 && stride > 0 && padding >= 0);
+  LOCUS_CHECK(this->out_.height > 0 && this->out_.width > 0);
+}
+
+template <typename T>
+std::vector<ParamSpec> Conv2d<T>::Params() const {
+  const int64_t out_c = this->out_.channels;
+  return {{"weight", {out_c, this->in_.channels, kernel_, kernel_}}, {"bias", {out_c}}};
+}
+
+template <typename T>
+int64_t Conv2d<T>::MacsPerSample() const {
+  return int64_t{this->out_.height} * this->out_.width * this->out_.channels * patch_;
+}
+
+template <typename T>
+void Conv2d<T>::Init(Rng& rng, double gain) {
+  OrthogonalInit(rng, this->out_.channels, patch_, gain, this->params_);
+  std::fill_n(this->params_ + this->out_.channels * patch_, this->out_.channels, T(0));
+}
+
+template <typename T>
+void Conv2d<T>::Im2Col(const T* in, int batch) {
+  const Shape& s = this->in_;
+  const int ho = this->out_.height, wo = this->out_.width, k = kernel_;
+  const int64_t sc = s.stride_c(), sy = s.stride_y(), sx = s.stride_x(), in_size = s.size();
+  col_.resize(static_cast<size_t>(batch) * ho * wo * patch_);
+  T* dst = col_.data();
+  for (int b = 0; b < batch; ++b) {
+    const T* sample = in + b * in_size;
+    for (int oy = 0; oy < ho; ++oy) {
+      for (int ox = 0; ox < wo; ++ox, dst += patch_) {
+        const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
+        T* d = dst;
+        for (int c = 0; c < s.channels; ++c) {
+          const T* plane = sample + c * sc;
+          for (int ky = 0; ky < k; ++ky) {
+            const int iy = y0 + ky;
+            if (iy < 0 || iy >= s.height) {
+              std::fill_n(d, k, T(0));
+              d += k;
+              continue;
+            }
+            const T* row = plane + iy * sy;
+            for (int kx = 0; kx < k; ++kx) {
+              const int ix = x0 + kx;
+              *d++ = (ix >= 0 && ix < s.width) ? row[ix * sx] : T(0);
+            }
+          }
+        }
+      }
+    }
+  }
+}
+
+template <typename T>
+void Conv2d<T>::Col2Im(T* d_in, int batch) const {
+  const Shape& s = this->in_;
+  const int ho = this->out_.height, wo = this->out_.width, k = kernel_;
+  const int64_t sc = s.stride_c(), sy = s.stride_y(), sx = s.stride_x(), in_size = s.size();
+  std::fill_n(d_in, batch * in_size, T(0));
+  const T* src = d_col_.data();
+  for (int b = 0; b < batch; ++b) {
+    T* sample = d_in + b * in_size;
+    for (int oy = 0; oy < ho; ++oy) {
+      for (int ox = 0; ox < wo; ++ox, src += patch_) {
+        const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
+        const T* d = src;
+        for (int c = 0; c < s.channels; ++c) {
+          T* plane = sample + c * sc;
+          for (int ky = 0; ky < k; ++ky) {
+            const int iy = y0 + ky;
+            if (iy < 0 || iy >= s.height) {
+              d += k;
+              continue;
+            }
+            T* row = plane + iy * sy;
+            for (int kx = 0; kx < k; ++kx, ++d) {
+              const int ix = x0 + kx;
+              if (ix >= 0 && ix < s.width) row[ix * sx] += *d;
+            }
+          }
+        }
+      }
+    }
+  }
+}
+
+template <typename T>
+void Conv2d<T>::Forward(const T* in, T* out, int batch) {
+  Im2Col(in, batch);
+  const int64_t rows = int64_t{batch} * this->out_.height * this->out_.width;
+  const int64_t out_c = this->out_.channels;
+  ConstMatMap<T> col(col_.data(), rows, patch_);
+  ConstMatMap<T> weight(this->params_, out_c, patch_);
+  Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>> bias(this->params_ + out_c * patch_, out_c);
+  MatMap<T> o(out, rows, out_c);
+  o.noalias() = col * weight.transpose();
+  o.rowwise() += bias;
+}
+
+template <typename T>
+void Conv2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in, int batch) {
+  const int64_t rows = int64_t{batch} * this->out_.height * this->out_.width;
+  const int64_t out_c = this->out_.channels;
+  ConstMatMap<T> d_o(d_out, rows, out_c);
+  ConstMatMap<T> weight(this->params_, out_c, patch_);
+  if (!this->frozen_) {
+    ConstMatMap<T> col(col_.data(), rows, patch_);
+    MatMap<T> d_w(this->grads_, out_c, patch_);
+    d_w.noalias() += d_o.transpose() * col;
+    Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>> d_b(this->grads_ + out_c * patch_, out_c);
+    d_b += d_o.colwise().sum();
+  }
+  if (d_in != nullptr) {
+    d_col_.resize(static_cast<size_t>(rows * patch_));
+    MatMap<T> d_col(d_col_.data(), rows, patch_);
+    d_col.noalias() = d_o * weight;
+    Col2Im(d_in, batch);
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Linear
+
+template <typename T>
+Linear<T>::Linear(int in_features, int out_features)
+    : Layer<T>(Shape::Flat(in_features), Shape::Flat(out_features)) {}
+
+template <typename T>
+std::vector<ParamSpec> Linear<T>::Params() const {
+  const int64_t in = this->in_.size(), out = this->out_.size();
+  return {{"weight", {out, in}}, {"bias", {out}}};
+}
+
+template <typename T>
+void Linear<T>::Init(Rng& rng, double gain) {
+  const int64_t in = this->in_.size(), out = this->out_.size();
+  OrthogonalInit(rng, out, in, gain, this->params_);
+  std::fill_n(this->params_ + out * in, out, T(0));
+}
+
+template <typename T>
+void Linear<T>::Forward(const T* in, T* out, int batch) {
+  const int64_t in_f = this->in_.size(), out_f = this->out_.size();
+  ConstMatMap<T> x(in, batch, in_f);
+  ConstMatMap<T> weight(this->params_, out_f, in_f);
+  Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>> bias(this->params_ + out_f * in_f, out_f);
+  MatMap<T> y(out, batch, out_f);
+  y.noalias() = x * weight.transpose();
+  y.rowwise() += bias;
+}
+
+template <typename T>
+void Linear<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in, int batch) {
+  const int64_t in_f = this->in_.size(), out_f = this->out_.size();
+  ConstMatMap<T> d_y(d_out, batch, out_f);
+  ConstMatMap<T> weight(this->params_, out_f, in_f);
+  if (!this->frozen_) {
+    ConstMatMap<T> x(in, batch, in_f);
+    MatMap<T> d_w(this->grads_, out_f, in_f);
+    d_w.noalias() += d_y.transpose() * x;
+    Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>> d_b(this->grads_ + out_f * in_f, out_f);
+    d_b += d_y.colwise().sum();
+  }
+  if (d_in != nullptr) {
+    MatMap<T> d_x(d_in, batch, in_f);
+    d_x.noalias() = d_y * weight;
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Activations, pooling, reshaping
+
+template <typename T>
+void ReLU<T>::Forward(const T* in, T* out, int batch) {
+  const int64_t n = batch * this->in_.size();
+  ConstVecMap<T> x(in, n);
+  VecMap<T>(out, n) = x.cwiseMax(T(0));
+}
+
+template <typename T>
+void ReLU<T>::Backward(const T* /*in*/, const T* out, const T* d_out, T* d_in, int batch) {
+  if (d_in == nullptr) return;
+  const int64_t n = batch * this->in_.size();
+  ConstVecMap<T> y(out, n), d_y(d_out, n);
+  VecMap<T>(d_in, n) = (y.array() > T(0)).select(d_y, T(0));
+}
+
+template <typename T>
+void Sigmoid<T>::Forward(const T* in, T* out, int batch) {
+  const int64_t n = batch * this->in_.size();
+  ConstVecMap<T> x(in, n);
+  VecMap<T>(out, n) = (T(1) + (-x.array()).exp()).inverse().matrix();
+}
+
+template <typename T>
+void Sigmoid<T>::Backward(const T* /*in*/, const T* out, const T* d_out, T* d_in, int batch) {
+  if (d_in == nullptr) return;
+  const int64_t n = batch * this->in_.size();
+  ConstVecMap<T> y(out, n), d_y(d_out, n);
+  VecMap<T>(d_in, n) = (d_y.array() * y.array() * (T(1) - y.array())).matrix();
+}
+
+template <typename T>
+MaxPool2d<T>::MaxPool2d(Shape in, int kernel, int stride)
+    : Layer<T>(in, Shape::NHWC(in.channels, (in.height - kernel) / stride + 1,
+                               (in.width - kernel) / stride + 1)),
+      kernel_(kernel),
+      stride_(stride) {
+  LOCUS_CHECK(kernel > 0 && stride > 0 && this->out_.height > 0 && this->out_.width > 0);
+}
+
+template <typename T>
+void MaxPool2d<T>::Forward(const T* in, T* out, int batch) {
+  const Shape& s = this->in_;
+  const Shape& o = this->out_;
+  const int64_t sc = s.stride_c(), sy = s.stride_y(), sx = s.stride_x();
+  const int64_t in_size = s.size(), out_size = o.size();
+  argmax_.resize(static_cast<size_t>(batch * out_size));
+  for (int b = 0; b < batch; ++b) {
+    const T* sample = in + b * in_size;
+    T* dst = out + b * out_size;
+    int32_t* arg = argmax_.data() + b * out_size;
+    for (int oy = 0; oy < o.height; ++oy) {
+      for (int ox = 0; ox < o.width; ++ox) {
+        for (int c = 0; c < o.channels; ++c) {
+          T best = -std::numeric_limits<T>::infinity();
+          int64_t best_at = 0;
+          for (int ky = 0; ky < kernel_; ++ky) {
+            for (int kx = 0; kx < kernel_; ++kx) {
+              const int64_t at = c * sc + (oy * stride_ + ky) * sy + (ox * stride_ + kx) * sx;
+              if (sample[at] > best) {
+                best = sample[at];
+                best_at = at;
+              }
+            }
+          }
+          const int64_t k = (int64_t{oy} * o.width + ox) * o.channels + c;
+          dst[k] = best;
+          arg[k] = static_cast<int32_t>(best_at);
+        }
+      }
+    }
+  }
+}
+
+template <typename T>
+void MaxPool2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in,
+                            int batch) {
+  if (d_in == nullptr) return;
+  const int64_t in_size = this->in_.size(), out_size = this->out_.size();
+  std::fill_n(d_in, batch * in_size, T(0));
+  for (int b = 0; b < batch; ++b) {
+    const int32_t* arg = argmax_.data() + b * out_size;
+    for (int64_t k = 0; k < out_size; ++k) d_in[b * in_size + arg[k]] += d_out[b * out_size + k];
+  }
+}
+
+template <typename T>
+void Flatten<T>::Forward(const T* in, T* out, int batch) {
+  const Shape& s = this->in_;
+  const int64_t n = s.size();
+  if (s.layout != Shape::Layout::kNHWC) {
+    std::copy_n(in, batch * n, out);
+    return;
+  }
+  const int64_t hw = int64_t{s.height} * s.width;
+  for (int b = 0; b < batch; ++b) {
+    const T* src = in + b * n;
+    T* dst = out + b * n;
+    for (int64_t p = 0; p < hw; ++p)
+      for (int c = 0; c < s.channels; ++c) dst[c * hw + p] = src[p * s.channels + c];
+  }
+}
+
+template <typename T>
+void Flatten<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in, int batch) {
+  if (d_in == nullptr) return;
+  const Shape& s = this->in_;
+  const int64_t n = s.size();
+  if (s.layout != Shape::Layout::kNHWC) {
+    std::copy_n(d_out, batch * n, d_in);
+    return;
+  }
+  const int64_t hw = int64_t{s.height} * s.width;
+  for (int b = 0; b < batch; ++b) {
+    const T* src = d_out + b * n;
+    T* dst = d_in + b * n;
+    for (int64_t p = 0; p < hw; ++p)
+      for (int c = 0; c < s.channels; ++c) dst[p * s.channels + c] = src[c * hw + p];
+  }
+}
+
+template <typename T>
+void Reshape<T>::Forward(const T* in, T* out, int batch) {
+  std::copy_n(in, batch * this->in_.size(), out);
+}
+
+template <typename T>
+void Reshape<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in, int batch) {
+  if (d_in != nullptr) std::copy_n(d_out, batch * this->in_.size(), d_in);
+}
+
+#define LOCUS_INSTANTIATE_LAYERS(T)                                        \
+  template class Layer<T>;                                                 \
+  template class Conv2d<T>;                                                \
+  template class Linear<T>;                                                \
+  template class ReLU<T>;                                                  \
+  template class Sigmoid<T>;                                               \
+  template class MaxPool2d<T>;                                             \
+  template class Flatten<T>;                                               \
+  template class Reshape<T>;                                               \
+  template void OrthogonalInit<T>(Rng&, int64_t, int64_t, double, T*);
+LOCUS_INSTANTIATE_LAYERS(float)
+LOCUS_INSTANTIATE_LAYERS(double)
+#undef LOCUS_INSTANTIATE_LAYERS
+
+}  // namespace locus::nn

@@ -1,0 +1,149 @@
+// Layers with forward and backward passes over a whole minibatch.
+//
+// Each layer computes out = f(in) for `batch` samples at once as matrix products (convolution is
+// im2col + GEMM), keeps the scratch its backward pass needs, and never allocates once its
+// buffers have grown to the largest batch seen. Parameters and gradients are views into buffers
+// owned by the network (Bind), so a network's weights are one flat array.
+//
+// Backward contract: called after Forward with the same `in`/`out` buffers still valid; ADDS
+// the parameter gradients into the bound gradient view (callers zero it per step) unless the
+// layer is frozen, and writes d_in unless it is null.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/nn/tensor.h"
+#include "common/rng.h"
+
+namespace locus::nn {
+
+template <typename T>
+class Layer {
+ public:
+  Layer(Shape in, Shape out) : in_(in), out_(out) {}
+  virtual ~Layer() = default;
+  Layer(const Layer&) = delete;
+  Layer& operator=(const Layer&) = delete;
+
+  virtual std::string kind() const = 0;
+  const Shape& in_shape() const { return in_; }
+  const Shape& out_shape() const { return out_; }
+  // The layer's parameter tensors in buffer order ("weight", "bias"), PyTorch shapes.
+  virtual std::vector<ParamSpec> Params() const { return {}; }
+  int64_t num_params() const;
+  virtual int64_t MacsPerSample() const { return 0; }
+
+  void Bind(T* params, T* grads) {
+    params_ = params;
+    grads_ = grads;
+  }
+  // Initialises the parameters (orthogonal weights scaled by `gain`, zero biases).
+  virtual void Init(Rng& /*rng*/, double /*gain*/) {}
+  // A frozen layer accumulates no parameter gradient (its d_in is still computed).
+  void set_frozen(bool frozen) { frozen_ = frozen; }
+  bool frozen() const { return frozen_; }
+
+  virtual void Forward(const T* in, T* out, int batch) = 0;
+  virtual void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) = 0;
+
+ protected:
+  Shape in_;
+  Shape out_;
+  T* params_ = nullptr;
+  T* grads_ = nullptr;
+  bool frozen_ = false;
+};
+
+// 2-D convolution, square kernel, zero padding. Input in any layout; output NHWC.
+template <typename T>
+class Conv2d : public Layer<T> {
+ public:
+  Conv2d(Shape in, int out_channels, int kernel, int stride, int padding);
+  std::string kind() const override { return "conv2d"; }
+  std::vector<ParamSpec> Params() const override;
+  int64_t MacsPerSample() const override;
+  void Init(Rng& rng, double gain) override;
+  void Forward(const T* in, T* out, int batch) override;
+  void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+
+ private:
+  void Im2Col(const T* in, int batch);
+  void Col2Im(T* d_in, int batch) const;
+  int kernel_, stride_, padding_;
+  int64_t patch_;  // in_channels * kernel * kernel
+  std::vector<T> col_;     // [batch * Ho * Wo, patch]
+  std::vector<T> d_col_;
+};
+
+// y = x W^T + b with W [out, in].
+template <typename T>
+class Linear : public Layer<T> {
+ public:
+  Linear(int in_features, int out_features);
+  std::string kind() const override { return "linear"; }
+  std::vector<ParamSpec> Params() const override;
+  int64_t MacsPerSample() const override { return this->in_.size() * this->out_.size(); }
+  void Init(Rng& rng, double gain) override;
+  void Forward(const T* in, T* out, int batch) override;
+  void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+};
+
+template <typename T>
+class ReLU : public Layer<T> {
+ public:
+  explicit ReLU(Shape shape) : Layer<T>(shape, shape) {}
+  std::string kind() const override { return "relu"; }
+  void Forward(const T* in, T* out, int batch) override;
+  void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+};
+
+template <typename T>
+class Sigmoid : public Layer<T> {
+ public:
+  explicit Sigmoid(Shape shape) : Layer<T>(shape, shape) {}
+  std::string kind() const override { return "sigmoid"; }
+  void Forward(const T* in, T* out, int batch) override;
+  void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+};
+
+// Max pooling (kernel k, stride s, no padding, floor mode as PyTorch's MaxPool2d). NHWC in/out.
+template <typename T>
+class MaxPool2d : public Layer<T> {
+ public:
+  MaxPool2d(Shape in, int kernel, int stride);
+  std::string kind() const override { return "maxpool2d"; }
+  void Forward(const T* in, T* out, int batch) override;
+  void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+
+ private:
+  int kernel_, stride_;
+  std::vector<int32_t> argmax_;  // per output element, the input offset within its sample
+};
+
+// Flattens to PyTorch's (c, y, x) order, so the following Linear has PyTorch's weight layout.
+template <typename T>
+class Flatten : public Layer<T> {
+ public:
+  explicit Flatten(Shape in) : Layer<T>(in, Shape::Flat(static_cast<int>(in.size()))) {}
+  std::string kind() const override { return "flatten"; }
+  void Forward(const T* in, T* out, int batch) override;
+  void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+};
+
+// Reinterprets a flat (c, y, x) vector as an NCHW image (no data movement).
+template <typename T>
+class Reshape : public Layer<T> {
+ public:
+  Reshape(Shape in, Shape out) : Layer<T>(in, out) {}
+  std::string kind() const override { return "reshape"; }
+  void Forward(const T* in, T* out, int batch) override;
+  void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+};
+
+// Orthogonal initialisation of a [rows, cols] matrix (Saxe et al. 2014), scaled by gain.
+template <typename T>
+void OrthogonalInit(Rng& rng, int64_t rows, int64_t cols, double gain, T* out);
+
+}  // namespace locus::nn

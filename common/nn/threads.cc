@@ -1,0 +1,13 @@
+#include "common/nn/threads.h"
+
+#include <Eigen/Core>
+
+#include "common/check.h"
+
+namespace locus::nn {
+void SetNumThreads(int threads) {
+  LOCUS_CHECK(threads >= 1);
+  Eigen::setNbThreads(threads);
+}
+int NumThreads() { return Eigen::nbThreads(); }
+}  // namespace locus::nn

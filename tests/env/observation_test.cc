@@ -1,0 +1,776 @@
+// Observation tensors: the local windows, the resampled global maps, the critic's privileged
+// channels, and the normalisation of the five full maps.
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "common/proto/config.pb.h"
+#include "common/rng.h"
+#include "env/ascii.h"
+#include "env/game.h"
+#include "env/state.h"
+#include "env/types.h"
+
+namespace locus::env {
+namespace {
+
+static_assert(kLocLocal == 0 && kLocGlobal == 1 && kTeamLocal == 2 && kTeamGlobal == 3 &&
+              kVisitsLocal == 4 && kVisitsGlobal == 5 && kReadingsLocal == 6 &&
+              kReadingsGlobal == 7 && kLayoutLocal == 8 && kSourceLocal == 9 &&
+              kSourceGlobal == 10);
+static_assert(kActorChannels == 9 && kCriticChannels == 11);
+
+// FullMaps order.
+enum FullMap { kMapLocation = 0, kMapTeam, kMapVisits, kMapReadings, kMapLayout };
+
+config::EnvConfig SmallConfig(int window = 3, int num_agents = 2) {
+  config::EnvConfig cfg;
+  cfg.set_height(10);
+  cfg.set_width(10);
+  cfg.set_window(window);
+  cfg.set_num_agents(num_agents);
+  return cfg;
+}
+
+std::shared_ptr<const Game> MustGame(const config::EnvConfig& cfg) {
+  StatusOr<std::shared_ptr<const Game>> game = Game::Create(cfg);
+  EXPECT_TRUE(game.ok()) << game.status().ToString();
+  return game.value();
+}
+
+Board MustBoard(const std::string& drawing, Scenario scenario, double strength) {
+  StatusOr<Board> board = BoardFromAscii(drawing, scenario, strength);
+  EXPECT_TRUE(board.ok()) << board.status().ToString();
+  return board.ok() ? *board : Board();
+}
+
+std::unique_ptr<State> MustState(const config::EnvConfig& cfg, const Board& board,
+                                 uint64_t seed = 1) {
+  auto state = std::make_unique<State>(MustGame(cfg));
+  const Status s = state->ResetFromBoard(board, seed);
+  EXPECT_TRUE(s.ok()) << s.ToString();
+  return state;
+}
+
+std::vector<float> Actor(const State& state, int agent) {
+  std::vector<float> out(state.game().actor_obs_size(), -7.0f);
+  state.ObservationTensor(agent, out);
+  return out;
+}
+
+std::vector<float> Critic(const State& state, int agent) {
+  std::vector<float> out(state.game().critic_obs_size(), -7.0f);
+  state.CriticObservationTensor(agent, out);
+  return out;
+}
+
+std::vector<float> Full(const State& state, int agent) {
+  std::vector<float> out(5 * state.game().num_cells(), -7.0f);
+  state.FullMaps(agent, out);
+  return out;
+}
+
+// Channel `c` of an n x n tensor stack.
+std::vector<float> Channel(const std::vector<float>& obs, int c, int n) {
+  return std::vector<float>(obs.begin() + c * n * n, obs.begin() + (c + 1) * n * n);
+}
+
+// out[i][j] = sum_{y,x} row(i, y) col(j, x) map[y][x], with the game's weights.
+std::vector<double> Resample(const Game& game, const float* map) {
+  const int n = game.window(), h = game.height(), w = game.width();
+  std::vector<double> out(static_cast<size_t>(n) * n, 0.0);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j)
+      for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+          out[i * n + j] += static_cast<double>(game.row_weight(i, y)) * game.col_weight(j, x) *
+                            map[y * w + x];
+  return out;
+}
+
+float Normalised(const Game& game, int64_t cpm) {
+  return static_cast<float>(
+      std::min(1.0, std::log1p(static_cast<double>(cpm)) / std::log1p(game.cpm_ref())));
+}
+
+// Element-wise comparison with a tolerance (readings go through log1p in float).
+void ExpectNearVec(const std::vector<float>& actual, const std::vector<float>& expected,
+                   const std::string& what) {
+  ASSERT_EQ(actual.size(), expected.size()) << what;
+  for (size_t i = 0; i < expected.size(); ++i)
+    EXPECT_NEAR(actual[i], expected[i], 1e-6) << what << " [" << i << "]";
+}
+
+void ExpectWeights(const std::vector<float>& actual, const std::vector<double>& expected,
+                   const std::string& what) {
+  ASSERT_EQ(actual.size(), expected.size()) << what;
+  for (size_t i = 0; i < expected.size(); ++i)
+    EXPECT_NEAR(actual[i], expected[i], 1e-6) << what << " [" << i << "]";
+}
+
+TEST(ResampleWeightsTest, AntialiasFourToTwo) {
+  // scale 2, support 2: output 0 is centred at 1; cell centres 0.5, 1.5, 2.5, 3.5 get
+  // 1 - |c - 1| / 2 = 0.75, 0.75, 0.25, 0 -> / 1.75.
+  ExpectWeights(ResampleWeights(4, 2, config::BILINEAR_ANTIALIAS),
+                {3.0 / 7, 3.0 / 7, 1.0 / 7, 0.0,  //
+                 0.0, 1.0 / 7, 3.0 / 7, 3.0 / 7},
+                "antialias 4->2");
+}
+
+TEST(ResampleWeightsTest, PlainBilinearFourToTwo) {
+  // support 1: output 0 centred at 1 reads cells 0 and 1 (centres 0.5, 1.5) with 0.5 each.
+  ExpectWeights(ResampleWeights(4, 2, config::BILINEAR),
+                {0.5, 0.5, 0.0, 0.0,  //
+                 0.0, 0.0, 0.5, 0.5},
+                "bilinear 4->2");
+}
+
+TEST(ResampleWeightsTest, PlainBilinearTenToThree) {
+  // scale 10/3: centres 5/3, 5, 25/3, i.e. source positions 7/6, 4.5, 47/6 in cell units.
+  std::vector<double> expected(30, 0.0);
+  expected[0 * 10 + 1] = 5.0 / 6;
+  expected[0 * 10 + 2] = 1.0 / 6;
+  expected[1 * 10 + 4] = 0.5;
+  expected[1 * 10 + 5] = 0.5;
+  expected[2 * 10 + 7] = 1.0 / 6;
+  expected[2 * 10 + 8] = 5.0 / 6;
+  ExpectWeights(ResampleWeights(10, 3, config::BILINEAR), expected, "bilinear 10->3");
+}
+
+TEST(ResampleWeightsTest, AntialiasTenToFive) {
+  std::vector<double> expected(50, 0.0);
+  const double edge[] = {3.0 / 7, 3.0 / 7, 1.0 / 7};
+  const double inner[] = {1.0 / 8, 3.0 / 8, 3.0 / 8, 1.0 / 8};
+  for (int i = 0; i < 3; ++i) {
+    expected[0 * 10 + i] = edge[i];
+    expected[4 * 10 + 9 - i] = edge[i];
+  }
+  for (int o = 1; o <= 3; ++o)
+    for (int i = 0; i < 4; ++i) expected[o * 10 + 2 * o - 1 + i] = inner[i];
+  ExpectWeights(ResampleWeights(10, 5, config::BILINEAR_ANTIALIAS), expected, "antialias 10->5");
+}
+
+TEST(ResampleWeightsTest, AntialiasTenToThreeCentreRow) {
+  // scale = support = 10/3, centre 5: cells 2..7 get 0.25 0.55 0.85 0.85 0.55 0.25, / 3.3.
+  const std::vector<float> w = ResampleWeights(10, 3, config::BILINEAR_ANTIALIAS);
+  const double raw[] = {0.0, 0.0, 0.25, 0.55, 0.85, 0.85, 0.55, 0.25, 0.0, 0.0};
+  for (int i = 0; i < 10; ++i) EXPECT_NEAR(w[10 + i], raw[i] / 3.3, 1e-6) << i;
+}
+
+TEST(ResampleWeightsTest, EqualSizesGiveIdentity) {
+  for (auto filter : {config::BILINEAR_ANTIALIAS, config::BILINEAR}) {
+    for (int n : {3, 7, 11}) {
+      const std::vector<float> w = ResampleWeights(n, n, filter);
+      for (int o = 0; o < n; ++o)
+        for (int i = 0; i < n; ++i) EXPECT_FLOAT_EQ(w[o * n + i], o == i ? 1.0f : 0.0f);
+    }
+  }
+}
+
+TEST(ResampleWeightsTest, RowsAreNormalisedNonNegativeAndMirrored) {
+  for (auto filter : {config::BILINEAR_ANTIALIAS, config::BILINEAR}) {
+    for (auto [in, out] : {std::pair{10, 3}, std::pair{10, 7}, std::pair{20, 7}, std::pair{14, 5},
+                           std::pair{100, 7}, std::pair{37, 9}, std::pair{3, 5}, std::pair{4, 2}}) {
+      const std::vector<float> w = ResampleWeights(in, out, filter);
+      ASSERT_EQ(w.size(), static_cast<size_t>(in * out));
+      for (int o = 0; o < out; ++o) {
+        double sum = 0;
+        for (int i = 0; i < in; ++i) {
+          EXPECT_GE(w[o * in + i], 0.0f);
+          sum += w[o * in + i];
+          EXPECT_NEAR(w[o * in + i], w[(out - 1 - o) * in + (in - 1 - i)], 1e-6)
+              << in << "->" << out << " mirror";
+        }
+        EXPECT_NEAR(sum, 1.0, 1e-6) << in << "->" << out << " row " << o;
+      }
+    }
+  }
+}
+
+TEST(ResampleWeightsTest, AntialiasReachesEveryCellWhenDownsampling) {
+  // Every input cell contributes to some output: nothing is lost between sample points.
+  for (auto [in, out] : {std::pair{20, 7}, std::pair{100, 7}, std::pair{10, 3}, std::pair{37, 9}}) {
+    const std::vector<float> w = ResampleWeights(in, out, config::BILINEAR_ANTIALIAS);
+    for (int i = 0; i < in; ++i) {
+      double column = 0;
+      for (int o = 0; o < out; ++o) column += w[o * in + i];
+      EXPECT_GT(column, 0.0) << in << "->" << out << " cell " << i;
+    }
+  }
+  // Plain bilinear does skip cells: 100 -> 7 reads only 14 of them.
+  const std::vector<float> w = ResampleWeights(100, 7, config::BILINEAR);
+  int read = 0;
+  for (int i = 0; i < 100; ++i) {
+    bool any = false;
+    for (int o = 0; o < 7; ++o) any |= w[o * 100 + i] > 0.0f;
+    read += any ? 1 : 0;
+  }
+  EXPECT_EQ(read, 14);
+}
+
+TEST(ResampleWeightsTest, AntialiasEqualsBilinearWhenUpsampling) {
+  EXPECT_EQ(ResampleWeights(3, 5, config::BILINEAR_ANTIALIAS),
+            ResampleWeights(3, 5, config::BILINEAR));
+}
+
+TEST(GameWeightsTest, MatchResampleWeightsAndTaps) {
+  for (auto filter : {config::BILINEAR_ANTIALIAS, config::BILINEAR}) {
+    config::EnvConfig cfg;
+    cfg.set_height(12);
+    cfg.set_width(17);
+    cfg.set_window(5);
+    cfg.set_downsample(filter);
+    auto game = MustGame(cfg);
+    EXPECT_EQ(game->actor_obs_size(), 9 * 25);
+    EXPECT_EQ(game->critic_obs_size(), 11 * 25);
+    EXPECT_EQ(game->layout_size(), 12 * 17);
+    const std::vector<float> rows = ResampleWeights(12, 5, filter);
+    const std::vector<float> cols = ResampleWeights(17, 5, filter);
+    for (int i = 0; i < 5; ++i) {
+      const auto [r0, r1] = game->row_taps(i);
+      for (int y = 0; y < 12; ++y) {
+        EXPECT_EQ(game->row_weight(i, y), rows[i * 12 + y]);
+        if (y < r0 || y >= r1) {
+          EXPECT_EQ(rows[i * 12 + y], 0.0f) << "row tap " << i << " " << y;
+        }
+      }
+      const auto [c0, c1] = game->col_taps(i);
+      for (int x = 0; x < 17; ++x) {
+        EXPECT_EQ(game->col_weight(i, x), cols[i * 17 + x]);
+        if (x < c0 || x >= c1) {
+          EXPECT_EQ(cols[i * 17 + x], 0.0f) << "col tap " << i << " " << x;
+        }
+      }
+    }
+  }
+}
+
+TEST(GameTest, ReadingReferenceCpm) {
+  // Automatic: B + K max(S) / d_min^2.
+  EXPECT_NEAR(MustGame(SmallConfig())->cpm_ref(), 50.0 + 0.015 * 1e9 / 100.0, 1e-6);
+  config::EnvConfig cfg = SmallConfig();
+  cfg.add_strength_values(1e8);
+  EXPECT_NEAR(MustGame(cfg)->cpm_ref(), 15050.0, 1e-6);
+  cfg.clear_strength_values();
+  cfg.mutable_strength_range()->set_min(1e8);
+  cfg.mutable_strength_range()->set_max(2e9);
+  EXPECT_NEAR(MustGame(cfg)->cpm_ref(), 50.0 + 0.015 * 2e9 / 100.0, 1e-6);
+  cfg.set_reading_ref_cpm(1234.0);
+  EXPECT_DOUBLE_EQ(MustGame(cfg)->cpm_ref(), 1234.0);
+}
+
+//    x 0123456789
+const char* const kCornerBoard = R"(
+      0#........
+      .1........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      .........S
+)";
+
+TEST(LocalWindowTest, HandComputedWindowsAtTheCorner) {
+  const config::EnvConfig cfg = SmallConfig(3, 2);
+  auto state = MustState(cfg, MustBoard(kCornerBoard, Scenario::kReachable, 1e8));
+  const Game& game = state->game();
+  const float r0 = Normalised(game, state->last_reading(0));
+  const float r1 = Normalised(game, state->last_reading(1));
+  ASSERT_GT(r0, 0.0f);
+  ASSERT_GT(r1, 0.0f);
+  using V = std::vector<float>;
+
+  // Agent 0 at (0, 0): the window covers x, y in -1..1.
+  const V a0 = Actor(*state, 0);
+  EXPECT_EQ(Channel(a0, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
+  EXPECT_EQ(Channel(a0, kLayoutLocal, 3), (V{1, 1, 1, 1, 0, 1, 1, 0, 0}));
+  EXPECT_EQ(Channel(a0, kTeamLocal, 3), (V{0, 0, 0, 0, 0, 0, 0, 0, 1}));  // agent 1 at (1,1)
+  EXPECT_EQ(Channel(a0, kVisitsLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 1}));
+  ExpectNearVec(Channel(a0, kReadingsLocal, 3), V{0, 0, 0, 0, r0, 0, 0, 0, r1}, "readings a0");
+
+  // Agent 1 at (1, 1): the window covers x, y in 0..2, all on the grid.
+  const V a1 = Actor(*state, 1);
+  EXPECT_EQ(Channel(a1, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
+  EXPECT_EQ(Channel(a1, kLayoutLocal, 3), (V{0, 1, 0, 0, 0, 0, 0, 0, 0}));
+  EXPECT_EQ(Channel(a1, kTeamLocal, 3), (V{1, 0, 0, 0, 0, 0, 0, 0, 0}));
+  EXPECT_EQ(Channel(a1, kVisitsLocal, 3), (V{1, 0, 0, 0, 1, 0, 0, 0, 0}));
+  ExpectNearVec(Channel(a1, kReadingsLocal, 3), V{r0, 0, 0, 0, r1, 0, 0, 0, 0}, "readings a1");
+
+  // Agent 0 steps +y to (0, 1), agent 1 stays: visits (0,0) 1, (0,1) 1, (1,1) 2; max 2.
+  state->ApplyActions(std::vector<int>{2, kActionIdle});
+  ASSERT_EQ(state->agent_cell(0), (Cell{0, 1}));
+  const float r0b = Normalised(game, state->last_reading(0));
+  const float r1b = Normalised(game, state->last_reading(1));
+  const V b0 = Actor(*state, 0);
+  EXPECT_EQ(Channel(b0, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
+  EXPECT_EQ(Channel(b0, kLayoutLocal, 3), (V{1, 0, 1, 1, 0, 0, 1, 0, 0}));
+  EXPECT_EQ(Channel(b0, kTeamLocal, 3), (V{0, 0, 0, 0, 0, 1, 0, 0, 0}));
+  EXPECT_EQ(Channel(b0, kVisitsLocal, 3), (V{0, 0.5f, 0, 0, 0.5f, 1, 0, 0, 0}));
+  // (0,0) keeps its latest (first) reading.
+  ExpectNearVec(Channel(b0, kReadingsLocal, 3), V{0, r0, 0, 0, r0b, r1b, 0, 0, 0}, "readings b0");
+}
+
+TEST(LocalWindowTest, FarCornerWithWindowFive) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ....S.....
+      ........#.
+      ......1...
+      .......#.0
+  )";
+  const config::EnvConfig cfg = SmallConfig(5, 2);
+  auto state = MustState(cfg, MustBoard(drawing, Scenario::kReachable, 1e8));
+  using V = std::vector<float>;
+  // Agent 0 at (9, 9): window x, y in 7..11.
+  const V a0 = Actor(*state, 0);
+  EXPECT_EQ(Channel(a0, kLayoutLocal, 5), (V{0, 1, 0, 1, 1,  //
+                                             0, 0, 0, 1, 1,  //
+                                             1, 0, 0, 1, 1,  //
+                                             1, 1, 1, 1, 1,  //
+                                             1, 1, 1, 1, 1}));
+  V loc(25, 0.0f);
+  loc[12] = 1.0f;
+  EXPECT_EQ(Channel(a0, kLocLocal, 5), loc);
+  // Agent 1 at (6, 8) is outside agent 0's window (x >= 7): the team window is empty.
+  EXPECT_EQ(Channel(a0, kTeamLocal, 5), V(25, 0.0f));
+  // Agent 1's window x 4..8, y 6..10 holds the source row, agent 0 is outside (x = 9).
+  const V a1 = Actor(*state, 1);
+  EXPECT_EQ(Channel(a1, kLayoutLocal, 5), (V{0, 0, 0, 0, 0,  //
+                                             0, 0, 0, 0, 1,  //
+                                             0, 0, 0, 0, 0,  //
+                                             0, 0, 0, 1, 0,  //
+                                             1, 1, 1, 1, 1}));
+  EXPECT_EQ(Channel(a1, kTeamLocal, 5), V(25, 0.0f));
+  // Critic: the source (4, 6) is at window row 0, column 0 of agent 1, outside agent 0's.
+  const V c1 = Critic(*state, 1);
+  V src(25, 0.0f);
+  src[0] = 1.0f;
+  EXPECT_EQ(Channel(c1, kSourceLocal, 5), src);
+  EXPECT_EQ(Channel(Critic(*state, 0), kSourceLocal, 5), V(25, 0.0f));
+}
+
+TEST(TeamMapTest, OtherAgentsPerCellOverNMinusOne) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      .....01...
+      ..........
+      ..........
+      ..........
+      .........S
+  )";
+  Board board = MustBoard(drawing, Scenario::kReachable, 1e8);
+  board.agents.push_back({6, 5});  // agent 2 shares agent 1's cell
+  const config::EnvConfig cfg = SmallConfig(3, 3);
+  auto state = MustState(cfg, board);
+  const int cells = 100;
+  using V = std::vector<float>;
+  // Agent 0 at (5,5) sees two others at (6,5): 2 / (N - 1) = 1.
+  EXPECT_EQ(Channel(Actor(*state, 0), kTeamLocal, 3), (V{0, 0, 0, 0, 0, 1, 0, 0, 0}));
+  // Agent 1 sees agent 2 in its own cell and agent 0 to its left: 1/2 each.
+  EXPECT_EQ(Channel(Actor(*state, 1), kTeamLocal, 3), (V{0, 0, 0, 0.5f, 0.5f, 0, 0, 0, 0}));
+  const V full1 = Full(*state, 1);
+  for (int i = 0; i < cells; ++i) {
+    const float expected = (i == 5 * 10 + 5 || i == 5 * 10 + 6) ? 0.5f : 0.0f;
+    EXPECT_EQ(full1[kMapTeam * cells + i], expected) << i;
+    EXPECT_EQ(full1[kMapLocation * cells + i], i == 5 * 10 + 6 ? 1.0f : 0.0f) << i;
+  }
+  const V full0 = Full(*state, 0);
+  EXPECT_EQ(full0[kMapTeam * cells + 56], 1.0f);
+  EXPECT_EQ(full0[kMapTeam * cells + 55], 0.0f);
+  // Visits count the team: (6,5) was visited by two agents, the max; (5,5) by one.
+  EXPECT_EQ(full0[kMapVisits * cells + 56], 1.0f);
+  EXPECT_EQ(full0[kMapVisits * cells + 55], 0.5f);
+}
+
+TEST(VisitsMapTest, NormalisedByTheMaximum) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      1........S
+  )";
+  auto state = MustState(SmallConfig(3, 2), MustBoard(drawing, Scenario::kReachable, 1e8));
+  // Agent 0 idles three steps (4 readings at (0,0)); agent 1 walks +x along row 9.
+  for (int t = 0; t < 3; ++t) state->ApplyActions(std::vector<int>{kActionIdle, 0});
+  ASSERT_EQ(state->agent_cell(1), (Cell{3, 9}));
+  EXPECT_EQ(state->visits({0, 0}), 4);
+  const std::vector<float> full = Full(*state, 0);
+  for (int y = 0; y < 10; ++y) {
+    for (int x = 0; x < 10; ++x) {
+      float expected = 0.0f;
+      if (x == 0 && y == 0) expected = 1.0f;
+      if (y == 9 && x <= 3) expected = 0.25f;
+      EXPECT_FLOAT_EQ(full[kMapVisits * 100 + y * 10 + x], expected) << x << "," << y;
+      EXPECT_FLOAT_EQ(full[kMapVisits * 100 + y * 10 + x],
+                      static_cast<float>(state->visits({x, y})) / 4.0f);
+    }
+  }
+}
+
+TEST(ReadingsMapTest, LogNormalisedLatestReadingClampedToOne) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      .........1
+  )";
+  const Board board = MustBoard(drawing, Scenario::kAbsent, 0.0);
+  {
+    auto state = MustState(SmallConfig(3, 2), board, 5);
+    const double ref = state->game().cpm_ref();
+    ASSERT_NEAR(ref, 150050.0, 1e-6);
+    std::vector<int64_t> latest(100, -1);
+    for (int t = 0; t < 12; ++t) {
+      for (int a = 0; a < 2; ++a) {
+        const Cell c = state->agent_cell(a);
+        latest[c.y * 10 + c.x] = state->last_reading(a);
+      }
+      const std::vector<float> full = Full(*state, 1);
+      for (int i = 0; i < 100; ++i) {
+        const float expected =
+            latest[i] < 0 ? 0.0f
+                          : static_cast<float>(std::log1p(static_cast<double>(latest[i])) /
+                                               std::log1p(ref));
+        ASSERT_NEAR(full[kMapReadings * 100 + i], expected, 1e-6) << "t " << t << " cell " << i;
+      }
+      // Agent 0 walks the diagonal, agent 1 walks up the right edge.
+      state->ApplyActions(std::vector<int>{t < 8 ? 1 : kActionIdle, t < 8 ? 6 : kActionIdle});
+    }
+  }
+  {
+    // cpm_ref = 10 < the background of 50: every reading normalises to (clamped) 1.
+    config::EnvConfig cfg = SmallConfig(3, 2);
+    cfg.set_reading_ref_cpm(10.0);
+    auto state = MustState(cfg, board, 6);
+    ASSERT_GT(state->last_reading(0), 10);
+    const std::vector<float> obs = Actor(*state, 0);
+    EXPECT_EQ(obs[kReadingsLocal * 9 + 4], 1.0f);
+    const std::vector<float> full = Full(*state, 0);
+    EXPECT_EQ(full[kMapReadings * 100 + 0], 1.0f);
+    EXPECT_EQ(full[kMapReadings * 100 + 99], 1.0f);
+    EXPECT_EQ(full[kMapReadings * 100 + 50], 0.0f);  // never visited
+  }
+}
+
+TEST(GlobalChannelTest, HandComputedLocationDownsample) {
+  // 10 -> 5 antialias weights: edge row [3/7, 3/7, 1/7], inner rows [1/8, 3/8, 3/8, 1/8].
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      ..........
+      .1........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      .........S
+  )";
+  auto state = MustState(SmallConfig(5, 2), MustBoard(drawing, Scenario::kReachable, 1e8));
+  std::vector<float> expected0(25, 0.0f);
+  expected0[0] = 9.0f / 49;  // (3/7)^2
+  const std::vector<float> loc0 = Channel(Actor(*state, 0), kLocGlobal, 5);
+  for (int k = 0; k < 25; ++k) EXPECT_NEAR(loc0[k], expected0[k], 1e-6) << k;
+  // Agent 1 at (x 1, y 2): rows 1/7 (out 0), 3/8 (out 1); columns 3/7 (out 0), 1/8 (out 1).
+  std::vector<float> expected1(25, 0.0f);
+  expected1[0 * 5 + 0] = 3.0f / 49;
+  expected1[0 * 5 + 1] = 1.0f / 56;
+  expected1[1 * 5 + 0] = 9.0f / 56;
+  expected1[1 * 5 + 1] = 3.0f / 64;
+  const std::vector<float> loc1 = Channel(Actor(*state, 1), kLocGlobal, 5);
+  for (int k = 0; k < 25; ++k) EXPECT_NEAR(loc1[k], expected1[k], 1e-6) << k;
+  // Each agent's team map holds just the other one (N - 1 = 1).
+  const std::vector<float> team0 = Channel(Actor(*state, 0), kTeamGlobal, 5);
+  for (int k = 0; k < 25; ++k) EXPECT_NEAR(team0[k], expected1[k], 1e-6) << k;
+}
+
+TEST(GlobalChannelTest, WindowEqualToGridCopiesTheFullMaps) {
+  config::EnvConfig cfg;
+  cfg.set_height(11);
+  cfg.set_width(11);
+  cfg.set_window(11);
+  cfg.set_num_agents(3);
+  auto state = std::make_unique<State>(MustGame(cfg));
+  Rng rng(3);
+  std::vector<uint8_t> mask(kNumActions);
+  std::vector<int> actions(3);
+  for (uint64_t episode = 0; episode < 5; ++episode) {
+    state->Reset(episode);
+    for (int t = 0; t < 20 && !state->done(); ++t) {
+      for (int a = 0; a < 3; ++a) {
+        const std::vector<float> obs = Actor(*state, a);
+        const std::vector<float> full = Full(*state, a);
+        const int cells = 121;
+        for (int i = 0; i < cells; ++i) {
+          ASSERT_NEAR(obs[kLocGlobal * cells + i], full[kMapLocation * cells + i], 1e-6);
+          ASSERT_NEAR(obs[kTeamGlobal * cells + i], full[kMapTeam * cells + i], 1e-6);
+          ASSERT_NEAR(obs[kVisitsGlobal * cells + i], full[kMapVisits * cells + i], 1e-6);
+          ASSERT_NEAR(obs[kReadingsGlobal * cells + i], full[kMapReadings * cells + i], 1e-6);
+        }
+      }
+      for (int a = 0; a < 3; ++a) {
+        state->LegalActionMask(a, mask);
+        std::vector<double> weights(kNumActions, 0.0);
+        for (int m = 0; m <= kActionIdle; ++m) weights[m] = mask[m];
+        actions[a] = static_cast<int>(rng.Categorical(weights));
+      }
+      state->ApplyActions(actions);
+    }
+  }
+}
+
+// Every invariant of the observation tensors against the full maps of the same state.
+void CheckObservations(const State& state) {
+  const Game& game = state.game();
+  const int n = game.window(), r = n / 2, nn = n * n;
+  const int h = game.height(), w = game.width(), cells = h * w;
+  const Board& board = state.board();
+  std::vector<float> source_map(cells, 0.0f);
+  if (board.has_source()) source_map[board.source.y * w + board.source.x] = 1.0f;
+  const std::vector<double> source_global = Resample(game, source_map.data());
+  std::vector<float> layout(cells, -1.0f);
+  state.LayoutTensor(layout);
+  for (int i = 0; i < cells; ++i) ASSERT_EQ(layout[i], board.obstacle[i] ? 1.0f : 0.0f);
+
+  for (int agent = 0; agent < state.num_agents(); ++agent) {
+    SCOPED_TRACE("agent " + std::to_string(agent));
+    const std::vector<float> obs = Actor(state, agent);
+    const std::vector<float> critic = Critic(state, agent);
+    const std::vector<float> full = Full(state, agent);
+    const Cell c = state.agent_cell(agent);
+    for (float v : obs) {
+      ASSERT_TRUE(std::isfinite(v));
+      ASSERT_GE(v, 0.0f);
+      ASSERT_LE(v, 1.0f);
+    }
+    for (float v : full) {
+      ASSERT_GE(v, 0.0f);
+      ASSERT_LE(v, 1.0f);
+    }
+    // Full maps: location one-hot, layout = obstacles.
+    for (int i = 0; i < cells; ++i) {
+      ASSERT_EQ(full[kMapLocation * cells + i], i == c.y * w + c.x ? 1.0f : 0.0f);
+      ASSERT_EQ(full[kMapLayout * cells + i], layout[i]);
+    }
+    // Local windows.
+    for (int a = 0; a < n; ++a) {
+      for (int b = 0; b < n; ++b) {
+        const int k = a * n + b;
+        const int y = c.y - r + a, x = c.x - r + b;
+        ASSERT_EQ(obs[kLocLocal * nn + k], (a == r && b == r) ? 1.0f : 0.0f);
+        const bool outside = x < 0 || y < 0 || x >= w || y >= h;
+        const int i = y * w + x;
+        ASSERT_EQ(obs[kLayoutLocal * nn + k], outside ? 1.0f : full[kMapLayout * cells + i]);
+        ASSERT_NEAR(obs[kTeamLocal * nn + k], outside ? 0.0f : full[kMapTeam * cells + i], 1e-6);
+        ASSERT_NEAR(obs[kVisitsLocal * nn + k], outside ? 0.0f : full[kMapVisits * cells + i],
+                    1e-6);
+        ASSERT_NEAR(obs[kReadingsLocal * nn + k],
+                    outside ? 0.0f : full[kMapReadings * cells + i], 1e-6);
+        const bool is_source =
+            board.has_source() && !outside && board.source == Cell{x, y};
+        ASSERT_EQ(critic[kSourceLocal * nn + k], is_source ? 1.0f : 0.0f);
+      }
+    }
+    // Global channels: the resample of the full maps.
+    const std::pair<int, int> globals[] = {{kLocGlobal, kMapLocation},
+                                           {kTeamGlobal, kMapTeam},
+                                           {kVisitsGlobal, kMapVisits},
+                                           {kReadingsGlobal, kMapReadings}};
+    for (auto [channel, map] : globals) {
+      const std::vector<double> expected = Resample(game, full.data() + map * cells);
+      for (int k = 0; k < nn; ++k)
+        ASSERT_NEAR(obs[channel * nn + k], expected[k], 1e-5) << "channel " << channel;
+    }
+    // Critic = actor channels + the two source channels.
+    for (int k = 0; k < kActorChannels * nn; ++k) ASSERT_EQ(critic[k], obs[k]) << k;
+    for (int k = 0; k < nn; ++k)
+      ASSERT_NEAR(critic[kSourceGlobal * nn + k], source_global[k], 1e-6);
+    if (!board.has_source()) {
+      for (int k = kActorChannels * nn; k < kCriticChannels * nn; ++k) ASSERT_EQ(critic[k], 0.0f);
+    }
+  }
+}
+
+struct RolloutCase {
+  int height, width, window, agents;
+  config::Downsample filter;
+};
+
+class ObservationRolloutTest : public ::testing::TestWithParam<RolloutCase> {};
+
+TEST_P(ObservationRolloutTest, TensorsMatchFullMapsThroughEpisodes) {
+  const RolloutCase& p = GetParam();
+  config::EnvConfig cfg;
+  cfg.set_height(p.height);
+  cfg.set_width(p.width);
+  cfg.set_window(p.window);
+  cfg.set_num_agents(p.agents);
+  cfg.set_downsample(p.filter);
+  State state(MustGame(cfg));
+  Rng rng(DeriveSeed(11, {static_cast<uint64_t>(p.height), static_cast<uint64_t>(p.window)}));
+  std::vector<uint8_t> mask(kNumActions);
+  std::vector<int> actions(p.agents);
+  int checked = 0;
+  bool saw_absent = false, saw_source = false;
+  for (uint64_t episode = 0; episode < 12; ++episode) {
+    state.Reset(DeriveSeed(99, {episode}));
+    saw_absent |= !state.board().has_source();
+    saw_source |= state.board().has_source();
+    for (int t = 0; !state.done() && t < 40; ++t) {
+      if (t % 4 == 0) {
+        CheckObservations(state);
+        if (::testing::Test::HasFatalFailure()) return;
+        ++checked;
+      }
+      for (int a = 0; a < p.agents; ++a) {
+        state.LegalActionMask(a, mask);
+        std::vector<double> weights(kNumActions, 0.0);
+        for (int m = 0; m < kNumActions; ++m) weights[m] = mask[m] * (m < kNumMoves ? 1.0 : 0.05);
+        actions[a] = static_cast<int>(rng.Categorical(weights));
+      }
+      state.ApplyActions(actions);
+    }
+  }
+  EXPECT_GT(checked, 20);
+  EXPECT_TRUE(saw_absent);
+  EXPECT_TRUE(saw_source);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Shapes, ObservationRolloutTest,
+    ::testing::Values(RolloutCase{20, 20, 7, 4, config::BILINEAR_ANTIALIAS},
+                      RolloutCase{20, 20, 7, 4, config::BILINEAR},
+                      RolloutCase{10, 10, 3, 2, config::BILINEAR_ANTIALIAS},
+                      RolloutCase{10, 10, 5, 2, config::BILINEAR},
+                      RolloutCase{12, 17, 5, 3, config::BILINEAR_ANTIALIAS},
+                      RolloutCase{30, 30, 9, 5, config::BILINEAR_ANTIALIAS}));
+
+TEST(CriticTest, AbsentHasZeroSourceChannels) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      .1........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+  )";
+  auto state = MustState(SmallConfig(3, 2), MustBoard(drawing, Scenario::kAbsent, 0.0));
+  for (int a = 0; a < 2; ++a) {
+    const std::vector<float> critic = Critic(*state, a);
+    const std::vector<float> actor = Actor(*state, a);
+    ASSERT_EQ(critic.size(), 99u);
+    EXPECT_TRUE(std::equal(actor.begin(), actor.end(), critic.begin()));
+    for (int k = 81; k < 99; ++k) EXPECT_EQ(critic[k], 0.0f) << k;
+  }
+}
+
+TEST(CriticTest, SourceChannelsWhenPresent) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      .S........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      .........1
+  )";
+  auto state = MustState(SmallConfig(5, 2), MustBoard(drawing, Scenario::kReachable, 1e8));
+  const std::vector<float> critic = Critic(*state, 0);
+  // Agent 0 at (0,0), source (1,1): window row 3, column 3.
+  std::vector<float> local(25, 0.0f);
+  local[3 * 5 + 3] = 1.0f;
+  EXPECT_EQ(Channel(critic, kSourceLocal, 5), local);
+  // Source global at (x 1, y 1): rows/cols 3/7 (out 0), 1/8 (out 1).
+  std::vector<float> global(25, 0.0f);
+  global[0] = 9.0f / 49;
+  global[1] = 3.0f / 56;
+  global[5] = 3.0f / 56;
+  global[6] = 1.0f / 64;
+  const std::vector<float> got = Channel(critic, kSourceGlobal, 5);
+  for (int k = 0; k < 25; ++k) EXPECT_NEAR(got[k], global[k], 1e-6) << k;
+  // Agent 1 at (9,9) has the source out of its window; the global channel is shared.
+  const std::vector<float> critic1 = Critic(*state, 1);
+  EXPECT_EQ(Channel(critic1, kSourceLocal, 5), std::vector<float>(25, 0.0f));
+  EXPECT_EQ(Channel(critic1, kSourceGlobal, 5), got);
+}
+
+TEST(ActorTest, ChannelsWithoutReadingsDoNotDependOnTheSource) {
+  // Two boards that differ only in where the source is: every actor channel that does not
+  // hold readings is identical; only the critic's privileged channels tell them apart.
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      .......S..
+      ..........
+      .........1
+  )";
+  const Board a = MustBoard(drawing, Scenario::kReachable, 1e8);
+  Board b = a;
+  b.source = {2, 0};
+  auto sa = MustState(SmallConfig(5, 2), a);
+  auto sb = MustState(SmallConfig(5, 2), b);
+  for (int agent = 0; agent < 2; ++agent) {
+    const std::vector<float> oa = Actor(*sa, agent), ob = Actor(*sb, agent);
+    for (int ch : {kLocLocal, kLocGlobal, kTeamLocal, kTeamGlobal, kVisitsLocal, kVisitsGlobal,
+                   kLayoutLocal})
+      EXPECT_EQ(Channel(oa, ch, 5), Channel(ob, ch, 5)) << "channel " << ch;
+    const std::vector<float> ca = Critic(*sa, agent), cb = Critic(*sb, agent);
+    EXPECT_NE(Channel(ca, kSourceGlobal, 5), Channel(cb, kSourceGlobal, 5));
+  }
+  // Agent 0 at (0,0) has b's source (2,0) in its window, a's (7,7) not.
+  std::vector<float> local(25, 0.0f);
+  local[2 * 5 + 4] = 1.0f;
+  EXPECT_EQ(Channel(Critic(*sb, 0), kSourceLocal, 5), local);
+  EXPECT_EQ(Channel(Critic(*sa, 0), kSourceLocal, 5), std::vector<float>(25, 0.0f));
+}
+
+}  // namespace
+}  // namespace locus::env

@@ -1,0 +1,305 @@
+// VectorEnv: buffer sizes and layout, agreement with single States stepped alongside ("shadow"
+// States fed the same episode seeds and actions), episode hand-over at the end of an episode,
+// and seeding by (seed, stream id).
+#include "env/vector_env.h"
+
+#include <array>
+#include <cstring>
+#include <memory>
+#include <set>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "common/proto/config.pb.h"
+#include "common/rng.h"
+#include "env/game.h"
+#include "env/state.h"
+#include "env/types.h"
+
+namespace locus::env {
+namespace {
+
+config::EnvConfig SmallConfig() {
+  config::EnvConfig cfg;
+  cfg.set_height(12);
+  cfg.set_width(14);  // non-square: catches h/w mix-ups in the buffer strides
+  cfg.set_num_agents(3);
+  cfg.set_window(5);
+  cfg.set_max_steps(12);  // short, so that time-outs happen often
+  return cfg;
+}
+
+template <typename T>
+bool BitEqual(std::span<const T> a, std::span<const T> b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
+}
+
+// Uniform over the legal actions in `masks` (rows x 11).
+std::vector<int> RandomActions(std::span<const uint8_t> masks, int rows, Rng& rng) {
+  std::vector<int> actions(rows);
+  for (int r = 0; r < rows; ++r) {
+    std::vector<int> legal;
+    for (int i = 0; i < kNumActions; ++i)
+      if (masks[static_cast<size_t>(r) * kNumActions + i]) legal.push_back(i);
+    actions[r] = legal[rng.UniformInt(legal.size())];
+  }
+  return actions;
+}
+
+// Checks that the rows of env e in the batch buffers are what `s` writes itself.
+void ExpectRowsMatch(const VectorEnv& venv, int e, const State& s) {
+  const Game& g = venv.game();
+  const int n = venv.num_agents();
+  const size_t actor = g.actor_obs_size(), critic = g.critic_obs_size(), hw = g.layout_size();
+  std::vector<float> a_buf(actor), c_buf(critic), l_buf(hw);
+  std::array<uint8_t, kNumActions> m_buf{};
+  for (int a = 0; a < n; ++a) {
+    const size_t row = static_cast<size_t>(e) * n + a;
+    s.ObservationTensor(a, a_buf);
+    s.CriticObservationTensor(a, c_buf);
+    s.LegalActionMask(a, m_buf);
+    EXPECT_TRUE(BitEqual<float>(venv.actor_obs().subspan(row * actor, actor), a_buf))
+        << "actor row " << row;
+    EXPECT_TRUE(BitEqual<float>(venv.critic_obs().subspan(row * critic, critic), c_buf))
+        << "critic row " << row;
+    EXPECT_TRUE(BitEqual<uint8_t>(venv.masks().subspan(row * kNumActions, kNumActions), m_buf))
+        << "mask row " << row;
+  }
+  s.LayoutTensor(l_buf);
+  EXPECT_TRUE(BitEqual<float>(venv.layouts().subspan(e * hw, hw), l_buf)) << "layout env " << e;
+}
+
+void ExpectStatsEqual(const EpisodeStats& a, const EpisodeStats& b) {
+  EXPECT_EQ(a.scenario, b.scenario);
+  EXPECT_EQ(a.strength, b.strength);
+  EXPECT_EQ(a.length, b.length);
+  EXPECT_EQ(a.cost, b.cost);
+  EXPECT_EQ(a.episode_return, b.episode_return);
+  EXPECT_EQ(a.success, b.success);
+  EXPECT_EQ(a.timed_out, b.timed_out);
+  EXPECT_EQ(a.seed, b.seed);
+}
+
+TEST(VectorEnvTest, BuffersHaveTheDocumentedSizes) {
+  auto game = Game::Create(SmallConfig()).value();
+  const int E = 5;
+  VectorEnv venv(game, E, 1, 0);
+  EXPECT_EQ(venv.num_envs(), E);
+  EXPECT_EQ(venv.num_agents(), 3);
+  EXPECT_EQ(venv.rows(), E * 3);
+  const size_t rows = E * 3, nn = 5 * 5, hw = 12 * 14;
+  venv.Reset();
+  EXPECT_EQ(venv.actor_obs().size(), rows * 9 * nn);
+  EXPECT_EQ(venv.critic_obs().size(), rows * 11 * nn);
+  EXPECT_EQ(venv.masks().size(), rows * kNumActions);
+  EXPECT_EQ(venv.layouts().size(), E * hw);
+  EXPECT_EQ(venv.rewards().size(), static_cast<size_t>(E));
+  EXPECT_EQ(venv.terminals().size(), static_cast<size_t>(E));
+  EXPECT_EQ(venv.timeouts().size(), static_cast<size_t>(E));
+  EXPECT_EQ(venv.resets().size(), static_cast<size_t>(E));
+  EXPECT_EQ(venv.final_critic_obs().size(), rows * 11 * nn);
+  EXPECT_EQ(venv.final_layouts().size(), E * hw);
+  EXPECT_TRUE(venv.finished().empty());
+}
+
+TEST(VectorEnvTest, ResetWritesEveryEnvsFirstObservation) {
+  auto game = Game::Create(SmallConfig()).value();
+  const uint64_t seed = 11, stream = 4;
+  VectorEnv venv(game, 4, seed, stream);
+  venv.Reset();
+  for (int e = 0; e < venv.num_envs(); ++e) {
+    EXPECT_EQ(venv.env(e).step(), 0);
+    EXPECT_FALSE(venv.env(e).done());
+    EXPECT_EQ(venv.resets()[e], 1) << e;
+    EXPECT_EQ(venv.terminals()[e], 0);
+    EXPECT_EQ(venv.timeouts()[e], 0);
+    EXPECT_EQ(venv.rewards()[e], 0.0f);
+    // The episode seed is the first of the env's own stream.
+    const uint64_t episode_seed = Rng(DeriveSeed(seed, {stream, static_cast<uint64_t>(e)})).Next();
+    EXPECT_EQ(venv.env(e).stats().seed, episode_seed) << e;
+    State shadow(game);
+    shadow.Reset(episode_seed);
+    EXPECT_EQ(shadow.ToAscii(), venv.env(e).ToAscii());
+    ExpectRowsMatch(venv, e, venv.env(e));
+    ExpectRowsMatch(venv, e, shadow);
+  }
+}
+
+TEST(VectorEnvTest, StepAgreesWithShadowStatesAcrossEpisodeEnds) {
+  auto game = Game::Create(SmallConfig()).value();
+  const int E = 4, N = 3;
+  const uint64_t seed = 17, stream = 3;
+  VectorEnv venv(game, E, seed, stream);
+  std::vector<State> shadows;
+  std::vector<Rng> seed_streams;
+  for (int e = 0; e < E; ++e) {
+    shadows.emplace_back(game);
+    seed_streams.emplace_back(DeriveSeed(seed, {stream, static_cast<uint64_t>(e)}));
+    shadows[e].Reset(seed_streams[e].Next());
+  }
+  venv.Reset();
+  for (int e = 0; e < E; ++e) {
+    EXPECT_EQ(venv.env(e).ToAscii(), shadows[e].ToAscii()) << "env " << e;
+    ExpectRowsMatch(venv, e, shadows[e]);
+  }
+  ASSERT_FALSE(HasFailure()) << "the VectorEnv's episodes are not the shadows'";
+
+  const size_t critic = game->critic_obs_size(), hw = game->layout_size();
+  std::vector<float> c_buf(critic), l_buf(hw);
+  Rng rng(99);
+  int finished_total = 0, timeouts = 0, terminals = 0, layout_changes = 0, obs_changes = 0;
+  for (int t = 0; t < 150; ++t) {
+    const std::vector<int> actions = RandomActions(venv.masks(), venv.rows(), rng);
+    venv.Step(actions);
+    std::vector<EpisodeStats> expected_finished;
+    for (int e = 0; e < E; ++e) {
+      State& s = shadows[e];
+      s.ApplyActions(std::span<const int>(actions).subspan(e * N, N));
+      EXPECT_EQ(venv.rewards()[e], static_cast<float>(s.reward())) << "t " << t << " env " << e;
+      EXPECT_EQ(venv.terminals()[e], s.terminal() ? 1 : 0) << "t " << t << " env " << e;
+      EXPECT_EQ(venv.timeouts()[e], s.timeout() ? 1 : 0) << "t " << t << " env " << e;
+      EXPECT_EQ(venv.resets()[e], s.done() ? 1 : 0) << "t " << t << " env " << e;
+      if (s.done()) {
+        // The final observation of the episode that ended ...
+        for (int a = 0; a < N; ++a) {
+          const size_t row = static_cast<size_t>(e) * N + a;
+          s.CriticObservationTensor(a, c_buf);
+          EXPECT_TRUE(BitEqual<float>(venv.final_critic_obs().subspan(row * critic, critic), c_buf))
+              << "final critic row " << row << " t " << t;
+          if (!BitEqual<float>(venv.critic_obs().subspan(row * critic, critic), c_buf))
+            ++obs_changes;
+        }
+        s.LayoutTensor(l_buf);
+        EXPECT_TRUE(BitEqual<float>(venv.final_layouts().subspan(e * hw, hw), l_buf))
+            << "final layout env " << e << " t " << t;
+        if (!BitEqual<float>(venv.layouts().subspan(e * hw, hw), l_buf)) ++layout_changes;
+        expected_finished.push_back(s.stats());
+        (s.terminal() ? terminals : timeouts) += 1;
+        // ... then the next episode from the env's own seed stream.
+        s.Reset(seed_streams[e].Next());
+        EXPECT_EQ(venv.env(e).step(), 0);
+      }
+      EXPECT_EQ(venv.env(e).ToAscii(), s.ToAscii()) << "t " << t << " env " << e;
+      EXPECT_EQ(venv.env(e).stats().seed, s.stats().seed);
+      ExpectRowsMatch(venv, e, s);
+    }
+    ASSERT_EQ(venv.finished().size(), expected_finished.size()) << "t " << t;
+    for (const EpisodeStats& want : expected_finished) {
+      bool found = false;
+      for (const EpisodeStats& got : venv.finished()) {
+        if (got.seed != want.seed) continue;
+        found = true;
+        ExpectStatsEqual(got, want);
+      }
+      EXPECT_TRUE(found) << "episode " << want.seed << " not reported";
+    }
+    finished_total += static_cast<int>(expected_finished.size());
+    if (::testing::Test::HasFailure()) return;
+  }
+  // max_steps 12 over 150 steps: at least 4 * 150 / 12 episodes ended, of both kinds.
+  EXPECT_GE(finished_total, 48);
+  EXPECT_GT(timeouts, 0);
+  EXPECT_GT(terminals, 0);
+  // A reset brings a new board (and with it a new first observation).
+  EXPECT_GE(layout_changes, finished_total * 3 / 4);
+  EXPECT_GE(obs_changes, finished_total * N * 3 / 4);
+}
+
+// Runs `steps` random steps and returns everything the VectorEnv wrote, in order.
+struct Trace {
+  std::vector<float> floats;
+  std::vector<uint8_t> bytes;
+  std::vector<uint64_t> finished_seeds;
+};
+
+Trace RunTrace(VectorEnv& venv, int steps, uint64_t action_seed) {
+  const VectorEnv& venv_const = venv;
+  Trace trace;
+  Rng rng(action_seed);
+  auto record = [&] {
+    for (auto span : {venv_const.actor_obs(), venv_const.critic_obs(), venv_const.layouts(),
+                      venv_const.rewards()})
+      trace.floats.insert(trace.floats.end(), span.begin(), span.end());
+    for (auto span : {venv_const.masks(), venv_const.terminals(), venv_const.timeouts(),
+                      venv_const.resets()})
+      trace.bytes.insert(trace.bytes.end(), span.begin(), span.end());
+    const int n = venv_const.num_agents();
+    const size_t critic = venv_const.game().critic_obs_size(),
+                 hw = venv_const.game().layout_size();
+    for (int e = 0; e < venv_const.num_envs(); ++e) {
+      if (!venv_const.resets()[e]) continue;
+      auto fc = venv_const.final_critic_obs().subspan(static_cast<size_t>(e) * n * critic,
+                                                      n * critic);
+      auto fl = venv_const.final_layouts().subspan(e * hw, hw);
+      trace.floats.insert(trace.floats.end(), fc.begin(), fc.end());
+      trace.floats.insert(trace.floats.end(), fl.begin(), fl.end());
+    }
+    for (const EpisodeStats& st : venv_const.finished()) trace.finished_seeds.push_back(st.seed);
+  };
+  venv.Reset();
+  trace.floats.insert(trace.floats.end(), venv.actor_obs().begin(), venv.actor_obs().end());
+  for (int t = 0; t < steps; ++t) {
+    venv.Step(RandomActions(venv.masks(), venv.rows(), rng));
+    record();
+  }
+  return trace;
+}
+
+TEST(VectorEnvTest, SameSeedAndStreamAreIdentical) {
+  auto game = Game::Create(SmallConfig()).value();
+  VectorEnv a(game, 3, 5, 2), b(game, 3, 5, 2);
+  const Trace ta = RunTrace(a, 60, 8), tb = RunTrace(b, 60, 8);
+  ASSERT_EQ(ta.floats.size(), tb.floats.size());
+  EXPECT_EQ(std::memcmp(ta.floats.data(), tb.floats.data(), ta.floats.size() * sizeof(float)), 0);
+  EXPECT_EQ(ta.bytes, tb.bytes);
+  EXPECT_EQ(ta.finished_seeds, tb.finished_seeds);
+  EXPECT_FALSE(ta.finished_seeds.empty());
+}
+
+TEST(VectorEnvTest, DifferentStreamIdsAndSeedsDiffer) {
+  auto game = Game::Create(SmallConfig()).value();
+  const int E = 3;
+  VectorEnv base(game, E, 5, 0), other_stream(game, E, 5, 1), other_seed(game, E, 6, 0);
+  base.Reset();
+  other_stream.Reset();
+  other_seed.Reset();
+  std::set<uint64_t> seeds;
+  for (int e = 0; e < E; ++e) {
+    seeds.insert(base.env(e).stats().seed);
+    seeds.insert(other_stream.env(e).stats().seed);
+    seeds.insert(other_seed.env(e).stats().seed);
+  }
+  EXPECT_EQ(seeds.size(), static_cast<size_t>(3 * E)) << "episode seeds collide";
+  EXPECT_FALSE(BitEqual<float>(base.critic_obs(), other_stream.critic_obs()));
+  EXPECT_FALSE(BitEqual<float>(base.critic_obs(), other_seed.critic_obs()));
+  // The boards differ too (not only the readings).
+  int same_boards = 0;
+  for (int e = 0; e < E; ++e)
+    if (base.env(e).ToAscii() == other_stream.env(e).ToAscii()) ++same_boards;
+  EXPECT_LT(same_boards, E);
+  // And the envs of one VectorEnv differ from each other.
+  EXPECT_NE(base.env(0).ToAscii(), base.env(1).ToAscii());
+}
+
+TEST(VectorEnvTest, ResetAgainStartsTheNextEpisodes) {
+  auto game = Game::Create(SmallConfig()).value();
+  VectorEnv venv(game, 2, 21, 0);
+  venv.Reset();
+  const uint64_t first = venv.env(0).stats().seed;
+  Rng rng(1);
+  venv.Step(RandomActions(venv.masks(), venv.rows(), rng));
+  venv.Reset();
+  Rng stream(DeriveSeed(21, {0, 0}));
+  EXPECT_EQ(first, stream.Next());
+  EXPECT_EQ(venv.env(0).stats().seed, stream.Next());
+  EXPECT_EQ(venv.env(0).step(), 0);
+  EXPECT_TRUE(venv.finished().empty());
+  EXPECT_EQ(venv.resets()[0], 1);
+  EXPECT_EQ(venv.resets()[1], 1);
+  ExpectRowsMatch(venv, 0, venv.env(0));
+  ExpectRowsMatch(venv, 1, venv.env(1));
+}
+
+}  // namespace
+}  // namespace locus::env
