@@ -22,7 +22,9 @@ if(LOCUS_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 if(LOCUS_NATIVE)
-  add_compile_options(-march=native)
+  # AVX-512 is left out: GCC 12 raises false -Wmaybe-uninitialized inside Eigen's AVX-512 path,
+  # and AVX2 + FMA kernels measured as fast here (Zen 4 executes AVX-512 as two 256-bit halves).
+  add_compile_options(-march=native -mno-avx512f)
 endif()
 
 find_package(Threads REQUIRED)

@@ -35,6 +35,7 @@ add_library(locus_common STATIC
   nn/optim.cc
   nn/threads.cc
   nn/model_io.cc
+  nn/model_bundle.cc
   ${LOCUS_COMMON_PROTO_SRCS})
 locus_warnings(locus_common)
 target_include_directories(locus_common PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})

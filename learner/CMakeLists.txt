@@ -1,8 +1,13 @@
-# locus_learner: evaluation (and, later, PPO, checkpoints and the learner role).
-add_library(locus_learner STATIC evaluate.cc)
+# locus_learner: evaluation, autoencoder pre-training (and, later, PPO, checkpoints and the
+# learner role).
+add_library(locus_learner STATIC evaluate.cc cae_pretrain.cc model_factory.cc model_forward.cc)
 locus_warnings(locus_learner)
 target_link_libraries(locus_learner PUBLIC locus_env locus_common nlohmann_json::nlohmann_json)
 
 add_executable(locus-eval main_eval.cc)
 locus_warnings(locus-eval)
 target_link_libraries(locus-eval PRIVATE locus_learner CLI11::CLI11)
+
+add_executable(locus-learner main_learner.cc)
+locus_warnings(locus-learner)
+target_link_libraries(locus-learner PRIVATE locus_learner CLI11::CLI11)

@@ -11,6 +11,9 @@
 #include "common/config.h"
 #include "env/game.h"
 #include "learner/evaluate.h"
+#include "learner/model_forward.h"
+#include "common/file_util.h"
+#include "common/nn/model_bundle.h"
 
 namespace {
 
@@ -33,7 +36,6 @@ int main(int argc, char** argv) {
   app.add_option("--policy", policy_name, "Policy to evaluate")
       ->check(CLI::IsMember({"uniform"}));
   app.add_option("--config", config_path, "Run config (text-format LocusConfig)")
-      ->required()
       ->check(CLI::ExistingFile);
   app.add_option("--episodes", episodes, "Number of episodes")->check(CLI::Range(1, 100000000));
   app.add_option("--seed", seed, "Evaluation seed (default: the config's seed)");
@@ -41,7 +43,29 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"reachable", "unreachable", "absent"}));
   app.add_option("--episode-log", episode_log_path, "Write one JSON object per step (JSON Lines)");
   app.add_flag("--json", json_output, "Print the summary as JSON");
+  auto* forward = app.add_subcommand("model-forward", "run a model on observations from a JSON file");
+  std::string model_path, input_path;
+  forward->add_option("--model", model_path, "Model file")->required()->check(CLI::ExistingFile);
+  forward->add_option("--input", input_path, "Observations (JSON, docs/MODEL_FORMAT.md)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  forward->add_flag("--json", json_output, "Print JSON (the only output format)");
+  // The evaluation options are required only without a subcommand.
+  app.require_subcommand(0, 1);
   CLI11_PARSE(app, argc, argv);
+  if (forward->parsed()) {
+    auto model = locus::nn::ModelBundle::Load(model_path);
+    if (!model.ok()) return Fail(model.status().message());
+    auto text = locus::ReadFile(input_path);
+    if (!text.ok()) return Fail(text.status().message());
+    nlohmann::json input = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
+    if (input.is_discarded()) return Fail(input_path + ": not valid JSON");
+    auto out = locus::learner::ModelForward(*model, input);
+    if (!out.ok()) return Fail(input_path + ": " + out.status().message());
+    std::cout << out->dump(2) << std::endl;
+    return 0;
+  }
+  if (config_path.empty()) return Fail("--config is required");
 
   auto config = locus::LoadConfigFile(config_path);
   if (!config.ok()) return Fail(config.status().message());

@@ -266,8 +266,8 @@ LayoutCoder<T>::LayoutCoder(const AutoencoderSpec& spec, Part part)
     const int flat = static_cast<int>(net_.out_shape().size());
     net_.Add("fc1", std::make_unique<Linear<T>>(flat, spec_.encoder_hidden), kReluGain);
     net_.Add("relu_fc1", std::make_unique<ReLU<T>>(Shape::Flat(spec_.encoder_hidden)));
+    // A linear bottleneck: a sigmoid here saturated early in training and stalled learning.
     net_.Add("fc2", std::make_unique<Linear<T>>(spec_.encoder_hidden, spec_.embedding_dim), 1.0);
-    net_.Add("sigmoid", std::make_unique<Sigmoid<T>>(Shape::Flat(spec_.embedding_dim)));
   } else {
     const int c = spec_.decoder_channels;
     net_.Add("fc1", std::make_unique<Linear<T>>(spec_.embedding_dim, spec_.decoder_hidden),

@@ -116,7 +116,7 @@ struct AutoencoderSpec {
   friend bool operator==(const AutoencoderSpec&, const AutoencoderSpec&) = default;
 };
 
-// Encoder: layout [batch, h w] (1 = obstacle) -> embedding [batch, embedding_dim] in (0, 1).
+// Encoder: layout [batch, h w] (1 = obstacle) -> embedding [batch, embedding_dim] (linear).
 // Decoder: embedding -> logits [batch, h w] of the layout. Each is its own network (buffer).
 template <typename T>
 class LayoutCoder {

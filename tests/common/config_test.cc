@@ -3,6 +3,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <ostream>
 #include <string>
 
 #include <gmock/gmock.h>
@@ -81,6 +82,8 @@ struct BadCase {
   const char* text;
   std::vector<std::string> must_contain;
 };
+
+void PrintTo(const BadCase& c, std::ostream* os) { *os << '"' << c.text << '"'; }
 
 class InvalidConfigTest : public ::testing::TestWithParam<BadCase> {};
 

@@ -275,6 +275,27 @@ TEST_P(PoissonMomentsTest, MeanAndVarianceMatchLambda) {
 INSTANTIATE_TEST_SUITE_P(Lambdas, PoissonMomentsTest,
                          ::testing::Values(0.5, 3.0, 9.9, 10.0, 50.0, 1000.0, 150000.0));
 
+// The same check with 20x the samples in the PTRS range, where a small slip in the sampler's
+// constants (a shifted rounding offset, a too-wide quick-accept box) biases the moments by a
+// fraction of a standard error at 200k samples.
+TEST(PoissonTest, PtrsMomentsHighPrecision) {
+  for (double lambda : {10.0, 50.0, 1000.0}) {
+    Rng rng(DeriveSeed(21, {static_cast<uint64_t>(lambda)}));
+    constexpr int kN = 4000000;
+    double sum = 0, sum2 = 0;
+    for (int i = 0; i < kN; ++i) {
+      const double x = static_cast<double>(rng.Poisson(lambda)) - lambda;
+      sum += x;
+      sum2 += x * x;
+    }
+    const double mean = lambda + sum / kN;
+    const double var = (sum2 - sum * sum / kN) / (kN - 1);
+    EXPECT_NEAR(mean, lambda, 6.0 * std::sqrt(lambda / kN)) << "lambda = " << lambda;
+    EXPECT_NEAR(var, lambda, 6.0 * std::sqrt((lambda + 2.0 * lambda * lambda) / kN))
+        << "lambda = " << lambda;
+  }
+}
+
 class PoissonShapeTest : public ::testing::TestWithParam<double> {};
 
 // Chi-square of the sampled histogram against the exact pmf, on both sides of the

@@ -34,7 +34,7 @@ struct ConformanceCase {
   int max_obstacles = 6;
   int max_steps = 60;
   int max_enclosure_interior = 3;
-  int episodes = 12;
+  int episodes = 20;
   uint64_t seed = 1;
 };
 
@@ -84,7 +84,7 @@ std::vector<ConformanceCase> Cases() {
     c.max_obstacles = 12;
     c.max_steps = 100;
     c.max_enclosure_interior = 8;
-    c.episodes = 6;
+    c.episodes = 8;
     add(c);
   }
   {

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -75,7 +76,7 @@ std::vector<float> Full(const State& state, int agent) {
 }
 
 // Channel `c` of an n x n tensor stack.
-std::vector<float> Channel(const std::vector<float>& obs, int c, int n) {
+std::vector<float> Plane(const std::vector<float>& obs, int c, int n) {
   return std::vector<float>(obs.begin() + c * n * n, obs.begin() + (c + 1) * n * n);
 }
 
@@ -289,19 +290,19 @@ TEST(LocalWindowTest, HandComputedWindowsAtTheCorner) {
 
   // Agent 0 at (0, 0): the window covers x, y in -1..1.
   const V a0 = Actor(*state, 0);
-  EXPECT_EQ(Channel(a0, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
-  EXPECT_EQ(Channel(a0, kLayoutLocal, 3), (V{1, 1, 1, 1, 0, 1, 1, 0, 0}));
-  EXPECT_EQ(Channel(a0, kTeamLocal, 3), (V{0, 0, 0, 0, 0, 0, 0, 0, 1}));  // agent 1 at (1,1)
-  EXPECT_EQ(Channel(a0, kVisitsLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 1}));
-  ExpectNearVec(Channel(a0, kReadingsLocal, 3), V{0, 0, 0, 0, r0, 0, 0, 0, r1}, "readings a0");
+  EXPECT_EQ(Plane(a0, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
+  EXPECT_EQ(Plane(a0, kLayoutLocal, 3), (V{1, 1, 1, 1, 0, 1, 1, 0, 0}));
+  EXPECT_EQ(Plane(a0, kTeamLocal, 3), (V{0, 0, 0, 0, 0, 0, 0, 0, 1}));  // agent 1 at (1,1)
+  EXPECT_EQ(Plane(a0, kVisitsLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 1}));
+  ExpectNearVec(Plane(a0, kReadingsLocal, 3), V{0, 0, 0, 0, r0, 0, 0, 0, r1}, "readings a0");
 
   // Agent 1 at (1, 1): the window covers x, y in 0..2, all on the grid.
   const V a1 = Actor(*state, 1);
-  EXPECT_EQ(Channel(a1, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
-  EXPECT_EQ(Channel(a1, kLayoutLocal, 3), (V{0, 1, 0, 0, 0, 0, 0, 0, 0}));
-  EXPECT_EQ(Channel(a1, kTeamLocal, 3), (V{1, 0, 0, 0, 0, 0, 0, 0, 0}));
-  EXPECT_EQ(Channel(a1, kVisitsLocal, 3), (V{1, 0, 0, 0, 1, 0, 0, 0, 0}));
-  ExpectNearVec(Channel(a1, kReadingsLocal, 3), V{r0, 0, 0, 0, r1, 0, 0, 0, 0}, "readings a1");
+  EXPECT_EQ(Plane(a1, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
+  EXPECT_EQ(Plane(a1, kLayoutLocal, 3), (V{0, 1, 0, 0, 0, 0, 0, 0, 0}));
+  EXPECT_EQ(Plane(a1, kTeamLocal, 3), (V{1, 0, 0, 0, 0, 0, 0, 0, 0}));
+  EXPECT_EQ(Plane(a1, kVisitsLocal, 3), (V{1, 0, 0, 0, 1, 0, 0, 0, 0}));
+  ExpectNearVec(Plane(a1, kReadingsLocal, 3), V{r0, 0, 0, 0, r1, 0, 0, 0, 0}, "readings a1");
 
   // Agent 0 steps +y to (0, 1), agent 1 stays: visits (0,0) 1, (0,1) 1, (1,1) 2; max 2.
   state->ApplyActions(std::vector<int>{2, kActionIdle});
@@ -309,12 +310,12 @@ TEST(LocalWindowTest, HandComputedWindowsAtTheCorner) {
   const float r0b = Normalised(game, state->last_reading(0));
   const float r1b = Normalised(game, state->last_reading(1));
   const V b0 = Actor(*state, 0);
-  EXPECT_EQ(Channel(b0, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
-  EXPECT_EQ(Channel(b0, kLayoutLocal, 3), (V{1, 0, 1, 1, 0, 0, 1, 0, 0}));
-  EXPECT_EQ(Channel(b0, kTeamLocal, 3), (V{0, 0, 0, 0, 0, 1, 0, 0, 0}));
-  EXPECT_EQ(Channel(b0, kVisitsLocal, 3), (V{0, 0.5f, 0, 0, 0.5f, 1, 0, 0, 0}));
+  EXPECT_EQ(Plane(b0, kLocLocal, 3), (V{0, 0, 0, 0, 1, 0, 0, 0, 0}));
+  EXPECT_EQ(Plane(b0, kLayoutLocal, 3), (V{1, 0, 1, 1, 0, 0, 1, 0, 0}));
+  EXPECT_EQ(Plane(b0, kTeamLocal, 3), (V{0, 0, 0, 0, 0, 1, 0, 0, 0}));
+  EXPECT_EQ(Plane(b0, kVisitsLocal, 3), (V{0, 0.5f, 0, 0, 0.5f, 1, 0, 0, 0}));
   // (0,0) keeps its latest (first) reading.
-  ExpectNearVec(Channel(b0, kReadingsLocal, 3), V{0, r0, 0, 0, r0b, r1b, 0, 0, 0}, "readings b0");
+  ExpectNearVec(Plane(b0, kReadingsLocal, 3), V{0, r0, 0, 0, r0b, r1b, 0, 0, 0}, "readings b0");
 }
 
 TEST(LocalWindowTest, FarCornerWithWindowFive) {
@@ -336,30 +337,30 @@ TEST(LocalWindowTest, FarCornerWithWindowFive) {
   using V = std::vector<float>;
   // Agent 0 at (9, 9): window x, y in 7..11.
   const V a0 = Actor(*state, 0);
-  EXPECT_EQ(Channel(a0, kLayoutLocal, 5), (V{0, 1, 0, 1, 1,  //
+  EXPECT_EQ(Plane(a0, kLayoutLocal, 5), (V{0, 1, 0, 1, 1,  //
                                              0, 0, 0, 1, 1,  //
                                              1, 0, 0, 1, 1,  //
                                              1, 1, 1, 1, 1,  //
                                              1, 1, 1, 1, 1}));
   V loc(25, 0.0f);
   loc[12] = 1.0f;
-  EXPECT_EQ(Channel(a0, kLocLocal, 5), loc);
+  EXPECT_EQ(Plane(a0, kLocLocal, 5), loc);
   // Agent 1 at (6, 8) is outside agent 0's window (x >= 7): the team window is empty.
-  EXPECT_EQ(Channel(a0, kTeamLocal, 5), V(25, 0.0f));
+  EXPECT_EQ(Plane(a0, kTeamLocal, 5), V(25, 0.0f));
   // Agent 1's window x 4..8, y 6..10 holds the source row, agent 0 is outside (x = 9).
   const V a1 = Actor(*state, 1);
-  EXPECT_EQ(Channel(a1, kLayoutLocal, 5), (V{0, 0, 0, 0, 0,  //
+  EXPECT_EQ(Plane(a1, kLayoutLocal, 5), (V{0, 0, 0, 0, 0,  //
                                              0, 0, 0, 0, 1,  //
                                              0, 0, 0, 0, 0,  //
                                              0, 0, 0, 1, 0,  //
                                              1, 1, 1, 1, 1}));
-  EXPECT_EQ(Channel(a1, kTeamLocal, 5), V(25, 0.0f));
+  EXPECT_EQ(Plane(a1, kTeamLocal, 5), V(25, 0.0f));
   // Critic: the source (4, 6) is at window row 0, column 0 of agent 1, outside agent 0's.
   const V c1 = Critic(*state, 1);
   V src(25, 0.0f);
   src[0] = 1.0f;
-  EXPECT_EQ(Channel(c1, kSourceLocal, 5), src);
-  EXPECT_EQ(Channel(Critic(*state, 0), kSourceLocal, 5), V(25, 0.0f));
+  EXPECT_EQ(Plane(c1, kSourceLocal, 5), src);
+  EXPECT_EQ(Plane(Critic(*state, 0), kSourceLocal, 5), V(25, 0.0f));
 }
 
 TEST(TeamMapTest, OtherAgentsPerCellOverNMinusOne) {
@@ -383,9 +384,9 @@ TEST(TeamMapTest, OtherAgentsPerCellOverNMinusOne) {
   const int cells = 100;
   using V = std::vector<float>;
   // Agent 0 at (5,5) sees two others at (6,5): 2 / (N - 1) = 1.
-  EXPECT_EQ(Channel(Actor(*state, 0), kTeamLocal, 3), (V{0, 0, 0, 0, 0, 1, 0, 0, 0}));
+  EXPECT_EQ(Plane(Actor(*state, 0), kTeamLocal, 3), (V{0, 0, 0, 0, 0, 1, 0, 0, 0}));
   // Agent 1 sees agent 2 in its own cell and agent 0 to its left: 1/2 each.
-  EXPECT_EQ(Channel(Actor(*state, 1), kTeamLocal, 3), (V{0, 0, 0, 0.5f, 0.5f, 0, 0, 0, 0}));
+  EXPECT_EQ(Plane(Actor(*state, 1), kTeamLocal, 3), (V{0, 0, 0, 0.5f, 0.5f, 0, 0, 0, 0}));
   const V full1 = Full(*state, 1);
   for (int i = 0; i < cells; ++i) {
     const float expected = (i == 5 * 10 + 5 || i == 5 * 10 + 6) ? 0.5f : 0.0f;
@@ -502,7 +503,7 @@ TEST(GlobalChannelTest, HandComputedLocationDownsample) {
   auto state = MustState(SmallConfig(5, 2), MustBoard(drawing, Scenario::kReachable, 1e8));
   std::vector<float> expected0(25, 0.0f);
   expected0[0] = 9.0f / 49;  // (3/7)^2
-  const std::vector<float> loc0 = Channel(Actor(*state, 0), kLocGlobal, 5);
+  const std::vector<float> loc0 = Plane(Actor(*state, 0), kLocGlobal, 5);
   for (int k = 0; k < 25; ++k) EXPECT_NEAR(loc0[k], expected0[k], 1e-6) << k;
   // Agent 1 at (x 1, y 2): rows 1/7 (out 0), 3/8 (out 1); columns 3/7 (out 0), 1/8 (out 1).
   std::vector<float> expected1(25, 0.0f);
@@ -510,10 +511,10 @@ TEST(GlobalChannelTest, HandComputedLocationDownsample) {
   expected1[0 * 5 + 1] = 1.0f / 56;
   expected1[1 * 5 + 0] = 9.0f / 56;
   expected1[1 * 5 + 1] = 3.0f / 64;
-  const std::vector<float> loc1 = Channel(Actor(*state, 1), kLocGlobal, 5);
+  const std::vector<float> loc1 = Plane(Actor(*state, 1), kLocGlobal, 5);
   for (int k = 0; k < 25; ++k) EXPECT_NEAR(loc1[k], expected1[k], 1e-6) << k;
   // Each agent's team map holds just the other one (N - 1 = 1).
-  const std::vector<float> team0 = Channel(Actor(*state, 0), kTeamGlobal, 5);
+  const std::vector<float> team0 = Plane(Actor(*state, 0), kTeamGlobal, 5);
   for (int k = 0; k < 25; ++k) EXPECT_NEAR(team0[k], expected1[k], 1e-6) << k;
 }
 
@@ -629,6 +630,11 @@ struct RolloutCase {
   config::Downsample filter;
 };
 
+void PrintTo(const RolloutCase& c, std::ostream* os) {
+  *os << c.height << "x" << c.width << " window " << c.window << " agents " << c.agents
+      << (c.filter == config::BILINEAR ? " bilinear" : " antialias");
+}
+
 class ObservationRolloutTest : public ::testing::TestWithParam<RolloutCase> {};
 
 TEST_P(ObservationRolloutTest, TensorsMatchFullMapsThroughEpisodes) {
@@ -676,7 +682,13 @@ INSTANTIATE_TEST_SUITE_P(
                       RolloutCase{10, 10, 3, 2, config::BILINEAR_ANTIALIAS},
                       RolloutCase{10, 10, 5, 2, config::BILINEAR},
                       RolloutCase{12, 17, 5, 3, config::BILINEAR_ANTIALIAS},
-                      RolloutCase{30, 30, 9, 5, config::BILINEAR_ANTIALIAS}));
+                      RolloutCase{30, 30, 9, 5, config::BILINEAR_ANTIALIAS}),
+    [](const ::testing::TestParamInfo<RolloutCase>& param_info) {
+      const RolloutCase& c = param_info.param;
+      return std::to_string(c.height) + "x" + std::to_string(c.width) + "_n" +
+             std::to_string(c.window) + "_N" + std::to_string(c.agents) +
+             (c.filter == config::BILINEAR ? "_bilinear" : "_antialias");
+    });
 
 TEST(CriticTest, AbsentHasZeroSourceChannels) {
   //    x 0123456789
@@ -721,19 +733,19 @@ TEST(CriticTest, SourceChannelsWhenPresent) {
   // Agent 0 at (0,0), source (1,1): window row 3, column 3.
   std::vector<float> local(25, 0.0f);
   local[3 * 5 + 3] = 1.0f;
-  EXPECT_EQ(Channel(critic, kSourceLocal, 5), local);
+  EXPECT_EQ(Plane(critic, kSourceLocal, 5), local);
   // Source global at (x 1, y 1): rows/cols 3/7 (out 0), 1/8 (out 1).
   std::vector<float> global(25, 0.0f);
   global[0] = 9.0f / 49;
   global[1] = 3.0f / 56;
   global[5] = 3.0f / 56;
   global[6] = 1.0f / 64;
-  const std::vector<float> got = Channel(critic, kSourceGlobal, 5);
+  const std::vector<float> got = Plane(critic, kSourceGlobal, 5);
   for (int k = 0; k < 25; ++k) EXPECT_NEAR(got[k], global[k], 1e-6) << k;
   // Agent 1 at (9,9) has the source out of its window; the global channel is shared.
   const std::vector<float> critic1 = Critic(*state, 1);
-  EXPECT_EQ(Channel(critic1, kSourceLocal, 5), std::vector<float>(25, 0.0f));
-  EXPECT_EQ(Channel(critic1, kSourceGlobal, 5), got);
+  EXPECT_EQ(Plane(critic1, kSourceLocal, 5), std::vector<float>(25, 0.0f));
+  EXPECT_EQ(Plane(critic1, kSourceGlobal, 5), got);
 }
 
 TEST(ActorTest, ChannelsWithoutReadingsDoNotDependOnTheSource) {
@@ -761,15 +773,15 @@ TEST(ActorTest, ChannelsWithoutReadingsDoNotDependOnTheSource) {
     const std::vector<float> oa = Actor(*sa, agent), ob = Actor(*sb, agent);
     for (int ch : {kLocLocal, kLocGlobal, kTeamLocal, kTeamGlobal, kVisitsLocal, kVisitsGlobal,
                    kLayoutLocal})
-      EXPECT_EQ(Channel(oa, ch, 5), Channel(ob, ch, 5)) << "channel " << ch;
+      EXPECT_EQ(Plane(oa, ch, 5), Plane(ob, ch, 5)) << "channel " << ch;
     const std::vector<float> ca = Critic(*sa, agent), cb = Critic(*sb, agent);
-    EXPECT_NE(Channel(ca, kSourceGlobal, 5), Channel(cb, kSourceGlobal, 5));
+    EXPECT_NE(Plane(ca, kSourceGlobal, 5), Plane(cb, kSourceGlobal, 5));
   }
   // Agent 0 at (0,0) has b's source (2,0) in its window, a's (7,7) not.
   std::vector<float> local(25, 0.0f);
   local[2 * 5 + 4] = 1.0f;
-  EXPECT_EQ(Channel(Critic(*sb, 0), kSourceLocal, 5), local);
-  EXPECT_EQ(Channel(Critic(*sa, 0), kSourceLocal, 5), std::vector<float>(25, 0.0f));
+  EXPECT_EQ(Plane(Critic(*sb, 0), kSourceLocal, 5), local);
+  EXPECT_EQ(Plane(Critic(*sa, 0), kSourceLocal, 5), std::vector<float>(25, 0.0f));
 }
 
 }  // namespace

@@ -1,0 +1,22 @@
+// The SPEC networks for a run config: actor (9 channels + embedding -> 11 action logits), critic
+// (the 11 critic channels + embedding -> value), and the layout autoencoder sized to the grid.
+#pragma once
+
+#include "common/nn/model_bundle.h"
+#include "common/nn/models.h"
+#include "common/proto/config.pb.h"
+
+namespace locus::learner {
+
+nn::PolicyNetSpec ActorSpec(const config::LocusConfig& config);
+nn::PolicyNetSpec CriticSpec(const config::LocusConfig& config);
+nn::AutoencoderSpec LayoutAutoencoderSpec(const config::LocusConfig& config);
+// Checks the model section of `config` (architecture sizes); errors name the field.
+Status ValidateModelConfig(const config::LocusConfig& config);
+
+// A freshly initialised actor and critic (seeded from the run seed), with `encoder` as the
+// layout encoder (a random one if null).
+nn::ModelBundle NewModelBundle(const config::LocusConfig& config,
+                               std::unique_ptr<nn::LayoutCoder<float>> encoder);
+
+}  // namespace locus::learner
