@@ -42,7 +42,8 @@ Conv2d<T>::Conv2d(Shape in, int out_channels, int kernel, int stride, int paddin
       kernel_(kernel),
       stride_(stride),
       padding_(padding),
-      patch_(int64_t{in.channels} * kernel * kernel) {
+      patch_(int64_t{in.channels} * kernel * kernel),
+      channels_last_(in.layout == Shape::Layout::kNHWC) {
   LOCUS_CHECK(kernel > 0 && stride > 0 && padding >= 0);
   LOCUS_CHECK(this->out_.height > 0 && this->out_.width > 0);
 }
@@ -64,11 +65,35 @@ void Conv2d<T>::Init(Rng& rng, double gain) {
   std::fill_n(this->params_ + this->out_.channels * patch_, this->out_.channels, T(0));
 }
 
+namespace {
+
+// NCHW <-> NHWC for `batch` samples of c x hw.
+template <typename T>
+void ToChannelsLast(const T* in, int batch, int c, int64_t hw, T* out) {
+  for (int b = 0; b < batch; ++b) {
+    const T* src = in + b * c * hw;
+    T* dst = out + b * c * hw;
+    for (int ch = 0; ch < c; ++ch)
+      for (int64_t p = 0; p < hw; ++p) dst[p * c + ch] = src[ch * hw + p];
+  }
+}
+template <typename T>
+void ToChannelsFirst(const T* in, int batch, int c, int64_t hw, T* out) {
+  for (int b = 0; b < batch; ++b) {
+    const T* src = in + b * c * hw;
+    T* dst = out + b * c * hw;
+    for (int64_t p = 0; p < hw; ++p)
+      for (int ch = 0; ch < c; ++ch) dst[ch * hw + p] = src[p * c + ch];
+  }
+}
+
+}  // namespace
+
 template <typename T>
 void Conv2d<T>::Im2Col(const T* in, int batch) {
   const Shape& s = this->in_;
-  const int ho = this->out_.height, wo = this->out_.width, k = kernel_;
-  const int64_t sc = s.stride_c(), sy = s.stride_y(), sx = s.stride_x(), in_size = s.size();
+  const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
+  const int64_t row_stride = int64_t{s.width} * c_in, in_size = s.size();
   col_.resize(static_cast<size_t>(batch) * ho * wo * patch_);
   T* dst = col_.data();
   for (int b = 0; b < batch; ++b) {
@@ -77,19 +102,21 @@ void Conv2d<T>::Im2Col(const T* in, int batch) {
       for (int ox = 0; ox < wo; ++ox, dst += patch_) {
         const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
         T* d = dst;
-        for (int c = 0; c < s.channels; ++c) {
-          const T* plane = sample + c * sc;
-          for (int ky = 0; ky < k; ++ky) {
-            const int iy = y0 + ky;
-            if (iy < 0 || iy >= s.height) {
-              std::fill_n(d, k, T(0));
-              d += k;
-              continue;
-            }
-            const T* row = plane + iy * sy;
-            for (int kx = 0; kx < k; ++kx) {
-              const int ix = x0 + kx;
-              *d++ = (ix >= 0 && ix < s.width) ? row[ix * sx] : T(0);
+        for (int ky = 0; ky < k; ++ky) {
+          const int iy = y0 + ky;
+          if (iy < 0 || iy >= s.height) {
+            for (int i = 0; i < k * c_in; ++i) d[i] = T(0);
+            d += k * c_in;
+            continue;
+          }
+          const T* row = sample + iy * row_stride;
+          for (int kx = 0; kx < k; ++kx, d += c_in) {
+            const int ix = x0 + kx;
+            if (ix < 0 || ix >= s.width) {
+              for (int c = 0; c < c_in; ++c) d[c] = T(0);
+            } else {
+              const T* src = row + int64_t{ix} * c_in;
+              for (int c = 0; c < c_in; ++c) d[c] = src[c];
             }
           }
         }
@@ -101,8 +128,8 @@ void Conv2d<T>::Im2Col(const T* in, int batch) {
 template <typename T>
 void Conv2d<T>::Col2Im(T* d_in, int batch) const {
   const Shape& s = this->in_;
-  const int ho = this->out_.height, wo = this->out_.width, k = kernel_;
-  const int64_t sc = s.stride_c(), sy = s.stride_y(), sx = s.stride_x(), in_size = s.size();
+  const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
+  const int64_t row_stride = int64_t{s.width} * c_in, in_size = s.size();
   std::fill_n(d_in, batch * in_size, T(0));
   const T* src = d_col_.data();
   for (int b = 0; b < batch; ++b) {
@@ -111,19 +138,18 @@ void Conv2d<T>::Col2Im(T* d_in, int batch) const {
       for (int ox = 0; ox < wo; ++ox, src += patch_) {
         const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
         const T* d = src;
-        for (int c = 0; c < s.channels; ++c) {
-          T* plane = sample + c * sc;
-          for (int ky = 0; ky < k; ++ky) {
-            const int iy = y0 + ky;
-            if (iy < 0 || iy >= s.height) {
-              d += k;
-              continue;
-            }
-            T* row = plane + iy * sy;
-            for (int kx = 0; kx < k; ++kx, ++d) {
-              const int ix = x0 + kx;
-              if (ix >= 0 && ix < s.width) row[ix * sx] += *d;
-            }
+        for (int ky = 0; ky < k; ++ky) {
+          const int iy = y0 + ky;
+          if (iy < 0 || iy >= s.height) {
+            d += k * c_in;
+            continue;
+          }
+          T* row = sample + iy * row_stride;
+          for (int kx = 0; kx < k; ++kx, d += c_in) {
+            const int ix = x0 + kx;
+            if (ix < 0 || ix >= s.width) continue;
+            T* at = row + int64_t{ix} * c_in;
+            for (int c = 0; c < c_in; ++c) at[c] += d[c];
           }
         }
       }
@@ -133,27 +159,44 @@ void Conv2d<T>::Col2Im(T* d_in, int batch) const {
 
 template <typename T>
 void Conv2d<T>::Forward(const T* in, T* out, int batch) {
-  Im2Col(in, batch);
+  const int c_in = this->in_.channels, kk = kernel_ * kernel_;
+  const int64_t hw = int64_t{this->in_.height} * this->in_.width;
+  if (!channels_last_) {
+    nhwc_.resize(static_cast<size_t>(batch * this->in_.size()));
+    ToChannelsLast(in, batch, c_in, hw, nhwc_.data());
+  }
+  Im2Col(channels_last_ ? in : nhwc_.data(), batch);
   const int64_t rows = int64_t{batch} * this->out_.height * this->out_.width;
   const int64_t out_c = this->out_.channels;
+  w_perm_.resize(static_cast<size_t>(out_c * patch_));
+  for (int64_t o = 0; o < out_c; ++o)
+    for (int c = 0; c < c_in; ++c)
+      for (int p = 0; p < kk; ++p)
+        w_perm_[o * patch_ + int64_t{p} * c_in + c] = this->params_[o * patch_ + int64_t{c} * kk + p];
   ConstMatMap<T> col(col_.data(), rows, patch_);
-  ConstMatMap<T> weight(this->params_, out_c, patch_);
+  ConstMatMap<T> weight(w_perm_.data(), out_c, patch_);
   Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>> bias(this->params_ + out_c * patch_, out_c);
   MatMap<T> o(out, rows, out_c);
-  o.noalias() = col * weight.transpose();
-  o.rowwise() += bias;
+  o.rowwise() = bias;  // the GEMM then accumulates onto the bias: no separate zeroing pass
+  o.noalias() += col * weight.transpose();
 }
 
 template <typename T>
 void Conv2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in, int batch) {
   const int64_t rows = int64_t{batch} * this->out_.height * this->out_.width;
   const int64_t out_c = this->out_.channels;
+  const int c_in = this->in_.channels, kk = kernel_ * kernel_;
   ConstMatMap<T> d_o(d_out, rows, out_c);
-  ConstMatMap<T> weight(this->params_, out_c, patch_);
+  ConstMatMap<T> weight(w_perm_.data(), out_c, patch_);  // left by Forward
   if (!this->frozen_) {
     ConstMatMap<T> col(col_.data(), rows, patch_);
-    MatMap<T> d_w(this->grads_, out_c, patch_);
-    d_w.noalias() += d_o.transpose() * col;
+    d_w_perm_.resize(static_cast<size_t>(out_c * patch_));
+    MatMap<T> d_w(d_w_perm_.data(), out_c, patch_);
+    d_w.noalias() = d_o.transpose() * col;
+    for (int64_t o = 0; o < out_c; ++o)
+      for (int c = 0; c < c_in; ++c)
+        for (int p = 0; p < kk; ++p)
+          this->grads_[o * patch_ + int64_t{c} * kk + p] += d_w_perm_[o * patch_ + int64_t{p} * c_in + c];
     Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>> d_b(this->grads_ + out_c * patch_, out_c);
     d_b += d_o.colwise().sum();
   }
@@ -161,7 +204,13 @@ void Conv2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d
     d_col_.resize(static_cast<size_t>(rows * patch_));
     MatMap<T> d_col(d_col_.data(), rows, patch_);
     d_col.noalias() = d_o * weight;
-    Col2Im(d_in, batch);
+    if (channels_last_) {
+      Col2Im(d_in, batch);
+    } else {
+      Col2Im(nhwc_.data(), batch);  // the transposed input is no longer needed
+      ToChannelsFirst(nhwc_.data(), batch, c_in,
+                      int64_t{this->in_.height} * this->in_.width, d_in);
+    }
   }
 }
 
@@ -192,8 +241,8 @@ void Linear<T>::Forward(const T* in, T* out, int batch) {
   ConstMatMap<T> weight(this->params_, out_f, in_f);
   Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>> bias(this->params_ + out_f * in_f, out_f);
   MatMap<T> y(out, batch, out_f);
-  y.noalias() = x * weight.transpose();
-  y.rowwise() += bias;
+  y.rowwise() = bias;
+  y.noalias() += x * weight.transpose();
 }
 
 template <typename T>
@@ -260,6 +309,7 @@ template <typename T>
 void MaxPool2d<T>::Forward(const T* in, T* out, int batch) {
   const Shape& s = this->in_;
   const Shape& o = this->out_;
+  const int c_n = o.channels;
   const int64_t sc = s.stride_c(), sy = s.stride_y(), sx = s.stride_x();
   const int64_t in_size = s.size(), out_size = o.size();
   argmax_.resize(static_cast<size_t>(batch * out_size));
@@ -269,21 +319,25 @@ void MaxPool2d<T>::Forward(const T* in, T* out, int batch) {
     int32_t* arg = argmax_.data() + b * out_size;
     for (int oy = 0; oy < o.height; ++oy) {
       for (int ox = 0; ox < o.width; ++ox) {
-        for (int c = 0; c < o.channels; ++c) {
-          T best = -std::numeric_limits<T>::infinity();
-          int64_t best_at = 0;
-          for (int ky = 0; ky < kernel_; ++ky) {
-            for (int kx = 0; kx < kernel_; ++kx) {
-              const int64_t at = c * sc + (oy * stride_ + ky) * sy + (ox * stride_ + kx) * sx;
-              if (sample[at] > best) {
-                best = sample[at];
-                best_at = at;
+        T* best = dst + (int64_t{oy} * o.width + ox) * c_n;
+        int32_t* best_at = arg + (int64_t{oy} * o.width + ox) * c_n;
+        for (int c = 0; c < c_n; ++c) {
+          best[c] = -std::numeric_limits<T>::infinity();
+          best_at[c] = 0;
+        }
+        // Window positions outermost so the inner loop runs over contiguous channels (NHWC).
+        for (int ky = 0; ky < kernel_; ++ky) {
+          for (int kx = 0; kx < kernel_; ++kx) {
+            const int64_t base = (oy * stride_ + ky) * sy + (ox * stride_ + kx) * sx;
+            for (int c = 0; c < c_n; ++c) {
+              const int64_t at = base + c * sc;
+              const T v = sample[at];
+              if (v > best[c]) {
+                best[c] = v;
+                best_at[c] = static_cast<int32_t>(at);
               }
             }
           }
-          const int64_t k = (int64_t{oy} * o.width + ox) * o.channels + c;
-          dst[k] = best;
-          arg[k] = static_cast<int32_t>(best_at);
         }
       }
     }

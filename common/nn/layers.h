@@ -57,6 +57,11 @@ class Layer {
 };
 
 // 2-D convolution, square kernel, zero padding. Input in any layout; output NHWC.
+//
+// Internally the input is taken channels-last (an NCHW input is transposed first) and im2col
+// builds patches in (ky, kx, c) order, so each patch is k*k copies of C contiguous values; the
+// GEMM uses the weights permuted to [out, ky, kx, c]. Parameters and gradients stay in the
+// PyTorch order [out, c, ky, kx].
 template <typename T>
 class Conv2d : public Layer<T> {
  public:
@@ -69,12 +74,15 @@ class Conv2d : public Layer<T> {
   void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
 
  private:
-  void Im2Col(const T* in, int batch);
-  void Col2Im(T* d_in, int batch) const;
+  void Im2Col(const T* in_nhwc, int batch);
+  void Col2Im(T* d_in_nhwc, int batch) const;
   int kernel_, stride_, padding_;
   int64_t patch_;  // in_channels * kernel * kernel
+  bool channels_last_;
+  std::vector<T> nhwc_;    // the input transposed to NHWC, when it is channel-major
   std::vector<T> col_;     // [batch * Ho * Wo, patch]
   std::vector<T> d_col_;
+  std::vector<T> w_perm_, d_w_perm_;  // [out, ky, kx, c] weights and their gradient
 };
 
 // y = x W^T + b with W [out, in].
