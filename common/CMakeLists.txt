@@ -38,6 +38,10 @@ add_library(locus_common STATIC
   nn/model_bundle.cc
   ${LOCUS_COMMON_PROTO_SRCS})
 locus_warnings(locus_common)
+# Eigen's GEMM takes its packing buffers from the stack up to this size (default 128 KiB) and
+# from the heap above it; 1 MiB keeps every product of the SPEC networks off the heap, so a
+# warmed-up forward/backward pass allocates nothing.
+target_compile_definitions(locus_common PUBLIC EIGEN_STACK_ALLOCATION_LIMIT=1048576)
 target_include_directories(locus_common PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 target_link_libraries(locus_common PUBLIC protobuf::libprotobuf spdlog::spdlog fmt::fmt
   Eigen3::Eigen OpenMP::OpenMP_CXX ZLIB::ZLIB Threads::Threads)

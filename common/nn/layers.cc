@@ -6,8 +6,26 @@
 #include <limits>
 
 #include "common/check.h"
+#include "common/nn/threads.h"
 
 namespace locus::nn {
+
+// Runs f(b) for every sample, on the NN threads when the batch is large enough to pay for it.
+// The serial branch avoids OpenMP entirely: even an `if(false)` parallel region costs ~2 us.
+// Bodies capture by value and the serial branch runs on a private copy, so the compiler can keep
+// the captured sizes in registers (with captures by reference it reloaded them every iteration,
+// costing ~20% at one thread).
+template <typename F>
+void ForEachSample(int batch, const F& f) {
+  const int threads = NumThreads();
+  if (threads > 1 && batch >= 16) {
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int b = 0; b < batch; ++b) f(b);
+  } else {
+    const F local = f;
+    for (int b = 0; b < batch; ++b) local(b);
+  }
+}
 
 template <typename T>
 int64_t Layer<T>::num_params() const {
@@ -70,21 +88,21 @@ namespace {
 // NCHW <-> NHWC for `batch` samples of c x hw.
 template <typename T>
 void ToChannelsLast(const T* in, int batch, int c, int64_t hw, T* out) {
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=](int b) {
     const T* src = in + b * c * hw;
     T* dst = out + b * c * hw;
     for (int ch = 0; ch < c; ++ch)
       for (int64_t p = 0; p < hw; ++p) dst[p * c + ch] = src[ch * hw + p];
-  }
+  });
 }
 template <typename T>
 void ToChannelsFirst(const T* in, int batch, int c, int64_t hw, T* out) {
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=](int b) {
     const T* src = in + b * c * hw;
     T* dst = out + b * c * hw;
     for (int64_t p = 0; p < hw; ++p)
       for (int ch = 0; ch < c; ++ch) dst[ch * hw + p] = src[p * c + ch];
-  }
+  });
 }
 
 }  // namespace
@@ -95,9 +113,9 @@ void Conv2d<T>::Im2Col(const T* in, int batch) {
   const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
   const int64_t row_stride = int64_t{s.width} * c_in, in_size = s.size();
   col_.resize(static_cast<size_t>(batch) * ho * wo * patch_);
-  T* dst = col_.data();
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=, this](int b) {
     const T* sample = in + b * in_size;
+    T* dst = col_.data() + int64_t{b} * ho * wo * patch_;
     for (int oy = 0; oy < ho; ++oy) {
       for (int ox = 0; ox < wo; ++ox, dst += patch_) {
         const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
@@ -122,7 +140,7 @@ void Conv2d<T>::Im2Col(const T* in, int batch) {
         }
       }
     }
-  }
+  });
 }
 
 template <typename T>
@@ -131,9 +149,9 @@ void Conv2d<T>::Col2Im(T* d_in, int batch) const {
   const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
   const int64_t row_stride = int64_t{s.width} * c_in, in_size = s.size();
   std::fill_n(d_in, batch * in_size, T(0));
-  const T* src = d_col_.data();
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=, this](int b) {
     T* sample = d_in + b * in_size;
+    const T* src = d_col_.data() + int64_t{b} * ho * wo * patch_;
     for (int oy = 0; oy < ho; ++oy) {
       for (int ox = 0; ox < wo; ++ox, src += patch_) {
         const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
@@ -154,7 +172,7 @@ void Conv2d<T>::Col2Im(T* d_in, int batch) const {
         }
       }
     }
-  }
+  });
 }
 
 template <typename T>
@@ -313,7 +331,7 @@ void MaxPool2d<T>::Forward(const T* in, T* out, int batch) {
   const int64_t sc = s.stride_c(), sy = s.stride_y(), sx = s.stride_x();
   const int64_t in_size = s.size(), out_size = o.size();
   argmax_.resize(static_cast<size_t>(batch * out_size));
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=, this](int b) {
     const T* sample = in + b * in_size;
     T* dst = out + b * out_size;
     int32_t* arg = argmax_.data() + b * out_size;
@@ -341,7 +359,7 @@ void MaxPool2d<T>::Forward(const T* in, T* out, int batch) {
         }
       }
     }
-  }
+  });
 }
 
 template <typename T>
@@ -350,10 +368,10 @@ void MaxPool2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T
   if (d_in == nullptr) return;
   const int64_t in_size = this->in_.size(), out_size = this->out_.size();
   std::fill_n(d_in, batch * in_size, T(0));
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=, this](int b) {
     const int32_t* arg = argmax_.data() + b * out_size;
     for (int64_t k = 0; k < out_size; ++k) d_in[b * in_size + arg[k]] += d_out[b * out_size + k];
-  }
+  });
 }
 
 template <typename T>
@@ -365,12 +383,12 @@ void Flatten<T>::Forward(const T* in, T* out, int batch) {
     return;
   }
   const int64_t hw = int64_t{s.height} * s.width;
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=, this](int b) {
     const T* src = in + b * n;
     T* dst = out + b * n;
     for (int64_t p = 0; p < hw; ++p)
       for (int c = 0; c < s.channels; ++c) dst[c * hw + p] = src[p * s.channels + c];
-  }
+  });
 }
 
 template <typename T>
@@ -383,12 +401,12 @@ void Flatten<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* 
     return;
   }
   const int64_t hw = int64_t{s.height} * s.width;
-  for (int b = 0; b < batch; ++b) {
+  ForEachSample(batch, [=, this](int b) {
     const T* src = d_out + b * n;
     T* dst = d_in + b * n;
     for (int64_t p = 0; p < hw; ++p)
       for (int c = 0; c < s.channels; ++c) dst[p * s.channels + c] = src[c * hw + p];
-  }
+  });
 }
 
 template <typename T>

@@ -70,6 +70,7 @@ json Measure(int threads, double seconds) {
     Data d = MakeData(actor_spec, critic_spec, 1, rng);
     std::vector<float> logp(kActions);
     std::vector<double> us;
+    us.reserve(static_cast<size_t>(seconds * 1e6));  // timings must not allocate while measured
     for (int i = 0; i < 200; ++i) actor.Forward(d.actor_obs.data(), d.embedding.data(), 1);
     const int64_t allocs = AllocationCount();
     const auto start = Clock::now();
@@ -81,12 +82,12 @@ json Measure(int threads, double seconds) {
       sink += nn::SampleCategorical(logp.data(), kActions, rng);
       us.push_back(1e6 * Since(t));
     }
+    const int64_t allocated = AllocationCount() - allocs;
     std::sort(us.begin(), us.end());
     out["decision_latency_us"] = {{"median", us[us.size() / 2]},
                                   {"p99", us[us.size() * 99 / 100]},
                                   {"samples", us.size()},
-                                  {"allocations_per_call",
-                                   static_cast<double>(AllocationCount() - allocs) / us.size()},
+                                  {"allocations_per_call", static_cast<double>(allocated) / us.size()},
                                   {"checksum", sink}};
   }
 
@@ -97,7 +98,7 @@ json Measure(int threads, double seconds) {
       actor.Forward(d.actor_obs.data(), d.embedding.data(), batch);
       critic.Forward(d.critic_obs.data(), d.embedding.data(), batch);
     };
-    for (int i = 0; i < 5; ++i) step();
+    for (int i = 0; i < 10; ++i) step();
     int64_t calls = 0;
     const int64_t allocs = AllocationCount();
     const auto start = Clock::now();
@@ -106,9 +107,10 @@ json Measure(int threads, double seconds) {
       ++calls;
     }
     const double elapsed = Since(start);
+    const int64_t allocated = AllocationCount() - allocs;  // before the JSON below allocates
     out[fmt::format("inference_batch{}", batch)] = {
         {"obs_per_sec", calls * batch / elapsed},
-        {"allocations_per_call", static_cast<double>(AllocationCount() - allocs) / calls}};
+        {"allocations_per_call", static_cast<double>(allocated) / calls}};
   }
 
   // PPO minibatch step: forward both networks, PPO loss, backward both, Adam both.
@@ -142,7 +144,7 @@ json Measure(int threads, double seconds) {
       actor_opt.Step(actor.params(), actor.grads());
       critic_opt.Step(critic.params(), critic.grads());
     };
-    for (int i = 0; i < 3; ++i) step();
+    for (int i = 0; i < 10; ++i) step();
     int64_t calls = 0;
     const int64_t allocs = AllocationCount();
     const auto start = Clock::now();
@@ -151,9 +153,10 @@ json Measure(int threads, double seconds) {
       ++calls;
     }
     const double elapsed = Since(start);
+    const int64_t allocated = AllocationCount() - allocs;  // before the JSON below allocates
     out["ppo_minibatch512"] = {
         {"samples_per_sec", calls * batch / elapsed},
-        {"allocations_per_call", static_cast<double>(AllocationCount() - allocs) / calls}};
+        {"allocations_per_call", static_cast<double>(allocated) / calls}};
   }
   return out;
 }
