@@ -132,6 +132,22 @@ Status ValidateConfig(const config::LocusConfig& config) {
       CheckRange<int64_t>("eval", "interval_env_steps", eval.interval_env_steps(), 1, 1'000'000'000'000));
   LOCUS_RETURN_IF_ERROR(
       CheckRange<int64_t>("eval", "test_env_steps", eval.test_env_steps(), 1, 1'000'000'000));
+  // Architecture sizes are checked against the env by learner::ValidateModelConfig; the plain
+  // ranges are checked here, once, with everything else.
+  const auto& model = config.model();
+  LOCUS_RETURN_IF_ERROR(CheckRange("model", "threads", model.threads(), 1, 64));
+  const auto& ae = model.autoencoder();
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange("model.autoencoder", "embedding_dim", ae.embedding_dim(), 1, 4096));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange<int64_t>("model.autoencoder", "train_layouts", ae.train_layouts(), 1, 1'000'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>("model.autoencoder", "heldout_layouts",
+                                            ae.heldout_layouts(), 1, 100'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange("model.autoencoder", "batch_size", ae.batch_size(), 1, 65536));
+  LOCUS_RETURN_IF_ERROR(CheckPositive("model.autoencoder", "learning_rate", ae.learning_rate()));
+  for (int i = 0; i < model.net().hidden_size(); ++i)
+    LOCUS_RETURN_IF_ERROR(CheckRange("model.net", fmt::format("hidden[{}]", i).c_str(),
+                                     model.net().hidden(i), 1, 16384));
   return Status::Ok();
 }
 

@@ -1,6 +1,7 @@
 #include "common/file_util.h"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -40,8 +41,15 @@ Status WriteFileAtomic(const std::string& path, std::string_view contents) {
     }
     written += static_cast<size_t>(n);
   }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    const std::string err = std::strerror(errno);
+  // mkstemp creates 0600; give the file the usual umask-based mode so other users can read it.
+  const mode_t mask = ::umask(0);
+  ::umask(mask);
+  const bool chmod_ok = ::fchmod(fd, 0666 & ~mask) == 0;
+  const bool synced = ::fsync(fd) == 0;
+  const std::string sync_err = synced ? "" : std::strerror(errno);
+  const bool closed = ::close(fd) == 0;  // always close, even when fsync failed
+  if (!chmod_ok || !synced || !closed) {
+    const std::string err = !synced ? sync_err : std::strerror(errno);
     ::unlink(tmp.c_str());
     return Internal(fmt::format("flushing '{}' failed: {}", tmp, err));
   }

@@ -108,7 +108,9 @@ EvalSummary Evaluate(std::shared_ptr<const env::Game> game, TeamPolicy& policy,
       }
       policy.Act(state, actions);
       for (int a = 0; a < n; ++a)
-        LOCUS_CHECK_MSG(masks[a * env::kNumActions + actions[a]] != 0, "policy chose a masked action");
+        LOCUS_CHECK_MSG(actions[a] >= 0 && actions[a] < env::kNumActions &&
+                            masks[a * env::kNumActions + actions[a]] != 0,
+                        "policy chose an out-of-range or masked action");
       state.ApplyActions(actions);
       if (options.episode_log) LogStep(*options.episode_log, episode, state, previous, masks, actions);
     }

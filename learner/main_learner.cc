@@ -81,6 +81,13 @@ int InitModel(const std::string& config_path, const std::string& out_path,
     auto loaded = locus::nn::LoadLayoutCoder(*net);
     if (!loaded.ok()) return Fail(encoder_path + ": " + loaded.status().message());
     encoder = std::move(loaded).value();
+    if (encoder->part() != locus::nn::LayoutCoder<float>::Part::kEncoder)
+      return Fail(encoder_path + ": 'layout_encoder' is a decoder");
+    if (encoder->spec().height != config->env().height() ||
+        encoder->spec().width != config->env().width())
+      return Fail(fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
+                              encoder_path, encoder->spec().height, encoder->spec().width,
+                              config->env().height(), config->env().width()));
   }
   locus::nn::ModelBundle bundle = locus::learner::NewModelBundle(*config, std::move(encoder));
   if (bundle.encoder->out_size() != bundle.actor->spec().embedding_dim)

@@ -13,15 +13,16 @@ namespace {
 using nlohmann::json;
 
 // Flattens a (possibly nested) JSON array of numbers; false on a non-number or non-finite value.
-bool FlattenNumbers(const json& j, std::vector<float>& out) {
+bool FlattenNumbers(const json& j, std::vector<float>& out, int depth = 0) {
   if (j.is_array()) {
+    if (depth >= 4) return false;  // [c][y][x] is the deepest nesting that makes sense
     for (const json& e : j)
-      if (!FlattenNumbers(e, out)) return false;
+      if (!FlattenNumbers(e, out, depth + 1)) return false;
     return true;
   }
   if (!j.is_number()) return false;
   const double v = j.get<double>();
-  if (!std::isfinite(v)) return false;
+  if (!std::isfinite(v) || std::fabs(v) > 1e30) return false;  // must stay finite as a float
   out.push_back(static_cast<float>(v));
   return true;
 }
@@ -30,7 +31,9 @@ Status ReadField(const json& obs, size_t index, const char* field, size_t expect
                  std::vector<float>& out) {
   out.clear();
   if (!FlattenNumbers(obs.at(field), out))
-    return InvalidArgument(fmt::format("observations[{}].{}: not an array of finite numbers", index, field));
+    return InvalidArgument(fmt::format(
+        "observations[{}].{}: not an array (nested at most 4 deep) of finite numbers below 1e30",
+        index, field));
   if (out.size() != expected)
     return InvalidArgument(fmt::format("observations[{}].{} has {} values, expected {}", index,
                                        field, out.size(), expected));
@@ -85,6 +88,10 @@ StatusOr<json> ModelForward(nn::ModelBundle& model, const json& input) {
     }
     actor.Forward(obs.data(), embedding.data(), 1);
     const float* logits = actor.head_output(action_head);
+    for (int a = 0; a < actions; ++a)
+      if (!std::isfinite(logits[a]))
+        return InvalidArgument(fmt::format(
+            "observations[{}]: the actor's logits are not finite for this input", i));
     nn::MaskedLogSoftmax(logits, mask.data(), 1, actions, logp.data());
     json probs = json::array(), logits_json = json::array();
     for (int a = 0; a < actions; ++a) {

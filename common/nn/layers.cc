@@ -339,9 +339,12 @@ void MaxPool2d<T>::Forward(const T* in, T* out, int batch) {
       for (int ox = 0; ox < o.width; ++ox) {
         T* best = dst + (int64_t{oy} * o.width + ox) * c_n;
         int32_t* best_at = arg + (int64_t{oy} * o.width + ox) * c_n;
+        // Start from the window's first element, so an all -inf (or NaN) window still routes
+        // its gradient inside the window.
+        const int64_t first = (oy * stride_) * sy + (ox * stride_) * sx;
         for (int c = 0; c < c_n; ++c) {
-          best[c] = -std::numeric_limits<T>::infinity();
-          best_at[c] = 0;
+          best[c] = sample[first + c * sc];
+          best_at[c] = static_cast<int32_t>(first + c * sc);
         }
         // Window positions outermost so the inner loop runs over contiguous channels (NHWC).
         for (int ky = 0; ky < kernel_; ++ky) {

@@ -15,12 +15,17 @@ StatusOr<ModelBundle> ModelBundle::FromFile(const model::ModelFile& file, std::s
   b.actor = std::move(a).value();
   if (b.actor->head_index("action") < 0)
     return InvalidArgument(fmt::format("{}: the actor has no 'action' head", source));
+  const int estimate = b.actor->head_index("estimate");
+  if (estimate >= 0 && b.actor->spec().heads[estimate].outputs != 2)
+    return InvalidArgument(fmt::format("{}: the 'estimate' head has {} outputs, expected 2 (x, y)",
+                                       source, b.actor->spec().heads[estimate].outputs));
   if (const model::Network* critic = FindNetwork(file, "critic")) {
     auto c = LoadPolicyNet(*critic);
     if (!c.ok()) return fail(c.status());
     b.critic = std::move(c).value();
-    if (b.critic->head_index("value") < 0)
-      return InvalidArgument(fmt::format("{}: the critic has no 'value' head", source));
+    const int value = b.critic->head_index("value");
+    if (value < 0 || b.critic->spec().heads[value].outputs != 1)
+      return InvalidArgument(fmt::format("{}: the critic needs a 'value' head with 1 output", source));
     if (b.critic->spec().window != b.actor->spec().window ||
         b.critic->spec().embedding_dim != b.actor->spec().embedding_dim)
       return InvalidArgument(fmt::format(

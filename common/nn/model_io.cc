@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <unordered_map>
 
 #include <fmt/format.h>
@@ -45,6 +46,19 @@ void AddTensors(const Net& net, model::Network* out) {
     for (int64_t d : slot.shape) t->add_shape(d);
     t->mutable_data()->Add(params.begin() + slot.offset, params.begin() + slot.offset + slot.size());
   }
+}
+
+// Before building a network from a file: an architecture much larger than the values the file
+// holds is rejected at once, so a loader never allocates far beyond the file's own size. Smaller
+// mismatches go on to ImportTensors, whose errors name the tensor.
+Status CheckTensorTotal(const model::Network& network, int64_t expected) {
+  int64_t total = 0;
+  for (const model::Tensor& t : network.tensors()) total += t.data_size();
+  if (expected > 2 * total + (int64_t{1} << 20))
+    return InvalidArgument(fmt::format(
+        "network '{}': its tensors hold {} values, its architecture has {} parameters",
+        network.name(), total, expected));
+  return Status::Ok();
 }
 
 }  // namespace
@@ -105,9 +119,6 @@ StatusOr<AutoencoderSpec> AutoencoderSpecFromProto(const model::LayoutCoderArch&
   spec.encoder_hidden = a.encoder_hidden();
   spec.decoder_hidden = a.decoder_hidden();
   spec.decoder_channels = a.decoder_channels();
-  if (spec.height < 1 || spec.height > 1000 || spec.width < 1 || spec.width > 1000)
-    return InvalidArgument(fmt::format("layout coder architecture: layout {} x {} is out of range",
-                                       spec.height, spec.width));
   Status valid = spec.Validate();
   if (!valid.ok()) return InvalidArgument("layout coder architecture: " + valid.message());
   return spec;
@@ -169,6 +180,7 @@ StatusOr<std::unique_ptr<PolicyNet<float>>> LoadPolicyNet(const model::Network& 
     return InvalidArgument(fmt::format("network '{}' is not a policy net", network.name()));
   auto spec = PolicyNetSpecFromProto(network.policy_net());
   if (!spec.ok()) return spec.status();
+  LOCUS_RETURN_IF_ERROR(CheckTensorTotal(network, spec->ParamCount()));
   auto net = std::make_unique<PolicyNet<float>>(*spec);
   LOCUS_RETURN_IF_ERROR(ImportTensors(network, net->slots(), net->params()));
   return net;
@@ -182,6 +194,8 @@ StatusOr<std::unique_ptr<LayoutCoder<float>>> LoadLayoutCoder(const model::Netwo
   const auto part = network.layout_coder().part() == model::LayoutCoderArch::ENCODER
                         ? LayoutCoder<float>::Part::kEncoder
                         : LayoutCoder<float>::Part::kDecoder;
+  LOCUS_RETURN_IF_ERROR(
+      CheckTensorTotal(network, spec->ParamCount(part == LayoutCoder<float>::Part::kEncoder)));
   auto net = std::make_unique<LayoutCoder<float>>(*spec, part);
   LOCUS_RETURN_IF_ERROR(ImportTensors(network, net->slots(), net->params()));
   return net;
@@ -217,6 +231,9 @@ StatusOr<model::ModelFile> ParseModelFile(std::string_view bytes, std::string_vi
                                 source, version, kModelFormatVersion));
   const uint32_t crc = static_cast<uint32_t>(GetLe(bytes, 12, 4));
   const uint64_t size = GetLe(bytes, 16, 8);
+  if (size > static_cast<uint64_t>(std::numeric_limits<int>::max()))
+    return DataLoss(fmt::format("{}: the header announces {} payload bytes, more than a model file "
+                                "may hold (2 GiB)", source, size));
   const std::string_view payload = bytes.substr(kModelHeaderSize);
   if (payload.size() != size)
     return DataLoss(fmt::format("{}: truncated or padded: the header announces {} payload bytes, "

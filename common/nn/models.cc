@@ -1,5 +1,6 @@
 #include "common/nn/models.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <fmt/format.h>
@@ -15,8 +16,12 @@ ConvSpec ConvFromConfig(const config::ConvLayerConfig& c) {
   return {c.out_channels(), c.kernel(), c.stride(), c.padding()};
 }
 
-Status ValidateConvs(const std::vector<ConvSpec>& convs, int channels, int height, int width,
-                     std::string_view field) {
+// Walks the convolutions from (channels, height, width), checking each and the feature maps;
+// adds their parameters to *params and leaves the output map in the arguments.
+Status WalkConvs(const std::vector<ConvSpec>& convs, int& channels, int& height, int& width,
+                 std::string_view field, int64_t* params) {
+  if (convs.size() > 16)
+    return InvalidArgument(fmt::format("{}: {} convolutions, at most 16", field, convs.size()));
   for (size_t i = 0; i < convs.size(); ++i) {
     const ConvSpec& c = convs[i];
     if (c.out_channels < 1 || c.out_channels > 1024 || c.kernel < 1 || c.kernel > 7 ||
@@ -25,13 +30,21 @@ Status ValidateConvs(const std::vector<ConvSpec>& convs, int channels, int heigh
           "{}[{}] = {{out_channels {} kernel {} stride {} padding {}}} is out of range "
           "(out_channels 1..1024, kernel 1..7, stride 1..4, padding 0..3)",
           field, i, c.out_channels, c.kernel, c.stride, c.padding));
+    if (height + 2 * c.padding < c.kernel || width + 2 * c.padding < c.kernel)
+      return InvalidArgument(fmt::format("{}[{}]: kernel {} is larger than the padded {} x {} map",
+                                         field, i, c.kernel, height, width));
+    *params += int64_t{c.out_channels} * channels * c.kernel * c.kernel + c.out_channels;
     height = (height + 2 * c.padding - c.kernel) / c.stride + 1;
     width = (width + 2 * c.padding - c.kernel) / c.stride + 1;
-    if (height < 1 || width < 1)
-      return InvalidArgument(fmt::format("{}[{}] leaves an empty feature map", field, i));
     channels = c.out_channels;
   }
-  (void)channels;
+  return Status::Ok();
+}
+
+Status CheckParams(int64_t params, std::string_view what) {
+  if (params > kMaxParams)
+    return InvalidArgument(fmt::format("{} would have {} parameters, more than the limit {}", what,
+                                       params, kMaxParams));
   return Status::Ok();
 }
 
@@ -55,29 +68,60 @@ PolicyNetSpec PolicyNetSpec::FromConfig(const config::PolicyNetConfig& config, i
 }
 
 Status PolicyNetSpec::Validate() const {
-  if (in_channels < 1) return InvalidArgument(fmt::format("in_channels = {} < 1", in_channels));
-  if (window < 1) return InvalidArgument(fmt::format("window = {} < 1", window));
+  if (in_channels < 1 || in_channels > 64)
+    return InvalidArgument(fmt::format("in_channels = {} is out of range [1, 64]", in_channels));
+  if (window < 1 || window > 101)
+    return InvalidArgument(fmt::format("window = {} is out of range [1, 101]", window));
   if (embedding_dim < 0 || embedding_dim > 4096)
     return InvalidArgument(fmt::format("embedding_dim = {} is out of range [0, 4096]", embedding_dim));
   if (conv.empty()) return InvalidArgument("model.net.conv: at least one convolution is needed");
-  LOCUS_RETURN_IF_ERROR(ValidateConvs(conv, in_channels, window, window, "model.net.conv"));
-  int h = window, w = window;
-  for (const ConvSpec& c : conv) {
-    h = (h + 2 * c.padding - c.kernel) / c.stride + 1;
-    w = (w + 2 * c.padding - c.kernel) / c.stride + 1;
-  }
+  int64_t params = 0;
+  int c = in_channels, h = window, w = window;
+  LOCUS_RETURN_IF_ERROR(WalkConvs(conv, c, h, w, "model.net.conv", &params));
   if (pool < 1 || pool > h || pool > w)
     return InvalidArgument(
         fmt::format("model.net.pool = {} must be in [1, {}] for a {} x {} map", pool, std::min(h, w), h, w));
+  if (pool > 1) {
+    h = (h - pool) / pool + 1;
+    w = (w - pool) / pool + 1;
+  }
   if (hidden.empty()) return InvalidArgument("model.net.hidden: at least one layer is needed");
-  for (size_t i = 0; i < hidden.size(); ++i)
+  if (hidden.size() > 16)
+    return InvalidArgument(fmt::format("model.net.hidden: {} layers, at most 16", hidden.size()));
+  int64_t width = int64_t{c} * h * w + embedding_dim;
+  for (size_t i = 0; i < hidden.size(); ++i) {
     if (hidden[i] < 1 || hidden[i] > 16384)
       return InvalidArgument(
           fmt::format("model.net.hidden[{}] = {} is out of range [1, 16384]", i, hidden[i]));
-  if (heads.empty()) return InvalidArgument("a policy net needs at least one head");
-  for (const HeadSpec& head : heads)
-    if (head.outputs < 1) return InvalidArgument(fmt::format("head {} has no outputs", head.name));
-  return Status::Ok();
+    params += width * hidden[i] + hidden[i];
+    width = hidden[i];
+  }
+  if (heads.empty() || heads.size() > 8)
+    return InvalidArgument(fmt::format("a policy net has 1..8 heads, not {}", heads.size()));
+  for (const HeadSpec& head : heads) {
+    if (head.outputs < 1 || head.outputs > 4096)
+      return InvalidArgument(
+          fmt::format("head '{}' has {} outputs, allowed 1..4096", head.name, head.outputs));
+    params += width * head.outputs + head.outputs;
+  }
+  return CheckParams(params, "the policy net");
+}
+
+int64_t PolicyNetSpec::ParamCount() const {
+  int64_t params = 0;
+  int c = in_channels, h = window, w = window;
+  LOCUS_CHECK(WalkConvs(conv, c, h, w, "conv", &params).ok());
+  if (pool > 1) {
+    h = (h - pool) / pool + 1;
+    w = (w - pool) / pool + 1;
+  }
+  int64_t width = int64_t{c} * h * w + embedding_dim;
+  for (int hd : hidden) {
+    params += width * hd + hd;
+    width = hd;
+  }
+  for (const HeadSpec& head : heads) params += width * head.outputs + head.outputs;
+  return params;
 }
 
 template <typename T>
@@ -223,14 +267,13 @@ AutoencoderSpec AutoencoderSpec::FromConfig(const config::AutoencoderConfig& con
 }
 
 Status AutoencoderSpec::Validate() const {
-  if (height < 1 || width < 1) return InvalidArgument("autoencoder: empty layout");
+  if (height < 1 || height > 256 || width < 1 || width > 256)
+    return InvalidArgument(fmt::format("autoencoder: layout {} x {} is out of range [1, 256]", height, width));
   if (embedding_dim < 1 || embedding_dim > 4096)
     return InvalidArgument(fmt::format(
         "model.autoencoder.embedding_dim = {} is out of range [1, 4096]", embedding_dim));
   if (encoder_conv.empty())
     return InvalidArgument("model.autoencoder.encoder_conv: at least one convolution is needed");
-  LOCUS_RETURN_IF_ERROR(
-      ValidateConvs(encoder_conv, 1, height, width, "model.autoencoder.encoder_conv"));
   auto check = [](int v, std::string_view name) -> Status {
     if (v < 1 || v > 16384)
       return InvalidArgument(
@@ -242,7 +285,25 @@ Status AutoencoderSpec::Validate() const {
   if (decoder_channels < 1 || decoder_channels > 64)
     return InvalidArgument(fmt::format(
         "model.autoencoder.decoder_channels = {} is out of range [1, 64]", decoder_channels));
-  return Status::Ok();
+  int64_t params = 0;
+  int c = 1, h = height, w = width;
+  LOCUS_RETURN_IF_ERROR(WalkConvs(encoder_conv, c, h, w, "model.autoencoder.encoder_conv", &params));
+  LOCUS_RETURN_IF_ERROR(CheckParams(ParamCount(true), "the layout encoder"));
+  return CheckParams(ParamCount(false), "the layout decoder");
+}
+
+int64_t AutoencoderSpec::ParamCount(bool encoder) const {
+  if (encoder) {
+    int64_t params = 0;
+    int c = 1, h = height, w = width;
+    LOCUS_CHECK(WalkConvs(encoder_conv, c, h, w, "conv", &params).ok());
+    const int64_t flat = int64_t{c} * h * w;
+    return params + flat * encoder_hidden + encoder_hidden +
+           int64_t{encoder_hidden} * embedding_dim + embedding_dim;
+  }
+  const int64_t hw = int64_t{height} * width, ch = decoder_channels;
+  return int64_t{embedding_dim} * decoder_hidden + decoder_hidden + decoder_hidden * ch * hw +
+         ch * hw + ch * ch * 9 + ch + ch * 9 + 1;
 }
 
 template <typename T>

@@ -16,6 +16,10 @@
 
 namespace locus::nn {
 
+// Upper bound on the parameters of one network (128 MiB of float32), so that a hostile model
+// file or config cannot make a loader allocate without limit.
+inline constexpr int64_t kMaxParams = int64_t{1} << 25;
+
 struct ConvSpec {
   int out_channels = 16;
   int kernel = 3;
@@ -47,8 +51,11 @@ struct PolicyNetSpec {
   // The trunk from `config` (empty lists take the SPEC defaults), with the given inputs/heads.
   static PolicyNetSpec FromConfig(const config::PolicyNetConfig& config, int in_channels,
                                   int window, int embedding_dim, std::vector<HeadSpec> heads);
-  // Checks sizes (positive, output map not empty); errors name the field.
+  // Checks sizes (positive, bounded, output map not empty, at most kMaxParams parameters);
+  // errors name the field. Safe on hostile values: nothing is allocated.
   Status Validate() const;
+  // Parameters of the network this spec describes. Precondition: Validate().ok().
+  int64_t ParamCount() const;
   friend bool operator==(const PolicyNetSpec&, const PolicyNetSpec&) = default;
 };
 
@@ -112,7 +119,9 @@ struct AutoencoderSpec {
 
   static AutoencoderSpec FromConfig(const config::AutoencoderConfig& config, int height,
                                     int width);
-  Status Validate() const;
+  Status Validate() const;  // bounded sizes, as PolicyNetSpec::Validate
+  // Parameters of the encoder or decoder. Precondition: Validate().ok().
+  int64_t ParamCount(bool encoder) const;
   friend bool operator==(const AutoencoderSpec&, const AutoencoderSpec&) = default;
 };
 

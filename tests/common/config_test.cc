@@ -261,3 +261,26 @@ TEST(ConfigTest, ConfigToTextRoundTrips) {
 
 }  // namespace
 }  // namespace locus
+
+namespace locus {
+namespace {
+
+TEST(ConfigTest, ModelFieldsAreRangeChecked) {
+  struct Case {
+    const char* text;
+    const char* names;
+  };
+  for (const Case& c : {Case{"model { threads: 0 }", "model.threads"},
+                        Case{"model { autoencoder { batch_size: 0 } }", "model.autoencoder.batch_size"},
+                        Case{"model { autoencoder { learning_rate: -1 } }", "model.autoencoder.learning_rate"},
+                        Case{"model { autoencoder { train_layouts: 0 } }", "model.autoencoder.train_layouts"},
+                        Case{"model { net { hidden: [512, 0] } }", "model.net.hidden[1]"}}) {
+    const Status s = Validate(c.text);
+    EXPECT_FALSE(s.ok()) << c.text;
+    EXPECT_THAT(s.message(), HasSubstr(c.names)) << c.text;
+  }
+  EXPECT_TRUE(Validate("model { threads: 2 autoencoder { batch_size: 64 } }").ok());
+}
+
+}  // namespace
+}  // namespace locus

@@ -354,5 +354,52 @@ TEST(ModelFileTest, MismatchedTensorsAreRejectedByName) {
   EXPECT_EQ(actor->name(), "actor");
 }
 
+TEST(ModelFileTest, HostileArchitecturesAreRejectedBeforeAllocating) {
+  model::ModelFile file = SmallBundle().ToFile();
+  {
+    model::ModelFile bad = file;  // a 2e9-output head would need terabytes
+    bad.mutable_networks(0)->mutable_policy_net()->mutable_heads(0)->set_outputs(2000000000);
+    auto r = ModelBundle::FromFile(bad, "m.pb");
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("outputs"));
+  }
+  {
+    model::ModelFile bad = file;
+    bad.mutable_networks(0)->mutable_policy_net()->set_in_channels(2147483647);
+    EXPECT_FALSE(ModelBundle::FromFile(bad, "m.pb").ok());
+  }
+  {
+    model::ModelFile bad = file;  // within every per-field bound, but far too many parameters
+    auto* arch = bad.mutable_networks(0)->mutable_policy_net();
+    arch->clear_hidden();
+    for (int i = 0; i < 8; ++i) arch->add_hidden(16384);
+    auto r = ModelBundle::FromFile(bad, "m.pb");
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("parameters"));
+  }
+  {
+    model::ModelFile bad = file;  // a valid, far larger architecture whose tensors are not there
+    bad.mutable_networks(0)->mutable_policy_net()->set_hidden(0, 16000);
+    bad.mutable_networks(0)->mutable_policy_net()->add_hidden(200);  // ~3.5M parameters
+    auto r = ModelBundle::FromFile(bad, "m.pb");
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("values"));
+  }
+}
+
+TEST(NetworkTest, ParamCountMatchesTheBuiltNetworks) {
+  PolicyNetSpec actor;
+  EXPECT_EQ(actor.ParamCount(), PolicyNet<float>(actor).num_params());
+  PolicyNetSpec small = SmallSpec();
+  small.heads = {ActionHead(), EstimateHead()};
+  EXPECT_EQ(small.ParamCount(), PolicyNet<float>(small).num_params());
+  for (const AutoencoderSpec& spec : {AutoencoderSpec(), SmallCoder()}) {
+    EXPECT_EQ(spec.ParamCount(true),
+              LayoutCoder<float>(spec, LayoutCoder<float>::Part::kEncoder).num_params());
+    EXPECT_EQ(spec.ParamCount(false),
+              LayoutCoder<float>(spec, LayoutCoder<float>::Part::kDecoder).num_params());
+  }
+}
+
 }  // namespace
 }  // namespace locus::nn

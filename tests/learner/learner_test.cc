@@ -1,0 +1,181 @@
+// Tests of the learner library: evaluation summaries, the model factory, model-forward, and the
+// layout autoencoder pre-training.
+#include <cmath>
+#include <sstream>
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "common/config.h"
+#include "env/game.h"
+#include "learner/cae_pretrain.h"
+#include "learner/evaluate.h"
+#include "learner/model_factory.h"
+#include "learner/model_forward.h"
+
+namespace locus::learner {
+namespace {
+
+using ::testing::HasSubstr;
+using nlohmann::json;
+
+config::LocusConfig SmallConfig() {
+  auto config = ParseConfigText(R"(
+    seed: 5
+    env { height: 10 width: 10 num_agents: 2 window: 5 }
+    model { autoencoder { embedding_dim: 16 encoder_hidden: 32 decoder_hidden: 32
+                          train_layouts: 20000 heldout_layouts: 300 batch_size: 32 }
+            net { hidden: [32, 16] } })",
+                                "small");
+  EXPECT_TRUE(config.ok()) << config.status().ToString();
+  EXPECT_TRUE(ValidateConfig(*config).ok());
+  return *config;
+}
+
+TEST(EvaluateTest, UniformSummaryAndEpisodeLog) {
+  config::EnvConfig env;
+  env.set_height(10);
+  env.set_width(10);
+  env.set_num_agents(2);
+  env.set_window(5);
+  auto game = env::Game::Create(env).value();
+  UniformPolicy policy;
+  std::ostringstream log;
+  EvalOptions options;
+  options.episodes = 30;
+  options.seed = 9;
+  options.episode_log = &log;
+  const EvalSummary summary = Evaluate(game, policy, options);
+  EXPECT_EQ(summary.overall.episodes, 30);
+  const json j = summary.ToJson();
+  EXPECT_EQ(j["episodes"], 30);
+  // Uniform never flags: it cannot succeed where there is nothing to step on.
+  for (const char* s : {"absent", "unreachable"}) {
+    if (j["scenarios"].contains(s)) {
+      EXPECT_EQ(j["scenarios"][s]["success_rate"], 0.0) << s;
+    }
+  }
+  // One JSON object per step, and the episode counts agree with the summary.
+  std::istringstream lines(log.str());
+  std::string line;
+  int64_t records = 0, ends = 0;
+  while (std::getline(lines, line)) {
+    const json r = json::parse(line);
+    ++records;
+    ASSERT_EQ(r["agents"].size(), 2u);
+    ASSERT_EQ(r["agents"][0]["mask"].size(), 11u);
+    if (r["step"] == 1) {
+      EXPECT_TRUE(r.contains("obstacles"));
+    }
+    if (r["done"]) ++ends;
+  }
+  EXPECT_EQ(records, summary.env_steps);
+  EXPECT_EQ(ends, 30);
+  // Same seed, same evaluation.
+  UniformPolicy again;
+  options.episode_log = nullptr;
+  EXPECT_EQ(Evaluate(game, again, options).ToJson(), j);
+}
+
+TEST(ModelFactoryTest, SpecNetworksFollowTheConfig) {
+  config::LocusConfig config;  // SPEC defaults
+  EXPECT_TRUE(ValidateModelConfig(config).ok());
+  nn::ModelBundle b = NewModelBundle(config, nullptr);
+  EXPECT_EQ(b.actor->num_params(), 353611);
+  EXPECT_EQ(b.actor->spec().in_channels, 9);
+  EXPECT_EQ(b.critic->spec().in_channels, 11);
+  EXPECT_EQ(b.encoder->out_size(), 128);
+  EXPECT_EQ(b.encoder->in_size(), 400);
+  config.mutable_model()->mutable_net()->set_pool(9);
+  const Status bad = ValidateModelConfig(config);
+  EXPECT_FALSE(bad.ok());
+  EXPECT_THAT(bad.message(), HasSubstr("model.net.pool"));
+}
+
+TEST(ModelForwardTest, ProbabilitiesRespectTheMask) {
+  const config::LocusConfig config = SmallConfig();
+  nn::ModelBundle model = NewModelBundle(config, nullptr);
+  const int obs = model.actor->obs_size(), critic = model.critic->obs_size();
+  json o = {{"actor", std::vector<double>(obs, 0.25)},
+            {"critic", std::vector<double>(critic, 0.5)},
+            {"layout", std::vector<double>(100, 0.0)},
+            {"mask", {1, 1, 0, 1, 1, 1, 1, 1, 1, 0, 1}}};
+  auto out = ModelForward(model, json{{"observations", {o}}});
+  ASSERT_TRUE(out.ok()) << out.status().ToString();
+  const json& r = (*out)["outputs"][0];
+  double total = 0;
+  for (double p : r["probs"]) total += p;
+  EXPECT_NEAR(total, 1.0, 1e-5);
+  EXPECT_EQ(r["probs"][2], 0.0);
+  EXPECT_EQ(r["probs"][9], 0.0);
+  EXPECT_NE(r["greedy_action"], 2);
+  EXPECT_TRUE(r.contains("value"));
+  EXPECT_EQ(r["embedding"].size(), 16u);
+}
+
+TEST(ModelForwardTest, BadInputNamesTheField) {
+  const config::LocusConfig config = SmallConfig();
+  nn::ModelBundle model = NewModelBundle(config, nullptr);
+  auto expect = [&](const json& input, const char* what) {
+    auto out = ModelForward(model, input);
+    ASSERT_FALSE(out.ok()) << what;
+    EXPECT_THAT(out.status().message(), HasSubstr(what));
+  };
+  const int obs = model.actor->obs_size();
+  expect(json::object(), "observations");
+  expect({{"observations", {{{"actor", {1, 2, 3}}}}}}, "observations[0].actor has 3 values");
+  expect({{"observations", {{{"actor", std::vector<double>(obs, 2.0)}, {"layout", std::vector<double>(100, 0)}}}}},
+         "[0, 1]");
+  expect({{"observations", {{{"actor", std::vector<double>(obs, 0.5)}}}}}, "layout");
+  expect({{"observations",
+           {{{"actor", std::vector<double>(obs, 0.5)}, {"layout", std::vector<double>(100, 0)},
+             {"mask", std::vector<int>(11, 0)}}}}},
+         "no legal action");
+}
+
+TEST(CaePretrainTest, ReconstructionImprovesOverTheUntrainedModel) {
+  const config::LocusConfig config = SmallConfig();
+  auto game = env::Game::Create(config.env()).value();
+  int calls = 0;
+  auto result = PretrainAutoencoder(config, game, [&](const CaeProgress& p) {
+    ++calls;
+    EXPECT_LE(p.layouts_done, p.layouts_total);
+  });
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  EXPECT_GE(calls, 1);  // at least the final progress report
+  // An untrained autoencoder of the same shape, on the same held-out layouts.
+  nn::LayoutCoder<float> enc(result->encoder->spec(), nn::LayoutCoder<float>::Part::kEncoder);
+  nn::LayoutCoder<float> dec(result->encoder->spec(), nn::LayoutCoder<float>::Part::kDecoder);
+  Rng rng(1);
+  enc.Init(rng);
+  dec.Init(rng);
+  const CaeMetrics untrained = EvaluateAutoencoder(enc, dec, *game, 77, 300);
+  const CaeMetrics trained = EvaluateAutoencoder(*result->encoder, *result->decoder, *game, 77, 300);
+  EXPECT_LT(trained.bce, 0.6 * untrained.bce);
+  // Better than the best constant guess ("every cell is free") on the same layouts.
+  Rng layouts(77);
+  env::Board board;
+  env::Game::Scratch scratch;
+  int64_t free_cells = 0;
+  for (int i = 0; i < 300; ++i) {
+    game->GenerateBoard(layouts, &board, &scratch);
+    for (uint8_t o : board.obstacle) free_cells += o ? 0 : 1;
+  }
+  const double constant_guess = free_cells / (300.0 * game->num_cells());
+  EXPECT_GT(trained.cell_accuracy, constant_guess + 0.02);
+  EXPECT_GT(result->heldout.cell_accuracy, constant_guess + 0.02);
+}
+
+TEST(CaePretrainTest, BadTrainingSettingsAreRejected) {
+  config::LocusConfig config = SmallConfig();
+  config.mutable_model()->mutable_autoencoder()->set_batch_size(0);
+  auto game = env::Game::Create(config.env()).value();
+  auto result = PretrainAutoencoder(config, game, nullptr);
+  ASSERT_FALSE(result.ok());
+  EXPECT_THAT(result.status().message(), HasSubstr("model.autoencoder.batch_size"));
+}
+
+}  // namespace
+}  // namespace locus::learner
