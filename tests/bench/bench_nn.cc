@@ -163,7 +163,7 @@ json Measure(int threads, double seconds) {
 
 }  // namespace
 
-json BenchNn(double seconds) {
+json BenchNn(double seconds, const std::vector<int>& thread_counts) {
   const nn::PolicyNetSpec actor_spec;
   nn::PolicyNetSpec critic_spec;
   critic_spec.in_channels = 11;
@@ -175,7 +175,7 @@ json BenchNn(double seconds) {
                {{"params", critic.num_params()}, {"macs_per_sample", critic.MacsPerSample()}}},
               {"eigen_simd", Eigen::SimdInstructionSetsInUse()}};
   json runs = json::array();
-  for (int threads : {1, 2}) runs.push_back(Measure(threads, seconds));
+  for (int threads : thread_counts) runs.push_back(Measure(threads, seconds));
   out["runs"] = runs;
   return out;
 }

@@ -5,5 +5,6 @@
 #include <nlohmann/json.hpp>
 
 namespace locus::bench {
-nlohmann::json BenchNn(double seconds);
+#include <vector>
+nlohmann::json BenchNn(double seconds, const std::vector<int>& threads);
 }  // namespace locus::bench

@@ -152,10 +152,12 @@ int main(int argc, char** argv) {
   double nn_seconds = 2.0;
   nn_cmd->add_option("--seconds", nn_seconds, "Measuring time per case")
       ->check(CLI::Range(0.1, 600.0));
+  std::vector<int> nn_threads = {1, 2};
+  nn_cmd->add_option("--threads", nn_threads, "Thread counts to measure")->check(CLI::Range(1, 64));
   nn_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   CLI11_PARSE(app, argc, argv);
   if (nn_cmd->parsed()) {
-    std::cout << locus::bench::BenchNn(nn_seconds).dump(2) << std::endl;
+    std::cout << locus::bench::BenchNn(nn_seconds, nn_threads).dump(2) << std::endl;
     return 0;
   }
 
