@@ -107,38 +107,59 @@ void ToChannelsFirst(const T* in, int batch, int c, int64_t hw, T* out) {
 
 }  // namespace
 
+namespace {
+
+// One sample's patches, channels-last: for every output position, k*k runs of C values. kC > 0
+// fixes C at compile time so that each run is a fixed-size vector copy.
+template <int kC, typename T>
+void Im2ColSample(const T* sample, T* dst, int runtime_c, int height, int width, int ho, int wo,
+                  int k, int stride, int padding) {
+  const int c_in = kC > 0 ? kC : runtime_c;
+  const int64_t row_stride = int64_t{width} * c_in, patch = int64_t{c_in} * k * k;
+  for (int oy = 0; oy < ho; ++oy) {
+    for (int ox = 0; ox < wo; ++ox, dst += patch) {
+      const int y0 = oy * stride - padding, x0 = ox * stride - padding;
+      T* d = dst;
+      for (int ky = 0; ky < k; ++ky) {
+        const int iy = y0 + ky;
+        if (iy < 0 || iy >= height) {
+          for (int i = 0; i < k * c_in; ++i) d[i] = T(0);
+          d += k * c_in;
+          continue;
+        }
+        const T* row = sample + iy * row_stride;
+        for (int kx = 0; kx < k; ++kx, d += c_in) {
+          const int ix = x0 + kx;
+          if (ix < 0 || ix >= width) {
+            for (int c = 0; c < c_in; ++c) d[c] = T(0);
+          } else {
+            const T* src = row + int64_t{ix} * c_in;
+            for (int c = 0; c < c_in; ++c) d[c] = src[c];
+          }
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
 template <typename T>
 void Conv2d<T>::Im2Col(const T* in, int batch) {
   const Shape& s = this->in_;
   const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
-  const int64_t row_stride = int64_t{s.width} * c_in, in_size = s.size();
-  col_.resize(static_cast<size_t>(batch) * ho * wo * patch_);
-  ForEachSample(batch, [=, this](int b) {
+  const int height = s.height, width = s.width, stride = stride_, padding = padding_;
+  const int64_t in_size = s.size(), per_sample = int64_t{ho} * wo * patch_;
+  col_.resize(static_cast<size_t>(batch * per_sample));
+  T* col = col_.data();
+  ForEachSample(batch, [=](int b) {
     const T* sample = in + b * in_size;
-    T* dst = col_.data() + int64_t{b} * ho * wo * patch_;
-    for (int oy = 0; oy < ho; ++oy) {
-      for (int ox = 0; ox < wo; ++ox, dst += patch_) {
-        const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
-        T* d = dst;
-        for (int ky = 0; ky < k; ++ky) {
-          const int iy = y0 + ky;
-          if (iy < 0 || iy >= s.height) {
-            for (int i = 0; i < k * c_in; ++i) d[i] = T(0);
-            d += k * c_in;
-            continue;
-          }
-          const T* row = sample + iy * row_stride;
-          for (int kx = 0; kx < k; ++kx, d += c_in) {
-            const int ix = x0 + kx;
-            if (ix < 0 || ix >= s.width) {
-              for (int c = 0; c < c_in; ++c) d[c] = T(0);
-            } else {
-              const T* src = row + int64_t{ix} * c_in;
-              for (int c = 0; c < c_in; ++c) d[c] = src[c];
-            }
-          }
-        }
-      }
+    T* dst = col + b * per_sample;
+    switch (c_in) {  // the SPEC networks' channel counts get fixed-size copies
+      case 9: Im2ColSample<9>(sample, dst, c_in, height, width, ho, wo, k, stride, padding); break;
+      case 16: Im2ColSample<16>(sample, dst, c_in, height, width, ho, wo, k, stride, padding); break;
+      case 32: Im2ColSample<32>(sample, dst, c_in, height, width, ho, wo, k, stride, padding); break;
+      default: Im2ColSample<0>(sample, dst, c_in, height, width, ho, wo, k, stride, padding);
     }
   });
 }

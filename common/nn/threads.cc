@@ -1,5 +1,7 @@
 #include "common/nn/threads.h"
 
+#include <omp.h>
+
 #include <Eigen/Core>
 
 #include "common/check.h"
@@ -9,5 +11,6 @@ void SetNumThreads(int threads) {
   LOCUS_CHECK(threads >= 1);
   Eigen::setNbThreads(threads);
 }
-int NumThreads() { return Eigen::nbThreads(); }
+int NumThreads() { return omp_in_parallel() ? 1 : Eigen::nbThreads(); }
+bool InParallelRegion() { return omp_in_parallel() != 0; }
 }  // namespace locus::nn

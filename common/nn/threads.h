@@ -4,5 +4,30 @@
 namespace locus::nn {
 // Sets the number of threads the matrix products may use (>= 1). Process-wide.
 void SetNumThreads(int threads);
+// The configured thread count, or 1 inside a parallel region (no nested parallelism).
 int NumThreads();
+
+// Runs `a` and `b`, concurrently on two threads when NumThreads() >= 2 (each then runs its
+// matrix products on one thread), else one after the other. For independent networks, such as
+// the actor and the critic, this scales far better than splitting each product in two.
+template <typename A, typename B>
+void RunConcurrently(A&& a, B&& b);
+bool InParallelRegion();
+
+template <typename A, typename B>
+void RunConcurrently(A&& a, B&& b) {
+  if (NumThreads() < 2) {
+    a();
+    b();
+    return;
+  }
+#pragma omp parallel sections num_threads(2)
+  {
+#pragma omp section
+    a();
+#pragma omp section
+    b();
+  }
+}
+
 }  // namespace locus::nn

@@ -95,8 +95,8 @@ json Measure(int threads, double seconds) {
   for (int batch : {64, 256}) {
     Data d = MakeData(actor_spec, critic_spec, batch, rng);
     auto step = [&] {
-      actor.Forward(d.actor_obs.data(), d.embedding.data(), batch);
-      critic.Forward(d.critic_obs.data(), d.embedding.data(), batch);
+      nn::RunConcurrently([&] { actor.Forward(d.actor_obs.data(), d.embedding.data(), batch); },
+                          [&] { critic.Forward(d.critic_obs.data(), d.embedding.data(), batch); });
     };
     for (int i = 0; i < 10; ++i) step();
     int64_t calls = 0;
@@ -128,21 +128,33 @@ json Measure(int threads, double seconds) {
     mb.advantages = d.adv.data();
     mb.returns = d.returns.data();
     mb.old_values = d.old_values.data();
+    // The actor and the critic are independent networks with their own optimizers: with two
+    // threads each runs on its own (nn::RunConcurrently); the PPO loss joins them in between.
+    const float* da[] = {d_logits.data()};
+    const float* dc[] = {d_values.data()};
     auto step = [&] {
-      actor.ZeroGrad();
-      critic.ZeroGrad();
-      actor.Forward(d.actor_obs.data(), d.embedding.data(), batch);
-      critic.Forward(d.critic_obs.data(), d.embedding.data(), batch);
+      nn::RunConcurrently(
+          [&] {
+            actor.ZeroGrad();
+            actor.Forward(d.actor_obs.data(), d.embedding.data(), batch);
+          },
+          [&] {
+            critic.ZeroGrad();
+            critic.Forward(d.critic_obs.data(), d.embedding.data(), batch);
+          });
       nn::PpoLoss(mb, actor.head_output(0), critic.head_output(0), {}, logp.data(),
                   d_logits.data(), d_values.data());
-      const float* da[] = {d_logits.data()};
-      const float* dc[] = {d_values.data()};
-      actor.Backward(da, batch);
-      critic.Backward(dc, batch);
-      nn::ClipGradNorm(actor.grads(), 0.5);
-      nn::ClipGradNorm(critic.grads(), 0.5);
-      actor_opt.Step(actor.params(), actor.grads());
-      critic_opt.Step(critic.params(), critic.grads());
+      nn::RunConcurrently(
+          [&] {
+            actor.Backward(da, batch);
+            nn::ClipGradNorm(actor.grads(), 0.5);
+            actor_opt.Step(actor.params(), actor.grads());
+          },
+          [&] {
+            critic.Backward(dc, batch);
+            nn::ClipGradNorm(critic.grads(), 0.5);
+            critic_opt.Step(critic.params(), critic.grads());
+          });
     };
     for (int i = 0; i < 10; ++i) step();
     int64_t calls = 0;
