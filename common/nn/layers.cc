@@ -8,6 +8,9 @@
 #include "common/check.h"
 #include "common/nn/threads.h"
 
+#include <omp.h>
+#include <cstdlib>
+
 namespace locus::nn {
 
 // Runs f(b) for every sample, on the NN threads when the batch is large enough to pay for it.
@@ -145,34 +148,38 @@ void Im2ColSample(const T* sample, T* dst, int runtime_c, int height, int width,
 }  // namespace
 
 template <typename T>
-void Conv2d<T>::Im2Col(const T* in, int batch) {
-  const Shape& s = this->in_;
-  const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
-  const int height = s.height, width = s.width, stride = stride_, padding = padding_;
-  const int64_t in_size = s.size(), per_sample = int64_t{ho} * wo * patch_;
-  col_.resize(static_cast<size_t>(batch * per_sample));
-  T* col = col_.data();
-  ForEachSample(batch, [=](int b) {
-    const T* sample = in + b * in_size;
-    T* dst = col + b * per_sample;
-    switch (c_in) {  // the SPEC networks' channel counts get fixed-size copies
-      case 9: Im2ColSample<9>(sample, dst, c_in, height, width, ho, wo, k, stride, padding); break;
-      case 16: Im2ColSample<16>(sample, dst, c_in, height, width, ho, wo, k, stride, padding); break;
-      case 32: Im2ColSample<32>(sample, dst, c_in, height, width, ho, wo, k, stride, padding); break;
-      default: Im2ColSample<0>(sample, dst, c_in, height, width, ho, wo, k, stride, padding);
-    }
-  });
+int Conv2d<T>::ChunkSamples() const {
+  constexpr int64_t kChunkFloats = 64 * 1024;  // 256 KiB of patches: measured best here
+  const int64_t per_sample = int64_t{this->out_.height} * this->out_.width * patch_;
+  return static_cast<int>(std::max<int64_t>(1, kChunkFloats / per_sample));
 }
 
 template <typename T>
-void Conv2d<T>::Col2Im(T* d_in, int batch) const {
+void Conv2d<T>::Im2Col(const T* in, int b0, int count, T* col) const {
+  const Shape& s = this->in_;
+  const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
+  const int64_t in_size = s.size(), per_sample = int64_t{ho} * wo * patch_;
+  for (int i = 0; i < count; ++i) {
+    const T* sample = in + (b0 + i) * in_size;
+    T* dst = col + i * per_sample;
+    switch (c_in) {  // the SPEC networks' channel counts get fixed-size copies
+      case 9: Im2ColSample<9>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_); break;
+      case 16: Im2ColSample<16>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_); break;
+      case 32: Im2ColSample<32>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_); break;
+      default: Im2ColSample<0>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_);
+    }
+  }
+}
+
+template <typename T>
+void Conv2d<T>::Col2Im(const T* d_col, int b0, int count, T* d_in) const {
   const Shape& s = this->in_;
   const int ho = this->out_.height, wo = this->out_.width, k = kernel_, c_in = s.channels;
   const int64_t row_stride = int64_t{s.width} * c_in, in_size = s.size();
-  std::fill_n(d_in, batch * in_size, T(0));
-  ForEachSample(batch, [=, this](int b) {
-    T* sample = d_in + b * in_size;
-    const T* src = d_col_.data() + int64_t{b} * ho * wo * patch_;
+  for (int i = 0; i < count; ++i) {
+    T* sample = d_in + (b0 + i) * in_size;
+    std::fill_n(sample, in_size, T(0));
+    const T* src = d_col + int64_t{i} * ho * wo * patch_;
     for (int oy = 0; oy < ho; ++oy) {
       for (int ox = 0; ox < wo; ++ox, src += patch_) {
         const int y0 = oy * stride_ - padding_, x0 = ox * stride_ - padding_;
@@ -193,7 +200,7 @@ void Conv2d<T>::Col2Im(T* d_in, int batch) const {
         }
       }
     }
-  });
+  }
 }
 
 template <typename T>
@@ -204,53 +211,83 @@ void Conv2d<T>::Forward(const T* in, T* out, int batch) {
     nhwc_.resize(static_cast<size_t>(batch * this->in_.size()));
     ToChannelsLast(in, batch, c_in, hw, nhwc_.data());
   }
-  Im2Col(channels_last_ ? in : nhwc_.data(), batch);
-  const int64_t rows = int64_t{batch} * this->out_.height * this->out_.width;
-  const int64_t out_c = this->out_.channels;
+  const T* in_nhwc = channels_last_ ? in : nhwc_.data();
+  const int64_t out_c = this->out_.channels, positions = int64_t{this->out_.height} * this->out_.width;
   w_perm_.resize(static_cast<size_t>(out_c * patch_));
   for (int64_t o = 0; o < out_c; ++o)
     for (int c = 0; c < c_in; ++c)
       for (int p = 0; p < kk; ++p)
         w_perm_[o * patch_ + int64_t{p} * c_in + c] = this->params_[o * patch_ + int64_t{c} * kk + p];
-  ConstMatMap<T> col(col_.data(), rows, patch_);
-  ConstMatMap<T> weight(w_perm_.data(), out_c, patch_);
-  Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>> bias(this->params_ + out_c * patch_, out_c);
-  MatMap<T> o(out, rows, out_c);
-  o.rowwise() = bias;  // the GEMM then accumulates onto the bias: no separate zeroing pass
-  o.noalias() += col * weight.transpose();
+  const int chunk = ChunkSamples();
+  const int chunks = (batch + chunk - 1) / chunk;
+  const int threads = std::min(NumThreads(), chunks);
+  col_.resize(static_cast<size_t>(threads) * chunk * positions * patch_);
+  const T* weights = w_perm_.data();
+  const T* bias_ptr = this->params_ + out_c * patch_;
+  auto run_chunk = [=, this](int index, T* col) {
+    const int b0 = index * chunk, count = std::min(chunk, batch - b0);
+    Im2Col(in_nhwc, b0, count, col);
+    const int64_t rows = count * positions;
+    ConstMatMap<T> patches(col, rows, patch_);
+    ConstMatMap<T> weight(weights, out_c, patch_);
+    Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>> bias(bias_ptr, out_c);
+    MatMap<T> o(out + b0 * positions * out_c, rows, out_c);
+    o.rowwise() = bias;  // the GEMM accumulates onto the bias: no separate zeroing pass
+    o.noalias() += patches * weight.transpose();
+  };
+  T* cols = col_.data();
+  const int64_t col_stride = int64_t{chunk} * positions * patch_;
+  if (threads > 1) {
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int index = 0; index < chunks; ++index) run_chunk(index, cols + omp_get_thread_num() * col_stride);
+  } else {
+    for (int index = 0; index < chunks; ++index) run_chunk(index, cols);
+  }
 }
 
 template <typename T>
-void Conv2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in, int batch) {
-  const int64_t rows = int64_t{batch} * this->out_.height * this->out_.width;
-  const int64_t out_c = this->out_.channels;
+void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in, int batch) {
+  const int64_t out_c = this->out_.channels, positions = int64_t{this->out_.height} * this->out_.width;
   const int c_in = this->in_.channels, kk = kernel_ * kernel_;
-  ConstMatMap<T> d_o(d_out, rows, out_c);
+  const bool weights_grad = !this->frozen_;
+  if (!weights_grad && d_in == nullptr) return;
+  const T* in_nhwc = channels_last_ ? in : nhwc_.data();  // nhwc_ is still the Forward input
+  T* d_in_nhwc = d_in;
+  if (d_in != nullptr && !channels_last_) {
+    d_col_.resize(static_cast<size_t>(batch * this->in_.size()));  // NHWC gradient, then transposed
+    d_in_nhwc = d_col_.data();
+  }
   ConstMatMap<T> weight(w_perm_.data(), out_c, patch_);  // left by Forward
-  if (!this->frozen_) {
-    ConstMatMap<T> col(col_.data(), rows, patch_);
-    d_w_perm_.resize(static_cast<size_t>(out_c * patch_));
-    MatMap<T> d_w(d_w_perm_.data(), out_c, patch_);
-    d_w.noalias() = d_o.transpose() * col;
+  const int chunk = ChunkSamples();
+  col_.resize(std::max(col_.size(), static_cast<size_t>(2 * chunk * positions * patch_)));
+  T* col = col_.data();
+  T* d_col = col_.data() + chunk * positions * patch_;
+  d_w_perm_.assign(static_cast<size_t>(out_c * patch_), T(0));
+  MatMap<T> d_w(d_w_perm_.data(), out_c, patch_);
+  for (int b0 = 0; b0 < batch; b0 += chunk) {
+    const int count = std::min(chunk, batch - b0);
+    const int64_t rows = count * positions;
+    ConstMatMap<T> d_o(d_out + b0 * positions * out_c, rows, out_c);
+    if (weights_grad) {
+      Im2Col(in_nhwc, b0, count, col);
+      d_w.noalias() += d_o.transpose() * ConstMatMap<T>(col, rows, patch_);
+    }
+    if (d_in != nullptr) {
+      MatMap<T>(d_col, rows, patch_).noalias() = d_o * weight;
+      Col2Im(d_col, b0, count, d_in_nhwc);
+    }
+  }
+  if (weights_grad) {
     for (int64_t o = 0; o < out_c; ++o)
       for (int c = 0; c < c_in; ++c)
         for (int p = 0; p < kk; ++p)
           this->grads_[o * patch_ + int64_t{c} * kk + p] += d_w_perm_[o * patch_ + int64_t{p} * c_in + c];
+    ConstMatMap<T> d_o_all(d_out, int64_t{batch} * positions, out_c);
     Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>> d_b(this->grads_ + out_c * patch_, out_c);
-    d_b += d_o.colwise().sum();
+    d_b += d_o_all.colwise().sum();
   }
-  if (d_in != nullptr) {
-    d_col_.resize(static_cast<size_t>(rows * patch_));
-    MatMap<T> d_col(d_col_.data(), rows, patch_);
-    d_col.noalias() = d_o * weight;
-    if (channels_last_) {
-      Col2Im(d_in, batch);
-    } else {
-      Col2Im(nhwc_.data(), batch);  // the transposed input is no longer needed
-      ToChannelsFirst(nhwc_.data(), batch, c_in,
-                      int64_t{this->in_.height} * this->in_.width, d_in);
-    }
-  }
+  if (d_in != nullptr && !channels_last_)
+    ToChannelsFirst(d_in_nhwc, batch, c_in, int64_t{this->in_.height} * this->in_.width, d_in);
 }
 
 // ---------------------------------------------------------------------------------------------

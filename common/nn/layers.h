@@ -74,13 +74,19 @@ class Conv2d : public Layer<T> {
   void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
 
  private:
-  void Im2Col(const T* in_nhwc, int batch);
-  void Col2Im(T* d_in_nhwc, int batch) const;
+  // Patches of samples [b0, b0 + count) of the NHWC input into `col` ([count Ho Wo, patch]);
+  // gradients of those patches (`d_col`) added back into the NHWC d_in.
+  void Im2Col(const T* in_nhwc, int b0, int count, T* col) const;
+  void Col2Im(const T* d_col, int b0, int count, T* d_in_nhwc) const;
+  // Samples per chunk: im2col and the GEMM run chunk by chunk so that the patch matrix stays in
+  // cache (the whole-batch matrix is ~14 MB for the SPEC conv2 at batch 512 and made the GEMM
+  // memory-bound); backward recomputes the patches rather than keeping them.
+  int ChunkSamples() const;
   int kernel_, stride_, padding_;
   int64_t patch_;  // in_channels * kernel * kernel
   bool channels_last_;
   std::vector<T> nhwc_;    // the input transposed to NHWC, when it is channel-major
-  std::vector<T> col_;     // [batch * Ho * Wo, patch]
+  std::vector<T> col_;     // per thread: [chunk * Ho * Wo, patch]
   std::vector<T> d_col_;
   std::vector<T> w_perm_, d_w_perm_;  // [out, ky, kx, c] weights and their gradient
 };

@@ -15,6 +15,7 @@
 #include "common/nn/model_io.h"
 #include "common/nn/models.h"
 #include "common/nn/optim.h"
+#include "common/nn/threads.h"
 #include "common/rng.h"
 
 namespace locus::nn {
@@ -65,6 +66,41 @@ TEST(ConvTest, MatchesNaiveCrossCorrelationInPyTorchLayout) {
       }
     }
   }
+}
+
+// Chunked im2col (many chunks, one and two threads) must equal the same layer run one sample at
+// a time, forward and backward.
+TEST(ConvTest, ChunkedBatchEqualsPerSample) {
+  for (int threads : {1, 2}) {
+    SetNumThreads(threads);
+    Rng rng(9);
+    const Shape in = Shape::NCHW(16, 20, 20);  // 57600 patch values per sample: 1-sample chunks
+    Conv2d<double> conv(in, 8, 3, 1, 1);
+    std::vector<double> params(conv.num_params()), grads(params.size(), 0.0);
+    for (double& p : params) p = rng.Normal();
+    conv.Bind(params.data(), grads.data());
+    const int batch = 7;
+    std::vector<double> x(batch * in.size()), d_out(batch * conv.out_shape().size());
+    for (double& v : x) v = rng.Normal();
+    for (double& v : d_out) v = rng.Normal();
+    std::vector<double> out(d_out.size()), d_in(x.size());
+    conv.Forward(x.data(), out.data(), batch);
+    conv.Backward(x.data(), out.data(), d_out.data(), d_in.data(), batch);
+    const std::vector<double> batch_grads = grads;
+    std::fill(grads.begin(), grads.end(), 0.0);
+    std::vector<double> one_out(conv.out_shape().size()), one_d_in(in.size());
+    for (int b = 0; b < batch; ++b) {
+      conv.Forward(x.data() + b * in.size(), one_out.data(), 1);
+      conv.Backward(x.data() + b * in.size(), one_out.data(), d_out.data() + b * one_out.size(),
+                    one_d_in.data(), 1);
+      for (size_t i = 0; i < one_out.size(); ++i)
+        ASSERT_NEAR(out[b * one_out.size() + i], one_out[i], 1e-9) << "threads " << threads;
+      for (size_t i = 0; i < one_d_in.size(); ++i)
+        ASSERT_NEAR(d_in[b * in.size() + i], one_d_in[i], 1e-9) << "threads " << threads;
+    }
+    for (size_t i = 0; i < grads.size(); ++i) ASSERT_NEAR(batch_grads[i], grads[i], 1e-8);
+  }
+  SetNumThreads(1);
 }
 
 TEST(PoolTest, MaxPoolHandExampleFloorMode) {
