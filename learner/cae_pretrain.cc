@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 
+#include "common/config.h"
 #include "common/nn/losses.h"
 #include "common/nn/optim.h"
 #include "common/rng.h"
@@ -75,16 +76,8 @@ StatusOr<CaeResult> PretrainAutoencoder(const config::LocusConfig& config,
   const auto& cfg = config.model().autoencoder();
   const nn::AutoencoderSpec spec =
       nn::AutoencoderSpec::FromConfig(cfg, game->height(), game->width());
+  LOCUS_RETURN_IF_ERROR(ValidateConfig(config));  // training settings: batch, count, rate
   LOCUS_RETURN_IF_ERROR(spec.Validate());
-  if (cfg.batch_size() < 1 || cfg.batch_size() > 65536)
-    return InvalidArgument(fmt::format("model.autoencoder.batch_size = {} is out of range [1, 65536]",
-                                       cfg.batch_size()));
-  if (cfg.train_layouts() < 1)
-    return InvalidArgument(
-        fmt::format("model.autoencoder.train_layouts = {} must be >= 1", cfg.train_layouts()));
-  if (!(cfg.learning_rate() > 0.0) || !std::isfinite(cfg.learning_rate()))
-    return InvalidArgument(fmt::format("model.autoencoder.learning_rate = {} must be > 0",
-                                       cfg.learning_rate()));
 
   CaeResult result;
   using Coder = nn::LayoutCoder<float>;

@@ -254,8 +254,8 @@ void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in,
   const T* in_nhwc = channels_last_ ? in : nhwc_.data();  // nhwc_ is still the Forward input
   T* d_in_nhwc = d_in;
   if (d_in != nullptr && !channels_last_) {
-    d_col_.resize(static_cast<size_t>(batch * this->in_.size()));  // NHWC gradient, then transposed
-    d_in_nhwc = d_col_.data();
+    d_in_nhwc_.resize(static_cast<size_t>(batch * this->in_.size()));  // transposed at the end
+    d_in_nhwc = d_in_nhwc_.data();
   }
   ConstMatMap<T> weight(w_perm_.data(), out_c, patch_);  // left by Forward
   const int chunk = ChunkSamples();

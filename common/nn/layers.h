@@ -87,7 +87,7 @@ class Conv2d : public Layer<T> {
   bool channels_last_;
   std::vector<T> nhwc_;    // the input transposed to NHWC, when it is channel-major
   std::vector<T> col_;     // per thread: [chunk * Ho * Wo, patch]
-  std::vector<T> d_col_;
+  std::vector<T> d_in_nhwc_;  // the NHWC input gradient, when the input is channel-major
   std::vector<T> w_perm_, d_w_perm_;  // [out, ky, kx, c] weights and their gradient
 };
 

@@ -75,36 +75,27 @@ Status PolicyNetSpec::Validate() const {
   if (embedding_dim < 0 || embedding_dim > 4096)
     return InvalidArgument(fmt::format("embedding_dim = {} is out of range [0, 4096]", embedding_dim));
   if (conv.empty()) return InvalidArgument("model.net.conv: at least one convolution is needed");
-  int64_t params = 0;
+  int64_t conv_params = 0;
   int c = in_channels, h = window, w = window;
-  LOCUS_RETURN_IF_ERROR(WalkConvs(conv, c, h, w, "model.net.conv", &params));
+  LOCUS_RETURN_IF_ERROR(WalkConvs(conv, c, h, w, "model.net.conv", &conv_params));
   if (pool < 1 || pool > h || pool > w)
     return InvalidArgument(
         fmt::format("model.net.pool = {} must be in [1, {}] for a {} x {} map", pool, std::min(h, w), h, w));
-  if (pool > 1) {
-    h = (h - pool) / pool + 1;
-    w = (w - pool) / pool + 1;
-  }
   if (hidden.empty()) return InvalidArgument("model.net.hidden: at least one layer is needed");
   if (hidden.size() > 16)
     return InvalidArgument(fmt::format("model.net.hidden: {} layers, at most 16", hidden.size()));
-  int64_t width = int64_t{c} * h * w + embedding_dim;
-  for (size_t i = 0; i < hidden.size(); ++i) {
+  for (size_t i = 0; i < hidden.size(); ++i)
     if (hidden[i] < 1 || hidden[i] > 16384)
       return InvalidArgument(
           fmt::format("model.net.hidden[{}] = {} is out of range [1, 16384]", i, hidden[i]));
-    params += width * hidden[i] + hidden[i];
-    width = hidden[i];
-  }
   if (heads.empty() || heads.size() > 8)
     return InvalidArgument(fmt::format("a policy net has 1..8 heads, not {}", heads.size()));
-  for (const HeadSpec& head : heads) {
+  for (const HeadSpec& head : heads)
     if (head.outputs < 1 || head.outputs > 4096)
       return InvalidArgument(
           fmt::format("head '{}' has {} outputs, allowed 1..4096", head.name, head.outputs));
-    params += width * head.outputs + head.outputs;
-  }
-  return CheckParams(params, "the policy net");
+  // Every size is bounded now, so the count cannot overflow int64.
+  return CheckParams(ParamCount(), "the policy net");
 }
 
 int64_t PolicyNetSpec::ParamCount() const {

@@ -12,5 +12,4 @@ void SetNumThreads(int threads) {
   Eigen::setNbThreads(threads);
 }
 int NumThreads() { return omp_in_parallel() ? 1 : Eigen::nbThreads(); }
-bool InParallelRegion() { return omp_in_parallel() != 0; }
 }  // namespace locus::nn

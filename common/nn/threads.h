@@ -12,8 +12,6 @@ int NumThreads();
 // the actor and the critic, this scales far better than splitting each product in two.
 template <typename A, typename B>
 void RunConcurrently(A&& a, B&& b);
-bool InParallelRegion();
-
 template <typename A, typename B>
 void RunConcurrently(A&& a, B&& b) {
   if (NumThreads() < 2) {
