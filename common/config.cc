@@ -148,6 +148,32 @@ Status ValidateConfig(const config::LocusConfig& config) {
   for (int i = 0; i < model.net().hidden_size(); ++i)
     LOCUS_RETURN_IF_ERROR(CheckRange("model.net", fmt::format("hidden[{}]", i).c_str(),
                                      model.net().hidden(i), 1, 16384));
+  LOCUS_RETURN_IF_ERROR(ValidatePpoConfig(config.ppo()));
+  const auto& train = config.train();
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>("train", "total_env_steps", train.total_env_steps(), 1,
+                                            1'000'000'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange("train", "checkpoint_every_updates",
+                                   train.checkpoint_every_updates(), 1, 1'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange("train", "keep_checkpoints", train.keep_checkpoints(), 1, 1000));
+  return Status::Ok();
+}
+
+Status ValidatePpoConfig(const config::PpoConfig& ppo) {
+  const std::string_view p = "ppo";
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "num_envs", ppo.num_envs(), 1, 4096));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "horizon_env_steps", ppo.horizon_env_steps(), 1, 10'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "epochs", ppo.epochs(), 1, 1000));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "minibatch_size", ppo.minibatch_size(), 1, 1'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "learning_rate", ppo.learning_rate()));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "gamma", ppo.gamma(), 0.0, 1.0));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "gae_lambda", ppo.gae_lambda(), 0.0, 1.0));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "clip", ppo.clip(), 1e-6, 10.0));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "value_coef", ppo.value_coef()));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "entropy_coef", ppo.entropy_coef()));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "max_grad_norm", ppo.max_grad_norm()));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "value_clip", ppo.value_clip()));
+  LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "target_kl", ppo.target_kl()));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "adam_epsilon", ppo.adam_epsilon()));
   return Status::Ok();
 }
 

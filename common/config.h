@@ -24,6 +24,8 @@ StatusOr<config::LocusConfig> LoadConfigFile(const std::string& path);
 // field path, the bad value and what is allowed.
 Status ValidateConfig(const config::LocusConfig& config);
 Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view prefix = "env");
+// The `ppo` section alone (part of ValidateConfig).
+Status ValidatePpoConfig(const config::PpoConfig& ppo);
 
 // Text format of `config` with every field that has a value, for saving with a run.
 std::string ConfigToText(const config::LocusConfig& config);

@@ -6,6 +6,7 @@
 // implementation-defined) so results do not depend on the standard library.
 #pragma once
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
@@ -87,6 +88,15 @@ class Rng {
       ++i;
     }
     return last_positive;  // rounding at the top end
+  }
+
+  // The raw generator state, for checkpoints. set_state rejects the all-zero state (the one
+  // xoshiro cannot leave) by returning false and leaving the generator unchanged.
+  std::array<uint64_t, 4> state() const { return {s_[0], s_[1], s_[2], s_[3]}; }
+  bool set_state(const std::array<uint64_t, 4>& state) {
+    if ((state[0] | state[1] | state[2] | state[3]) == 0) return false;
+    for (int i = 0; i < 4; ++i) s_[i] = state[i];
+    return true;
   }
 
   bool operator==(const Rng& other) const {

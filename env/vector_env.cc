@@ -1,5 +1,7 @@
 #include "env/vector_env.h"
 
+#include <fmt/format.h>
+
 #include "common/check.h"
 
 namespace locus::env {
@@ -12,7 +14,11 @@ VectorEnv::VectorEnv(std::shared_ptr<const Game> game, int num_envs, uint64_t se
   for (int e = 0; e < num_envs; ++e) {
     envs_.emplace_back(game_);
     seed_streams_.emplace_back(DeriveSeed(seed, {stream_id, static_cast<uint64_t>(e)}));
+    episode_actions_.emplace_back();
+    episode_actions_.back().reserve(static_cast<size_t>(game_->config().max_steps()) *
+                                    game_->num_agents());
   }
+  episode_seeds_.assign(num_envs, 0);
   const size_t r = static_cast<size_t>(rows());
   actor_obs_.resize(r * game_->actor_obs_size());
   critic_obs_.resize(r * game_->critic_obs_size());
@@ -28,7 +34,9 @@ VectorEnv::VectorEnv(std::shared_ptr<const Game> game, int num_envs, uint64_t se
 }
 
 void VectorEnv::ResetEnv(int e) {
-  envs_[e].Reset(seed_streams_[e].Next());
+  episode_seeds_[e] = seed_streams_[e].Next();
+  episode_actions_[e].clear();
+  envs_[e].Reset(episode_seeds_[e]);
   const size_t hw = game_->layout_size();
   envs_[e].LayoutTensor(std::span<float>(layouts_).subspan(e * hw, hw));
 }
@@ -62,7 +70,9 @@ void VectorEnv::Step(std::span<const int> actions) {
   const int n = num_agents();
   for (int e = 0; e < num_envs(); ++e) {
     State& s = envs_[e];
-    s.ApplyActions(actions.subspan(static_cast<size_t>(e) * n, n));
+    const auto team = actions.subspan(static_cast<size_t>(e) * n, n);
+    s.ApplyActions(team);
+    episode_actions_[e].insert(episode_actions_[e].end(), team.begin(), team.end());
     rewards_[e] = static_cast<float>(s.reward());
     terminals_[e] = s.terminal() ? 1 : 0;
     timeouts_[e] = s.timeout() ? 1 : 0;
@@ -79,6 +89,69 @@ void VectorEnv::Step(std::span<const int> actions) {
     }
     WriteObservations(e);
   }
+}
+
+std::vector<EnvSnapshot> VectorEnv::Snapshot() const {
+  std::vector<EnvSnapshot> out(num_envs());
+  for (int e = 0; e < num_envs(); ++e) {
+    out[e].seed_stream = seed_streams_[e].state();
+    out[e].episode_seed = episode_seeds_[e];
+    out[e].actions = episode_actions_[e];
+  }
+  return out;
+}
+
+Status VectorEnv::Restore(std::span<const EnvSnapshot> snapshots) {
+  if (snapshots.size() != static_cast<size_t>(num_envs()))
+    return InvalidArgument(fmt::format("env snapshot: {} environments, expected {}",
+                                       snapshots.size(), num_envs()));
+  const int n = num_agents();
+  // Rebuild into scratch states first so that a bad snapshot changes nothing.
+  std::vector<State> rebuilt;
+  rebuilt.reserve(num_envs());
+  std::vector<uint8_t> mask(kNumActions);
+  for (int e = 0; e < num_envs(); ++e) {
+    const EnvSnapshot& snap = snapshots[e];
+    Rng probe;
+    if (!probe.set_state(snap.seed_stream))
+      return InvalidArgument(fmt::format("env snapshot {}: the seed stream state is all zero", e));
+    if (snap.actions.size() % n != 0)
+      return InvalidArgument(fmt::format("env snapshot {}: {} actions is not a multiple of {} agents",
+                                         e, snap.actions.size(), n));
+    rebuilt.emplace_back(game_);
+    State& s = rebuilt.back();
+    s.Reset(snap.episode_seed);
+    const size_t steps = snap.actions.size() / n;
+    for (size_t t = 0; t < steps; ++t) {
+      if (s.done())
+        return InvalidArgument(
+            fmt::format("env snapshot {}: the episode ended at step {} of {}", e, t, steps));
+      for (int a = 0; a < n; ++a) {
+        const int action = snap.actions[t * n + a];
+        s.LegalActionMask(a, mask);
+        if (action < 0 || action >= kNumActions || mask[action] == 0)
+          return InvalidArgument(fmt::format(
+              "env snapshot {}: action {} of agent {} at step {} is not legal", e, action, a, t));
+      }
+      s.ApplyActions(std::span<const int>(snap.actions).subspan(t * n, n));
+    }
+    if (s.done())
+      return InvalidArgument(fmt::format("env snapshot {}: the episode has already ended", e));
+  }
+  finished_.clear();
+  const size_t hw = game_->layout_size();
+  for (int e = 0; e < num_envs(); ++e) {
+    seed_streams_[e].set_state(snapshots[e].seed_stream);
+    episode_seeds_[e] = snapshots[e].episode_seed;
+    episode_actions_[e].assign(snapshots[e].actions.begin(), snapshots[e].actions.end());
+    envs_[e] = std::move(rebuilt[e]);
+    envs_[e].LayoutTensor(std::span<float>(layouts_).subspan(e * hw, hw));
+    WriteObservations(e);
+    rewards_[e] = 0.0f;
+    terminals_[e] = timeouts_[e] = 0;
+    resets_[e] = 1;
+  }
+  return Status::Ok();
 }
 
 }  // namespace locus::env

@@ -8,16 +8,27 @@
 // Step allocates nothing.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <span>
 #include <vector>
 
 #include "common/rng.h"
+#include "common/status.h"
 #include "env/game.h"
 #include "env/state.h"
 
 namespace locus::env {
+
+// One environment mid-episode, enough to rebuild it exactly: the stream its episode seeds come
+// from, the current episode's seed, and the actions taken so far (step-major, N per step). States
+// are deterministic in (episode seed, actions), so replaying the actions restores the episode.
+struct EnvSnapshot {
+  std::array<uint64_t, 4> seed_stream{};
+  uint64_t episode_seed = 0;
+  std::vector<int> actions;
+};
 
 class VectorEnv {
  public:
@@ -55,6 +66,14 @@ class VectorEnv {
   // Episodes that finished in the last Step (capacity reserved: no allocation).
   std::span<const EpisodeStats> finished() const { return finished_; }
 
+  // The state of every environment, for checkpoints (valid after Reset).
+  std::vector<EnvSnapshot> Snapshot() const;
+  // Rebuilds every environment from `snapshots` (one per env) and writes their observations, as
+  // if they had been stepped there; resets() is all 1 (layouts are new to the caller). A snapshot
+  // that does not fit (wrong count, zero seed stream, an illegal action, an episode that would
+  // already have ended) is rejected with a message naming the env and step, and nothing changes.
+  Status Restore(std::span<const EnvSnapshot> snapshots);
+
  private:
   void ResetEnv(int e);
   void WriteObservations(int e);
@@ -62,6 +81,8 @@ class VectorEnv {
   std::shared_ptr<const Game> game_;
   std::vector<State> envs_;
   std::vector<Rng> seed_streams_;
+  std::vector<uint64_t> episode_seeds_;
+  std::vector<std::vector<int>> episode_actions_;  // capacity max_steps * N: no allocation
   std::vector<float> actor_obs_, critic_obs_, layouts_, final_critic_obs_, final_layouts_;
   std::vector<uint8_t> masks_, terminals_, timeouts_, resets_;
   std::vector<float> rewards_;

@@ -1,6 +1,7 @@
-# locus_learner: evaluation, autoencoder pre-training (and, later, PPO, checkpoints and the
-# learner role).
-add_library(locus_learner STATIC evaluate.cc cae_pretrain.cc model_factory.cc model_forward.cc gae.cc)
+# locus_learner: evaluation, autoencoder pre-training, rollouts, PPO, the serial trainer with its
+# checkpoints (and, later, the learner role over DDS).
+add_library(locus_learner STATIC evaluate.cc cae_pretrain.cc model_factory.cc model_forward.cc gae.cc
+            rollout.cc ppo.cc model_policy.cc trainer.cc)
 locus_warnings(locus_learner)
 target_link_libraries(locus_learner PUBLIC locus_env locus_common nlohmann_json::nlohmann_json)
 

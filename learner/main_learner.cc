@@ -1,9 +1,14 @@
-// locus-learner: the learner process. Subcommands so far:
+// locus-learner: the learner process.
+//   --serial --config FILE --out RUN_DIR      train in one process (rollouts + PPO, no DDS)
+//   --serial --resume RUN_DIR [--config FILE] continue a run from its newest valid checkpoint
+// Subcommands:
 //   pretrain-cae --config FILE --out FILE     train the layout autoencoder, save the encoder
 //   init-model --config FILE --out FILE [--encoder FILE]
 //                                             a freshly initialised actor + critic model file
 #include <unistd.h>
 
+#include <atomic>
+#include <csignal>
 #include <cstdio>
 #include <iostream>
 
@@ -16,6 +21,7 @@
 #include "env/game.h"
 #include "learner/cae_pretrain.h"
 #include "learner/model_factory.h"
+#include "learner/trainer.h"
 
 namespace {
 
@@ -74,25 +80,11 @@ int InitModel(const std::string& config_path, const std::string& out_path,
   if (!model_ok.ok()) return Fail(config_path + ": " + model_ok.message());
   std::unique_ptr<locus::nn::LayoutCoder<float>> encoder;
   if (!encoder_path.empty()) {
-    auto file = locus::nn::ReadModelFile(encoder_path);
-    if (!file.ok()) return Fail(file.status().message());
-    const locus::model::Network* net = locus::nn::FindNetwork(*file, "layout_encoder");
-    if (net == nullptr) return Fail(encoder_path + ": no network named 'layout_encoder'");
-    auto loaded = locus::nn::LoadLayoutCoder(*net);
-    if (!loaded.ok()) return Fail(encoder_path + ": " + loaded.status().message());
+    auto loaded = locus::learner::LoadLayoutEncoder(encoder_path, *config);
+    if (!loaded.ok()) return Fail(loaded.status().message());
     encoder = std::move(loaded).value();
-    if (encoder->part() != locus::nn::LayoutCoder<float>::Part::kEncoder)
-      return Fail(encoder_path + ": 'layout_encoder' is a decoder");
-    if (encoder->spec().height != config->env().height() ||
-        encoder->spec().width != config->env().width())
-      return Fail(fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
-                              encoder_path, encoder->spec().height, encoder->spec().width,
-                              config->env().height(), config->env().width()));
   }
   locus::nn::ModelBundle bundle = locus::learner::NewModelBundle(*config, std::move(encoder));
-  if (bundle.encoder->out_size() != bundle.actor->spec().embedding_dim)
-    return Fail(fmt::format("{}: the encoder embeds to {} values, the config's actor takes {}",
-                            encoder_path, bundle.encoder->out_size(), bundle.actor->spec().embedding_dim));
   locus::model::ModelFile file = bundle.ToFile();
   *file.mutable_config() = *config;
   locus::Status written = locus::nn::WriteModelFile(out_path, file);
@@ -107,11 +99,62 @@ int InitModel(const std::string& config_path, const std::string& out_path,
   return 0;
 }
 
+std::atomic<bool> g_stop{false};
+
+// First SIGINT/SIGTERM: ask the trainer to checkpoint and stop; a second one kills as usual.
+extern "C" void OnStopSignal(int sig) {
+  g_stop.store(true);
+  std::signal(sig, SIG_DFL);
+}
+
+int Train(const std::string& config_path, const std::string& out_dir, const std::string& resume_dir,
+          int64_t stop_after_updates) {
+  locus::config::LocusConfig config;
+  if (!config_path.empty()) {
+    auto loaded = locus::LoadConfigFile(config_path);
+    if (!loaded.ok()) return Fail(loaded.status().message());
+    config = *loaded;
+  }
+  if (resume_dir.empty() && config_path.empty()) return Fail("--serial needs --config FILE (or --resume RUN_DIR)");
+  if (resume_dir.empty() && out_dir.empty()) return Fail("--serial needs --out RUN_DIR");
+  if (!resume_dir.empty() && !out_dir.empty() && out_dir != resume_dir)
+    return Fail("--resume RUN_DIR continues that run in place; leave out --out");
+  std::signal(SIGINT, OnStopSignal);
+  std::signal(SIGTERM, OnStopSignal);
+  locus::learner::TrainerOptions options;
+  options.run_dir = resume_dir.empty() ? out_dir : resume_dir;
+  options.resume = !resume_dir.empty();
+  options.stop_after_updates = stop_after_updates;
+  options.stop = &g_stop;
+  auto result = locus::learner::TrainSerial(config_path.empty() ? nullptr : &config, options);
+  if (!result.ok()) return Fail(result.status().message());
+  std::cout << nlohmann::json({{"command", "train"},
+                               {"run_dir", options.run_dir},
+                               {"updates", result->updates},
+                               {"env_steps", result->env_steps},
+                               {"interrupted", result->interrupted},
+                               {"policy", result->policy_path}})
+                   .dump(2)
+            << std::endl;
+  return result->interrupted ? 130 : 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"locus-learner: PPO learner for the radiation localization team"};
-  app.require_subcommand(1);
+  app.require_subcommand(0, 1);
+  bool serial = false;
+  std::string train_config, train_out, resume_dir;
+  int64_t stop_after = 0;
+  app.add_flag("--serial", serial, "Train in one process: rollouts and updates here, no DDS");
+  app.add_option("--config", train_config, "Run config (text-format LocusConfig)")->check(CLI::ExistingFile);
+  app.add_option("--out", train_out, "Run directory to create (checkpoints, CSVs, policy.pb)");
+  app.add_option("--resume", resume_dir, "Continue the run in this directory from its newest valid checkpoint")
+      ->check(CLI::ExistingDirectory);
+  app.add_option("--stop-after-updates", stop_after,
+                 "Checkpoint and stop once the run has done this many updates in total")
+      ->check(CLI::PositiveNumber);
   auto* cae = app.add_subcommand("pretrain-cae", "train the layout autoencoder and save the encoder");
   std::string config_path, out_path;
   bool keep_decoder = false;
@@ -129,5 +172,8 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);
   if (init->parsed()) return InitModel(init_config, init_out, init_encoder);
-  return 0;
+  if (!serial)
+    return Fail("the distributed learner (DDS actors) is not built yet; train with --serial "
+                "--config FILE --out RUN_DIR, or use a subcommand (see --help)");
+  return Train(train_config, train_out, resume_dir, stop_after);
 }

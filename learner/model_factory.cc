@@ -1,5 +1,8 @@
 #include "learner/model_factory.h"
 
+#include <fmt/format.h>
+
+#include "common/nn/model_io.h"
 #include "common/rng.h"
 #include "env/types.h"
 
@@ -31,6 +34,29 @@ Status ValidateModelConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(ActorSpec(config).Validate());
   LOCUS_RETURN_IF_ERROR(CriticSpec(config).Validate());
   return LayoutAutoencoderSpec(config).Validate();
+}
+
+StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> LoadLayoutEncoder(
+    const std::string& path, const config::LocusConfig& config) {
+  auto file = nn::ReadModelFile(path);
+  if (!file.ok()) return file.status();
+  const model::Network* net = nn::FindNetwork(*file, "layout_encoder");
+  if (net == nullptr) return InvalidArgument(path + ": no network named 'layout_encoder'");
+  auto loaded = nn::LoadLayoutCoder(*net);
+  if (!loaded.ok()) return InvalidArgument(path + ": " + loaded.status().message());
+  std::unique_ptr<nn::LayoutCoder<float>> encoder = std::move(loaded).value();
+  if (encoder->part() != nn::LayoutCoder<float>::Part::kEncoder)
+    return InvalidArgument(path + ": 'layout_encoder' is a decoder");
+  if (encoder->spec().height != config.env().height() ||
+      encoder->spec().width != config.env().width())
+    return InvalidArgument(fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
+                                       path, encoder->spec().height, encoder->spec().width,
+                                       config.env().height(), config.env().width()));
+  if (encoder->out_size() != config.model().autoencoder().embedding_dim())
+    return InvalidArgument(fmt::format("{}: the encoder embeds to {} values, the config's actor takes {}",
+                                       path, encoder->out_size(),
+                                       config.model().autoencoder().embedding_dim()));
+  return encoder;
 }
 
 nn::ModelBundle NewModelBundle(const config::LocusConfig& config,

@@ -5,6 +5,7 @@
 #include "common/nn/model_bundle.h"
 #include "common/nn/models.h"
 #include "common/proto/config.pb.h"
+#include "common/status.h"
 
 namespace locus::learner {
 
@@ -16,6 +17,11 @@ Status ValidateModelConfig(const config::LocusConfig& config);
 
 // A freshly initialised actor and critic (seeded from the run seed), with `encoder` as the
 // layout encoder (a random one if null).
+// Loads the 'layout_encoder' of the model file at `path` and checks it fits `config` (grid size,
+// embedding width); errors name the file.
+StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> LoadLayoutEncoder(const std::string& path,
+                                                                    const config::LocusConfig& config);
+
 nn::ModelBundle NewModelBundle(const config::LocusConfig& config,
                                std::unique_ptr<nn::LayoutCoder<float>> encoder);
 

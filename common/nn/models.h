@@ -99,11 +99,11 @@ class PolicyNet {
   Sequential<T> conv_;
   Sequential<T> mlp_;
   std::vector<std::unique_ptr<Linear<T>>> heads_;
-  std::vector<T> params_, grads_;
+  AlignedVector<T> params_, grads_;
   std::vector<TensorSlot> slots_;
   int64_t conv_features_ = 0;
-  std::vector<T> concat_, d_features_, d_head_tmp_, d_concat_, d_conv_;
-  std::vector<std::vector<T>> head_out_;
+  AlignedVector<T> concat_, d_features_, d_head_tmp_, d_concat_, d_conv_;
+  std::vector<AlignedVector<T>> head_out_;
   const T* features_ = nullptr;
 };
 
@@ -155,7 +155,7 @@ class LayoutCoder {
   AutoencoderSpec spec_;
   Part part_;
   Sequential<T> net_;
-  std::vector<T> params_, grads_;
+  AlignedVector<T> params_, grads_;
   std::vector<TensorSlot> slots_;
 };
 

@@ -6,6 +6,8 @@
 #include <span>
 #include <vector>
 
+#include "common/nn/tensor.h"
+
 namespace locus::nn {
 
 struct AdamOptions {
@@ -32,7 +34,7 @@ class Adam {
 
  private:
   AdamOptions options_;
-  std::vector<T> m_, v_;
+  AlignedVector<T> m_, v_;
   int64_t steps_ = 0;
 };
 

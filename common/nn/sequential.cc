@@ -78,7 +78,7 @@ void Sequential<T>::Backward(const T* d_out, T* d_in, int batch) {
     if (i == 0) {
       d_prev = d_in;
     } else {
-      std::vector<T>& buf = (d == grad_a_.data()) ? grad_b_ : grad_a_;
+      AlignedVector<T>& buf = (d == grad_a_.data()) ? grad_b_ : grad_a_;
       buf.resize(static_cast<size_t>(batch) * layers_[i]->in_shape().size());
       d_prev = buf.data();
     }

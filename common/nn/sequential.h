@@ -64,8 +64,8 @@ class Sequential {
   Shape in_;
   std::vector<std::unique_ptr<Layer<T>>> layers_;
   std::vector<Entry> entries_;
-  std::vector<std::vector<T>> acts_;
-  std::vector<T> grad_a_, grad_b_;
+  std::vector<AlignedVector<T>> acts_;
+  AlignedVector<T> grad_a_, grad_b_;
   const T* input_ = nullptr;
 };
 

@@ -14,6 +14,15 @@
 
 namespace locus::nn {
 
+// The storage of every parameter, gradient, optimizer moment and activation buffer: aligned to
+// Eigen's packet size (64 bytes with AVX-512). Eigen peels unaligned heads off vectorised loops
+// at run time, so with plain heap vectors the summation order of a reduction (a gradient norm,
+// a matrix-vector product) would depend on where malloc put the buffer, and a resumed run would
+// drift from an uninterrupted one in the last bits. Aligned buffers make results depend only on
+// the data.
+template <typename T>
+using AlignedVector = std::vector<T, Eigen::aligned_allocator<T>>;
+
 template <typename T>
 using Mat = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 template <typename T>

@@ -9,6 +9,7 @@
 #include <set>
 #include <vector>
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include "common/proto/config.pb.h"
@@ -299,6 +300,65 @@ TEST(VectorEnvTest, ResetAgainStartsTheNextEpisodes) {
   EXPECT_EQ(venv.resets()[1], 1);
   ExpectRowsMatch(venv, 0, venv.env(0));
   ExpectRowsMatch(venv, 1, venv.env(1));
+}
+
+
+TEST(VectorEnvTest, SnapshotRestoreContinuesBitForBit) {
+  auto game = Game::Create(SmallConfig()).value();
+  const int E = 3;
+  VectorEnv a(game, E, 9, 4);
+  a.Reset();
+  Rng rng(3);
+  for (int t = 0; t < 17; ++t) a.Step(RandomActions(a.masks(), a.rows(), rng));  // past episode ends
+  const std::vector<EnvSnapshot> snap = a.Snapshot();
+  VectorEnv b(game, E, 123, 77);  // other seed and stream: everything comes from the snapshot
+  b.Reset();
+  ASSERT_TRUE(b.Restore(snap).ok());
+  for (int e = 0; e < E; ++e) {
+    ExpectRowsMatch(b, e, a.env(e));
+    EXPECT_EQ(b.resets()[e], 1);
+  }
+  Rng ra(11), rb(11);
+  for (int t = 0; t < 30; ++t) {
+    a.Step(RandomActions(a.masks(), a.rows(), ra));
+    b.Step(RandomActions(b.masks(), b.rows(), rb));
+    ASSERT_TRUE(BitEqual<float>(a.actor_obs(), b.actor_obs())) << "step " << t;
+    ASSERT_TRUE(BitEqual<float>(a.critic_obs(), b.critic_obs())) << "step " << t;
+    ASSERT_TRUE(BitEqual<float>(a.rewards(), b.rewards())) << "step " << t;
+    ASSERT_EQ(a.finished().size(), b.finished().size());
+    for (size_t i = 0; i < a.finished().size(); ++i) ExpectStatsEqual(a.finished()[i], b.finished()[i]);
+  }
+}
+
+TEST(VectorEnvTest, RestoreRejectsBadSnapshotsAndChangesNothing) {
+  auto game = Game::Create(SmallConfig()).value();
+  VectorEnv venv(game, 2, 9, 4);
+  venv.Reset();
+  Rng rng(3);
+  for (int t = 0; t < 3; ++t) venv.Step(RandomActions(venv.masks(), venv.rows(), rng));
+  const std::vector<float> before(venv.actor_obs().begin(), venv.actor_obs().end());
+  const std::vector<EnvSnapshot> good = venv.Snapshot();
+
+  std::vector<EnvSnapshot> bad = good;
+  bad.pop_back();
+  EXPECT_THAT(venv.Restore(bad).message(), ::testing::HasSubstr("1 environments, expected 2"));
+  bad = good;
+  bad[1].seed_stream = {0, 0, 0, 0};
+  EXPECT_THAT(venv.Restore(bad).message(), ::testing::HasSubstr("all zero"));
+  bad = good;
+  bad[0].actions.push_back(0);
+  EXPECT_THAT(venv.Restore(bad).message(), ::testing::HasSubstr("multiple of 3 agents"));
+  bad = good;
+  const int e = good[0].actions.empty() ? 1 : 0;  // an env whose episode has steps
+  ASSERT_FALSE(good[e].actions.empty());
+  bad[e].actions[1] = 42;
+  EXPECT_THAT(venv.Restore(bad).message(), ::testing::HasSubstr("action 42 of agent 1 at step 0"));
+  bad = good;
+  bad[0].actions.assign(3 * 13, 8);  // 13 idle steps: past the 12-step limit
+  EXPECT_THAT(venv.Restore(bad).message(), ::testing::HasSubstr("ended"));
+  EXPECT_TRUE(BitEqual<float>(venv.actor_obs(), before));
+  EXPECT_TRUE(venv.Restore(good).ok());
+  EXPECT_TRUE(BitEqual<float>(venv.actor_obs(), before));
 }
 
 }  // namespace

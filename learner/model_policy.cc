@@ -1,0 +1,78 @@
+#include "learner/model_policy.h"
+
+#include <algorithm>
+
+#include "common/check.h"
+#include "common/nn/losses.h"
+#include "env/types.h"
+#include "env/vector_env.h"
+
+namespace locus::learner {
+
+GreedyModelPolicy::GreedyModelPolicy(nn::ModelBundle* model, std::string name)
+    : model_(model), name_(std::move(name)) {
+  LOCUS_CHECK(model_ && model_->actor);
+  LOCUS_CHECK(model_->actor->spec().embedding_dim == 0 || model_->encoder);
+}
+
+void GreedyModelPolicy::BeginEpisode(const env::State& state) {
+  const int dim = model_->actor->spec().embedding_dim;
+  embedding_.assign(static_cast<size_t>(state.num_agents()) * dim, 0.0f);
+  if (dim == 0) return;
+  layout_.resize(state.game().layout_size());
+  state.LayoutTensor(layout_);
+  const float* e = model_->encoder->Forward(layout_.data(), 1);
+  for (int a = 0; a < state.num_agents(); ++a)
+    std::copy_n(e, dim, embedding_.begin() + static_cast<size_t>(a) * dim);
+}
+
+void GreedyModelPolicy::Act(const env::State& state, std::span<int> actions) {
+  const int n = state.num_agents(), size = state.game().actor_obs_size();
+  const int A = env::kNumActions;
+  obs_.resize(static_cast<size_t>(n) * size);
+  masks_.resize(static_cast<size_t>(n) * A);
+  for (int a = 0; a < n; ++a) {
+    state.ObservationTensor(a, std::span<float>(obs_).subspan(static_cast<size_t>(a) * size, size));
+    state.LegalActionMask(a, std::span<uint8_t>(masks_).subspan(static_cast<size_t>(a) * A, A));
+  }
+  nn::PolicyNet<float>& actor = *model_->actor;
+  actor.Forward(obs_.data(), embedding_.data(), n);
+  const float* logits = actor.head_output(actor.head_index("action"));
+  for (int a = 0; a < n; ++a)
+    actions[a] = nn::MaskedArgmax(logits + static_cast<size_t>(a) * A, masks_.data() + a * A, A);
+}
+
+EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Game> game,
+                           int64_t env_steps, uint64_t seed, int num_envs) {
+  env::VectorEnv venv(game, num_envs, seed, /*stream_id=*/0);
+  venv.Reset();
+  nn::PolicyNet<float>& actor = *model.actor;
+  const int action_head = actor.head_index("action");
+  const int n = venv.num_agents(), rows = venv.rows(), A = env::kNumActions;
+  const int dim = actor.spec().embedding_dim;
+  const size_t hw = game->layout_size();
+  std::vector<float> env_emb(static_cast<size_t>(num_envs) * dim), row_emb(static_cast<size_t>(rows) * dim);
+  std::vector<int> actions(rows);
+  EvalSummary summary;
+  const int64_t steps = (env_steps + num_envs - 1) / num_envs;
+  for (int64_t t = 0; t < steps; ++t) {
+    if (dim > 0) {
+      for (int e = 0; e < num_envs; ++e) {
+        if (!venv.resets()[e] && t > 0) continue;
+        const float* emb = model.encoder->Forward(venv.layouts().data() + e * hw, 1);
+        std::copy_n(emb, dim, env_emb.begin() + static_cast<size_t>(e) * dim);
+      }
+      for (int r = 0; r < rows; ++r)
+        std::copy_n(env_emb.begin() + (r / n) * dim, dim, row_emb.begin() + static_cast<size_t>(r) * dim);
+    }
+    actor.Forward(venv.actor_obs().data(), row_emb.data(), rows);
+    const float* logits = actor.head_output(action_head);
+    for (int r = 0; r < rows; ++r)
+      actions[r] = nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, venv.masks().data() + r * A, A);
+    venv.Step(actions);
+    for (const env::EpisodeStats& stats : venv.finished()) summary.Add(stats);
+  }
+  return summary;
+}
+
+}  // namespace locus::learner

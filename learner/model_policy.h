@@ -1,0 +1,37 @@
+// A trained actor as a decision rule: greedy (masked argmax) team decisions, each agent from its
+// own observation and the layout embedding. `GreedyModelPolicy` plugs into Evaluate (the same
+// evaluation as the `uniform` baseline); `EvaluateGreedy` is the batched evaluation the learner
+// runs during training (SPEC section 3: test env steps on environments with their own seeds).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "common/nn/model_bundle.h"
+#include "learner/evaluate.h"
+
+namespace locus::learner {
+
+class GreedyModelPolicy : public TeamPolicy {
+ public:
+  // `model` needs an actor and (if the actor takes an embedding) an encoder; not owned.
+  explicit GreedyModelPolicy(nn::ModelBundle* model, std::string name = "model");
+  std::string name() const override { return name_; }
+  void BeginEpisode(const env::State& state) override;
+  void Act(const env::State& state, std::span<int> actions) override;
+
+ private:
+  nn::ModelBundle* model_;
+  std::string name_;
+  std::vector<float> layout_, embedding_, obs_;
+  std::vector<uint8_t> masks_;
+};
+
+// Greedy evaluation on a fresh VectorEnv of `num_envs` envs seeded with `seed`: every env steps
+// until `env_steps` steps have been taken in all; episodes that finish count (those cut off at
+// the end do not). The same seed gives the same boards, so successive evaluations compare.
+EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Game> game,
+                           int64_t env_steps, uint64_t seed, int num_envs = 16);
+
+}  // namespace locus::learner

@@ -1,0 +1,263 @@
+#include "learner/ppo.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <fmt/format.h>
+
+#include "common/check.h"
+#include "common/nn/threads.h"
+#include "learner/gae.h"
+
+namespace locus::learner {
+
+void RunningMeanStd::Update(const float* x, int64_t n) {
+  if (n <= 0) return;
+  double sum = 0.0;
+  for (int64_t i = 0; i < n; ++i) sum += x[i];
+  const double batch_mean = sum / n;
+  double sq = 0.0;
+  for (int64_t i = 0; i < n; ++i) sq += (x[i] - batch_mean) * (x[i] - batch_mean);
+  const double batch_var = sq / n;
+  if (count_ == 0.0) {
+    mean_ = batch_mean;
+    var_ = batch_var;
+    count_ = static_cast<double>(n);
+    return;
+  }
+  const double total = count_ + n;
+  const double delta = batch_mean - mean_;
+  mean_ += delta * n / total;
+  var_ = (var_ * count_ + batch_var * n + delta * delta * count_ * n / total) / total;
+  count_ = total;
+}
+
+double RunningMeanStd::stddev() const { return std::max(std::sqrt(var_), 1e-4); }
+
+model::RunningStatsState RunningMeanStd::ToProto() const {
+  model::RunningStatsState s;
+  s.set_mean(mean_);
+  s.set_var(var_);
+  s.set_count(count_);
+  return s;
+}
+
+Status RunningMeanStd::FromProto(const model::RunningStatsState& state) {
+  if (!std::isfinite(state.mean()) || !std::isfinite(state.var()) || state.var() < 0.0 ||
+      !std::isfinite(state.count()) || state.count() < 0.0)
+    return InvalidArgument(fmt::format("value normaliser state (mean {}, var {}, count {}) is invalid",
+                                       state.mean(), state.var(), state.count()));
+  mean_ = state.mean();
+  var_ = state.var();
+  count_ = state.count();
+  return Status::Ok();
+}
+
+double ExplainedVariance(const float* predictions, const float* targets, int64_t n) {
+  if (n <= 0) return std::numeric_limits<double>::quiet_NaN();
+  double mt = 0.0, md = 0.0;
+  for (int64_t i = 0; i < n; ++i) {
+    mt += targets[i];
+    md += targets[i] - predictions[i];
+  }
+  mt /= n;
+  md /= n;
+  double vt = 0.0, vd = 0.0;
+  for (int64_t i = 0; i < n; ++i) {
+    vt += (targets[i] - mt) * (targets[i] - mt);
+    const double d = targets[i] - predictions[i] - md;
+    vd += d * d;
+  }
+  if (vt == 0.0) return std::numeric_limits<double>::quiet_NaN();
+  return 1.0 - vd / vt;
+}
+
+namespace {
+nn::AdamOptions AdamFor(const config::PpoConfig& c) {
+  nn::AdamOptions o;
+  o.learning_rate = c.learning_rate();
+  o.epsilon = c.adam_epsilon();
+  return o;
+}
+}  // namespace
+
+PpoUpdater::PpoUpdater(const config::PpoConfig& config, nn::ModelBundle* model)
+    : config_(config),
+      model_(model),
+      actor_opt_(model->actor->num_params(), AdamFor(config)),
+      critic_opt_(model->critic->num_params(), AdamFor(config)) {}
+
+ValueScale PpoUpdater::value_scale() const {
+  if (!config_.normalize_values() || value_norm_.count() == 0.0) return {};
+  return {value_norm_.mean(), value_norm_.stddev()};
+}
+
+PpoUpdateStats PpoUpdater::Update(const RolloutBuffer& ro, double lr, Rng& shuffle) {
+  const int64_t n = ro.size();
+  LOCUS_CHECK(n > 0);
+  PpoUpdateStats st;
+  st.samples = n;
+  st.learning_rate = lr;
+  advantages_.resize(n);
+  returns_.resize(n);
+  ComputeGae(ro.steps, ro.streams, ro.rewards, ro.values, ro.next_values, ro.terminal,
+             ro.episode_end, config_.gamma(), config_.gae_lambda(), advantages_, returns_);
+  st.explained_variance = ExplainedVariance(ro.values.data(), returns_.data(), n);
+  double sa = 0, sr = 0, sv = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    sa += advantages_[i];
+    sr += returns_[i];
+    sv += ro.values[i];
+  }
+  st.mean_advantage = sa / n;
+  st.mean_return = sr / n;
+  st.mean_value = sv / n;
+
+  // Value targets (and old values, for clipping) in the critic's output space.
+  targets_.assign(returns_.begin(), returns_.end());
+  old_values_.assign(ro.values.begin(), ro.values.end());
+  if (config_.normalize_values()) {
+    value_norm_.Update(returns_.data(), n);
+    const double mean = value_norm_.mean(), inv = 1.0 / value_norm_.stddev();
+    for (int64_t i = 0; i < n; ++i) {
+      targets_[i] = static_cast<float>((returns_[i] - mean) * inv);
+      old_values_[i] = static_cast<float>((ro.values[i] - mean) * inv);
+    }
+  }
+
+  nn::PolicyNet<float>& actor = *model_->actor;
+  nn::PolicyNet<float>& critic = *model_->critic;
+  const int action_head = actor.head_index("action");
+  const int value_head = critic.head_index("value");
+  actor_opt_.set_learning_rate(lr);
+  critic_opt_.set_learning_rate(lr);
+  nn::PpoLossOptions loss_opts;
+  loss_opts.clip = config_.clip();
+  loss_opts.value_coef = config_.value_coef();
+  loss_opts.entropy_coef = config_.entropy_coef();
+  loss_opts.clip_value = config_.clip_value_loss();
+  loss_opts.value_clip = config_.value_clip();
+  loss_opts.normalize_advantages = config_.normalize_advantages();
+
+  const int A = ro.actions, as = ro.actor_obs_size, cs = ro.critic_obs_size, d = ro.embedding_dim;
+  const int mb_max = static_cast<int>(std::min<int64_t>(config_.minibatch_size(), n));
+  mb_actor_.resize(static_cast<size_t>(mb_max) * as);
+  mb_critic_.resize(static_cast<size_t>(mb_max) * cs);
+  mb_emb_.resize(static_cast<size_t>(mb_max) * d);
+  mb_masks_.resize(static_cast<size_t>(mb_max) * A);
+  mb_taken_.resize(mb_max);
+  mb_logp_.resize(mb_max);
+  mb_adv_.resize(mb_max);
+  mb_ret_.resize(mb_max);
+  mb_oldv_.resize(mb_max);
+  scratch_.resize(static_cast<size_t>(mb_max) * A);
+  d_logits_.resize(static_cast<size_t>(mb_max) * A);
+  d_values_.resize(mb_max);
+  order_.resize(n);
+
+  double sum_kl_all = 0, sum_policy = 0, sum_value = 0, sum_entropy = 0, sum_clip = 0;
+  double sum_gn_a = 0, sum_gn_c = 0;
+  int counted = 0;
+  for (int epoch = 0; epoch < config_.epochs(); ++epoch) {
+    for (int64_t i = 0; i < n; ++i) order_[i] = i;
+    for (int64_t i = n - 1; i > 0; --i) {
+      const int64_t j = static_cast<int64_t>(shuffle.UniformInt(static_cast<uint64_t>(i) + 1));
+      std::swap(order_[i], order_[j]);
+    }
+    double epoch_kl = 0;
+    int epoch_batches = 0;
+    for (int64_t start = 0; start < n; start += mb_max) {
+      if (stop_ && stop_->load(std::memory_order_relaxed)) {
+        st.cancelled = true;
+        return st;
+      }
+      const int b = static_cast<int>(std::min<int64_t>(mb_max, n - start));
+      // A tail much smaller than a minibatch would give a noisy step: fold it away.
+      if (b < mb_max / 2 && start > 0) break;
+      for (int k = 0; k < b; ++k) {
+        const int64_t i = order_[start + k];
+        std::copy_n(ro.actor_obs.begin() + i * as, as, mb_actor_.begin() + int64_t{k} * as);
+        std::copy_n(ro.critic_obs.begin() + i * cs, cs, mb_critic_.begin() + int64_t{k} * cs);
+        std::copy_n(ro.embedding.begin() + i * d, d, mb_emb_.begin() + int64_t{k} * d);
+        std::copy_n(ro.masks.begin() + i * A, A, mb_masks_.begin() + int64_t{k} * A);
+        mb_taken_[k] = ro.taken[i];
+        mb_logp_[k] = ro.log_probs[i];
+        mb_adv_[k] = advantages_[i];
+        mb_ret_[k] = targets_[i];
+        mb_oldv_[k] = old_values_[i];
+      }
+      nn::PpoMinibatch<float> mb;
+      mb.size = b;
+      mb.actions = A;
+      mb.masks = mb_masks_.data();
+      mb.taken = mb_taken_.data();
+      mb.old_log_probs = mb_logp_.data();
+      mb.advantages = mb_adv_.data();
+      mb.returns = mb_ret_.data();
+      mb.old_values = mb_oldv_.data();
+      nn::RunConcurrently(
+          [&] {
+            actor.ZeroGrad();
+            actor.Forward(mb_actor_.data(), mb_emb_.data(), b);
+          },
+          [&] {
+            critic.ZeroGrad();
+            critic.Forward(mb_critic_.data(), mb_emb_.data(), b);
+          });
+      const nn::PpoLossStats ls =
+          nn::PpoLoss(mb, actor.head_output(action_head), critic.head_output(value_head),
+                      loss_opts, scratch_.data(), d_logits_.data(), d_values_.data());
+      if (!std::isfinite(ls.total)) {
+        ++st.skipped;
+        continue;
+      }
+      std::vector<const float*> da(actor.spec().heads.size(), nullptr);
+      std::vector<const float*> dc(critic.spec().heads.size(), nullptr);
+      da[action_head] = d_logits_.data();
+      dc[value_head] = d_values_.data();
+      double gn_a = 0, gn_c = 0;
+      nn::RunConcurrently(
+          [&] {
+            actor.Backward(da, b);
+            gn_a = nn::ClipGradNorm(actor.grads(), config_.max_grad_norm());
+          },
+          [&] {
+            critic.Backward(dc, b);
+            gn_c = nn::ClipGradNorm(critic.grads(), config_.max_grad_norm());
+          });
+      if (!std::isfinite(gn_a) || !std::isfinite(gn_c)) {
+        ++st.skipped;
+        continue;
+      }
+      nn::RunConcurrently([&] { actor_opt_.Step(actor.params(), actor.grads()); },
+                          [&] { critic_opt_.Step(critic.params(), critic.grads()); });
+      ++st.minibatches;
+      ++counted;
+      ++epoch_batches;
+      epoch_kl += ls.approx_kl;
+      sum_kl_all += ls.approx_kl;
+      sum_policy += ls.policy_loss;
+      sum_value += ls.value_loss;
+      sum_entropy += ls.entropy;
+      sum_clip += ls.clip_fraction;
+      sum_gn_a += gn_a;
+      sum_gn_c += gn_c;
+    }
+    st.epochs = epoch + 1;
+    if (config_.target_kl() > 0 && epoch_batches > 0 && epoch_kl / epoch_batches > config_.target_kl())
+      break;
+  }
+  if (counted > 0) {
+    st.approx_kl = sum_kl_all / counted;
+    st.policy_loss = sum_policy / counted;
+    st.value_loss = sum_value / counted;
+    st.entropy = sum_entropy / counted;
+    st.clip_fraction = sum_clip / counted;
+    st.actor_grad_norm = sum_gn_a / counted;
+    st.critic_grad_norm = sum_gn_c / counted;
+  }
+  return st;
+}
+
+}  // namespace locus::learner

@@ -1,0 +1,85 @@
+// The PPO update of SPEC section 3 on one rollout: GAE (time-outs bootstrapped), optional value
+// normalisation, then `epochs` passes of shuffled minibatches, each one Adam step per network
+// (clipped surrogate + value loss + entropy bonus, gradients clipped by global norm). The
+// actor and the critic are separate networks with their own Adam; with 2 threads they run
+// concurrently. Used unchanged by the serial and the distributed learner.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <vector>
+
+#include "common/nn/losses.h"
+#include "common/nn/model_bundle.h"
+#include "common/nn/optim.h"
+#include "common/proto/config.pb.h"
+#include "common/proto/model.pb.h"
+#include "common/rng.h"
+#include "common/status.h"
+#include "learner/rollout.h"
+
+namespace locus::learner {
+
+// Running mean and variance over every value seen (Chan et al.'s parallel update), in double.
+class RunningMeanStd {
+ public:
+  void Update(const float* x, int64_t n);
+  double mean() const { return mean_; }
+  double var() const { return var_; }
+  double stddev() const;  // sqrt(var), at least 1e-4 (so targets never blow up)
+  double count() const { return count_; }
+  model::RunningStatsState ToProto() const;
+  Status FromProto(const model::RunningStatsState& state);
+
+ private:
+  double mean_ = 0.0, var_ = 1.0, count_ = 0.0;
+};
+
+struct PpoUpdateStats {
+  double policy_loss = 0, value_loss = 0, entropy = 0, approx_kl = 0, clip_fraction = 0;
+  double explained_variance = 0;  // 1 - Var(returns - values) / Var(returns), before the update
+  double actor_grad_norm = 0, critic_grad_norm = 0;  // mean, before clipping
+  double learning_rate = 0;
+  double mean_advantage = 0, mean_return = 0, mean_value = 0;
+  int epochs = 0;           // run (fewer than configured when target_kl stopped them)
+  int minibatches = 0;      // Adam steps taken
+  int skipped = 0;          // minibatches skipped for a non-finite loss or gradient
+  int64_t samples = 0;
+  bool cancelled = false;   // the stop flag was raised: the networks are part-updated
+};
+
+class PpoUpdater {
+ public:
+  PpoUpdater(const config::PpoConfig& config, nn::ModelBundle* model);
+
+  // The scale of the critic's output: the value normaliser's, or identity.
+  ValueScale value_scale() const;
+  // One PPO update on `rollout` at learning rate `lr`; minibatch order from `shuffle`.
+  PpoUpdateStats Update(const RolloutBuffer& rollout, double lr, Rng& shuffle);
+
+  nn::Adam<float>& actor_optimizer() { return actor_opt_; }
+  nn::Adam<float>& critic_optimizer() { return critic_opt_; }
+  RunningMeanStd& value_norm() { return value_norm_; }
+  const RunningMeanStd& value_norm() const { return value_norm_; }
+  // A flag checked between minibatches (may be null).
+  void set_stop(const std::atomic<bool>* stop) { stop_ = stop; }
+
+ private:
+  config::PpoConfig config_;
+  nn::ModelBundle* model_;
+  nn::Adam<float> actor_opt_, critic_opt_;
+  RunningMeanStd value_norm_;
+  const std::atomic<bool>* stop_ = nullptr;
+  std::vector<float> advantages_, returns_, targets_, old_values_;
+  std::vector<int64_t> order_;
+  // Minibatch gather buffers.
+  std::vector<float> mb_actor_, mb_critic_, mb_emb_, mb_logp_, mb_adv_, mb_ret_, mb_oldv_;
+  std::vector<uint8_t> mb_masks_;
+  std::vector<int32_t> mb_taken_;
+  std::vector<float> scratch_, d_logits_, d_values_;
+};
+
+// Fraction of the variance of `targets` that `predictions` explain (nan when targets are constant).
+double ExplainedVariance(const float* predictions, const float* targets, int64_t n);
+
+}  // namespace locus::learner

@@ -1,0 +1,71 @@
+// Rollout collection: a VectorEnv driven by the current actor, with the centralized critic's
+// values, into a time-major sample buffer (SPEC section 3). Each agent-step is one sample: its
+// own observation, the layout embedding, mask, action, behaviour log-prob, the critic's value of
+// its privileged input, and the team reward. The serial learner and (issue 5) every actor
+// process use this same worker.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <span>
+#include <vector>
+
+#include "common/nn/model_bundle.h"
+#include "common/rng.h"
+#include "env/vector_env.h"
+
+namespace locus::learner {
+
+// Samples of `steps` steps of `streams` parallel streams (stream = one agent of one env);
+// entry t * streams + s. next_values / terminal / episode_end feed ComputeGae (learner/gae.h).
+struct RolloutBuffer {
+  int steps = 0, streams = 0;
+  int actor_obs_size = 0, critic_obs_size = 0, embedding_dim = 0, actions = 0;
+  std::vector<float> actor_obs, critic_obs, embedding;
+  std::vector<uint8_t> masks;
+  std::vector<int32_t> taken;
+  std::vector<float> log_probs, values, rewards, next_values;
+  std::vector<uint8_t> terminal, episode_end;
+
+  int64_t size() const { return int64_t{steps} * streams; }
+  void Resize(int steps, int streams, int actor_obs_size, int critic_obs_size, int embedding_dim,
+              int actions);
+};
+
+// Maps the critic's raw output to a value (identity, or de-normalisation).
+struct ValueScale {
+  double mean = 0.0, stddev = 1.0;
+  float operator()(float raw) const { return static_cast<float>(mean + stddev * raw); }
+};
+
+class RolloutWorker {
+ public:
+  // `model` needs actor, critic and encoder; `env` must be Reset (or Restored) before Collect.
+  RolloutWorker(nn::ModelBundle* model, env::VectorEnv* env);
+
+  // Steps every env `steps` times with actions sampled from the actor under the mask, and
+  // writes the samples; `on_episode` (may be empty) sees every finished episode. Returns false
+  // (the buffer incomplete) when the stop flag was raised.
+  bool Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer& out,
+               const std::function<void(const env::EpisodeStats&)>& on_episode);
+
+  // Marks every env's embedding stale (after env->Restore).
+  void InvalidateEmbeddings();
+  // A flag checked between steps (may be null).
+  void set_stop(const std::atomic<bool>* stop) { stop_ = stop; }
+
+ private:
+  void RefreshEmbeddings();
+
+  nn::ModelBundle* model_;
+  env::VectorEnv* env_;
+  const std::atomic<bool>* stop_ = nullptr;
+  int n_, rows_, dim_;
+  std::vector<float> env_embedding_;  // E x D, embedding of each env's current layout
+  std::vector<uint8_t> stale_;        // per env: layout changed since the last embedding
+  std::vector<float> bootstrap_emb_, row_embedding_, bootstrap_obs_, log_probs_;
+  std::vector<int> actions_, bootstrap_rows_;
+};
+
+}  // namespace locus::learner

@@ -1,0 +1,404 @@
+// Tests of rollouts, the PPO update and the serial trainer: rollout bookkeeping (values,
+// bootstraps, log-probs), the value normaliser, the direction of a PPO step, checkpoints that
+// resume to the same result as an uninterrupted run, and the run directory's guard rails.
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "common/config.h"
+#include "common/file_util.h"
+#include "common/nn/losses.h"
+#include "common/nn/model_bundle.h"
+#include "common/nn/model_io.h"
+#include "env/game.h"
+#include "env/types.h"
+#include "env/vector_env.h"
+#include "learner/model_factory.h"
+#include "learner/model_policy.h"
+#include "learner/ppo.h"
+#include "learner/rollout.h"
+#include "learner/trainer.h"
+
+namespace locus::learner {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+// A tiny run: small networks and a small autoencoder, so that a whole run takes seconds.
+config::LocusConfig TinyConfig() {
+  auto config = ParseConfigText(R"(
+    seed: 7
+    env { height: 10 width: 10 num_agents: 2 window: 5 max_steps: 12 strength_values: [1e9] }
+    eval { interval_env_steps: 96 test_env_steps: 48 }
+    model {
+      net { conv { out_channels: 4 } hidden: [16] }
+      autoencoder { embedding_dim: 8 encoder_conv { out_channels: 4 } encoder_hidden: 16
+                    decoder_hidden: 16 decoder_channels: 2 train_layouts: 256
+                    heldout_layouts: 32 batch_size: 32 }
+    }
+    ppo { num_envs: 4 horizon_env_steps: 48 epochs: 2 minibatch_size: 40 lr_schedule: LINEAR }
+    train { total_env_steps: 192 checkpoint_every_updates: 1 keep_checkpoints: 2 })",
+                                "tiny");
+  EXPECT_TRUE(config.ok()) << config.status().ToString();
+  EXPECT_TRUE(ValidateConfig(*config).ok());
+  return *config;
+}
+
+std::string TempRunDir(const std::string& name) {
+  const fs::path dir = fs::path(::testing::TempDir()) / ("locus_trainer_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  return dir.string();
+}
+
+std::vector<std::vector<std::string>> ReadCsv(const fs::path& path) {
+  std::vector<std::vector<std::string>> rows;
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ',')) cells.push_back(cell);
+    rows.push_back(cells);
+  }
+  return rows;
+}
+
+// train.csv without its wall-clock columns (seconds, env_steps_per_s, rollout_s, update_s).
+std::vector<std::vector<std::string>> TrainRowsWithoutTimes(const fs::path& path) {
+  auto rows = ReadCsv(path);
+  for (auto& r : rows)
+    if (r.size() > 8) r.erase(r.begin() + 4, r.begin() + 8);
+  return rows;
+}
+
+TEST(RunningMeanStdTest, MatchesTheStatisticsOfEverythingSeen) {
+  std::vector<float> x = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, -3, 40};
+  RunningMeanStd rms;
+  rms.Update(x.data(), 5);
+  rms.Update(x.data() + 5, 4);
+  rms.Update(x.data() + 9, 3);
+  double mean = 0, var = 0;
+  for (float v : x) mean += v;
+  mean /= x.size();
+  for (float v : x) var += (v - mean) * (v - mean);
+  var /= x.size();
+  EXPECT_NEAR(rms.mean(), mean, 1e-12);
+  EXPECT_NEAR(rms.var(), var, 1e-9);
+  EXPECT_EQ(rms.count(), 12);
+  RunningMeanStd copy;
+  ASSERT_TRUE(copy.FromProto(rms.ToProto()).ok());
+  EXPECT_EQ(copy.mean(), rms.mean());
+  model::RunningStatsState bad = rms.ToProto();
+  bad.set_var(-1);
+  EXPECT_THAT(copy.FromProto(bad).message(), HasSubstr("invalid"));
+}
+
+TEST(ExplainedVarianceTest, PerfectConstantAndUselessPredictions) {
+  const std::vector<float> y = {1, 2, 3, 4};
+  EXPECT_NEAR(ExplainedVariance(y.data(), y.data(), 4), 1.0, 1e-12);
+  const std::vector<float> mean(4, 2.5f);
+  EXPECT_NEAR(ExplainedVariance(mean.data(), y.data(), 4), 0.0, 1e-12);
+  const std::vector<float> neg = {4, 3, 2, 1};
+  EXPECT_NEAR(ExplainedVariance(neg.data(), y.data(), 4), -3.0, 1e-12);
+}
+
+class RolloutTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    config_ = TinyConfig();
+    game_ = env::Game::Create(config_.env()).value();
+    bundle_ = NewModelBundle(config_, nullptr);
+  }
+  config::LocusConfig config_;
+  std::shared_ptr<const env::Game> game_;
+  nn::ModelBundle bundle_;
+};
+
+TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
+  env::VectorEnv venv(game_, 3, 11, 1);
+  venv.Reset();
+  RolloutWorker worker(&bundle_, &venv);
+  Rng rng(5);
+  RolloutBuffer ro;
+  int episodes = 0;
+  const ValueScale scale{2.0, 3.0};  // a de-normalisation, to see it applied everywhere
+  ASSERT_TRUE(worker.Collect(30, rng, scale, ro, [&](const env::EpisodeStats&) { ++episodes; }));
+  ASSERT_EQ(ro.size(), 30 * 3 * 2);
+  EXPECT_GT(episodes, 0);
+  int timeouts = 0, terminals = 0;
+  std::vector<float> logp(env::kNumActions);
+  auto& critic = *bundle_.critic;
+  for (int t = 0; t < ro.steps; ++t) {
+    for (int r = 0; r < ro.streams; ++r) {
+      const size_t i = static_cast<size_t>(t) * ro.streams + r;
+      const uint8_t* mask = ro.masks.data() + i * env::kNumActions;
+      ASSERT_TRUE(mask[ro.taken[i]]) << "a masked action was sampled";
+      // The behaviour log-prob is the actor's, under the mask.
+      bundle_.actor->Forward(ro.actor_obs.data() + i * ro.actor_obs_size, ro.embedding.data() + i * ro.embedding_dim, 1);
+      nn::MaskedLogSoftmax(bundle_.actor->head_output(0), mask, 1, env::kNumActions, logp.data());
+      EXPECT_NEAR(ro.log_probs[i], logp[ro.taken[i]], 1e-4);
+      // The value is the critic's of the privileged input, de-normalised.
+      critic.Forward(ro.critic_obs.data() + i * ro.critic_obs_size, ro.embedding.data() + i * ro.embedding_dim, 1);
+      EXPECT_NEAR(ro.values[i], scale(critic.head_output(0)[0]), 1e-4);
+      // Both agents of an env share the reward and the flags.
+      const size_t mate = i ^ 1;
+      EXPECT_EQ(ro.rewards[i], ro.rewards[mate]);
+      EXPECT_EQ(ro.episode_end[i], ro.episode_end[mate]);
+      if (ro.terminal[i]) {
+        ++terminals;
+        EXPECT_TRUE(ro.episode_end[i]);
+        EXPECT_EQ(ro.next_values[i], 0.0f);
+      } else if (ro.episode_end[i]) {
+        ++timeouts;  // bootstrapped from the final state: a critic value, not the next episode's
+        if (t + 1 < ro.steps) EXPECT_NE(ro.next_values[i], ro.values[i + ro.streams]);
+        EXPECT_NE(ro.next_values[i], 0.0f);
+      } else if (t + 1 < ro.steps) {
+        EXPECT_EQ(ro.next_values[i], ro.values[i + ro.streams]);
+      }
+    }
+  }
+  EXPECT_GT(timeouts, 0);  // 12-step episodes in 30 steps
+  // Collecting again continues the same episodes (no reset between rollouts).
+  RolloutBuffer again;
+  ASSERT_TRUE(worker.Collect(2, rng, scale, again, {}));
+  (void)terminals;
+}
+
+TEST_F(RolloutTest, RaisedStopFlagEndsCollection) {
+  env::VectorEnv venv(game_, 2, 11, 1);
+  venv.Reset();
+  RolloutWorker worker(&bundle_, &venv);
+  std::atomic<bool> stop{true};
+  worker.set_stop(&stop);
+  Rng rng(5);
+  RolloutBuffer ro;
+  EXPECT_FALSE(worker.Collect(5, rng, {}, ro, {}));
+}
+
+// One-step episodes where the idle action (always legal) earns +1 and every other action -1:
+// after a PPO update the actions taken with a positive advantage have become more likely and
+// those with a negative one less likely (the log-ratio against the behaviour policy, which the
+// clipped surrogate maximises times the advantage).
+TEST_F(RolloutTest, UpdateMovesThePolicyTowardPositiveAdvantages) {
+  env::VectorEnv venv(game_, 16, 11, 1);
+  venv.Reset();
+  RolloutWorker worker(&bundle_, &venv);
+  Rng rng(5);
+  RolloutBuffer ro;
+  ASSERT_TRUE(worker.Collect(8, rng, {}, ro, {}));
+  int good = 0;
+  for (int64_t i = 0; i < ro.size(); ++i) {
+    good += ro.taken[i] == env::kActionIdle;
+    ro.rewards[i] = ro.taken[i] == env::kActionIdle ? 1.0f : -1.0f;
+    ro.terminal[i] = ro.episode_end[i] = 1;
+    ro.next_values[i] = 0.0f;
+    ro.values[i] = 0.0f;  // so the advantage is the reward itself
+  }
+  ASSERT_GT(good, 5);
+  auto mean_log_ratio = [&](bool positive) {
+    double sum = 0;
+    int count = 0;
+    std::vector<float> logp(env::kNumActions);
+    for (int64_t i = 0; i < ro.size(); ++i) {
+      if ((ro.rewards[i] > 0) != positive) continue;
+      bundle_.actor->Forward(ro.actor_obs.data() + i * ro.actor_obs_size, ro.embedding.data() + i * ro.embedding_dim, 1);
+      nn::MaskedLogSoftmax(bundle_.actor->head_output(0), ro.masks.data() + i * env::kNumActions, 1,
+                           env::kNumActions, logp.data());
+      sum += logp[ro.taken[i]] - ro.log_probs[i];
+      ++count;
+    }
+    return sum / count;
+  };
+  EXPECT_NEAR(mean_log_ratio(true), 0.0, 1e-5);  // before: the behaviour policy itself
+  config::PpoConfig ppo = config_.ppo();
+  ppo.set_epochs(4);
+  ppo.set_entropy_coef(0.0);
+  PpoUpdater updater(ppo, &bundle_);
+  Rng shuffle(1);
+  PpoUpdateStats st = updater.Update(ro, 1e-3, shuffle);
+  EXPECT_GT(mean_log_ratio(true), 0.01);
+  EXPECT_LT(mean_log_ratio(false), -0.001);
+  EXPECT_EQ(st.epochs, 4);
+  EXPECT_GT(st.minibatches, 0);
+  EXPECT_EQ(st.skipped, 0);
+  EXPECT_GT(st.approx_kl, 0.0);
+  EXPECT_EQ(st.samples, ro.size());
+  EXPECT_EQ(updater.actor_optimizer().steps(), st.minibatches);
+}
+
+TEST_F(RolloutTest, GreedyPolicyIsTheMaskedArgmaxAndEvaluationIsRepeatable) {
+  GreedyModelPolicy policy(&bundle_);
+  env::State state(game_);
+  state.Reset(99);
+  policy.BeginEpisode(state);
+  std::vector<int> actions(2);
+  policy.Act(state, actions);
+  std::vector<float> obs(game_->actor_obs_size()), layout(game_->layout_size());
+  std::vector<uint8_t> mask(env::kNumActions);
+  state.LayoutTensor(layout);
+  std::vector<float> emb(bundle_.encoder->Forward(layout.data(), 1),
+                         bundle_.encoder->Forward(layout.data(), 1) + 8);
+  for (int a = 0; a < 2; ++a) {
+    state.ObservationTensor(a, obs);
+    state.LegalActionMask(a, mask);
+    bundle_.actor->Forward(obs.data(), emb.data(), 1);
+    EXPECT_EQ(actions[a], nn::MaskedArgmax(bundle_.actor->head_output(0), mask.data(), env::kNumActions));
+  }
+  const EvalSummary a = EvaluateGreedy(bundle_, game_, 200, 3, 4);
+  const EvalSummary b = EvaluateGreedy(bundle_, game_, 200, 3, 4);
+  EXPECT_GT(a.overall.episodes, 0);
+  EXPECT_EQ(a.ToJson(), b.ToJson());
+}
+
+TEST(TrainerTest, ResumedRunEqualsUninterruptedRun) {
+  const config::LocusConfig config = TinyConfig();
+  const std::string full = TempRunDir("full"), split = TempRunDir("split");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = full;
+  auto a = TrainSerial(&config, opts);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  EXPECT_EQ(a->updates, 4);  // 192 env steps at 48 per update
+  EXPECT_EQ(a->env_steps, 192);
+  EXPECT_FALSE(a->interrupted);
+
+  opts.run_dir = split;
+  opts.stop_after_updates = 2;
+  auto b1 = TrainSerial(&config, opts);
+  ASSERT_TRUE(b1.ok()) << b1.status().ToString();
+  EXPECT_EQ(b1->updates, 2);
+  opts.stop_after_updates = 0;
+  opts.resume = true;
+  auto b2 = TrainSerial(nullptr, opts);
+  ASSERT_TRUE(b2.ok()) << b2.status().ToString();
+  EXPECT_EQ(b2->updates, 4);
+
+  auto pa = nn::ModelBundle::Load(a->policy_path), pb = nn::ModelBundle::Load(b2->policy_path);
+  ASSERT_TRUE(pa.ok() && pb.ok());
+  EXPECT_EQ(pa->policy_version, 4);
+  EXPECT_EQ(pb->policy_version, 4);
+  const auto xa = pa->actor->params(), xb = pb->actor->params();
+  ASSERT_EQ(xa.size(), xb.size());
+  EXPECT_EQ(std::memcmp(xa.data(), xb.data(), xa.size() * sizeof(float)), 0) << "actor weights differ";
+  const auto ca = pa->critic->params(), cb = pb->critic->params();
+  EXPECT_EQ(std::memcmp(ca.data(), cb.data(), ca.size() * sizeof(float)), 0) << "critic weights differ";
+  // Same metrics row for row (wall-clock columns aside), and the same evaluations.
+  const auto ta = TrainRowsWithoutTimes(fs::path(full) / "train.csv");
+  EXPECT_EQ(ta.size(), 5u);  // header + 4 updates
+  EXPECT_EQ(ta, TrainRowsWithoutTimes(fs::path(split) / "train.csv"));
+  const auto ea = ReadCsv(fs::path(full) / "eval.csv");
+  EXPECT_EQ(ea.size(), 4u);  // header + evals at 0, 96, 192 env steps
+  EXPECT_EQ(ea, ReadCsv(fs::path(split) / "eval.csv"));
+  // The newest keep_checkpoints = 2 are kept; the pre-trained encoder was saved for the run.
+  EXPECT_TRUE(fs::exists(fs::path(full) / "checkpoints" / "ckpt-00000004.pb"));
+  EXPECT_TRUE(fs::exists(fs::path(full) / "checkpoints" / "ckpt-00000003.pb"));
+  EXPECT_FALSE(fs::exists(fs::path(full) / "checkpoints" / "ckpt-00000002.pb"));
+  EXPECT_TRUE(fs::exists(fs::path(full) / "encoder.pb"));
+  EXPECT_TRUE(fs::exists(fs::path(full) / "config.textproto"));
+  fs::remove_all(full);
+  fs::remove_all(split);
+}
+
+TEST(TrainerTest, ResumeSkipsACorruptNewestCheckpointAndKeepsIt) {
+  config::LocusConfig config = TinyConfig();
+  const std::string dir = TempRunDir("corrupt");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  opts.stop_after_updates = 2;
+  ASSERT_TRUE(TrainSerial(&config, opts).ok());
+  const fs::path newest = fs::path(dir) / "checkpoints" / "ckpt-00000002.pb";
+  std::string bytes = ReadFile(newest.string()).value();
+  bytes[bytes.size() / 2] ^= 0x5A;
+  ASSERT_TRUE(WriteFileAtomic(newest.string(), bytes).ok());
+
+  auto found = FindLatestCheckpoint(dir);
+  ASSERT_TRUE(found.ok()) << found.status().ToString();
+  EXPECT_THAT(found->path, HasSubstr("ckpt-00000001.pb"));
+  ASSERT_EQ(found->skipped.size(), 1u);
+  EXPECT_THAT(found->skipped[0], HasSubstr("ckpt-00000002.pb"));
+
+  opts.resume = true;
+  opts.stop_after_updates = 3;
+  auto resumed = TrainSerial(nullptr, opts);
+  ASSERT_TRUE(resumed.ok()) << resumed.status().ToString();
+  EXPECT_EQ(resumed->updates, 3);
+  // train.csv was rewound to update 1 and continued: rows 1, 2, 3 once each.
+  const auto rows = ReadCsv(fs::path(dir) / "train.csv");
+  ASSERT_EQ(rows.size(), 4u);
+  EXPECT_EQ(rows[1][0], "1");
+  EXPECT_EQ(rows[2][0], "2");
+  EXPECT_EQ(rows[3][0], "3");
+  std::ifstream log(fs::path(dir) / "learner.log");
+  std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  EXPECT_THAT(text, HasSubstr("skipping checkpoint"));
+  fs::remove_all(dir);
+}
+
+TEST(TrainerTest, StopFlagCheckpointsTheLastCompleteUpdate) {
+  config::LocusConfig config = TinyConfig();
+  const std::string dir = TempRunDir("stop");
+  std::atomic<bool> stop{false};
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  opts.stop_after_updates = 1;
+  ASSERT_TRUE(TrainSerial(&config, opts).ok());
+  stop = true;  // as a signal handler would, before the next update finishes
+  opts.resume = true;
+  opts.stop_after_updates = 0;
+  opts.stop = &stop;
+  auto r = TrainSerial(nullptr, opts);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_TRUE(r->interrupted);
+  EXPECT_EQ(r->updates, 1);
+  EXPECT_TRUE(fs::exists(fs::path(dir) / "checkpoints" / "ckpt-00000001.pb"));
+  auto policy = nn::ModelBundle::Load((fs::path(dir) / "policy.pb").string());
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  EXPECT_EQ(policy->policy_version, 1);
+  fs::remove_all(dir);
+}
+
+TEST(TrainerTest, GuardRailsNameTheProblem) {
+  config::LocusConfig config = TinyConfig();
+  const std::string dir = TempRunDir("guard");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  opts.resume = true;
+  EXPECT_THAT(TrainSerial(&config, opts).status().message(), HasSubstr("no checkpoint to resume"));
+  opts.resume = false;
+  opts.stop_after_updates = 1;
+  ASSERT_TRUE(TrainSerial(&config, opts).ok());
+  // A new run must not overwrite an existing one.
+  EXPECT_THAT(TrainSerial(&config, opts).status().message(), HasSubstr("already holds a training run"));
+  // Resuming with a config that changes more than `train` is refused, naming the field.
+  config::LocusConfig other = config;
+  other.mutable_ppo()->set_epochs(3);
+  opts.resume = true;
+  EXPECT_THAT(TrainSerial(&other, opts).status().message(), HasSubstr("epochs"));
+  // Changing only `train` (a longer run) is allowed.
+  other = config;
+  other.mutable_train()->set_total_env_steps(240);
+  opts.stop_after_updates = 0;
+  auto longer = TrainSerial(&other, opts);
+  ASSERT_TRUE(longer.ok()) << longer.status().ToString();
+  EXPECT_EQ(longer->env_steps, 240);
+  // A bad value is rejected before anything runs.
+  config::LocusConfig bad = config;
+  bad.mutable_ppo()->set_gamma(1.5);
+  EXPECT_THAT(ValidateConfig(bad).message(), HasSubstr("ppo.gamma = 1.5 is out of range"));
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace locus::learner
