@@ -18,6 +18,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   # network namespaces for the multi-host tests
   iproute2
+  # training curves as PNG (deploy/plot_run.sh)
+  gnuplot-nox
 )
 
 missing=()

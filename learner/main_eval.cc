@@ -1,4 +1,5 @@
-// locus-eval: evaluates a policy (for now the `uniform` baseline) and prints a summary.
+// locus-eval: evaluates a policy (the `uniform` baseline, or a trained model file with --model)
+// and prints a summary; `model-forward` runs a model on observations given as JSON.
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -12,6 +13,8 @@
 #include "env/game.h"
 #include "learner/evaluate.h"
 #include "learner/model_forward.h"
+#include "learner/model_policy.h"
+#include "common/nn/threads.h"
 #include "common/file_util.h"
 #include "common/nn/model_bundle.h"
 
@@ -35,6 +38,11 @@ int main(int argc, char** argv) {
   bool json_output = false;
   app.add_option("--policy", policy_name, "Policy to evaluate")
       ->check(CLI::IsMember({"uniform"}));
+  std::string eval_model_path;
+  app.add_option("--model", eval_model_path,
+                 "Evaluate this model file's actor, greedy (masked argmax); the config defaults to "
+                 "the one saved in the model")
+      ->check(CLI::ExistingFile);
   app.add_option("--config", config_path, "Run config (text-format LocusConfig)")
       ->check(CLI::ExistingFile);
   app.add_option("--episodes", episodes, "Number of episodes")->check(CLI::Range(1, 100000000));
@@ -65,10 +73,26 @@ int main(int argc, char** argv) {
     std::cout << out->dump(2) << std::endl;
     return 0;
   }
-  if (config_path.empty()) return Fail("--config is required");
-
-  auto config = locus::LoadConfigFile(config_path);
+  std::optional<locus::nn::ModelBundle> model;
+  locus::config::LocusConfig model_config;
+  if (!eval_model_path.empty()) {
+    if (app.count("--policy") > 0 && policy_name != "model")
+      return Fail("give either --policy or --model, not both");
+    auto file = locus::nn::ReadModelFile(eval_model_path);
+    if (!file.ok()) return Fail(file.status().message());
+    auto bundle = locus::nn::ModelBundle::FromFile(*file, eval_model_path);
+    if (!bundle.ok()) return Fail(bundle.status().message());
+    model = std::move(bundle).value();
+    model_config = file->config();
+    if (config_path.empty() && !file->has_config())
+      return Fail(eval_model_path + " carries no config: give --config");
+  } else if (config_path.empty()) {
+    return Fail("--config is required");
+  }
+  locus::StatusOr<locus::config::LocusConfig> config = model_config;
+  if (!config_path.empty()) config = locus::LoadConfigFile(config_path);
   if (!config.ok()) return Fail(config.status().message());
+  if (config_path.empty()) config_path = eval_model_path + " (saved config)";
   locus::config::EnvConfig env_config = config->env();
   if (!scenario_name.empty()) {
     locus::env::Scenario scenario;
@@ -92,22 +116,43 @@ int main(int argc, char** argv) {
     options.episode_log = &episode_log;
   }
 
-  locus::learner::UniformPolicy policy;
-  const locus::learner::EvalSummary summary = locus::learner::Evaluate(*game, policy, options);
+  std::unique_ptr<locus::learner::TeamPolicy> policy;
+  if (model) {
+    const auto& actor = *model->actor;
+    if (actor.obs_size() != (*game)->actor_obs_size())
+      return Fail(fmt::format("{}: the actor takes {} x {} x {} observations, the config's env gives "
+                              "{} channels of {} x {}",
+                              eval_model_path, actor.spec().in_channels, actor.spec().window,
+                              actor.spec().window, locus::env::kActorChannels, config->env().window(),
+                              config->env().window()));
+    if (model->encoder && (model->encoder->spec().height != config->env().height() ||
+                           model->encoder->spec().width != config->env().width()))
+      return Fail(fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
+                              eval_model_path, model->encoder->spec().height,
+                              model->encoder->spec().width, config->env().height(),
+                              config->env().width()));
+    locus::nn::SetNumThreads(1);  // batch-N decisions: one thread is fastest
+    policy = std::make_unique<locus::learner::GreedyModelPolicy>(
+        &*model, fmt::format("model v{}", model->policy_version));
+  } else {
+    policy = std::make_unique<locus::learner::UniformPolicy>();
+  }
+  const locus::learner::EvalSummary summary = locus::learner::Evaluate(*game, *policy, options);
   if (episode_log.is_open()) {
     episode_log.close();
     if (!episode_log) return Fail(fmt::format("writing episode log '{}' failed", episode_log_path));
   }
 
   nlohmann::json out = summary.ToJson();
-  out["policy"] = policy.name();
+  out["policy"] = policy->name();
+  if (model) out["model"] = eval_model_path;
   out["seed"] = options.seed;
   out["config"] = config_path;
   if (json_output) {
     std::cout << out.dump(2) << std::endl;
     return 0;
   }
-  std::cout << fmt::format("policy {} | {} episodes | seed {}\n", policy.name(), episodes,
+  std::cout << fmt::format("policy {} | {} episodes | seed {}\n", policy->name(), episodes,
                            options.seed);
   std::cout << fmt::format("{:<12} {:>8} {:>9} {:>9} {:>9} {:>10}\n", "scenario", "episodes",
                            "success", "length", "cost", "return");
