@@ -159,7 +159,9 @@ TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
         EXPECT_EQ(ro.next_values[i], 0.0f);
       } else if (ro.episode_end[i]) {
         ++timeouts;  // bootstrapped from the final state: a critic value, not the next episode's
-        if (t + 1 < ro.steps) EXPECT_NE(ro.next_values[i], ro.values[i + ro.streams]);
+        if (t + 1 < ro.steps) {
+          EXPECT_NE(ro.next_values[i], ro.values[i + ro.streams]);
+        }
         EXPECT_NE(ro.next_values[i], 0.0f);
       } else if (t + 1 < ro.steps) {
         EXPECT_EQ(ro.next_values[i], ro.values[i + ro.streams]);
@@ -338,9 +340,9 @@ TEST(TrainerTest, ResumeSkipsACorruptNewestCheckpointAndKeepsIt) {
   EXPECT_EQ(rows[1][0], "1");
   EXPECT_EQ(rows[2][0], "2");
   EXPECT_EQ(rows[3][0], "3");
-  std::ifstream log(fs::path(dir) / "learner.log");
-  std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
-  EXPECT_THAT(text, HasSubstr("skipping checkpoint"));
+  auto log = ReadFile((fs::path(dir) / "learner.log").string());
+  ASSERT_TRUE(log.ok());
+  EXPECT_THAT(*log, HasSubstr("skipping checkpoint"));
   fs::remove_all(dir);
 }
 
