@@ -1,12 +1,26 @@
 #!/usr/bin/env bash
-# Quick start: install what is missing, build, and run the main job.
-# Until the trainer exists (issue 4) the main job evaluates the `uniform` baseline on the default
-# configuration and writes its summary and an episode log under runs/quickstart/.
+# Quick start: install what is missing, build, and run the main job: a serial training run on the
+# quick config (deploy/configs/quick.textproto: it pre-trains the layout encoder, then trains PPO),
+# then a greedy evaluation of the trained policy and of the `uniform` baseline on the same 300
+# episodes, and the training curves as a PNG. Everything lands in runs/quickstart/.
+# A run directory is never overwritten: an earlier quickstart run is moved aside first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash deploy/install-deps.sh
 bash deploy/build.sh release
-mkdir -p runs/quickstart
-./build/release/learner/locus-eval --policy uniform --config deploy/configs/default.textproto \
-  --episodes 300 --episode-log runs/quickstart/episodes.jsonl --json | tee runs/quickstart/eval.json
-echo "quickstart: summary in runs/quickstart/eval.json, episode log in runs/quickstart/episodes.jsonl"
+bin=build/release/learner
+run=runs/quickstart
+if [[ -e "$run" ]]; then
+  old="$run.$(date +%Y%m%d-%H%M%S)"
+  mv "$run" "$old"
+  echo "quickstart: moved the previous run to $old"
+fi
+mkdir -p runs
+"$bin/locus-learner" --serial --config deploy/configs/quick.textproto --out "$run"
+for policy in model uniform; do
+  if [[ $policy == model ]]; then args=(--model "$run/policy.pb"); else args=(--policy uniform --config deploy/configs/quick.textproto); fi
+  "$bin/locus-eval" "${args[@]}" --episodes 300 --json >"$run/eval_$policy.json"
+  "$bin/locus-eval" "${args[@]}" --episodes 300   # the same episodes, as a table
+done
+bash deploy/plot_run.sh "$run" >/dev/null
+echo "quickstart: run in $run (policy.pb, train.csv, eval.csv, curves.png, eval_model.json, eval_uniform.json)"

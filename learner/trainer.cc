@@ -318,6 +318,9 @@ StatusOr<FoundCheckpoint> FindLatestCheckpoint(const std::string& run_dir) {
 StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const TrainerOptions& options) {
   const fs::path run_dir(options.run_dir);
   std::error_code ec;
+  if (options.resume && ListCheckpoints(options.run_dir).empty())
+    return NotFound(fmt::format("{}: no checkpoint to resume from (in {})", run_dir.string(),
+                                (run_dir / "checkpoints").string()));
   fs::create_directories(run_dir / "checkpoints", ec);
   if (ec) return InvalidArgument(fmt::format("cannot create run directory {}: {}", run_dir.string(), ec.message()));
   if (!options.resume && !ListCheckpoints(options.run_dir).empty())
@@ -331,10 +334,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
   std::unique_ptr<Session> session;
   config::LocusConfig config;
   if (options.resume) {
-    std::vector<fs::path> candidates = ListCheckpoints(options.run_dir);
-    if (candidates.empty())
-      return NotFound(fmt::format("{}: no checkpoint to resume from (in {})", run_dir.string(),
-                                  (run_dir / "checkpoints").string()));
+    const std::vector<fs::path> candidates = ListCheckpoints(options.run_dir);
     for (const fs::path& path : candidates) {
       auto file = nn::ReadModelFile(path.string());
       Status why = file.status();

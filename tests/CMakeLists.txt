@@ -18,5 +18,9 @@ endfunction()
 locus_test(common_test common)
 locus_test(env_test env)
 locus_test(learner_test learner)
+# The learner tests also run the command-line programs as real processes.
+target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
+                                                LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")
+add_dependencies(learner_test locus-learner locus-eval)
 
 add_subdirectory(bench)

@@ -1,0 +1,158 @@
+// End-to-end tests of the locus-learner and locus-eval command lines as real processes: SIGINT
+// checkpoints and stops a training run, --resume continues it, a trained policy evaluates with
+// locus-eval --model, and bad arguments get clear errors.
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "common/file_util.h"
+#include "common/nn/model_bundle.h"
+#include "tests/learner/tiny_config.h"
+
+extern char** environ;
+
+namespace locus::learner {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+struct Child {
+  pid_t pid = -1;
+  fs::path out, err;
+};
+
+Child Spawn(const std::vector<std::string>& args, const fs::path& dir, const std::string& tag) {
+  Child c;
+  c.out = dir / (tag + ".out");
+  c.err = dir / (tag + ".err");
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, c.err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  std::vector<char*> argv;
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  EXPECT_EQ(posix_spawn(&c.pid, argv[0], &actions, nullptr, argv.data(), environ), 0) << args[0];
+  posix_spawn_file_actions_destroy(&actions);
+  return c;
+}
+
+// Waits for the child to exit (deadline 120 s); returns its exit status, or -1.
+int Wait(const Child& c) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (std::chrono::steady_clock::now() < deadline) {
+    int status = 0;
+    const pid_t r = waitpid(c.pid, &status, WNOHANG);
+    if (r == c.pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));  // polling a condition, deadline above
+  }
+  kill(c.pid, SIGKILL);
+  waitpid(c.pid, nullptr, 0);
+  return -1;
+}
+
+int64_t CsvRows(const fs::path& path) {
+  std::ifstream in(path);
+  int64_t lines = 0;
+  std::string line;
+  while (std::getline(in, line)) ++lines;
+  return lines > 0 ? lines - 1 : 0;
+}
+
+std::string Slurp(const fs::path& path) {
+  auto text = ReadFile(path.string());
+  return text.ok() ? *text : std::string();
+}
+
+class CliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) / ("locus_cli_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    // The tiny run, made long so that it is still running when it is interrupted.
+    std::string text = kTinyConfigText;
+    text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
+    config_ = (dir_ / "tiny.textproto").string();
+    ASSERT_TRUE(WriteFileAtomic(config_, text).ok());
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+  std::string config_;
+  const std::string learner_ = LOCUS_LEARNER_BIN;
+  const std::string eval_ = LOCUS_EVAL_BIN;
+};
+
+TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
+  const fs::path run = dir_ / "run";
+  Child c = Spawn({learner_, "--serial", "--config", config_, "--out", run.string()}, dir_, "train");
+  // Interrupt once three updates are logged.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (CsvRows(run / "train.csv") < 3 && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_GE(CsvRows(run / "train.csv"), 3) << Slurp(c.err);
+  ASSERT_EQ(kill(c.pid, SIGINT), 0);
+  ASSERT_EQ(Wait(c), 130) << Slurp(c.err);
+  const auto summary = nlohmann::json::parse(Slurp(c.out));
+  EXPECT_TRUE(summary["interrupted"].get<bool>());
+  const int64_t updates = summary["updates"].get<int64_t>();
+  EXPECT_GE(updates, 3);
+  EXPECT_EQ(CsvRows(run / "train.csv"), updates);  // the interrupted update left no row
+  auto policy = nn::ModelBundle::Load((run / "policy.pb").string());
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  EXPECT_EQ(policy->policy_version, updates);
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("stopped after update"));
+
+  Child r = Spawn({learner_, "--serial", "--resume", run.string(), "--stop-after-updates",
+                   std::to_string(updates + 2)},
+                  dir_, "resume");
+  ASSERT_EQ(Wait(r), 0) << Slurp(r.err);
+  const auto resumed = nlohmann::json::parse(Slurp(r.out));
+  EXPECT_EQ(resumed["updates"].get<int64_t>(), updates + 2);
+  EXPECT_EQ(CsvRows(run / "train.csv"), updates + 2);
+
+  // The policy evaluates with locus-eval --model and the config saved in it.
+  Child e = Spawn({eval_, "--model", (run / "policy.pb").string(), "--episodes", "5", "--json"}, dir_, "eval");
+  ASSERT_EQ(Wait(e), 0) << Slurp(e.err);
+  const auto eval = nlohmann::json::parse(Slurp(e.out));
+  EXPECT_EQ(eval["episodes"].get<int>(), 5);
+  EXPECT_EQ(eval["policy"].get<std::string>(), "model v" + std::to_string(updates + 2));
+}
+
+TEST_F(CliTest, BadArgumentsNameTheProblem) {
+  struct Case {
+    std::vector<std::string> args;
+    std::string message;
+  };
+  const std::string missing = (dir_ / "nope").string();
+  const std::vector<Case> cases = {
+      {{learner_, "--serial", "--out", (dir_ / "x").string()}, "--serial needs --config"},
+      {{learner_, "--serial", "--config", config_}, "--serial needs --out"},
+      {{learner_, "--serial", "--resume", missing}, "nope"},
+      {{learner_, "--config", config_, "--out", (dir_ / "x").string()}, "train with --serial"},
+      {{learner_, "--serial", "--resume", dir_.string()}, "no checkpoint to resume"},
+      {{eval_, "--model", config_, "--episodes", "1"}, "tiny.textproto"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    Child c = Spawn(cases[i].args, dir_, "bad" + std::to_string(i));
+    EXPECT_NE(Wait(c), 0) << "case " << i;
+    EXPECT_THAT(Slurp(c.err), HasSubstr(cases[i].message)) << "case " << i;
+  }
+}
+
+}  // namespace
+}  // namespace locus::learner
