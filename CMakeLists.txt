@@ -35,13 +35,18 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)
+# Fast DDS 2.9 as packaged: imported targets `fastrtps` and `fastcdr` (no namespaced ones).
+find_package(fastcdr REQUIRED)
+find_package(fastrtps 2.9 REQUIRED)
+find_program(FASTDDSGEN fastddsgen REQUIRED)
 
-# locus_add_library(NAME SOURCES...): a project library with the project's warnings.
+# locus_warnings(TARGET): the project's warnings on one of its own targets.
 function(locus_warnings target)
   target_compile_options(${target} PRIVATE ${LOCUS_WARNINGS})
 endfunction()
 
 add_subdirectory(common)
+add_subdirectory(idl)
 add_subdirectory(env)
 add_subdirectory(learner)
 

@@ -18,6 +18,8 @@ endfunction()
 locus_test(common_test common)
 locus_test(env_test env)
 locus_test(learner_test learner)
+locus_test(idl_test idl)
+target_link_libraries(idl_test PRIVATE locus_idl)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                                 LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")

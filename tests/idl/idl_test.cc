@@ -1,0 +1,216 @@
+// Tests of the generated DDS types (idl/locus.idl): CDR round trips, and the two QoS facts the
+// design relies on, checked over a real Fast DDS participant on shared memory (no network): a
+// late-joining reader of the TRANSIENT_LOCAL, KEEP_LAST 1 weights topic gets the latest weights
+// at once, and a keyed trajectory reader with unlimited resource limits hears from more actors
+// than the default max_instances of 10.
+#include <unistd.h>
+
+#include <chrono>
+#include <memory>
+#include <numeric>
+#include <set>
+#include <string>
+
+#include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
+#include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
+#include <fastdds/dds/topic/TypeSupport.hpp>
+#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
+#include <gtest/gtest.h>
+
+#include "idl/locus.h"
+#include "idl/locusPubSubTypes.h"
+#include "idl/topics.h"
+
+namespace locus::idl {
+namespace {
+
+namespace dds = eprosima::fastdds::dds;
+using eprosima::fastrtps::Duration_t;
+using eprosima::fastrtps::rtps::SerializedPayload_t;
+
+// Own domain per test process (the pid spreads parallel ctest processes over 100 domains).
+int TestDomain() { return 100 + static_cast<int>(::getpid() % 100); }
+
+TrajectoryChunk MakeChunk(uint32_t actor, int steps, int streams) {
+  TrajectoryChunk c;
+  c.actor_id(actor);
+  c.schema_version(kSchemaVersion);
+  c.run_id("test-run");
+  c.chunk_seq(42);
+  c.policy_version(7);
+  c.steps(steps);
+  c.streams(streams);
+  c.actor_obs_size(9 * 49);
+  c.critic_obs_size(11 * 49);
+  c.embedding_dim(128);
+  c.actions(11);
+  const size_t n = static_cast<size_t>(steps) * streams;
+  c.actor_obs().resize(n * 9 * 49);
+  std::iota(c.actor_obs().begin(), c.actor_obs().end(), 0.5f);
+  c.critic_obs().assign(n * 11 * 49, 0.25f);
+  c.embedding().assign(n * 128, -1.0f);
+  c.masks().assign(n * 11, 1);
+  c.taken().assign(n, 3);
+  c.log_probs().assign(n, -2.4f);
+  c.values().assign(n, 1.5f);
+  c.rewards().assign(n, -1.0f);
+  c.next_values().assign(n, 1.25f);
+  c.terminal().assign(n, 0);
+  c.episode_end().assign(n, 0);
+  c.episode_end()[n - 1] = 1;
+  return c;
+}
+
+template <typename PubSub, typename T>
+T RoundTrip(const T& in) {
+  PubSub type;
+  SerializedPayload_t payload(type.getSerializedSizeProvider(const_cast<T*>(&in))());
+  EXPECT_TRUE(type.serialize(const_cast<T*>(&in), &payload));
+  T out;
+  EXPECT_TRUE(type.deserialize(&payload, &out));
+  return out;
+}
+
+TEST(IdlTest, TypesRoundTripThroughCdr) {
+  const TrajectoryChunk chunk = MakeChunk(3, 8, 4);
+  EXPECT_EQ(RoundTrip<TrajectoryChunkPubSubType>(chunk), chunk);
+  Weights w;
+  w.schema_version(kSchemaVersion);
+  w.run_id("r");
+  w.policy_version(12);
+  w.model().assign(300000, 0xAB);
+  EXPECT_EQ(RoundTrip<WeightsPubSubType>(w), w);
+  ActorHeartbeat hb;
+  hb.actor_id(5);
+  hb.env_steps(1234);
+  hb.env_steps_per_s(987.5);
+  EXPECT_EQ(RoundTrip<ActorHeartbeatPubSubType>(hb), hb);
+  LearnerStatus st;
+  st.update(3);
+  st.eval_success(0.75);
+  EXPECT_EQ(RoundTrip<LearnerStatusPubSubType>(st), st);
+  // The key is the actor id, so each actor is its own instance.
+  EXPECT_TRUE(TrajectoryChunkPubSubType().m_isGetKeyDefined);
+}
+
+// A participant on shared memory only: nothing leaves the host.
+class ShmParticipant {
+ public:
+  ShmParticipant() {
+    dds::DomainParticipantQos qos;
+    qos.transport().use_builtin_transports = false;
+    auto shm = std::make_shared<eprosima::fastdds::rtps::SharedMemTransportDescriptor>();
+    shm->segment_size(8 * 1024 * 1024);
+    qos.transport().user_transports.push_back(shm);
+    participant_ = dds::DomainParticipantFactory::get_instance()->create_participant(TestDomain(), qos);
+  }
+  ~ShmParticipant() {
+    if (participant_ == nullptr) return;
+    participant_->delete_contained_entities();
+    dds::DomainParticipantFactory::get_instance()->delete_participant(participant_);
+  }
+  dds::DomainParticipant* get() { return participant_; }
+  dds::Topic* Topic(const char* name, dds::TypeSupport type) {
+    type.register_type(participant_);
+    return participant_->create_topic(name, type.get_type_name(), dds::TOPIC_QOS_DEFAULT);
+  }
+
+ private:
+  dds::DomainParticipant* participant_ = nullptr;
+};
+
+TEST(IdlTest, LateJoinerGetsTheLatestWeightsAtOnce) {
+  ShmParticipant learner, agent;
+  ASSERT_NE(learner.get(), nullptr);
+  ASSERT_NE(agent.get(), nullptr);
+  dds::Topic* wt = learner.Topic(kWeightsTopic, dds::TypeSupport(new WeightsPubSubType()));
+  dds::DataWriterQos wq = dds::DATAWRITER_QOS_DEFAULT;
+  wq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
+  wq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
+  wq.history().kind = dds::KEEP_LAST_HISTORY_QOS;
+  wq.history().depth = 1;
+  dds::DataWriter* writer =
+      learner.get()->create_publisher(dds::PUBLISHER_QOS_DEFAULT)->create_datawriter(wt, wq);
+  ASSERT_NE(writer, nullptr);
+  for (int64_t version : {1, 2, 3}) {
+    Weights w;
+    w.schema_version(kSchemaVersion);
+    w.policy_version(version);
+    w.model().assign(1'500'000, static_cast<uint8_t>(version));  // the size of a real model file
+    ASSERT_TRUE(writer->write(&w));
+  }
+  // The reader joins after every write.
+  dds::Topic* rt = agent.Topic(kWeightsTopic, dds::TypeSupport(new WeightsPubSubType()));
+  dds::DataReaderQos rq = dds::DATAREADER_QOS_DEFAULT;
+  rq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
+  rq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
+  rq.history().kind = dds::KEEP_LAST_HISTORY_QOS;
+  rq.history().depth = 1;
+  dds::DataReader* reader =
+      agent.get()->create_subscriber(dds::SUBSCRIBER_QOS_DEFAULT)->create_datareader(rt, rq);
+  ASSERT_NE(reader, nullptr);
+  ASSERT_TRUE(reader->wait_for_unread_message(Duration_t(20, 0))) << "no weights within 20 s";
+  Weights got;
+  dds::SampleInfo info;
+  ASSERT_EQ(reader->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
+  ASSERT_TRUE(info.valid_data);
+  EXPECT_EQ(got.policy_version(), 3);  // only the latest version was kept for late joiners
+  EXPECT_EQ(got.model().size(), 1'500'000u);
+  EXPECT_EQ(got.model().front(), 3);
+  EXPECT_NE(reader->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
+}
+
+TEST(IdlTest, KeyedChunksFromMoreActorsThanTheDefaultInstanceLimit) {
+  ShmParticipant learner, actors;
+  dds::Topic* rt = learner.Topic(kTrajectoryTopic, dds::TypeSupport(new TrajectoryChunkPubSubType()));
+  dds::Topic* wt = actors.Topic(kTrajectoryTopic, dds::TypeSupport(new TrajectoryChunkPubSubType()));
+  dds::DataReaderQos rq = dds::DATAREADER_QOS_DEFAULT;
+  rq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
+  rq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
+  rq.history().kind = dds::KEEP_ALL_HISTORY_QOS;
+  // The default max_instances is 10: a reader with it silently drops the 11th actor's chunks.
+  rq.resource_limits().max_instances = 0;
+  rq.resource_limits().max_samples = 0;
+  rq.resource_limits().max_samples_per_instance = 0;
+  dds::DataReader* reader =
+      learner.get()->create_subscriber(dds::SUBSCRIBER_QOS_DEFAULT)->create_datareader(rt, rq);
+  ASSERT_NE(reader, nullptr);
+  dds::DataWriterQos wq = dds::DATAWRITER_QOS_DEFAULT;
+  wq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
+  wq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
+  wq.history().kind = dds::KEEP_ALL_HISTORY_QOS;
+  wq.resource_limits().max_instances = 0;
+  wq.resource_limits().max_samples = 0;
+  wq.resource_limits().max_samples_per_instance = 0;
+  dds::DataWriter* writer =
+      actors.get()->create_publisher(dds::PUBLISHER_QOS_DEFAULT)->create_datawriter(wt, wq);
+  ASSERT_NE(writer, nullptr);
+  constexpr uint32_t kActors = 16;
+  for (uint32_t a = 0; a < kActors; ++a) {
+    TrajectoryChunk c = MakeChunk(a, 4, 2);
+    ASSERT_TRUE(writer->write(&c));
+  }
+  std::set<uint32_t> seen;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (seen.size() < kActors && std::chrono::steady_clock::now() < deadline) {
+    if (!reader->wait_for_unread_message(Duration_t(1, 0))) continue;
+    TrajectoryChunk c;
+    dds::SampleInfo info;
+    while (reader->take_next_sample(&c, &info) == ReturnCode_t::RETCODE_OK)
+      if (info.valid_data) {
+        EXPECT_EQ(c, MakeChunk(c.actor_id(), 4, 2));
+        seen.insert(c.actor_id());
+      }
+  }
+  EXPECT_EQ(seen.size(), kActors);
+}
+
+}  // namespace
+}  // namespace locus::idl
