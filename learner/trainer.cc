@@ -278,12 +278,14 @@ Status CheckResumeConfig(const config::LocusConfig& given, const config::LocusCo
   config::LocusConfig a = given, b = saved;
   a.clear_train();
   b.clear_train();
+  a.mutable_model()->clear_threads();  // may change too (bit-identity holds at equal threads)
+  b.mutable_model()->clear_threads();
   google::protobuf::util::MessageDifferencer diff;
   std::string report;
   diff.ReportDifferencesToString(&report);
   if (diff.Compare(b, a)) return Status::Ok();
   return InvalidArgument(fmt::format(
-      "--config differs from the run's config outside `train` (only train.* may change on resume): {}",
+      "--config differs from the run's config outside `train` (only train.* and model.threads may change on resume): {}",
       report.substr(0, report.find('\n'))));
 }
 
@@ -354,6 +356,11 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
           Status same = CheckResumeConfig(*given, config);
           if (!same.ok()) return same;
           *config.mutable_train() = given->train();
+          if (given->model().threads() != config.model().threads()) {
+            log.info("model.threads {} -> {}: results stay valid but are no longer bit-identical "
+                     "to an uninterrupted run", config.model().threads(), given->model().threads());
+            config.mutable_model()->set_threads(given->model().threads());
+          }
           LOCUS_RETURN_IF_ERROR(ValidateConfig(config));
         }
         auto game = env::Game::Create(config.env());

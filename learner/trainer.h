@@ -38,7 +38,7 @@ struct TrainResult {
 
 // Runs (or resumes) a serial training run. For a new run `config` is the run's config; for a
 // resumed one it may be null (the checkpoint's config is used) or a config that differs from
-// the checkpoint's only in its `train` section (to extend a run).
+// the checkpoint's only in its `train` section (to extend a run) and model.threads.
 StatusOr<TrainResult> TrainSerial(const config::LocusConfig* config, const TrainerOptions& options);
 
 // The newest checkpoint in run_dir that reads and validates, with the paths of newer ones that

@@ -369,9 +369,10 @@ TEST(TrainerTest, GuardRailsNameTheProblem) {
   other.mutable_ppo()->set_epochs(3);
   opts.resume = true;
   EXPECT_THAT(TrainSerial(&other, opts).status().message(), HasSubstr("epochs"));
-  // Changing only `train` (a longer run) is allowed.
+  // Changing only `train` (a longer run) and the thread count is allowed.
   other = config;
   other.mutable_train()->set_total_env_steps(240);
+  other.mutable_model()->set_threads(2);
   opts.stop_after_updates = 0;
   auto longer = TrainSerial(&other, opts);
   ASSERT_TRUE(longer.ok()) << longer.status().ToString();
