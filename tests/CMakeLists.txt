@@ -2,6 +2,7 @@
 # benchmarks in bench/ print JSON.
 include(GoogleTest)
 
+# locus_test(NAME DIR [ENV VAR=VALUE...]): the gtest binary of DIR, each test its own ctest test.
 function(locus_test name dir)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cc)
   if(NOT sources)
@@ -12,13 +13,16 @@ function(locus_test name dir)
   target_compile_definitions(${name} PRIVATE LOCUS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   target_link_libraries(${name} PRIVATE locus_learner locus_env locus_common GTest::gtest_main
     GTest::gmock)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ${ARGN})
 endfunction()
 
 locus_test(common_test common)
 locus_test(env_test env)
 locus_test(learner_test learner)
-locus_test(idl_test idl)
+# libfastrtps 2.9.1 itself deletes its statistics readers through a base pointer of another size
+# (StatisticsReaderImpl, found by ASan's new-delete-type-mismatch in ~RTPSReader); that one check
+# is off for the DDS tests, every other ASan check stays on.
+locus_test(idl_test idl ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 target_link_libraries(idl_test PRIVATE locus_idl)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
