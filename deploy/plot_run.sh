@@ -23,7 +23,7 @@ fi
 title=$(basename "$(cd "$run" && pwd)")
 gnuplot <<GP
 set datafile separator ','
-set terminal pngcairo size 1400,1000 font 'sans,10'
+set terminal pngcairo noenhanced size 1400,1000 font 'sans,10'
 set output '$out'
 set key autotitle columnheader bottom right
 set grid
