@@ -289,27 +289,40 @@ Status CheckResumeConfig(const config::LocusConfig& given, const config::LocusCo
       report.substr(0, report.find('\n'))));
 }
 
+// A checkpoint that reads, carries a training state and a valid config, and whose networks load
+// and match that config. (Restoring the rest can still fail: Session::Restore.)
+struct Candidate {
+  model::ModelFile file;
+  nn::ModelBundle bundle;
+};
+StatusOr<Candidate> ReadCandidate(const fs::path& path) {
+  auto file = nn::ReadModelFile(path.string());
+  if (!file.ok()) return file.status();
+  if (!file->has_training() || !file->has_config())
+    return InvalidArgument(path.string() + ": not a training checkpoint (no training state or config)");
+  if (Status v = ValidateConfig(file->config()); !v.ok())
+    return InvalidArgument(path.string() + ": config: " + v.message());
+  auto bundle = nn::ModelBundle::FromFile(*file, path.string());
+  if (!bundle.ok()) return bundle.status();
+  if (!bundle->critic) return InvalidArgument(path.string() + ": the checkpoint has no critic");
+  if (bundle->actor->spec() != ActorSpec(file->config()) ||
+      bundle->critic->spec() != CriticSpec(file->config()))
+    return InvalidArgument(path.string() + ": the networks do not match the checkpoint's config");
+  return Candidate{std::move(file).value(), std::move(bundle).value()};
+}
+
 }  // namespace
 
 StatusOr<FoundCheckpoint> FindLatestCheckpoint(const std::string& run_dir) {
   FoundCheckpoint found;
   for (const fs::path& path : ListCheckpoints(run_dir)) {
-    auto file = nn::ReadModelFile(path.string());
-    std::string why;
-    if (!file.ok()) {
-      why = file.status().message();
-    } else if (!file->has_training() || !file->has_config()) {
-      why = path.string() + ": not a training checkpoint (no training state or config)";
-    } else if (Status v = ValidateConfig(file->config()); !v.ok()) {
-      why = path.string() + ": config: " + v.message();
-    } else if (auto b = nn::ModelBundle::FromFile(*file, path.string()); !b.ok()) {
-      why = b.status().message();
-    } else {
+    auto candidate = ReadCandidate(path);
+    if (candidate.ok()) {
       found.path = path.string();
-      found.file = std::move(file).value();
+      found.file = std::move(candidate->file);
       return found;
     }
-    found.skipped.push_back(why);
+    found.skipped.push_back(candidate.status().message());
   }
   std::string message = fmt::format("{}: no valid checkpoint in {}", run_dir,
                                     (fs::path(run_dir) / "checkpoints").string());
@@ -338,20 +351,10 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
   if (options.resume) {
     const std::vector<fs::path> candidates = ListCheckpoints(options.run_dir);
     for (const fs::path& path : candidates) {
-      auto file = nn::ReadModelFile(path.string());
-      Status why = file.status();
-      if (why.ok() && (!file->has_training() || !file->has_config()))
-        why = InvalidArgument(path.string() + ": not a training checkpoint");
-      if (why.ok()) why = ValidateConfig(file->config());
-      StatusOr<nn::ModelBundle> bundle = why.ok() ? nn::ModelBundle::FromFile(*file, path.string())
-                                                  : StatusOr<nn::ModelBundle>(why);
-      if (why.ok()) why = bundle.status();
-      if (why.ok() && !bundle->critic) why = InvalidArgument("the checkpoint has no critic");
-      if (why.ok() && (bundle->actor->spec() != ActorSpec(file->config()) ||
-                       bundle->critic->spec() != CriticSpec(file->config())))
-        why = InvalidArgument("the networks do not match the checkpoint's config");
+      auto candidate = ReadCandidate(path);
+      Status why = candidate.status();
       if (why.ok()) {
-        config = file->config();
+        config = candidate->file.config();
         if (given != nullptr) {
           Status same = CheckResumeConfig(*given, config);
           if (!same.ok()) return same;
@@ -365,8 +368,8 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
         }
         auto game = env::Game::Create(config.env());
         if (!game.ok()) return game.status();
-        auto s = std::make_unique<Session>(config, *game, std::move(bundle).value());
-        why = s->Restore(*file);
+        auto s = std::make_unique<Session>(config, *game, std::move(candidate->bundle));
+        why = s->Restore(candidate->file);
         if (why.ok()) {
           session = std::move(s);
           log.info("resuming {} from {} (update {}, {} env steps)", run_dir.string(), path.string(),
