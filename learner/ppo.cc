@@ -156,6 +156,12 @@ PpoUpdateStats PpoUpdater::Update(const RolloutBuffer& ro, double lr, Rng& shuff
   d_values_.resize(mb_max);
   order_.resize(n);
 
+  // Gradients flow into the action head and the value head only (the buffers above stay put).
+  std::vector<const float*> da(actor.spec().heads.size(), nullptr);
+  std::vector<const float*> dc(critic.spec().heads.size(), nullptr);
+  da[action_head] = d_logits_.data();
+  dc[value_head] = d_values_.data();
+
   double sum_kl_all = 0, sum_policy = 0, sum_value = 0, sum_entropy = 0, sum_clip = 0;
   double sum_gn_a = 0, sum_gn_c = 0;
   int counted = 0;
@@ -212,10 +218,6 @@ PpoUpdateStats PpoUpdater::Update(const RolloutBuffer& ro, double lr, Rng& shuff
         ++st.skipped;
         continue;
       }
-      std::vector<const float*> da(actor.spec().heads.size(), nullptr);
-      std::vector<const float*> dc(critic.spec().heads.size(), nullptr);
-      da[action_head] = d_logits_.data();
-      dc[value_head] = d_values_.data();
       double gn_a = 0, gn_c = 0;
       nn::RunConcurrently(
           [&] {
