@@ -49,6 +49,7 @@ add_subdirectory(common)
 add_subdirectory(idl)
 add_subdirectory(env)
 add_subdirectory(learner)
+add_subdirectory(actor)
 
 if(LOCUS_BUILD_TESTS)
   enable_testing()

@@ -155,6 +155,14 @@ Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(CheckRange("train", "checkpoint_every_updates",
                                    train.checkpoint_every_updates(), 1, 1'000'000));
   LOCUS_RETURN_IF_ERROR(CheckRange("train", "keep_checkpoints", train.keep_checkpoints(), 1, 1000));
+  const auto& dist = config.dist();
+  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "max_policy_lag", dist.max_policy_lag(), 0, 100));
+  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "chunk_steps", dist.chunk_steps(), 0, 100000));
+  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "domain_id", dist.domain_id(), 0, 232));
+  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "actor_timeout_s", dist.actor_timeout_s(), 0.1, 3600.0));
+  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "heartbeat_period_s", dist.heartbeat_period_s(), 0.01,
+                                   dist.actor_timeout_s() / 2));
+  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "sync_patience_s", dist.sync_patience_s(), 0.1, 86400.0));
   return Status::Ok();
 }
 

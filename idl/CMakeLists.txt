@@ -11,10 +11,16 @@ add_custom_command(
   DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/locus.idl
   COMMENT "fastddsgen idl/locus.idl"
   VERBATIM)
-add_library(locus_idl STATIC ${LOCUS_IDL_GEN}/idl/locus.cxx ${LOCUS_IDL_GEN}/idl/locusPubSubTypes.cxx)
-# Generated code: no project warnings on it.
-target_compile_options(locus_idl PRIVATE -w)
-# Consumers include "idl/locus.h", "idl/locusPubSubTypes.h" and "idl/topics.h".
+# One library: the generated types (not held to the project's warning flags) and the
+# participant/profile plumbing of dds.h.
+set_source_files_properties(${LOCUS_IDL_GEN}/idl/locus.cxx ${LOCUS_IDL_GEN}/idl/locusPubSubTypes.cxx
+                            PROPERTIES COMPILE_OPTIONS "-w")
+add_library(locus_idl STATIC dds.cc ${LOCUS_IDL_GEN}/idl/locus.cxx ${LOCUS_IDL_GEN}/idl/locusPubSubTypes.cxx)
+locus_warnings(locus_idl)
 target_include_directories(locus_idl SYSTEM PUBLIC ${LOCUS_IDL_GEN})
+# The QoS and transport profiles; LOCUS_DDS_PROFILES or --dds-profiles point elsewhere.
+target_compile_definitions(locus_idl PRIVATE
+  LOCUS_DDS_PROFILES_DEFAULT="${PROJECT_SOURCE_DIR}/deploy/dds/locus_profiles.xml")
+# Consumers include "idl/locus.h", "idl/locusPubSubTypes.h" and "idl/topics.h".
 target_include_directories(locus_idl PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(locus_idl PUBLIC fastrtps fastcdr)
+target_link_libraries(locus_idl PUBLIC fastrtps fastcdr locus_common)

@@ -1,6 +1,8 @@
 // locus-learner: the learner process.
+//   --config FILE --out RUN_DIR [--spawn-actors K] [--domain D] [--profile P] [--discovery-server IP:PORT]
+//                                             the distributed learner: actors over DDS
 //   --serial --config FILE --out RUN_DIR      train in one process (rollouts + PPO, no DDS)
-//   --serial --resume RUN_DIR [--config FILE] continue a run from its newest valid checkpoint
+//   [--serial] --resume RUN_DIR [--config FILE] continue a run from its newest valid checkpoint
 // Subcommands:
 //   pretrain-cae --config FILE --out FILE     train the layout autoencoder, save the encoder
 //   init-model --config FILE --out FILE [--encoder FILE]
@@ -20,6 +22,7 @@
 #include "common/nn/threads.h"
 #include "env/game.h"
 #include "learner/cae_pretrain.h"
+#include "learner/distributed.h"
 #include "learner/model_factory.h"
 #include "learner/trainer.h"
 
@@ -107,16 +110,24 @@ extern "C" void OnStopSignal(int sig) {
   std::signal(sig, SIG_DFL);
 }
 
+struct DistFlags {
+  bool serial = false;
+  int spawn_actors = 0;
+  int domain = -1;  // < 0: the config's dist.domain_id
+  std::string profile = locus::dds::kShmProfile, discovery_server, dds_profiles;
+};
+
 int Train(const std::string& config_path, const std::string& out_dir, const std::string& resume_dir,
-          int64_t stop_after_updates) {
+          int64_t stop_after_updates, const DistFlags& dist) {
   locus::config::LocusConfig config;
   if (!config_path.empty()) {
     auto loaded = locus::LoadConfigFile(config_path);
     if (!loaded.ok()) return Fail(loaded.status().message());
     config = *loaded;
   }
-  if (resume_dir.empty() && config_path.empty()) return Fail("--serial needs --config FILE (or --resume RUN_DIR)");
-  if (resume_dir.empty() && out_dir.empty()) return Fail("--serial needs --out RUN_DIR");
+  if (resume_dir.empty() && config_path.empty()) return Fail("training needs --config FILE (or --resume RUN_DIR)");
+  if (resume_dir.empty() && out_dir.empty()) return Fail("training needs --out RUN_DIR");
+  if (dist.serial && dist.spawn_actors > 0) return Fail("--spawn-actors is for the distributed learner; drop --serial");
   if (!resume_dir.empty() && !out_dir.empty() && out_dir != resume_dir)
     return Fail("--resume RUN_DIR continues that run in place; leave out --out");
   std::signal(SIGINT, OnStopSignal);
@@ -126,7 +137,35 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
   options.resume = !resume_dir.empty();
   options.stop_after_updates = stop_after_updates;
   options.stop = &g_stop;
+  std::unique_ptr<locus::learner::DistributedSource> source;
+  if (!dist.serial) {
+    // The run's config decides the shapes the learner accepts: the given one, or the checkpoint's.
+    locus::config::LocusConfig run_config = config;
+    if (!resume_dir.empty()) {
+      auto found = locus::learner::FindLatestCheckpoint(resume_dir);
+      if (!found.ok()) return Fail(found.status().message());
+      run_config = found->file.config();
+      if (!config_path.empty()) *run_config.mutable_dist() = config.dist();
+    } else {
+      locus::Status valid = locus::ValidateConfig(run_config);
+      if (!valid.ok()) return Fail(config_path + ": " + valid.message());
+    }
+    locus::learner::DistributedOptions dopt;
+    dopt.transport.domain = dist.domain >= 0 ? dist.domain : run_config.dist().domain_id();
+    dopt.transport.participant_profile = dist.profile;
+    dopt.transport.discovery_server = dist.discovery_server;
+    dopt.transport.profiles_file = dist.dds_profiles;
+    dopt.transport.name = "locus-learner";
+    dopt.spawn_actors = dist.spawn_actors;
+    dopt.run_dir = options.run_dir;
+    dopt.stop = &g_stop;
+    auto created = locus::learner::DistributedSource::Create(run_config, dopt);
+    if (!created.ok()) return Fail(created.status().message());
+    source = std::move(created).value();
+    options.source = source.get();
+  }
   auto result = locus::learner::TrainSerial(config_path.empty() ? nullptr : &config, options);
+  source.reset();  // stops the spawned actors
   if (!result.ok()) return Fail(result.status().message());
   std::cout << nlohmann::json({{"command", "train"},
                                {"run_dir", options.run_dir},
@@ -144,10 +183,20 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
 int main(int argc, char** argv) {
   CLI::App app{"locus-learner: PPO learner for the radiation localization team"};
   app.require_subcommand(0, 1);
-  bool serial = false;
+  DistFlags dist;
   std::string train_config, train_out, resume_dir;
   int64_t stop_after = 0;
-  app.add_flag("--serial", serial, "Train in one process: rollouts and updates here, no DDS");
+  app.add_flag("--serial", dist.serial, "Train in one process: rollouts and updates here, no DDS");
+  app.add_option("--spawn-actors", dist.spawn_actors, "Start (and restart) this many local locus-actor processes")
+      ->check(CLI::Range(1, 999));
+  app.add_option("--domain", dist.domain, "DDS domain id (default: the config's dist.domain_id)")
+      ->check(CLI::Range(0, 232));
+  app.add_option("--profile", dist.profile, "DDS participant profile: locus_shm (one host) or locus_udp (several)");
+  app.add_option("--discovery-server", dist.discovery_server,
+                 "IP:PORT of a Fast DDS discovery server (use with --profile locus_udp)");
+  app.add_option("--dds-profiles", dist.dds_profiles,
+                 "Fast DDS XML profiles (default: $LOCUS_DDS_PROFILES or deploy/dds/locus_profiles.xml)")
+      ->check(CLI::ExistingFile);
   app.add_option("--config", train_config, "Run config (text-format LocusConfig)")->check(CLI::ExistingFile);
   app.add_option("--out", train_out, "Run directory to create (checkpoints, CSVs, policy.pb)");
   app.add_option("--resume", resume_dir, "Continue the run in this directory from its newest valid checkpoint")
@@ -172,8 +221,5 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);
   if (init->parsed()) return InitModel(init_config, init_out, init_encoder);
-  if (!serial)
-    return Fail("the distributed learner (DDS actors) is not built yet; train with --serial "
-                "--config FILE --out RUN_DIR, or use a subcommand (see --help)");
-  return Train(train_config, train_out, resume_dir, stop_after);
+  return Train(train_config, train_out, resume_dir, stop_after, dist);
 }

@@ -88,10 +88,12 @@ PpoUpdater::PpoUpdater(const config::PpoConfig& config, nn::ModelBundle* model)
       actor_opt_(model->actor->num_params(), AdamFor(config)),
       critic_opt_(model->critic->num_params(), AdamFor(config)) {}
 
-ValueScale PpoUpdater::value_scale() const {
-  if (!config_.normalize_values() || value_norm_.count() == 0.0) return {};
-  return {value_norm_.mean(), value_norm_.stddev()};
+ValueScale ValueScaleOf(const config::PpoConfig& config, const RunningMeanStd& norm) {
+  if (!config.normalize_values() || norm.count() == 0.0) return {};
+  return {norm.mean(), norm.stddev()};
 }
+
+ValueScale PpoUpdater::value_scale() const { return ValueScaleOf(config_, value_norm_); }
 
 PpoUpdateStats PpoUpdater::Update(const RolloutBuffer& ro, double lr, Rng& shuffle) {
   const int64_t n = ro.size();

@@ -35,6 +35,10 @@ class RunningMeanStd {
   double mean_ = 0.0, var_ = 1.0, count_ = 0.0;
 };
 
+// The critic's output scale under `config`: the normaliser's, or identity (also what an actor
+// uses with the normaliser state that comes with the weights).
+ValueScale ValueScaleOf(const config::PpoConfig& config, const RunningMeanStd& norm);
+
 struct PpoUpdateStats {
   double policy_loss = 0, value_loss = 0, entropy = 0, approx_kl = 0, clip_fraction = 0;
   double explained_variance = 0;  // 1 - Var(returns - values) / Var(returns), before the update

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <sstream>
 
 #include <fmt/format.h>
@@ -43,7 +44,8 @@ constexpr const char* kTrainHeader =
     "update,env_steps,samples,policy_version,seconds,env_steps_per_s,rollout_s,update_s,"
     "learning_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,explained_variance,"
     "actor_grad_norm,critic_grad_norm,epochs,minibatches,skipped,value_norm_mean,value_norm_std,"
-    "train_episodes,train_return,train_length,train_success";
+    "train_episodes,train_return,train_length,train_success,actors,chunks,stale_chunks,rejected_chunks,"
+    "lag_mean,lag_max";
 
 std::string EvalHeader() {
   std::string h = "update,env_steps,episodes,return,length,cost,success";
@@ -137,16 +139,20 @@ Status AdamFromProto(const model::AdamState& in, std::string_view network, nn::A
 // A training run in memory: models, environments, optimizer, RNGs and counters.
 class Session {
  public:
-  Session(const config::LocusConfig& config, std::shared_ptr<const env::Game> game, nn::ModelBundle bundle)
+  // `serial`: the session runs its own environments (the distributed learner has none).
+  Session(const config::LocusConfig& config, std::shared_ptr<const env::Game> game, nn::ModelBundle bundle,
+          bool serial)
       : config_(config),
         game_(std::move(game)),
         bundle_(std::move(bundle)),
-        venv_(game_, config.ppo().num_envs(), config.seed(), kTrainEnvStream),
-        worker_(&bundle_, &venv_),
         updater_(config.ppo(), &bundle_),
         action_rng_(DeriveSeed(config.seed(), {kActionStream})),
         shuffle_rng_(DeriveSeed(config.seed(), {kShuffleStream})) {
-    venv_.Reset();
+    if (serial) {
+      venv_ = std::make_unique<env::VectorEnv>(game_, config.ppo().num_envs(), config.seed(), kTrainEnvStream);
+      worker_ = std::make_unique<RolloutWorker>(&bundle_, venv_.get());
+      venv_->Reset();
+    }
   }
 
   // Restores everything but the networks' weights (already in the bundle) from a checkpoint.
@@ -171,8 +177,12 @@ class Session {
       snaps[e].episode_seed = t.envs(e).episode_seed();
       snaps[e].actions.assign(t.envs(e).actions().begin(), t.envs(e).actions().end());
     }
-    LOCUS_RETURN_IF_ERROR(venv_.Restore(snaps));
-    worker_.InvalidateEmbeddings();
+    // A checkpoint of the distributed learner has no environments: a serial resume of it
+    // starts its environments fresh.
+    if (venv_ && !snaps.empty()) {
+      LOCUS_RETURN_IF_ERROR(venv_->Restore(snaps));
+      worker_->InvalidateEmbeddings();
+    }
     update_ = t.update();
     env_steps_ = t.env_steps();
     episodes_ = t.episodes();
@@ -196,12 +206,13 @@ class Session {
     t->set_next_eval_env_steps(next_eval_);
     *t->mutable_action_rng() = RngToProto(action_rng_);
     *t->mutable_shuffle_rng() = RngToProto(shuffle_rng_);
-    for (const env::EnvSnapshot& s : venv_.Snapshot()) {
-      model::EnvSnapshot* out = t->add_envs();
-      for (uint64_t w : s.seed_stream) out->mutable_seed_stream()->add_words(w);
-      out->set_episode_seed(s.episode_seed);
-      out->mutable_actions()->Assign(s.actions.begin(), s.actions.end());
-    }
+    if (venv_)
+      for (const env::EnvSnapshot& s : venv_->Snapshot()) {
+        model::EnvSnapshot* out = t->add_envs();
+        for (uint64_t w : s.seed_stream) out->mutable_seed_stream()->add_words(w);
+        out->set_episode_seed(s.episode_seed);
+        out->mutable_actions()->Assign(s.actions.begin(), s.actions.end());
+      }
     *t->mutable_value_norm() = updater_.value_norm().ToProto();
     t->set_elapsed_seconds(elapsed_);
     t->set_skipped_steps(skipped_);
@@ -211,8 +222,8 @@ class Session {
   config::LocusConfig config_;
   std::shared_ptr<const env::Game> game_;
   nn::ModelBundle bundle_;
-  env::VectorEnv venv_;
-  RolloutWorker worker_;
+  std::unique_ptr<env::VectorEnv> venv_;   // serial mode only
+  std::unique_ptr<RolloutWorker> worker_;
   PpoUpdater updater_;
   Rng action_rng_, shuffle_rng_;
   RolloutBuffer rollout_;
@@ -280,12 +291,14 @@ Status CheckResumeConfig(const config::LocusConfig& given, const config::LocusCo
   b.clear_train();
   a.mutable_model()->clear_threads();  // may change too (bit-identity holds at equal threads)
   b.mutable_model()->clear_threads();
+  a.clear_dist();  // transport settings and the distributed mode
+  b.clear_dist();
   google::protobuf::util::MessageDifferencer diff;
   std::string report;
   diff.ReportDifferencesToString(&report);
   if (diff.Compare(b, a)) return Status::Ok();
   return InvalidArgument(fmt::format(
-      "--config differs from the run's config outside `train` (only train.* and model.threads may change on resume): {}",
+      "--config differs from the run's config outside `train` (only train.*, dist.* and model.threads may change on resume): {}",
       report.substr(0, report.find('\n'))));
 }
 
@@ -359,6 +372,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
           Status same = CheckResumeConfig(*given, config);
           if (!same.ok()) return same;
           *config.mutable_train() = given->train();
+          *config.mutable_dist() = given->dist();
           if (given->model().threads() != config.model().threads()) {
             log.info("model.threads {} -> {}: results stay valid but are no longer bit-identical "
                      "to an uninterrupted run", config.model().threads(), given->model().threads());
@@ -368,7 +382,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
         }
         auto game = env::Game::Create(config.env());
         if (!game.ok()) return game.status();
-        auto s = std::make_unique<Session>(config, *game, std::move(candidate->bundle));
+        auto s = std::make_unique<Session>(config, *game, std::move(candidate->bundle), options.source == nullptr);
         why = s->Restore(candidate->file);
         if (why.ok()) {
           session = std::move(s);
@@ -395,7 +409,8 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
       r.interrupted = true;
       return r;
     }
-    session = std::make_unique<Session>(config, *game, NewModelBundle(config, std::move(encoder).value()));
+    session = std::make_unique<Session>(config, *game, NewModelBundle(config, std::move(encoder).value()),
+                                        options.source == nullptr);
   }
   Session& s = *session;
   nn::SetNumThreads(config.model().threads());
@@ -403,6 +418,19 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
   const std::string eval_header = EvalHeader();
   LOCUS_RETURN_IF_ERROR(TruncateCsv(run_dir / "train.csv", kTrainHeader, s.update_));
   LOCUS_RETURN_IF_ERROR(TruncateCsv(run_dir / "eval.csv", eval_header, s.update_));
+  // The run id tells this run's trajectory chunks from any other's; it survives restarts.
+  std::string run_id;
+  {
+    const std::string path = (run_dir / "run_id").string();
+    auto saved = ReadFile(path);
+    if (saved.ok() && !saved->empty()) {
+      run_id = saved->substr(0, saved->find('\n'));
+    } else {
+      run_id = fmt::format("{:016x}", std::random_device{}() * 0x9E3779B97F4A7C15ull ^
+                                          static_cast<uint64_t>(Clock::now().time_since_epoch().count()));
+      LOCUS_RETURN_IF_ERROR(WriteFileAtomic(path, run_id + "\n"));
+    }
+  }
   std::ofstream train_csv(run_dir / "train.csv", std::ios::app);
   std::ofstream eval_csv(run_dir / "eval.csv", std::ios::app);
 
@@ -412,12 +440,22 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
   const int64_t env_steps_per_update = int64_t{steps_per_env} * num_envs;
   const int64_t total = config.train().total_env_steps();
   const uint64_t eval_seed = config.seed() + config.eval().seed_offset();
-  s.worker_.set_stop(options.stop);
+  if (s.worker_) s.worker_->set_stop(options.stop);
   s.updater_.set_stop(options.stop);
-  log.info("serial PPO: {} envs x {} steps = {} env steps ({} samples) per update, {} epochs, "
-           "minibatch {}, {} env steps in total, {} thread(s)",
-           num_envs, steps_per_env, env_steps_per_update, env_steps_per_update * config.env().num_agents(),
-           ppo.epochs(), ppo.minibatch_size(), total, nn::NumThreads());
+  if (options.source) {
+    options.source->Attach(&log, run_id);
+    log.info("distributed PPO ({}), run {}: {} epochs, minibatch {}, {} env steps in total, {} thread(s)",
+             config.dist().mode() == config::ASYNC
+                 ? fmt::format("async, policy lag <= {}", config.dist().max_policy_lag())
+                 : std::string("sync"),
+             run_id, ppo.epochs(), ppo.minibatch_size(), total, nn::NumThreads());
+  } else {
+    log.info("serial PPO: {} envs x {} steps = {} env steps ({} samples) per update, {} epochs, "
+             "minibatch {}, {} env steps in total, {} thread(s)",
+             num_envs, steps_per_env, env_steps_per_update, env_steps_per_update * config.env().num_agents(),
+             ppo.epochs(), ppo.minibatch_size(), total, nn::NumThreads());
+  }
+  LearnerProgress progress;
 
   auto write_checkpoint = [&](const model::ModelFile& file, int64_t update) -> Status {
     const fs::path path = run_dir / "checkpoints" / CheckpointName(update);
@@ -439,6 +477,8 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
                             100 * e.per_scenario[k].success_rate(), e.per_scenario[k].mean_length());
     }
     eval_csv << row << "\n" << std::flush;
+    progress.eval_success = e.overall.success_rate();
+    progress.eval_return = e.overall.mean_return();
     log.info("eval @ {} env steps: {} episodes, success {:.1f}%, return {:.1f}, length {:.1f}, cost {:.1f} |{} ({:.1f} s)",
              s.env_steps_, e.overall.episodes, 100 * e.overall.success_rate(), e.overall.mean_return(),
              e.overall.mean_length(), e.overall.mean_cost(), scen, Since(start));
@@ -457,8 +497,20 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     if (ppo.lr_schedule() == config::LINEAR)
       lr *= std::max(0.0, 1.0 - static_cast<double>(s.env_steps_) / static_cast<double>(total));
     ScenarioSummary train_eps;
-    const bool collected = s.worker_.Collect(steps_per_env, s.action_rng_, s.updater_.value_scale(),
-                                             s.rollout_, [&](const env::EpisodeStats& st) { train_eps.Add(st); });
+    CollectStats cs;
+    bool collected = false;
+    if (options.source) {
+      model::ModelFile weights = s.bundle_.ToFile();
+      *weights.mutable_config() = config;
+      *weights.mutable_value_norm() = s.updater_.value_norm().ToProto();
+      auto got = options.source->Collect(weights, s.rollout_, train_eps, cs);
+      if (!got.ok()) return got.status();
+      collected = *got;
+    } else {
+      collected = s.worker_->Collect(steps_per_env, s.action_rng_, s.updater_.value_scale(), s.rollout_,
+                                     [&](const env::EpisodeStats& st) { train_eps.Add(st); });
+      cs.env_steps = env_steps_per_update;
+    }
     const double rollout_s = Since(update_start);
     PpoUpdateStats st;
     if (collected) st = s.updater_.Update(s.rollout_, lr, s.shuffle_rng_);
@@ -468,31 +520,46 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     }
     const double update_s = Since(update_start) - rollout_s;
     const double wall = Since(update_start);
-    s.env_steps_ += env_steps_per_update;
+    s.env_steps_ += cs.env_steps;
     s.episodes_ += train_eps.episodes;
     s.skipped_ += st.skipped;
     ++s.update_;
     s.bundle_.policy_version = s.update_;
     s.elapsed_ += wall;
-    const double sps = env_steps_per_update / wall;
+    const double sps = static_cast<double>(cs.env_steps) / wall;
     const ValueScale vs = s.updater_.value_scale();
     train_csv << fmt::format(
         "{},{},{},{},{:.3f},{:.1f},{:.3f},{:.3f},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},"
-        "{:.6g},{:.6g},{},{},{},{:.6g},{:.6g},{},{:.6g},{:.6g},{:.6g}\n",
+        "{:.6g},{:.6g},{},{},{},{:.6g},{:.6g},{},{:.6g},{:.6g},{:.6g},{},{},{},{},{:.4g},{}\n",
         s.update_, s.env_steps_, st.samples, s.bundle_.policy_version, s.elapsed_, sps, rollout_s,
         update_s, st.learning_rate, st.policy_loss, st.value_loss, st.entropy, st.approx_kl,
         st.clip_fraction, st.explained_variance, st.actor_grad_norm, st.critic_grad_norm, st.epochs,
         st.minibatches, st.skipped, vs.mean, vs.stddev, train_eps.episodes, train_eps.mean_return(),
-        train_eps.mean_length(), train_eps.success_rate());
+        train_eps.mean_length(), train_eps.success_rate(), cs.actors, cs.chunks, cs.stale, cs.rejected,
+        cs.lag_mean, cs.lag_max);
     train_csv.flush();
     log.info("update {} | {} env steps | {:.0f} env steps/s | policy v{} | train return {:.1f} success {:.0f}% "
-             "| kl {:.4f} clip {:.3f} ev {:.2f} entropy {:.2f} | vloss {:.4f}{}",
+             "| kl {:.4f} clip {:.3f} ev {:.2f} entropy {:.2f} | vloss {:.4f}{}{}",
              s.update_, s.env_steps_, sps, s.bundle_.policy_version, train_eps.mean_return(),
              100 * train_eps.success_rate(), st.approx_kl, st.clip_fraction, st.explained_variance,
-             st.entropy, st.value_loss, st.skipped ? fmt::format(" | {} steps skipped (non-finite)", st.skipped) : "");
+             st.entropy, st.value_loss, st.skipped ? fmt::format(" | {} steps skipped (non-finite)", st.skipped) : "",
+             options.source ? fmt::format(" | actors {} chunks {} lag {:.2f}/{} stale {} rejected {}", cs.actors,
+                                          cs.chunks, cs.lag_mean, cs.lag_max, cs.stale, cs.rejected)
+                            : std::string());
     while (s.env_steps_ >= s.next_eval_) {
       if (s.next_eval_ + config.eval().interval_env_steps() > s.env_steps_) run_eval();
       s.next_eval_ += config.eval().interval_env_steps();
+    }
+    if (options.source) {
+      progress.update = s.update_;
+      progress.policy_version = s.bundle_.policy_version;
+      progress.env_steps = s.env_steps_;
+      progress.env_steps_per_s = sps;
+      progress.policy_loss = st.policy_loss;
+      progress.value_loss = st.value_loss;
+      progress.entropy = st.entropy;
+      progress.approx_kl = st.approx_kl;
+      options.source->Report(progress);
     }
     boundary = s.Checkpoint();
     if (s.update_ % config.train().checkpoint_every_updates() == 0)
@@ -512,6 +579,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
            result.env_steps, boundary.training().elapsed_seconds(),
            result.env_steps / std::max(1e-9, boundary.training().elapsed_seconds()),
            (run_dir / "checkpoints" / CheckpointName(last)).string(), result.policy_path);
+  if (options.source) log.info("{}", options.source->Summary());
   return result;
 }
 

@@ -18,8 +18,49 @@
 #include "common/proto/config.pb.h"
 #include "common/proto/model.pb.h"
 #include "common/status.h"
+#include "learner/evaluate.h"
+#include "learner/rollout.h"
+
+namespace spdlog {
+class logger;
+}
 
 namespace locus::learner {
+
+// Where a distributed update's experience came from (zeros in serial mode).
+struct CollectStats {
+  int64_t env_steps = 0;
+  int actors = 0;            // live actors when the update started
+  int chunks = 0;            // chunks used
+  int64_t stale = 0;         // chunks dropped since the last update: too old for the mode
+  int64_t rejected = 0;      // chunks rejected since the last update: failed validation
+  double lag_mean = 0.0;     // policy lag of the chunks used (versions behind the learner)
+  int lag_max = 0;
+};
+
+// The learner's progress after an update (for the learner status topic).
+struct LearnerProgress {
+  int64_t update = 0, policy_version = 0, env_steps = 0;
+  double env_steps_per_s = 0, policy_loss = 0, value_loss = 0, entropy = 0, approx_kl = 0;
+  double eval_success = -1, eval_return = 0;  // the latest evaluation (-1: none yet)
+};
+
+// The experience of the distributed mode (learner/distributed.h); serial mode has none and
+// collects in the learner's own environments.
+class ExperienceSource {
+ public:
+  virtual ~ExperienceSource() = default;
+  // Called once before the first Collect: the run's log and id.
+  virtual void Attach(spdlog::logger* log, const std::string& run_id) = 0;
+  // Publishes `weights` (the current policy: networks, config, value normaliser; version
+  // weights.policy_version()) if it has not yet, and fills `out` with the next update's
+  // experience for it. Returns false when stopped.
+  virtual StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out,
+                                 ScenarioSummary& episodes, CollectStats& stats) = 0;
+  virtual void Report(const LearnerProgress& progress) = 0;
+  // A line for the end of the run (chunks used per actor, rejects by reason).
+  virtual std::string Summary() const = 0;
+};
 
 struct TrainerOptions {
   std::string run_dir;
@@ -27,6 +68,7 @@ struct TrainerOptions {
   int64_t stop_after_updates = 0; // > 0: stop (with a checkpoint) after this many updates in total
   const std::atomic<bool>* stop = nullptr;  // set by a signal handler: checkpoint and stop
   bool log_to_stderr = true;
+  ExperienceSource* source = nullptr;  // null: serial mode
 };
 
 struct TrainResult {
@@ -39,6 +81,8 @@ struct TrainResult {
 // Runs (or resumes) a serial training run. For a new run `config` is the run's config; for a
 // resumed one it may be null (the checkpoint's config is used) or a config that differs from
 // the checkpoint's only in its `train` section (to extend a run) and model.threads.
+// With options.source it is the distributed learner: the same loop, checkpoints and metrics,
+// with experience from actors (train.csv adds the chunk and lag columns).
 StatusOr<TrainResult> TrainSerial(const config::LocusConfig* config, const TrainerOptions& options);
 
 // The newest checkpoint in run_dir that reads and validates, with the paths of newer ones that

@@ -140,10 +140,13 @@ TEST_F(CliTest, BadArgumentsNameTheProblem) {
   };
   const std::string missing = (dir_ / "nope").string();
   const std::vector<Case> cases = {
-      {{learner_, "--serial", "--out", (dir_ / "x").string()}, "--serial needs --config"},
-      {{learner_, "--serial", "--config", config_}, "--serial needs --out"},
+      {{learner_, "--serial", "--out", (dir_ / "x").string()}, "training needs --config"},
+      {{learner_, "--serial", "--config", config_}, "training needs --out"},
       {{learner_, "--serial", "--resume", missing}, "nope"},
-      {{learner_, "--config", config_, "--out", (dir_ / "x").string()}, "train with --serial"},
+      {{learner_, "--serial", "--spawn-actors", "2", "--config", config_, "--out", (dir_ / "x").string()},
+       "--spawn-actors is for the distributed learner"},
+      {{learner_, "--config", config_, "--out", (dir_ / "y").string(), "--discovery-server", "nohost"},
+       "discovery server 'nohost' is not IP:PORT"},
       {{learner_, "--serial", "--resume", dir_.string()}, "no checkpoint to resume"},
       {{eval_, "--model", config_, "--episodes", "1"}, "tiny.textproto"},
   };

@@ -1,0 +1,53 @@
+#include "actor/actor_transport.h"
+
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+
+#include "idl/locusPubSubTypes.h"
+#include "idl/topics.h"
+
+namespace locus::actor {
+
+StatusOr<std::unique_ptr<ActorTransport>> ActorTransport::Create(const dds::TransportOptions& options) {
+  std::unique_ptr<ActorTransport> t(new ActorTransport());
+  auto p = dds::Participant::Create(options);
+  if (!p.ok()) return p.status();
+  t->participant_ = std::move(p).value();
+  dds::Participant& part = *t->participant_;
+  auto wt = part.Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
+  auto ct = part.Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
+  auto ht = part.Topic<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic);
+  for (const auto* topic : {&wt, &ct, &ht})
+    if (!topic->ok()) return topic->status();
+  auto w = part.Reader(*wt, dds::kWeightsReaderProfile);
+  auto c = part.Writer(*ct, dds::kTrajectoryWriterProfile);
+  auto h = part.Writer(*ht, dds::kHeartbeatWriterProfile);
+  if (!w.ok()) return w.status();
+  if (!c.ok()) return c.status();
+  if (!h.ok()) return h.status();
+  t->weights_ = *w;
+  t->chunks_ = *c;
+  t->heartbeats_ = *h;
+  return t;
+}
+
+std::optional<idl::Weights> ActorTransport::TakeWeights(std::chrono::milliseconds wait) {
+  if (weights_->get_unread_count() == 0 && wait.count() > 0)
+    weights_->wait_for_unread_message(eprosima::fastrtps::Duration_t(std::chrono::duration<double>(wait).count()));
+  std::optional<idl::Weights> newest;
+  dds::fdds::SampleInfo info;
+  idl::Weights w;
+  while (weights_->take_next_sample(&w, &info) == ReturnCode_t::RETCODE_OK)
+    if (info.valid_data) newest = std::move(w);
+  return newest;
+}
+
+bool ActorTransport::HasNewWeights() const { return weights_->get_unread_count() > 0; }
+
+bool ActorTransport::WriteChunk(idl::TrajectoryChunk& chunk, std::chrono::duration<double> match_timeout) {
+  if (!dds::WaitUntil([&] { return dds::MatchedReaders(chunks_) > 0; }, match_timeout)) return false;
+  return chunks_->write(&chunk);
+}
+
+void ActorTransport::WriteHeartbeat(idl::ActorHeartbeat& heartbeat) { heartbeats_->write(&heartbeat); }
+
+}  // namespace locus::actor

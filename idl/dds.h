@@ -1,0 +1,86 @@
+// The DDS plumbing every locus process shares: one participant per process, created from the XML
+// profiles in deploy/dds/locus_profiles.xml (transports and every topic's QoS are defined there,
+// once), typed topics, and endpoints by profile name. Role classes (learner/learner_transport.h,
+// actor/actor_transport.h) build on it; nothing else in locus touches Fast DDS.
+#pragma once
+
+#include <chrono>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+
+#include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/topic/Topic.hpp>
+#include <fastdds/dds/topic/TypeSupport.hpp>
+
+#include "common/status.h"
+
+namespace locus::dds {
+
+namespace fdds = eprosima::fastdds::dds;
+
+// Profile names in the XML file.
+inline constexpr const char* kShmProfile = "locus_shm";   // one host: shared memory only, 64 MiB segment
+inline constexpr const char* kUdpProfile = "locus_udp";   // several hosts: UDPv4 only, 4 MiB buffers
+inline constexpr const char* kWeightsWriterProfile = "locus_weights_writer";
+inline constexpr const char* kWeightsReaderProfile = "locus_weights_reader";
+inline constexpr const char* kTrajectoryWriterProfile = "locus_trajectory_writer";
+inline constexpr const char* kTrajectoryReaderProfile = "locus_trajectory_reader";
+inline constexpr const char* kHeartbeatWriterProfile = "locus_heartbeat_writer";
+inline constexpr const char* kHeartbeatReaderProfile = "locus_heartbeat_reader";
+inline constexpr const char* kStatusWriterProfile = "locus_status_writer";
+inline constexpr const char* kStatusReaderProfile = "locus_status_reader";
+
+struct TransportOptions {
+  int domain = 0;
+  std::string profiles_file;                   // empty: DefaultProfilesFile()
+  std::string participant_profile = kShmProfile;
+  // "IP:PORT" of a Fast DDS discovery server (`fastdds discovery -i 0 -l IP -p PORT`): the
+  // participant becomes its client (no multicast discovery). Use with the UDP profile.
+  std::string discovery_server;
+  std::string name = "locus";
+};
+
+// $LOCUS_DDS_PROFILES when set, else the file in the source tree this binary was built from.
+std::string DefaultProfilesFile();
+
+class Participant {
+ public:
+  static StatusOr<std::unique_ptr<Participant>> Create(const TransportOptions& options);
+  ~Participant();
+  Participant(const Participant&) = delete;
+  Participant& operator=(const Participant&) = delete;
+
+  // The topic `name` of type `PubSubType` (registered on first use).
+  template <typename PubSubType>
+  StatusOr<fdds::Topic*> Topic(const std::string& name) {
+    return TopicOf(name, fdds::TypeSupport(new PubSubType()));
+  }
+  StatusOr<fdds::DataWriter*> Writer(fdds::Topic* topic, const char* profile);
+  StatusOr<fdds::DataReader*> Reader(fdds::Topic* topic, const char* profile);
+  fdds::DomainParticipant* get() { return participant_; }
+  const TransportOptions& options() const { return options_; }
+
+ private:
+  Participant() = default;
+  StatusOr<fdds::Topic*> TopicOf(const std::string& name, fdds::TypeSupport type);
+
+  TransportOptions options_;
+  fdds::DomainParticipant* participant_ = nullptr;
+  fdds::Publisher* publisher_ = nullptr;
+  fdds::Subscriber* subscriber_ = nullptr;
+  std::map<std::string, fdds::Topic*> topics_;
+};
+
+// Polls `done` every few milliseconds until it holds (true) or `timeout` passes (false): the
+// way to wait on DDS matching and other conditions with a deadline.
+bool WaitUntil(const std::function<bool()>& done, std::chrono::duration<double> timeout);
+
+// Matched peers of an endpoint.
+int MatchedReaders(fdds::DataWriter* writer);
+int MatchedWriters(fdds::DataReader* reader);
+
+}  // namespace locus::dds

@@ -1,0 +1,83 @@
+// The distributed learner's experience source (SPEC section 4, docs/DISTRIBUTED.md): it
+// publishes each policy version on locus/weights, takes trajectory chunks from any number of
+// actors, validates every one (rejects are counted and logged by reason), and hands the PPO
+// update the chunks its mode allows:
+//   sync   one chunk of the current version from every live actor (strictly on-policy);
+//   async  chunks at most dist.max_policy_lag versions old, until a rollout's worth of env steps.
+// Actors are live while their heartbeats arrive (dist.actor_timeout_s); with --spawn-actors the
+// learner also runs them as child processes and restarts any that die.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/proto/config.pb.h"
+#include "idl/dds.h"
+#include "learner/actor_spawner.h"
+#include "learner/chunk.h"
+#include "learner/learner_transport.h"
+#include "learner/trainer.h"
+
+namespace locus::learner {
+
+// Env steps per env in one chunk: dist.chunk_steps, or ceil(ppo.horizon_env_steps / ppo.num_envs).
+int ChunkSteps(const config::LocusConfig& config);
+
+struct DistributedOptions {
+  dds::TransportOptions transport;
+  int spawn_actors = 0;            // local actor processes to run (0: actors join on their own)
+  std::string actor_binary;        // locus-actor (default: next to this program)
+  std::string run_dir;             // for RUN_DIR/actors/*.log
+  const std::atomic<bool>* stop = nullptr;
+};
+
+class DistributedSource : public ExperienceSource {
+ public:
+  static StatusOr<std::unique_ptr<DistributedSource>> Create(const config::LocusConfig& config,
+                                                             const DistributedOptions& options);
+  ~DistributedSource() override;
+
+  void Attach(spdlog::logger* log, const std::string& run_id) override;
+  StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out, ScenarioSummary& episodes,
+                         CollectStats& stats) override;
+  void Report(const LearnerProgress& progress) override;
+  std::string Summary() const override;
+
+  const std::map<uint32_t, int64_t>& chunks_used_per_actor() const { return used_per_actor_; }
+  const std::array<int64_t, kNumChunkRejects>& rejects() const { return rejects_; }
+
+ private:
+  DistributedSource() = default;
+  using Clock = std::chrono::steady_clock;
+  void PollActors(int64_t version);
+  void Accept(idl::TrajectoryChunk chunk, int64_t version);
+  void Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk, const std::string& message);
+  bool Ready(int64_t version, Clock::time_point first_chunk) const;
+
+  config::LocusConfig config_;
+  DistributedOptions options_;
+  std::unique_ptr<LearnerTransport> transport_;
+  std::unique_ptr<ActorSpawner> spawner_;
+  spdlog::logger* log_ = nullptr;
+  std::string run_id_;
+  ChunkExpectation expect_;
+  int64_t env_steps_per_update_ = 0;
+  int64_t published_ = -1;
+  struct Live {
+    Clock::time_point seen;
+    int64_t policy_version = -1;
+  };
+  std::map<uint32_t, Live> live_;
+  std::map<uint32_t, uint64_t> last_seq_;
+  std::vector<idl::TrajectoryChunk> pending_;
+  std::map<uint32_t, int64_t> used_per_actor_;
+  std::array<int64_t, kNumChunkRejects> rejects_{};
+  int64_t stale_ = 0, lost_ = 0, stale_reported_ = 0, rejected_reported_ = 0, used_ = 0;
+  LearnerProgress last_progress_;
+};
+
+}  // namespace locus::learner

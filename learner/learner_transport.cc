@@ -1,0 +1,74 @@
+#include "learner/learner_transport.h"
+
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fmt/format.h>
+
+#include "idl/locusPubSubTypes.h"
+#include "idl/topics.h"
+
+namespace locus::learner {
+
+using dds::fdds::SampleInfo;
+
+StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(const dds::TransportOptions& options) {
+  std::unique_ptr<LearnerTransport> t(new LearnerTransport());
+  auto p = dds::Participant::Create(options);
+  if (!p.ok()) return p.status();
+  t->participant_ = std::move(p).value();
+  dds::Participant& part = *t->participant_;
+  auto wt = part.Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
+  auto ct = part.Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
+  auto ht = part.Topic<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic);
+  auto st = part.Topic<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
+  for (const auto* topic : {&wt, &ct, &ht, &st})
+    if (!topic->ok()) return topic->status();
+  auto w = part.Writer(*wt, dds::kWeightsWriterProfile);
+  auto s = part.Writer(*st, dds::kStatusWriterProfile);
+  auto c = part.Reader(*ct, dds::kTrajectoryReaderProfile);
+  auto h = part.Reader(*ht, dds::kHeartbeatReaderProfile);
+  if (!w.ok()) return w.status();
+  if (!s.ok()) return s.status();
+  if (!c.ok()) return c.status();
+  if (!h.ok()) return h.status();
+  t->weights_ = *w;
+  t->status_ = *s;
+  t->chunks_ = *c;
+  t->heartbeats_ = *h;
+  return t;
+}
+
+Status LearnerTransport::PublishWeights(const std::string& run_id, int64_t version, std::string_view model_bytes) {
+  idl::Weights w;
+  w.schema_version(idl::kSchemaVersion);
+  w.run_id(run_id);
+  w.policy_version(version);
+  w.model().assign(model_bytes.begin(), model_bytes.end());
+  if (!weights_->write(&w))
+    return Internal(fmt::format("DDS write of weights v{} ({} bytes) failed", version, model_bytes.size()));
+  return Status::Ok();
+}
+
+void LearnerTransport::TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out) {
+  if (chunks_->get_unread_count() == 0) {
+    const double s = std::chrono::duration<double>(wait).count();
+    chunks_->wait_for_unread_message(eprosima::fastrtps::Duration_t(s));
+  }
+  SampleInfo info;
+  idl::TrajectoryChunk chunk;
+  while (chunks_->take_next_sample(&chunk, &info) == ReturnCode_t::RETCODE_OK)
+    if (info.valid_data) out->push_back(std::move(chunk));
+}
+
+void LearnerTransport::TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out) {
+  SampleInfo info;
+  idl::ActorHeartbeat hb;
+  while (heartbeats_->take_next_sample(&hb, &info) == ReturnCode_t::RETCODE_OK)
+    if (info.valid_data) out->push_back(hb);
+}
+
+void LearnerTransport::PublishStatus(const idl::LearnerStatus& status) {
+  idl::LearnerStatus copy = status;
+  status_->write(&copy);
+}
+
+}  // namespace locus::learner

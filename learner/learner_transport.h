@@ -1,0 +1,37 @@
+// The learner's role on DDS: it writes the weights (the only writer of locus/weights) and the
+// learner status, and reads trajectory chunks and actor heartbeats. Built on idl/dds.h with the
+// QoS profiles of deploy/dds/locus_profiles.xml.
+#pragma once
+
+#include <chrono>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+#include "idl/dds.h"
+#include "idl/locus.h"
+
+namespace locus::learner {
+
+class LearnerTransport {
+ public:
+  static StatusOr<std::unique_ptr<LearnerTransport>> Create(const dds::TransportOptions& options);
+
+  // Publishes one policy version (the serialized model file); late joiners get the newest.
+  Status PublishWeights(const std::string& run_id, int64_t version, std::string_view model_bytes);
+  // Appends every chunk that has arrived, waiting up to `wait` for one when none has.
+  void TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out);
+  void TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out);
+  void PublishStatus(const idl::LearnerStatus& status);
+
+ private:
+  LearnerTransport() = default;
+  std::unique_ptr<dds::Participant> participant_;
+  dds::fdds::DataWriter* weights_ = nullptr;
+  dds::fdds::DataWriter* status_ = nullptr;
+  dds::fdds::DataReader* chunks_ = nullptr;
+  dds::fdds::DataReader* heartbeats_ = nullptr;
+};
+
+}  // namespace locus::learner
