@@ -141,10 +141,16 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   std::vector<env::EpisodeStats> episodes;
   ActorResult result;
   uint64_t seq = 0;
-  bool sent_for_current = false;
+  // Chunks sent with the current policy version. Sync mode sends one per version; async mode at
+  // most max_policy_lag + 1 (any more would be too old when they are used), which bounds the
+  // backlog an actor faster than the learner can build.
+  int sent_for_current = 0;
   auto last_wait_note = start;
   while (!(options.stop && options.stop->load())) {
-    const bool must_wait = !policy || (sent_for_current && policy->config.dist().mode() == config::SYNC);
+    auto quota = [&] {
+      return policy->config.dist().mode() == config::SYNC ? 1 : policy->config.dist().max_policy_lag() + 1;
+    };
+    const bool must_wait = !policy || sent_for_current >= quota();
     if (auto w = transport.TakeWeights(std::chrono::milliseconds(must_wait ? 100 : 0))) {
       auto parsed = ParseWeights(*w);
       if (!parsed.ok()) {
@@ -183,7 +189,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
           policy->bundle = std::move(parsed->bundle);  // in place: the worker keeps its pointer
           worker->InvalidateEmbeddings();
         }
-        sent_for_current = false;
+        sent_for_current = 0;
         std::lock_guard lock(mu);
         hb_version = policy->version;
       }
@@ -195,7 +201,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
       }
       continue;
     }
-    if (sent_for_current && policy->config.dist().mode() == config::SYNC) continue;
+    if (sent_for_current >= quota()) continue;
     const auto t0 = Clock::now();
     episodes.clear();
     if (!worker->Collect(learner::ChunkSteps(policy->config), *rng, policy->scale, buffer,
@@ -216,7 +222,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
       if (transport.HasNewWeights()) break;
     }
     if (sent) ++result.chunks_sent;
-    sent_for_current = true;
+    ++sent_for_current;
     result.env_steps += steps;
     {
       std::lock_guard lock(mu);

@@ -135,8 +135,17 @@ void DistributedSource::PollActors(int64_t version) {
   (void)version;
 }
 
-bool DistributedSource::Ready(int64_t version, Clock::time_point first_chunk) const {
+bool DistributedSource::Ready(int64_t version, Clock::time_point first_chunk) {
   if (pending_.empty()) return false;
+  // The first update waits for the spawned actors, or --min-actors (within the patience), so
+  // that the run starts with the experience of every actor rather than the fastest one's.
+  const int need = std::max(spawner_ ? spawner_->count() : 0, options_.min_actors);
+  if (!all_spawned_live_) {
+    if (static_cast<int>(live_.size()) < need &&
+        Seconds(Clock::now() - first_chunk) < config_.dist().sync_patience_s())
+      return false;
+    all_spawned_live_ = true;
+  }
   if (config_.dist().mode() == config::ASYNC) {
     int64_t steps = 0;
     for (const auto& c : pending_) steps += ChunkEnvSteps(c, expect_.agents);

@@ -30,6 +30,7 @@ int ChunkSteps(const config::LocusConfig& config);
 struct DistributedOptions {
   dds::TransportOptions transport;
   int spawn_actors = 0;            // local actor processes to run (0: actors join on their own)
+  int min_actors = 0;              // the first update waits for this many live actors (and the spawned)
   std::string actor_binary;        // locus-actor (default: next to this program)
   std::string run_dir;             // for RUN_DIR/actors/*.log
   const std::atomic<bool>* stop = nullptr;
@@ -56,7 +57,7 @@ class DistributedSource : public ExperienceSource {
   void PollActors(int64_t version);
   void Accept(idl::TrajectoryChunk chunk, int64_t version);
   void Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk, const std::string& message);
-  bool Ready(int64_t version, Clock::time_point first_chunk) const;
+  bool Ready(int64_t version, Clock::time_point first_chunk);
 
   config::LocusConfig config_;
   DistributedOptions options_;
@@ -67,6 +68,7 @@ class DistributedSource : public ExperienceSource {
   ChunkExpectation expect_;
   int64_t env_steps_per_update_ = 0;
   int64_t published_ = -1;
+  bool all_spawned_live_ = false;
   struct Live {
     Clock::time_point seen;
     int64_t policy_version = -1;

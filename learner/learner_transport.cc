@@ -55,7 +55,8 @@ void LearnerTransport::TakeChunks(std::chrono::milliseconds wait, std::vector<id
   }
   SampleInfo info;
   idl::TrajectoryChunk chunk;
-  while (chunks_->take_next_sample(&chunk, &info) == ReturnCode_t::RETCODE_OK)
+  // A bounded batch, so that a stream faster than the learner cannot keep it here.
+  for (int i = 0; i < 64 && chunks_->take_next_sample(&chunk, &info) == ReturnCode_t::RETCODE_OK; ++i)
     if (info.valid_data) out->push_back(std::move(chunk));
 }
 

@@ -20,7 +20,7 @@ class LearnerTransport {
 
   // Publishes one policy version (the serialized model file); late joiners get the newest.
   Status PublishWeights(const std::string& run_id, int64_t version, std::string_view model_bytes);
-  // Appends every chunk that has arrived, waiting up to `wait` for one when none has.
+  // Appends the chunks that have arrived (at most 64), waiting up to `wait` for one when none has.
   void TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out);
   void TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out);
   void PublishStatus(const idl::LearnerStatus& status);

@@ -113,6 +113,7 @@ extern "C" void OnStopSignal(int sig) {
 struct DistFlags {
   bool serial = false;
   int spawn_actors = 0;
+  int min_actors = 0;
   int domain = -1;  // < 0: the config's dist.domain_id
   std::string profile = locus::dds::kShmProfile, discovery_server, dds_profiles;
 };
@@ -157,6 +158,7 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     dopt.transport.profiles_file = dist.dds_profiles;
     dopt.transport.name = "locus-learner";
     dopt.spawn_actors = dist.spawn_actors;
+    dopt.min_actors = dist.min_actors;
     dopt.run_dir = options.run_dir;
     dopt.stop = &g_stop;
     auto created = locus::learner::DistributedSource::Create(run_config, dopt);
@@ -189,6 +191,9 @@ int main(int argc, char** argv) {
   app.add_flag("--serial", dist.serial, "Train in one process: rollouts and updates here, no DDS");
   app.add_option("--spawn-actors", dist.spawn_actors, "Start (and restart) this many local locus-actor processes")
       ->check(CLI::Range(1, 999));
+  app.add_option("--min-actors", dist.min_actors,
+                 "The first update waits (up to dist.sync_patience_s) until this many actors are live")
+      ->check(CLI::Range(1, 100000));
   app.add_option("--domain", dist.domain, "DDS domain id (default: the config's dist.domain_id)")
       ->check(CLI::Range(0, 232));
   app.add_option("--profile", dist.profile, "DDS participant profile: locus_shm (one host) or locus_udp (several)");

@@ -18,12 +18,19 @@ endfunction()
 
 locus_test(common_test common)
 locus_test(env_test env)
-locus_test(learner_test learner)
+# locus-learner links Fast DDS (see idl_test below).
+locus_test(learner_test learner ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 # libfastrtps 2.9.1 itself deletes its statistics readers through a base pointer of another size
 # (StatisticsReaderImpl, found by ASan's new-delete-type-mismatch in ~RTPSReader); that one check
 # is off for the DDS tests, every other ASan check stays on.
 locus_test(idl_test idl ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 target_link_libraries(idl_test PRIVATE locus_idl)
+# The distributed tests run learners and actors as real processes over shared-memory DDS.
+locus_test(dist_test dist ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
+target_link_libraries(dist_test PRIVATE locus_actor locus_idl)
+target_compile_definitions(dist_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
+                                             LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>")
+add_dependencies(dist_test locus-learner locus-actor)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                                 LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")

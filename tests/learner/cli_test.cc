@@ -21,8 +21,7 @@
 #include "common/file_util.h"
 #include "common/nn/model_bundle.h"
 #include "tests/learner/tiny_config.h"
-
-extern char** environ;
+#include "tests/process_util.h"
 
 namespace locus::learner {
 namespace {
@@ -30,53 +29,7 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
-struct Child {
-  pid_t pid = -1;
-  fs::path out, err;
-};
-
-Child Spawn(const std::vector<std::string>& args, const fs::path& dir, const std::string& tag) {
-  Child c;
-  c.out = dir / (tag + ".out");
-  c.err = dir / (tag + ".err");
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, c.err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  std::vector<char*> argv;
-  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  EXPECT_EQ(posix_spawn(&c.pid, argv[0], &actions, nullptr, argv.data(), environ), 0) << args[0];
-  posix_spawn_file_actions_destroy(&actions);
-  return c;
-}
-
-// Waits for the child to exit (deadline 120 s); returns its exit status, or -1.
-int Wait(const Child& c) {
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
-  while (std::chrono::steady_clock::now() < deadline) {
-    int status = 0;
-    const pid_t r = waitpid(c.pid, &status, WNOHANG);
-    if (r == c.pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));  // polling a condition, deadline above
-  }
-  kill(c.pid, SIGKILL);
-  waitpid(c.pid, nullptr, 0);
-  return -1;
-}
-
-int64_t CsvRows(const fs::path& path) {
-  std::ifstream in(path);
-  int64_t lines = 0;
-  std::string line;
-  while (std::getline(in, line)) ++lines;
-  return lines > 0 ? lines - 1 : 0;
-}
-
-std::string Slurp(const fs::path& path) {
-  auto text = ReadFile(path.string());
-  return text.ok() ? *text : std::string();
-}
+using namespace locus::testing;  // NOLINT: Child, Spawn, Wait, CsvRows, Slurp
 
 class CliTest : public ::testing::Test {
  protected:

@@ -1,0 +1,246 @@
+// The distributed learner with real processes over shared-memory DDS (no network): runs with
+// spawned actors in both modes, an actor killed with SIGKILL mid-run, malformed chunks from a
+// hostile writer, and a learner that restarts while its actors carry on.
+#include <signal.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "common/file_util.h"
+#include "env/game.h"
+#include "idl/dds.h"
+#include "idl/locusPubSubTypes.h"
+#include "idl/topics.h"
+#include "learner/chunk.h"
+#include "learner/distributed.h"
+#include "tests/learner/tiny_config.h"
+#include "tests/process_util.h"
+
+namespace locus::learner {
+namespace {
+
+using namespace locus::testing;  // NOLINT
+using ::testing::HasSubstr;
+using ::testing::Not;
+using namespace std::chrono_literals;
+
+// Own domain per test process, apart from the idl tests' 100..199.
+int TestDomain() { return 1 + static_cast<int>(::getpid() % 99); }
+
+// Column `name` of every row of a CSV.
+std::vector<double> Column(const fs::path& path, const std::string& name) {
+  std::istringstream in(Slurp(path));
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::string> header;
+  std::stringstream hs(line);
+  for (std::string h; std::getline(hs, h, ',');) header.push_back(h);
+  const auto col = std::find(header.begin(), header.end(), name) - header.begin();
+  EXPECT_LT(col, static_cast<long>(header.size())) << name;
+  std::vector<double> out;
+  while (std::getline(in, line)) {
+    std::stringstream ls(line);
+    std::string cell;
+    for (long i = 0; i <= col && std::getline(ls, cell, ','); ++i) {}
+    out.push_back(std::stod(cell));
+  }
+  return out;
+}
+
+// The pid of actor `id` in the learner's log: the last "actor ID started (pid N)".
+pid_t ActorPid(const fs::path& log, int id) {
+  const std::string text = Slurp(log);
+  const std::regex re("actor " + std::to_string(id) + R"( started \(pid (\d+)\))");
+  pid_t pid = 0;
+  for (auto it = std::sregex_iterator(text.begin(), text.end(), re); it != std::sregex_iterator(); ++it)
+    pid = std::stoi((*it)[1]);
+  return pid;
+}
+
+int Count(const std::string& text, const std::string& what) {
+  int n = 0;
+  for (size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
+class DistTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) / ("locus_dist_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    domain_ = std::to_string(TestDomain());
+    WriteConfig("");
+  }
+  void TearDown() override {
+    for (Child& c : children_)
+      if (c.pid > 0) {
+        kill(c.pid, SIGKILL);
+        Wait(c, 10s);
+      }
+    fs::remove_all(dir_);
+  }
+  // The tiny run, long, with `extra` appended (e.g. a dist section).
+  void WriteConfig(const std::string& extra) {
+    std::string text = kTinyConfigText;
+    text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
+    config_ = (dir_ / "tiny.textproto").string();
+    ASSERT_TRUE(WriteFileAtomic(config_, text + "\n" + extra).ok());
+  }
+  Child& Start(const std::vector<std::string>& args, const std::string& tag) {
+    children_.push_back(Spawn(args, dir_, tag));
+    return children_.back();
+  }
+  std::vector<std::string> Learner(const fs::path& run, std::vector<std::string> more) {
+    std::vector<std::string> a = {learner_, "--config", config_, "--out", run.string(), "--domain", domain_};
+    a.insert(a.end(), more.begin(), more.end());
+    return a;
+  }
+
+  fs::path dir_;
+  std::string config_, domain_;
+  std::vector<Child> children_;
+  const std::string learner_ = LOCUS_LEARNER_BIN;
+  const std::string actor_ = LOCUS_ACTOR_BIN;
+};
+
+TEST_F(DistTest, SyncRunUsesOneChunkOfTheCurrentVersionFromEveryActor) {
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "2", "--stop-after-updates", "4"}), "learner");
+  ASSERT_EQ(Wait(c), 0) << Slurp(c.err);
+  ASSERT_EQ(CsvRows(run / "train.csv"), 4);
+  for (double v : Column(run / "train.csv", "chunks")) EXPECT_EQ(v, 2);
+  for (double v : Column(run / "train.csv", "actors")) EXPECT_EQ(v, 2);
+  for (double v : Column(run / "train.csv", "lag_max")) EXPECT_EQ(v, 0);
+  for (double v : Column(run / "train.csv", "rejected_chunks")) EXPECT_EQ(v, 0);
+  // One serial rollout's worth per update: 2 actors x 2 envs x 12 steps.
+  for (double v : Column(run / "train.csv", "samples")) EXPECT_EQ(v, 2 * 2 * 12 * 2);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: 4, actor 1: 4;"));
+  EXPECT_THAT(log, HasSubstr("rejected: none"));
+  // The actors were stopped with the learner.
+  EXPECT_THAT(Slurp(run / "actors" / "actor-0.log"), HasSubstr("stopping after"));
+}
+
+TEST_F(DistTest, AsyncRunKeepsThePolicyLagWithinTheBound) {
+  WriteConfig("dist { mode: ASYNC max_policy_lag: 1 }");
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "2", "--stop-after-updates", "8"}), "learner");
+  ASSERT_EQ(Wait(c), 0) << Slurp(c.err);
+  ASSERT_EQ(CsvRows(run / "train.csv"), 8);
+  for (double v : Column(run / "train.csv", "lag_max")) EXPECT_LE(v, 1);
+  for (double v : Column(run / "train.csv", "env_steps_per_s")) EXPECT_GT(v, 0);
+  std::vector<double> steps = Column(run / "train.csv", "env_steps");
+  for (size_t i = 0; i < steps.size(); ++i)
+    EXPECT_GE(steps[i] - (i ? steps[i - 1] : 0.0), 48) << "update " << i + 1 << " used less than a rollout";
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("distributed PPO (async, policy lag <= 1)"));
+}
+
+TEST_F(DistTest, KilledActorIsRestartedGetsTheWeightsAtOnceAndTrainingGoesOn) {
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "2"}), "learner");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 3; }, 60s)) << Slurp(c.err);
+  const pid_t victim = ActorPid(run / "learner.log", 1);
+  ASSERT_GT(victim, 0);
+  ASSERT_EQ(kill(victim, SIGKILL), 0);
+  const int64_t rows_at_kill = CsvRows(run / "train.csv");
+  ASSERT_TRUE(WaitFor([&] { return ActorPid(run / "learner.log", 1) != victim; }, 30s)) << Slurp(run / "learner.log");
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("actor 1 (pid " + std::to_string(victim) + ") died: signal 9"));
+  // The restarted actor's first weights: "got weights vN of run R X s after start".
+  const fs::path actor_log = run / "actors" / "actor-1.log";
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor_log), "got weights") >= 2; }, 30s)) << Slurp(actor_log);
+  const std::string text = Slurp(actor_log);
+  std::smatch m;
+  const std::string last = text.substr(text.rfind("got weights"));
+  ASSERT_TRUE(std::regex_search(last, m, std::regex(R"(got weights v(\d+) of run \S+ ([0-9.]+) s after start)")));
+  EXPECT_LT(std::stod(m[2]), 2.0) << "the restarted actor waited too long for the weights";
+  EXPECT_GT(std::stoi(m[1]), 0) << "the restarted actor got the first weights, not the latest";
+  // Training goes on, with both actors again.
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_at_kill + 20; }, 60s));
+  ASSERT_TRUE(WaitFor([&] { return Column(run / "train.csv", "chunks").back() == 2; }, 30s));
+  ASSERT_EQ(kill(c.pid, SIGINT), 0);
+  EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
+}
+
+TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 2; }, 60s)) << Slurp(c.err);
+  const std::string run_id = Slurp(run / "run_id").substr(0, 16);
+  // A hostile writer on the run's domain.
+  dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  auto participant = dds::Participant::Create(opt);
+  ASSERT_TRUE(participant.ok()) << participant.status().ToString();
+  auto topic = (*participant)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
+  ASSERT_TRUE(topic.ok());
+  auto writer = (*participant)->Writer(*topic, dds::kTrajectoryWriterProfile);
+  ASSERT_TRUE(writer.ok());
+  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
+  // A well-formed chunk of the run's shapes, then spoiled three ways.
+  const config::LocusConfig config = TinyConfig();
+  auto game = env::Game::Create(config.env());
+  ASSERT_TRUE(game.ok());
+  RolloutBuffer b;
+  const int steps = ChunkSteps(config), streams = 2;
+  b.Resize(steps, streams, (*game)->actor_obs_size(), (*game)->critic_obs_size(),
+           config.model().autoencoder().embedding_dim(), env::kNumActions);
+  std::fill(b.masks.begin(), b.masks.end(), 1);
+  std::fill(b.log_probs.begin(), b.log_probs.end(), -2.0f);
+  idl::TrajectoryChunk shape, nan, version;
+  ToChunk(b, {}, ChunkMeta{500, run_id, 0, 0}, &shape);
+  shape.actor_obs().resize(shape.actor_obs().size() - 1);
+  ToChunk(b, {}, ChunkMeta{501, run_id, 0, 0}, &nan);
+  nan.values()[1] = std::numeric_limits<float>::quiet_NaN();
+  ToChunk(b, {}, ChunkMeta{502, run_id, 0, 0}, &version);
+  version.schema_version(idl::kSchemaVersion + 41);
+  const int64_t rows_before = CsvRows(run / "train.csv");
+  for (auto* chunk : {&shape, &nan, &version}) ASSERT_TRUE((*writer)->write(chunk));
+  const fs::path log = run / "learner.log";
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(log), "rejected chunk from actor 50") >= 3; }, 30s)) << Slurp(log);
+  const std::string text = Slurp(log);
+  EXPECT_THAT(text, HasSubstr("rejected chunk from actor 500 (seq 0, policy v0): shape: actor_obs has"));
+  EXPECT_THAT(text, HasSubstr("rejected chunk from actor 501 (seq 0, policy v0): non_finite: values[1] = nan"));
+  EXPECT_THAT(text, HasSubstr("rejected chunk from actor 502 (seq 0, policy v0): schema_version: schema_version 42"));
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_before + 5; }, 60s));
+  ASSERT_EQ(kill(c.pid, SIGINT), 0);
+  EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
+  double rejected = 0;
+  for (double v : Column(run / "train.csv", "rejected_chunks")) rejected += v;
+  EXPECT_EQ(rejected, 3);
+  EXPECT_THAT(Slurp(log), HasSubstr("rejected: schema_version 1, shape 1, non_finite 1"));
+}
+
+TEST_F(DistTest, RestartedLearnerResumesAndItsActorsCarryOn) {
+  const fs::path run = dir_ / "run";
+  for (int i = 0; i < 2; ++i)
+    Start({actor_, "--domain", domain_, "--actor-id", std::to_string(i), "--envs", "2"}, "actor" + std::to_string(i));
+  Child& first = Start(Learner(run, {"--stop-after-updates", "3", "--min-actors", "2"}), "learner1");
+  ASSERT_EQ(Wait(first), 0) << Slurp(first.err);
+  ASSERT_EQ(CsvRows(run / "train.csv"), 3);
+  Child& second = Start({learner_, "--resume", run.string(), "--domain", domain_, "--stop-after-updates", "6",
+                         "--min-actors", "2"},
+                        "learner2");
+  ASSERT_EQ(Wait(second), 0) << Slurp(second.err);
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("resuming"));
+  ASSERT_EQ(CsvRows(run / "train.csv"), 6);
+  const std::vector<double> chunks = Column(run / "train.csv", "chunks");
+  // Both actors delivered to both learners, every update.
+  for (size_t i = 0; i < chunks.size(); ++i) EXPECT_EQ(chunks[i], 2) << "update " << i + 1;
+  for (int i = 0; i < 2; ++i) {
+    Child& a = children_[i];
+    ASSERT_EQ(kill(a.pid, SIGTERM), 0);
+    EXPECT_EQ(Wait(a, 30s), 0) << Slurp(a.err);
+    EXPECT_THAT(Slurp(a.err), Not(HasSubstr("error")));
+  }
+}
+
+}  // namespace
+}  // namespace locus::learner
