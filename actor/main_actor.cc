@@ -8,6 +8,7 @@
 #include <cstdio>
 
 #include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include "actor/actor.h"
@@ -47,6 +48,7 @@ int main(int argc, char** argv) {
   options.stop = &g_stop;
   std::signal(SIGINT, OnStopSignal);
   std::signal(SIGTERM, OnStopSignal);
+  spdlog::set_default_logger(spdlog::stderr_color_mt("actor"));  // the log on stderr, like the learner's
   spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
   auto result = locus::actor::RunActor(options);
   if (!result.ok()) {

@@ -1,0 +1,146 @@
+// Across hosts: the learner and a discovery server in one network namespace, two actors in
+// another, joined by a veth link with addresses of the test's own (10.213.N.1 / .2), UDP only
+// (the locus_udp profile: no shared memory, which would bridge namespaces on one host) and
+// Fast DDS discovery-server discovery. The run trains a few updates and every actor's data is
+// used. Needs root (CAP_NET_ADMIN) and iproute2; skipped, with the reason, without them.
+#include <signal.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "common/file_util.h"
+#include "tests/learner/tiny_config.h"
+#include "tests/process_util.h"
+
+namespace locus::learner {
+namespace {
+
+using namespace locus::testing;  // NOLINT
+using ::testing::HasSubstr;
+using namespace std::chrono_literals;
+
+std::string Which(const std::string& name) {
+  std::stringstream path(std::getenv("PATH") ? std::getenv("PATH") : "");
+  for (std::string dir; std::getline(path, dir, ':');)
+    if (::access((fs::path(dir) / name).c_str(), X_OK) == 0) return (fs::path(dir) / name).string();
+  for (const char* dir : {"/usr/sbin", "/sbin", "/usr/bin", "/bin"})
+    if (::access((fs::path(dir) / name).c_str(), X_OK) == 0) return (fs::path(dir) / name).string();
+  return "";
+}
+
+class NetnsTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) / ("locus_netns_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    ip_ = Which("ip");
+    const int n = static_cast<int>(::getpid() % 250);
+    suffix_ = std::to_string(::getpid());
+    learner_ns_ = "locus_l" + suffix_;
+    actor_ns_ = "locus_a" + suffix_;
+    learner_ip_ = "10.213." + std::to_string(n) + ".1";
+    actor_ip_ = "10.213." + std::to_string(n) + ".2";
+  }
+  void TearDown() override {
+    for (Child& c : children_)
+      if (c.pid > 0) {
+        kill(c.pid, SIGKILL);
+        Wait(c, 10s);
+      }
+    if (made_) {
+      Run({ip_, "netns", "del", learner_ns_});
+      Run({ip_, "netns", "del", actor_ns_});
+    }
+    fs::remove_all(dir_);
+  }
+  // Runs a command to completion; returns its exit status.
+  int Run(const std::vector<std::string>& args) {
+    Child c = Spawn(args, dir_, "cmd" + std::to_string(commands_++));
+    const int rc = Wait(c, 30s);
+    last_err_ = Slurp(c.err);
+    return rc;
+  }
+  // Sets up the two namespaces and the link; false (with the reason in skip_) if not permitted.
+  bool MakeNamespaces() {
+    if (ip_.empty()) return skip_ = "iproute2's `ip` is not installed", false;
+    if (::geteuid() != 0) return skip_ = "network namespaces need root", false;
+    if (Run({ip_, "netns", "add", learner_ns_}) != 0) return skip_ = "ip netns add failed: " + last_err_, false;
+    made_ = true;
+    const std::string veth_l = "lvl" + suffix_, veth_a = "lva" + suffix_;
+    const std::vector<std::vector<std::string>> steps = {
+        {ip_, "netns", "add", actor_ns_},
+        {ip_, "link", "add", veth_l, "type", "veth", "peer", "name", veth_a},
+        {ip_, "link", "set", veth_l, "netns", learner_ns_},
+        {ip_, "link", "set", veth_a, "netns", actor_ns_},
+        {ip_, "-n", learner_ns_, "addr", "add", learner_ip_ + "/24", "dev", veth_l},
+        {ip_, "-n", actor_ns_, "addr", "add", actor_ip_ + "/24", "dev", veth_a},
+        {ip_, "-n", learner_ns_, "link", "set", veth_l, "up"},
+        {ip_, "-n", actor_ns_, "link", "set", veth_a, "up"},
+        {ip_, "-n", learner_ns_, "link", "set", "lo", "up"},
+        {ip_, "-n", actor_ns_, "link", "set", "lo", "up"},
+    };
+    for (const auto& s : steps)
+      if (Run(s) != 0) {
+        ADD_FAILURE() << "network setup step failed: " << s[1] << " " << s[2] << ": " << last_err_;
+        return false;
+      }
+    return true;
+  }
+  std::vector<std::string> In(const std::string& ns, std::vector<std::string> cmd) {
+    std::vector<std::string> a = {ip_, "netns", "exec", ns};
+    a.insert(a.end(), cmd.begin(), cmd.end());
+    return a;
+  }
+  Child& Start(const std::vector<std::string>& args, const std::string& tag) {
+    children_.push_back(Spawn(args, dir_, tag));
+    return children_.back();
+  }
+
+  fs::path dir_;
+  std::string ip_, suffix_, learner_ns_, actor_ns_, learner_ip_, actor_ip_, skip_, last_err_;
+  bool made_ = false;
+  int commands_ = 0;
+  std::vector<Child> children_;
+};
+
+TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverUdpWithADiscoveryServer) {
+  if (!MakeNamespaces()) {
+    if (!skip_.empty()) GTEST_SKIP() << skip_;
+    return;
+  }
+  const std::string fastdds = Which("fastdds");
+  ASSERT_FALSE(fastdds.empty()) << "fastdds (fastdds-tools) is not installed";
+  std::string text = kTinyConfigText;
+  text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
+  const std::string config = (dir_ / "tiny.textproto").string();
+  ASSERT_TRUE(WriteFileAtomic(config, text).ok());
+  const std::string server = learner_ip_ + ":11811";
+  const std::string domain = std::to_string(1 + ::getpid() % 99);
+  Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}), "server");
+  for (int i = 0; i < 2; ++i)
+    Start(In(actor_ns_, {LOCUS_ACTOR_BIN, "--domain", domain, "--profile", "locus_udp", "--discovery-server", server,
+                         "--actor-id", std::to_string(i), "--envs", "2"}),
+          "actor" + std::to_string(i));
+  const fs::path run = dir_ / "run";
+  Child& learner = Start(In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run.string(), "--domain",
+                                          domain, "--profile", "locus_udp", "--discovery-server", server,
+                                          "--min-actors", "2", "--stop-after-updates", "4"}),
+                         "learner");
+  ASSERT_EQ(Wait(learner, 120s), 0) << Slurp(learner.err) << Slurp(dir_ / "actor0.err");
+  EXPECT_EQ(CsvRows(run / "train.csv"), 4);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: 4, actor 1: 4;"));
+  EXPECT_THAT(log, HasSubstr("rejected: none"));
+  EXPECT_THAT(Slurp(dir_ / "actor0.err"), HasSubstr("got weights"));
+}
+
+}  // namespace
+}  // namespace locus::learner
