@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Quick start: install what is missing, build, and run the main job: a serial training run on the
-# quick config (deploy/configs/quick.textproto: it pre-trains the layout encoder, then trains PPO),
+# Quick start: install what is missing, build, and run the main job: a local distributed training
+# run on the quick config (deploy/configs/quick.textproto): the learner pre-trains the layout
+# encoder, starts two locus-actor processes (shared-memory DDS, domain LOCUS_DOMAIN or 0) and
+# trains PPO on their trajectories,
 # then a greedy evaluation of the trained policy and of the `uniform` baseline on the same 300
 # episodes, and the training curves as a PNG. Everything lands in runs/quickstart/.
 # A run directory is never overwritten: an earlier quickstart run is moved aside first.
@@ -16,7 +18,8 @@ if [[ -e "$run" ]]; then
   echo "quickstart: moved the previous run to $old"
 fi
 mkdir -p runs
-"$bin/locus-learner" --serial --config deploy/configs/quick.textproto --out "$run"
+"$bin/locus-learner" --config deploy/configs/quick.textproto --out "$run" --spawn-actors 2 \
+  --domain "${LOCUS_DOMAIN:-0}"
 for policy in model uniform; do
   if [[ $policy == model ]]; then args=(--model "$run/policy.pb"); else args=(--policy uniform --config deploy/configs/quick.textproto); fi
   "$bin/locus-eval" "${args[@]}" --episodes 300 --json >"$run/eval_$policy.json"

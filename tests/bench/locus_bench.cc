@@ -1,7 +1,12 @@
 // locus-bench: performance figures as JSON.
+//   locus-bench transport [--config FILE] [--chunks N] [--versions N] [--updates N] [--actors K...] [--json]
+//     Trajectory ingest and weight broadcast latency over shared-memory DDS at the config's real
+//     sample sizes, and distributed vs serial training env steps/s (bench_transport.h).
 //   locus-bench env [--config FILE] [--seconds S] [--json]
 //     Single-thread env steps per second with every agent's actor and critic observations and
 //     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
+#include <unistd.h>
+
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -18,6 +23,7 @@
 #include "env/vector_env.h"
 #include "tests/bench/alloc_counter.h"
 #include "tests/bench/bench_nn.h"
+#include "tests/bench/bench_transport.h"
 
 namespace {
 
@@ -155,7 +161,35 @@ int main(int argc, char** argv) {
   std::vector<int> nn_threads = {1, 2};
   nn_cmd->add_option("--threads", nn_threads, "Thread counts to measure")->check(CLI::Range(1, 64));
   nn_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* tr_cmd = app.add_subcommand("transport", "DDS trajectory ingest, weight latency, distributed vs serial");
+  locus::bench::TransportBenchOptions tr;
+  tr.config_path = std::string(LOCUS_SOURCE_DIR) + "/deploy/configs/quick.textproto";
+  tr_cmd->add_option("--config", tr.config_path, "Config whose sample sizes are used")->check(CLI::ExistingFile);
+  tr_cmd->add_option("--chunks", tr.chunks, "Trajectory chunks to send")->check(CLI::Range(2, 100000));
+  tr_cmd->add_option("--versions", tr.weight_versions, "Weights versions per reader count")->check(CLI::Range(1, 10000));
+  tr_cmd->add_option("--updates", tr.updates, "Updates per end-to-end run (0: skip it)")->check(CLI::Range(0, 100000));
+  tr_cmd->add_option("--actors", tr.actors, "Actor counts of the end-to-end runs")->check(CLI::Range(1, 64));
+  tr_cmd->add_option("--domain", tr.domain, "First DDS domain id to use")->check(CLI::Range(0, 200));
+  tr_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* peer_cmd = app.add_subcommand("transport-peer", "(internal) a peer process of `transport`");
+  peer_cmd->group("");
+  std::string peer_role, peer_out;
+  int peer_count = 0, peer_domain = 0;
+  peer_cmd->add_option("--role", peer_role)->required();
+  peer_cmd->add_option("--config", config_path)->required();
+  peer_cmd->add_option("--count", peer_count)->required();
+  peer_cmd->add_option("--domain", peer_domain)->required();
+  peer_cmd->add_option("--out", peer_out);
   CLI11_PARSE(app, argc, argv);
+  if (peer_cmd->parsed()) return locus::bench::TransportPeer(peer_role, config_path, peer_count, peer_domain, peer_out);
+  if (tr_cmd->parsed()) {
+    tr.self = "/proc/self/exe";
+    char buf[4096];
+    const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
+    if (n > 0) tr.self.assign(buf, static_cast<size_t>(n));
+    std::cout << locus::bench::BenchTransport(tr).dump(2) << std::endl;
+    return 0;
+  }
   if (nn_cmd->parsed()) {
     std::cout << locus::bench::BenchNn(nn_seconds, nn_threads).dump(2) << std::endl;
     return 0;

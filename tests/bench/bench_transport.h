@@ -1,0 +1,29 @@
+// locus-bench transport: trajectory ingest (chunks/s, MB/s) and weight broadcast latency to 1 and
+// 4 reader processes at the real sample sizes of a config, over the one-host profile; and the
+// end-to-end env steps per second of a distributed run with K spawned actors against the serial
+// learner on the same cores.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace locus::bench {
+
+struct TransportBenchOptions {
+  std::string config_path;     // default: deploy/configs/quick.textproto
+  std::string self;            // this program (re-run as the peer processes)
+  int chunks = 40;             // trajectory chunks to send
+  int weight_versions = 30;    // weights samples per reader count
+  int updates = 30;            // updates per end-to-end run (0: skip)
+  std::vector<int> actors = {2};
+  int domain = 210;
+};
+
+nlohmann::json BenchTransport(const TransportBenchOptions& options);
+// The peer processes: "chunk-writer" (sends chunks) and "weights-reader" (prints receive times).
+int TransportPeer(const std::string& role, const std::string& config_path, int count, int domain,
+                  const std::string& out_path);
+
+}  // namespace locus::bench
