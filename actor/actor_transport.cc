@@ -45,6 +45,11 @@ bool ActorTransport::HasNewWeights() const { return weights_->get_unread_count()
 
 bool ActorTransport::WriteChunk(idl::TrajectoryChunk& chunk, std::chrono::duration<double> match_timeout) {
   if (!dds::WaitUntil([&] { return dds::MatchedReaders(chunks_) > 0; }, match_timeout)) return false;
+  // One chunk in flight: the previous one must be acknowledged first, so the KEEP_LAST history
+  // never overwrites a chunk the learner has not received (backpressure instead of loss).
+  if (chunks_->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(std::chrono::duration<double>(match_timeout).count())) !=
+      ReturnCode_t::RETCODE_OK)
+    return false;
   return chunks_->write(&chunk);
 }
 

@@ -165,10 +165,7 @@ bool DistributedSource::Ready(int64_t version, Clock::time_point first_chunk) {
 StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, RolloutBuffer& out,
                                           ScenarioSummary& episodes, CollectStats& stats) {
   const int64_t version = weights.policy_version();
-  if (version != published_) {
-    LOCUS_RETURN_IF_ERROR(transport_->PublishWeights(run_id_, version, nn::SerializeModelFile(weights)));
-    published_ = version;
-  }
+  LOCUS_RETURN_IF_ERROR(Publish(weights));
   if (!spawner_ && options_.spawn_actors > 0) {
     std::vector<std::string> args = {"--domain", std::to_string(options_.transport.domain),
                                      "--profile", options_.transport.participant_profile,
@@ -247,6 +244,13 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, Rollo
   used_ += static_cast<int64_t>(use.size());
   pending_.erase(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(taken));
   return true;
+}
+
+Status DistributedSource::Publish(const model::ModelFile& weights) {
+  if (weights.policy_version() == published_) return Status::Ok();
+  LOCUS_RETURN_IF_ERROR(transport_->PublishWeights(run_id_, weights.policy_version(), nn::SerializeModelFile(weights)));
+  published_ = weights.policy_version();
+  return Status::Ok();
 }
 
 void DistributedSource::Report(const LearnerProgress& p) {

@@ -45,6 +45,7 @@ class DistributedSource : public ExperienceSource {
   void Attach(spdlog::logger* log, const std::string& run_id) override;
   StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out, ScenarioSummary& episodes,
                          CollectStats& stats) override;
+  Status Publish(const model::ModelFile& weights) override;
   void Report(const LearnerProgress& progress) override;
   std::string Summary() const override;
 

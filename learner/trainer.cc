@@ -10,6 +10,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <random>
 #include <sstream>
 
@@ -484,6 +485,14 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
              e.overall.mean_length(), e.overall.mean_cost(), scen, Since(start));
   };
 
+  // The weights the actors get: the networks, the config and the value normaliser.
+  auto make_weights = [&] {
+    model::ModelFile w = s.bundle_.ToFile();
+    *w.mutable_config() = config;
+    *w.mutable_value_norm() = s.updater_.value_norm().ToProto();
+    return w;
+  };
+  std::optional<model::ModelFile> weights;
   TrainResult result;
   if (s.update_ == 0 && s.next_eval_ == 0) {
     run_eval();
@@ -500,10 +509,8 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     CollectStats cs;
     bool collected = false;
     if (options.source) {
-      model::ModelFile weights = s.bundle_.ToFile();
-      *weights.mutable_config() = config;
-      *weights.mutable_value_norm() = s.updater_.value_norm().ToProto();
-      auto got = options.source->Collect(weights, s.rollout_, train_eps, cs);
+      if (!weights.has_value() || weights->policy_version() != s.bundle_.policy_version) weights = make_weights();
+      auto got = options.source->Collect(*weights, s.rollout_, train_eps, cs);
       if (!got.ok()) return got.status();
       collected = *got;
     } else {
@@ -517,6 +524,14 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     if (!collected || st.cancelled) {
       result.interrupted = true;
       break;
+    }
+    if (options.source) {
+      // The new version is published at once (inside the update's time), so that the actors
+      // start on it while this update is logged and checkpointed; the next Collect finds it
+      // published.
+      s.bundle_.policy_version = s.update_ + 1;
+      weights = make_weights();
+      LOCUS_RETURN_IF_ERROR(options.source->Publish(*weights));
     }
     const double update_s = Since(update_start) - rollout_s;
     const double wall = Since(update_start);

@@ -57,6 +57,8 @@ class ExperienceSource {
   // experience for it. Returns false when stopped.
   virtual StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out,
                                  ScenarioSummary& episodes, CollectStats& stats) = 0;
+  // Publishes a new policy version as soon as it exists (Collect would otherwise do it).
+  virtual Status Publish(const model::ModelFile& weights) = 0;
   virtual void Report(const LearnerProgress& progress) = 0;
   // A line for the end of the run (chunks used per actor, rejects by reason).
   virtual std::string Summary() const = 0;

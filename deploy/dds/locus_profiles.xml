@@ -86,8 +86,9 @@
          acknowledges a chunk as soon as it arrives, whether or not the learner has taken it.
          The writer keeps its last 8 chunks for repairs (bounded memory on the actor; measured:
          a KEEP_ALL writer in 2.9.1 keeps acknowledged chunks, fills max_samples and then fails
-         every write). Only a link that stays 8 chunks behind loses one, and the learner counts
-         the gap in chunk_seq. -->
+         every write). The actor waits for the previous chunk's acknowledgement before writing
+         the next (actor_transport.cc), so nothing unacknowledged is overwritten; a gap in
+         chunk_seq would still be counted by the learner. -->
     <data_writer profile_name="locus_trajectory_writer">
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos>

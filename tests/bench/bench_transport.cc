@@ -217,8 +217,8 @@ json BenchEndToEnd(const TransportBenchOptions& o, config::LocusConfig config, c
   const std::string enc_path = (dir / "encoder.pb").string();
   if (!nn::WriteModelFile(enc_path, enc).ok()) return {{"error", "cannot write the encoder"}};
   config.mutable_train()->set_encoder_file(enc_path);
-  config.mutable_train()->set_total_env_steps(int64_t{1} << 40);
-  config.mutable_eval()->set_interval_env_steps(int64_t{1} << 40);  // no evaluations in the way
+  config.mutable_train()->set_total_env_steps(1'000'000'000'000);
+  config.mutable_eval()->set_interval_env_steps(1'000'000'000'000);  // no evaluations in the way
   auto sps_of = [&](const fs::path& run) -> double {
     std::ifstream in(run / "train.csv");
     std::string line, last;
@@ -276,8 +276,10 @@ int TransportPeer(const std::string& role, const std::string& config_path, int c
     if (!writer.ok() || !dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, std::chrono::seconds(30)))
       return 3;
     idl::TrajectoryChunk c = RealChunk(config);
+    // As an actor writes: one chunk in flight (ActorTransport::WriteChunk).
     for (int i = 0; i < count; ++i) {
       c.chunk_seq(static_cast<uint64_t>(i));
+      (*writer)->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0));
       (*writer)->write(&c);
     }
     // Until the reader has acknowledged everything.
