@@ -33,6 +33,8 @@ inline constexpr const char* kHeartbeatWriterProfile = "locus_heartbeat_writer";
 inline constexpr const char* kHeartbeatReaderProfile = "locus_heartbeat_reader";
 inline constexpr const char* kStatusWriterProfile = "locus_status_writer";
 inline constexpr const char* kStatusReaderProfile = "locus_status_reader";
+inline constexpr const char* kAgentWriterProfile = "locus_agent_writer";  // observations and actions
+inline constexpr const char* kAgentReaderProfile = "locus_agent_reader";
 
 struct TransportOptions {
   int domain = 0;

@@ -12,5 +12,7 @@ inline constexpr const char* kWeightsTopic = "locus/weights";
 inline constexpr const char* kTrajectoryTopic = "locus/trajectories";
 inline constexpr const char* kActorStatusTopic = "locus/actor_status";
 inline constexpr const char* kLearnerStatusTopic = "locus/learner_status";
+inline constexpr const char* kAgentObservationTopic = "locus/agent/observation";
+inline constexpr const char* kAgentActionTopic = "locus/agent/action";
 
 }  // namespace locus::idl

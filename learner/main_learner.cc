@@ -7,22 +7,31 @@
 //   pretrain-cae --config FILE --out FILE     train the layout autoencoder, save the encoder
 //   init-model --config FILE --out FILE [--encoder FILE]
 //                                             a freshly initialised actor + critic model file
+//   fit-estimator --model POLICY [--config FILE] --out FILE
+//                                             the transfer-learned estimate head (learner/estimator.h)
+//   serve-weights --model FILE [--domain D] [--profile P] [--discovery-server IP:PORT]
+//                                             publishes a fixed model on locus/weights until stopped
 #include <unistd.h>
 
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
+#include <thread>
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 
 #include "common/config.h"
+#include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "common/nn/threads.h"
 #include "env/game.h"
 #include "learner/cae_pretrain.h"
 #include "learner/distributed.h"
+#include "learner/estimator.h"
+#include "learner/learner_transport.h"
 #include "learner/model_factory.h"
 #include "learner/trainer.h"
 
@@ -103,6 +112,75 @@ int InitModel(const std::string& config_path, const std::string& out_path,
 }
 
 std::atomic<bool> g_stop{false};
+
+int FitEstimatorCommand(const std::string& model_path, const std::string& config_path, const std::string& out_path,
+                        const locus::learner::EstimatorOptions& options) {
+  auto file = locus::nn::ReadModelFile(model_path);
+  if (!file.ok()) return Fail(file.status().message());
+  locus::config::LocusConfig config;
+  if (!config_path.empty()) {
+    auto loaded = locus::LoadConfigFile(config_path);
+    if (!loaded.ok()) return Fail(loaded.status().message());
+    config = *loaded;
+  } else if (file->has_config()) {
+    config = file->config();
+  } else {
+    return Fail(model_path + " carries no config; pass --config FILE");
+  }
+  locus::nn::SetNumThreads(config.model().threads());
+  auto result = locus::learner::FitEstimator(*file, config, options);
+  if (!result.ok()) return Fail(result.status().message());
+  locus::Status written = locus::nn::WriteModelFile(out_path, result->deployed);
+  if (!written.ok()) return Fail(written.message());
+  std::string csv = "variant,epoch,train_mse,validation_mse\n";
+  for (const auto& e : result->curve)
+    csv += fmt::format("{},{},{:.6g},{:.6g}\n", e.variant, e.epoch, e.train_mse, e.validation_mse);
+  const std::string csv_path = out_path + ".estimator.csv";
+  written = locus::WriteFileAtomic(csv_path, csv);
+  if (!written.ok()) return Fail(written.message());
+  nlohmann::json variants = nlohmann::json::array();
+  for (const auto& v : result->variants)
+    variants.push_back({{"variant", v.variant},
+                        {"train_mse", v.train_mse},
+                        {"validation_mse", v.validation_mse},
+                        {"mean_error_m", v.mean_error_m},
+                        {"median_error_m", v.median_error_m},
+                        {"trained_params", v.trained_params},
+                        {"seconds", v.seconds}});
+  std::cout << nlohmann::json({{"command", "fit-estimator"},
+                               {"model", model_path},
+                               {"out", out_path},
+                               {"curve_csv", csv_path},
+                               {"episodes", result->data.episodes_rolled},
+                               {"episodes_flagged", result->data.episodes_flagged},
+                               {"train_rows", result->train_rows},
+                               {"validation_rows", result->validation_rows},
+                               {"validation_episodes", result->validation_episodes},
+                               {"epochs", options.epochs},
+                               {"variants", variants}})
+                   .dump(2)
+            << std::endl;
+  return 0;
+}
+
+int ServeWeights(const std::string& model_path, const locus::dds::TransportOptions& transport) {
+  auto file = locus::nn::ReadModelFile(model_path);
+  if (!file.ok()) return Fail(file.status().message());
+  auto bundle = locus::nn::ModelBundle::FromFile(*file, model_path);
+  if (!bundle.ok()) return Fail(bundle.status().message());
+  if (!file->has_config()) return Fail(model_path + " carries no config (agents take theirs from the weights)");
+  file->clear_training();
+  for (auto& net : *file->mutable_networks()) net.clear_adam();
+  auto t = locus::learner::LearnerTransport::Create(transport);
+  if (!t.ok()) return Fail(t.status().message());
+  const std::string run_id = "serve:" + std::filesystem::path(model_path).filename().string();
+  locus::Status published = (*t)->PublishWeights(run_id, file->policy_version(), locus::nn::SerializeModelFile(*file));
+  if (!published.ok()) return Fail(published.message());
+  std::fprintf(stderr, "locus-learner serve-weights: %s (policy v%lld) on locus/weights, DDS domain %d; Ctrl-C stops\n",
+               model_path.c_str(), static_cast<long long>(file->policy_version()), transport.domain);
+  while (!g_stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(100));  // until a signal
+  return 0;
+}
 
 // First SIGINT/SIGTERM: ask the trainer to checkpoint and stop; a second one kills as usual.
 extern "C" void OnStopSignal(int sig) {
@@ -223,7 +301,39 @@ int main(int argc, char** argv) {
   init->add_option("--out", init_out, "Model file to write")->required();
   init->add_option("--encoder", init_encoder, "Pre-trained layout encoder (default: random)")
       ->check(CLI::ExistingFile);
+  auto* fit = app.add_subcommand("fit-estimator", "train the estimate head on the policy's frozen trunk");
+  std::string fit_model, fit_config, fit_out;
+  locus::learner::EstimatorOptions fit_options;
+  fit->add_option("--model", fit_model, "Trained policy (policy.pb)")->required()->check(CLI::ExistingFile);
+  fit->add_option("--config", fit_config, "Config (default: the one saved in the model)")->check(CLI::ExistingFile);
+  fit->add_option("--out", fit_out, "Model file to write (actor with action + estimate heads)")->required();
+  fit->add_option("--episodes", fit_options.episodes, "Unreachable episodes to roll out")->check(CLI::Range(10, 10000000));
+  fit->add_option("--epochs", fit_options.epochs, "Training epochs")->check(CLI::Range(1, 100000));
+  fit->add_option("--lr", fit_options.learning_rate, "Adam learning rate")->check(CLI::Range(1e-7, 1.0));
+  fit->add_option("--validation-fraction", fit_options.validation_fraction, "Held-out share of the episodes")
+      ->check(CLI::Range(0.01, 0.9));
+  fit->add_option("--seed", fit_options.seed, "Episodes, split and initialisation");
+  bool no_comparisons = false;
+  fit->add_flag("--no-comparisons", no_comparisons, "Skip the random-trunk and from-scratch comparisons");
+  auto* serve = app.add_subcommand("serve-weights", "publish a fixed model on the weights topic (no training)");
+  std::string serve_model;
+  locus::dds::TransportOptions serve_transport;
+  serve->add_option("--model", serve_model, "Model file to serve")->required()->check(CLI::ExistingFile);
+  serve->add_option("--domain", serve_transport.domain, "DDS domain id")->check(CLI::Range(0, 232));
+  serve->add_option("--profile", serve_transport.participant_profile, "DDS participant profile");
+  serve->add_option("--discovery-server", serve_transport.discovery_server, "IP:PORT of a discovery server");
+  serve->add_option("--dds-profiles", serve_transport.profiles_file, "Fast DDS XML profiles")->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
+  if (fit->parsed()) {
+    fit_options.comparisons = !no_comparisons;
+    return FitEstimatorCommand(fit_model, fit_config, fit_out, fit_options);
+  }
+  if (serve->parsed()) {
+    std::signal(SIGINT, OnStopSignal);
+    std::signal(SIGTERM, OnStopSignal);
+    serve_transport.name = "locus-weight-server";
+    return ServeWeights(serve_model, serve_transport);
+  }
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);
   if (init->parsed()) return InitModel(init_config, init_out, init_encoder);
   return Train(train_config, train_out, resume_dir, stop_after, dist);

@@ -29,8 +29,9 @@ target_link_libraries(idl_test PRIVATE locus_idl)
 locus_test(dist_test dist ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 target_link_libraries(dist_test PRIVATE locus_actor locus_idl)
 target_compile_definitions(dist_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
-                                             LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>")
-add_dependencies(dist_test locus-learner locus-actor)
+                                             LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"
+                                             LOCUS_AGENT_BIN="$<TARGET_FILE:locus-agent>")
+add_dependencies(dist_test locus-learner locus-actor locus-agent)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                                 LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")

@@ -2,6 +2,8 @@
 //   locus-bench transport [--config FILE] [--chunks N] [--versions N] [--updates N] [--actors K...] [--json]
 //     Trajectory ingest and weight broadcast latency over shared-memory DDS at the config's real
 //     sample sizes, and distributed vs serial training env steps/s (bench_transport.h).
+//   locus-bench agent [--config FILE] [--decisions N] [--json]
+//     A live agent's decision latency: observation published to action received (bench_agent.h).
 //   locus-bench env [--config FILE] [--seconds S] [--json]
 //     Single-thread env steps per second with every agent's actor and critic observations and
 //     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
@@ -23,6 +25,7 @@
 #include "env/vector_env.h"
 #include "tests/bench/alloc_counter.h"
 #include "tests/bench/bench_nn.h"
+#include "tests/bench/bench_agent.h"
 #include "tests/bench/bench_transport.h"
 
 namespace {
@@ -171,6 +174,14 @@ int main(int argc, char** argv) {
   tr_cmd->add_option("--actors", tr.actors, "Actor counts of the end-to-end runs")->check(CLI::Range(1, 64));
   tr_cmd->add_option("--domain", tr.domain, "First DDS domain id to use")->check(CLI::Range(0, 200));
   tr_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* agent_cmd = app.add_subcommand("agent", "live agent decision latency over DDS (and in process)");
+  std::string agent_config;
+  int agent_decisions = 1000, agent_domain = 230;
+  agent_cmd->add_option("--config", agent_config, "Config of the model (default: the SPEC defaults)")
+      ->check(CLI::ExistingFile);
+  agent_cmd->add_option("--decisions", agent_decisions, "Decisions to time")->check(CLI::Range(10, 1000000));
+  agent_cmd->add_option("--domain", agent_domain, "DDS domain id")->check(CLI::Range(0, 232));
+  agent_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* peer_cmd = app.add_subcommand("transport-peer", "(internal) a peer process of `transport`");
   peer_cmd->group("");
   std::string peer_role, peer_out;
@@ -181,6 +192,10 @@ int main(int argc, char** argv) {
   peer_cmd->add_option("--domain", peer_domain)->required();
   peer_cmd->add_option("--out", peer_out);
   CLI11_PARSE(app, argc, argv);
+  if (agent_cmd->parsed()) {
+    std::cout << locus::bench::BenchAgent(agent_config, agent_decisions, agent_domain).dump(2) << std::endl;
+    return 0;
+  }
   if (peer_cmd->parsed()) return locus::bench::TransportPeer(peer_role, config_path, peer_count, peer_domain, peer_out);
   if (tr_cmd->parsed()) {
     tr.self = "/proc/self/exe";

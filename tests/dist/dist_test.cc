@@ -5,7 +5,6 @@
 #include <unistd.h>
 
 #include <filesystem>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -15,6 +14,8 @@
 
 #include "common/file_util.h"
 #include "env/game.h"
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
@@ -56,12 +57,9 @@ std::vector<double> Column(const fs::path& path, const std::string& name) {
 
 // The pid of actor `id` in the learner's log: the last "actor ID started (pid N)".
 pid_t ActorPid(const fs::path& log, int id) {
-  const std::string text = Slurp(log);
-  const std::regex re("actor " + std::to_string(id) + R"( started \(pid (\d+)\))");
-  pid_t pid = 0;
-  for (auto it = std::sregex_iterator(text.begin(), text.end(), re); it != std::sregex_iterator(); ++it)
-    pid = std::stoi((*it)[1]);
-  return pid;
+  const std::string text = Slurp(log), key = "actor " + std::to_string(id) + " started (pid ";
+  const size_t at = text.rfind(key);
+  return at == std::string::npos ? 0 : std::stoi(text.substr(at + key.size()));
 }
 
 int Count(const std::string& text, const std::string& what) {
@@ -157,11 +155,15 @@ TEST_F(DistTest, KilledActorIsRestartedGetsTheWeightsAtOnceAndTrainingGoesOn) {
   const fs::path actor_log = run / "actors" / "actor-1.log";
   ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor_log), "got weights") >= 2; }, 30s)) << Slurp(actor_log);
   const std::string text = Slurp(actor_log);
-  std::smatch m;
-  const std::string last = text.substr(text.rfind("got weights"));
-  ASSERT_TRUE(std::regex_search(last, m, std::regex(R"(got weights v(\d+) of run \S+ ([0-9.]+) s after start)")));
-  EXPECT_LT(std::stod(m[2]), 2.0) << "the restarted actor waited too long for the weights";
-  EXPECT_GT(std::stoi(m[1]), 0) << "the restarted actor got the first weights, not the latest";
+  // "got weights vN of run R X s after start"
+  std::istringstream last(text.substr(text.rfind("got weights")));
+  std::string got, weights, version, of, run_word, run_id;
+  double seconds = -1;
+  last >> got >> weights >> version >> of >> run_word >> run_id >> seconds;
+  ASSERT_EQ(version.front(), 'v') << text;
+  EXPECT_GE(seconds, 0.0) << text;
+  EXPECT_LT(seconds, 2.0) << "the restarted actor waited too long for the weights";
+  EXPECT_GT(std::stoi(version.substr(1)), 0) << "the restarted actor got the first weights, not the latest";
   // Training goes on, with both actors again.
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_at_kill + 20; }, 60s));
   ASSERT_TRUE(WaitFor([&] { return Column(run / "train.csv", "chunks").back() == 2; }, 30s));
@@ -210,12 +212,59 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   EXPECT_THAT(text, HasSubstr("rejected chunk from actor 501 (seq 0, policy v0): non_finite: values[1] = nan"));
   EXPECT_THAT(text, HasSubstr("rejected chunk from actor 502 (seq 0, policy v0): schema_version: schema_version 42"));
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_before + 5; }, 60s));
+  // The learner status topic reports them too.
+  auto status_topic = (*participant)->Topic<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
+  ASSERT_TRUE(status_topic.ok());
+  auto status_reader = (*participant)->Reader(*status_topic, dds::kStatusReaderProfile);
+  ASSERT_TRUE(status_reader.ok());
+  idl::LearnerStatus status;
+  ASSERT_TRUE(WaitFor([&] {
+    eprosima::fastdds::dds::SampleInfo info;
+    while ((*status_reader)->take_next_sample(&status, &info) == ReturnCode_t::RETCODE_OK) {}
+    return status.chunks_rejected() == 3;
+  }, 30s)) << status.chunks_rejected();
+  EXPECT_EQ(status.run_id(), run_id);
+  EXPECT_GT(status.update(), 0);
+  EXPECT_EQ(status.live_actors(), 1u);
   ASSERT_EQ(kill(c.pid, SIGINT), 0);
   EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
   double rejected = 0;
   for (double v : Column(run / "train.csv", "rejected_chunks")) rejected += v;
   EXPECT_EQ(rejected, 3);
   EXPECT_THAT(Slurp(log), HasSubstr("rejected: schema_version 1, shape 1, non_finite 1"));
+}
+
+TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
+  // Async, so that an actor whose newest sample was the hostile one keeps collecting.
+  WriteConfig("dist { mode: ASYNC }");
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 2; }, 60s)) << Slurp(c.err);
+  dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  auto participant = dds::Participant::Create(opt);
+  ASSERT_TRUE(participant.ok());
+  auto topic = (*participant)->Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
+  auto writer = (*participant)->Writer(*topic, dds::kWeightsWriterProfile);
+  ASSERT_TRUE(writer.ok());
+  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
+  idl::Weights garbage;
+  garbage.schema_version(idl::kSchemaVersion);
+  garbage.run_id("evil");
+  garbage.policy_version(1 << 30);
+  garbage.model().assign(5000, 0x5A);
+  idl::Weights future = garbage;
+  future.schema_version(idl::kSchemaVersion + 9);
+  ASSERT_TRUE((*writer)->write(&garbage));
+  ASSERT_TRUE((*writer)->write(&future));
+  const fs::path actor_log = run / "actors" / "actor-0.log";
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor_log), "ignoring weights") >= 1; }, 30s)) << Slurp(actor_log);
+  EXPECT_THAT(Slurp(actor_log), HasSubstr("of run 'evil'"));
+  const int64_t rows = CsvRows(run / "train.csv");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows + 5; }, 60s)) << "training stopped";
+  ASSERT_EQ(kill(c.pid, SIGINT), 0);
+  EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("rejected: none"));
 }
 
 TEST_F(DistTest, RestartedLearnerResumesAndItsActorsCarryOn) {

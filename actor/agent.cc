@@ -1,0 +1,157 @@
+#include "actor/agent.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "common/config.h"
+#include "common/nn/losses.h"
+#include "common/nn/model_io.h"
+#include "common/nn/threads.h"
+#include "env/types.h"
+#include "idl/locusPubSubTypes.h"
+#include "idl/topics.h"
+
+namespace locus::actor {
+
+Status AgentPolicy::Load(const idl::Weights& w) {
+  if (w.schema_version() != idl::kSchemaVersion)
+    return InvalidArgument(fmt::format("schema_version {} (this agent reads {})", w.schema_version(), idl::kSchemaVersion));
+  auto file = nn::ParseModelFile(std::string_view(reinterpret_cast<const char*>(w.model().data()), w.model().size()),
+                                 "weights");
+  if (!file.ok()) return file.status();
+  if (!file->has_config()) return InvalidArgument("the weights carry no config");
+  LOCUS_RETURN_IF_ERROR(ValidateConfig(file->config()));
+  auto bundle = nn::ModelBundle::FromFile(*file, "weights");
+  if (!bundle.ok()) return bundle.status();
+  const int action = bundle->actor->head_index("action");
+  if (action < 0) return InvalidArgument("the actor has no action head");
+  const int window = file->config().env().window();
+  if (bundle->actor->obs_size() != env::kActorChannels * window * window)
+    return InvalidArgument("the actor's input does not match the config's window");
+  bundle_ = std::move(bundle).value();
+  config_ = file->config();
+  run_id_ = w.run_id();
+  version_ = w.policy_version();
+  action_head_ = action;
+  estimate_head_ = bundle_.actor->head_index("estimate");
+  layout_.clear();  // a new encoder: embeddings are recomputed
+  return Status::Ok();
+}
+
+idl::AgentAction AgentPolicy::Decide(const idl::AgentObservation& o) {
+  idl::AgentAction a;
+  a.team_id(o.team_id());
+  a.agent_id(o.agent_id());
+  a.schema_version(idl::kSchemaVersion);
+  a.decision_id(o.decision_id());
+  a.observation_sent_ns(o.sent_ns());
+  a.policy_version(version_);
+  a.action(-1);
+  auto refuse = [&](std::string why) {
+    a.error(std::move(why));
+    return a;
+  };
+  if (!loaded()) return refuse("no weights yet");
+  if (o.schema_version() != idl::kSchemaVersion)
+    return refuse(fmt::format("schema_version {} (this agent reads {})", o.schema_version(), idl::kSchemaVersion));
+  const int n = config_.env().window(), h = config_.env().height(), w = config_.env().width();
+  if (o.window() != n) return refuse(fmt::format("window {} (the model's is {})", o.window(), n));
+  if (o.obs().size() != static_cast<size_t>(bundle_.actor->obs_size()))
+    return refuse(fmt::format("obs has {} values, {} needed", o.obs().size(), bundle_.actor->obs_size()));
+  if (o.mask().size() != static_cast<size_t>(env::kNumActions))
+    return refuse(fmt::format("mask has {} entries, {} needed", o.mask().size(), env::kNumActions));
+  bool any = false;
+  for (uint8_t m : o.mask()) {
+    if (m > 1) return refuse("mask entries must be 0 or 1");
+    any |= m != 0;
+  }
+  if (!any) return refuse("the mask allows no action");
+  for (size_t i = 0; i < o.obs().size(); ++i)
+    if (!std::isfinite(o.obs()[i])) return refuse(fmt::format("obs[{}] is not finite", i));
+  const int dim = bundle_.actor->spec().embedding_dim;
+  if (dim > 0) {
+    if (!o.layout().empty()) {
+      if (o.height() != h || o.width() != w || o.layout().size() != static_cast<size_t>(h) * w)
+        return refuse(fmt::format("layout {} x {} with {} cells (the model's area is {} x {})", o.height(), o.width(),
+                                  o.layout().size(), h, w));
+      for (float x : o.layout())
+        if (!std::isfinite(x)) return refuse("layout is not finite");
+      if (o.layout() != layout_) {
+        layout_ = o.layout();
+        const float* e = bundle_.encoder->Forward(layout_.data(), 1);
+        embedding_.assign(e, e + dim);
+      }
+    } else if (layout_.empty()) {
+      return refuse("no layout yet: send the layout map with the first observation");
+    }
+  }
+  bundle_.actor->Forward(o.obs().data(), embedding_.data(), 1);
+  const int action = nn::MaskedArgmax(bundle_.actor->head_output(action_head_), o.mask().data(), env::kNumActions);
+  a.action(action);
+  if (estimate_head_ >= 0 && (action == env::kActionFlagUnreachable || o.estimate_requested())) {
+    const float* e = bundle_.actor->head_output(estimate_head_);
+    const double cell = config_.env().cell_size_m();
+    a.has_estimate(true);
+    a.estimate_x_m(e[0] * w * cell);
+    a.estimate_y_m(e[1] * h * cell);
+  }
+  return a;
+}
+
+StatusOr<int64_t> RunAgent(const AgentOptions& options) {
+  auto p = dds::Participant::Create(options.transport);
+  if (!p.ok()) return p.status();
+  dds::Participant& part = **p;
+  auto wt = part.Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
+  auto ot = part.Topic<idl::AgentObservationPubSubType>(idl::kAgentObservationTopic);
+  auto at = part.Topic<idl::AgentActionPubSubType>(idl::kAgentActionTopic);
+  for (const auto* t : {&wt, &ot, &at})
+    if (!t->ok()) return t->status();
+  auto weights = part.Reader(*wt, dds::kWeightsReaderProfile);
+  auto observations = part.Reader(*ot, dds::kAgentReaderProfile);
+  auto actions = part.Writer(*at, dds::kAgentWriterProfile);
+  if (!weights.ok()) return weights.status();
+  if (!observations.ok()) return observations.status();
+  if (!actions.ok()) return actions.status();
+  nn::SetNumThreads(options.threads);
+  spdlog::info("agent {}/{} (pid {}): waiting for weights on DDS domain {}", options.team_id, options.agent_id,
+               ::getpid(), options.transport.domain);
+  AgentPolicy policy;
+  int64_t decisions = 0;
+  idl::Weights w;
+  idl::AgentObservation o;
+  dds::fdds::SampleInfo info;
+  while (!(options.stop && options.stop->load())) {
+    // New weights only between decisions.
+    while ((*weights)->take_next_sample(&w, &info) == ReturnCode_t::RETCODE_OK) {
+      if (!info.valid_data) continue;
+      const int64_t before = policy.version();
+      Status loaded = policy.Load(w);
+      if (!loaded.ok())
+        spdlog::warn("agent {}/{}: ignoring weights v{} of '{}': {}", options.team_id, options.agent_id,
+                     w.policy_version(), w.run_id().substr(0, 64), loaded.message());
+      else
+        spdlog::info("agent {}/{}: policy v{} of '{}' (was v{}){}", options.team_id, options.agent_id, policy.version(),
+                     policy.run_id(), before, policy.has_estimate_head() ? ", with the estimate head" : "");
+    }
+    (*observations)->wait_for_unread_message(eprosima::fastrtps::Duration_t(0.05));
+    while ((*observations)->take_next_sample(&o, &info) == ReturnCode_t::RETCODE_OK) {
+      if (!info.valid_data || o.team_id() != options.team_id || o.agent_id() != options.agent_id) continue;
+      idl::AgentAction a = policy.Decide(o);
+      if (a.action() < 0)
+        spdlog::warn("agent {}/{}: refused decision {}: {}", options.team_id, options.agent_id, o.decision_id(), a.error());
+      (*actions)->write(&a);
+      ++decisions;
+      if (options.max_decisions > 0 && decisions >= options.max_decisions) return decisions;
+    }
+  }
+  return decisions;
+}
+
+}  // namespace locus::actor

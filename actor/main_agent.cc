@@ -1,0 +1,45 @@
+// locus-agent: the policy on a deployed team member (actor/agent.h, docs/AGENT.md).
+//   locus-agent --agent-id A [--team T] [--domain D] [--profile P] [--discovery-server IP:PORT]
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "actor/agent.h"
+
+namespace {
+std::atomic<bool> g_stop{false};
+extern "C" void OnStopSignal(int sig) {
+  g_stop.store(true);
+  std::signal(sig, SIG_DFL);
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"locus-agent: greedy decisions (and source estimates) for one deployed team member"};
+  locus::actor::AgentOptions options;
+  app.add_option("--agent-id", options.agent_id, "This agent's id in its team")->required();
+  app.add_option("--team", options.team_id, "Team id");
+  app.add_option("--domain", options.transport.domain, "DDS domain id")->check(CLI::Range(0, 232));
+  app.add_option("--profile", options.transport.participant_profile, "DDS participant profile (locus_shm, locus_udp)");
+  app.add_option("--discovery-server", options.transport.discovery_server, "IP:PORT of a Fast DDS discovery server");
+  app.add_option("--dds-profiles", options.transport.profiles_file, "Fast DDS XML profiles")->check(CLI::ExistingFile);
+  app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
+  app.add_option("--max-decisions", options.max_decisions, "Exit after this many decisions")->check(CLI::PositiveNumber);
+  CLI11_PARSE(app, argc, argv);
+  options.transport.name = "locus-agent";
+  options.stop = &g_stop;
+  std::signal(SIGINT, OnStopSignal);
+  std::signal(SIGTERM, OnStopSignal);
+  spdlog::set_default_logger(spdlog::stderr_color_mt("agent"));
+  spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
+  auto result = locus::actor::RunAgent(options);
+  if (!result.ok()) {
+    std::fprintf(stderr, "locus-agent: error: %s\n", result.status().message().c_str());
+    return 2;
+  }
+  return 0;
+}

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Plots the estimator's training and validation MSE per epoch (the CSV that
+# `locus-learner fit-estimator --out FILE` writes as FILE.estimator.csv), one line pair per
+# variant (transfer, random_frozen_trunk, scratch), log scale, like the paper's loss curves.
+# Usage: deploy/plot_estimator.sh FILE.estimator.csv [OUT.png]   (default: next to the CSV)
+set -euo pipefail
+csv="${1:?usage: plot_estimator.sh FILE.estimator.csv [OUT.png]}"
+out="${2:-${csv%.csv}.png}"
+[[ -f "$csv" ]] || { echo "plot_estimator.sh: no such file: $csv" >&2; exit 2; }
+tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
+variants=$(tail -n +2 "$csv" | cut -d, -f1 | sort -u)
+plot=""
+for v in $variants; do
+  grep "^$v," "$csv" > "$tmp/$v.dat"
+  plot+="'$tmp/$v.dat' using 2:3 with lines lw 2 title '$v train', '$tmp/$v.dat' using 2:4 with lines dt 2 lw 2 title '$v validation', "
+done
+gnuplot <<GP
+set terminal pngcairo size 900,560 noenhanced
+set output '$out'
+set datafile separator ','
+set title 'Estimator: MSE of the source position (fraction of the area) per epoch'
+set xlabel 'epoch'; set ylabel 'MSE'; set logscale y; set grid; set key outside right
+plot ${plot%, }
+GP
+echo "$out"

@@ -1,0 +1,249 @@
+#include "learner/estimator.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <numeric>
+#include <set>
+
+#include <fmt/format.h>
+
+#include "common/check.h"
+#include "common/nn/losses.h"
+#include "common/nn/model_io.h"
+#include "common/nn/optim.h"
+#include "common/rng.h"
+#include "env/game.h"
+#include "env/state.h"
+#include "learner/model_policy.h"
+
+namespace locus::learner {
+namespace {
+
+constexpr uint64_t kEpisodeStream = 0xE5717;
+constexpr uint64_t kSplitStream = 0xE5718;
+
+enum class Variant { kTransfer, kRandomFrozenTrunk, kScratch };
+const char* VariantName(Variant v) {
+  switch (v) {
+    case Variant::kTransfer: return "transfer";
+    case Variant::kRandomFrozenTrunk: return "random_frozen_trunk";
+    case Variant::kScratch: return "scratch";
+  }
+  return "?";
+}
+
+using Net = nn::PolicyNet<float>;
+
+// Copies every tensor of `from` into the same-named tensor of `to` (same shape); the others
+// (the new head) keep their initialisation.
+void CopyMatchingTensors(const Net& from, Net& to) {
+  std::map<std::string, const nn::TensorSlot*> by_name;
+  for (const auto& s : from.slots()) by_name[s.name] = &s;
+  auto src = from.params();
+  auto dst = to.params();
+  for (const auto& s : to.slots()) {
+    auto it = by_name.find(s.name);
+    if (it == by_name.end() || it->second->shape != s.shape) continue;
+    std::copy_n(src.begin() + it->second->offset, s.size(), dst.begin() + s.offset);
+  }
+}
+
+struct Split {
+  std::vector<int64_t> train, validation;  // row indices
+};
+
+}  // namespace
+
+StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy, const config::LocusConfig& config,
+                                             const EstimatorOptions& options) {
+  config::LocusConfig c = config;
+  auto* w = c.mutable_env()->mutable_scenario_weights();
+  w->set_reachable(0);
+  w->set_absent(0);
+  w->set_unreachable(1);
+  auto game = env::Game::Create(c.env());
+  if (!game.ok()) return game.status();
+  if (policy.actor->obs_size() != (*game)->actor_obs_size())
+    return InvalidArgument(fmt::format("the policy's actor takes {} observation values, the config's environment gives {}",
+                                       policy.actor->obs_size(), (*game)->actor_obs_size()));
+  GreedyModelPolicy greedy(&policy);
+  env::State state(*game);
+  const int n = state.num_agents(), size = (*game)->actor_obs_size();
+  const int dim = policy.actor->spec().embedding_dim;
+  EstimatorData d;
+  d.obs_size = size;
+  d.embedding_dim = dim;
+  std::vector<int> actions(n);
+  std::vector<float> layout((*game)->layout_size()), embedding(dim);
+  for (int64_t ep = 0; ep < options.episodes; ++ep) {
+    state.Reset(DeriveSeed(options.seed, {kEpisodeStream, static_cast<uint64_t>(ep)}));
+    greedy.BeginEpisode(state);
+    if (dim > 0) {
+      state.LayoutTensor(layout);
+      const float* e = policy.encoder->Forward(layout.data(), 1);
+      std::copy_n(e, dim, embedding.begin());
+    }
+    ++d.episodes_rolled;
+    while (!state.done()) {
+      greedy.Act(state, actions);
+      const int flags = static_cast<int>(std::count(actions.begin(), actions.end(), env::kActionFlagUnreachable));
+      if (2 * flags > n) {
+        const env::Cell s = state.board().source;
+        for (int a = 0; a < n; ++a) {
+          const size_t at = d.obs.size();
+          d.obs.resize(at + size);
+          state.ObservationTensor(a, std::span<float>(d.obs).subspan(at, size));
+          d.embedding.insert(d.embedding.end(), embedding.begin(), embedding.end());
+          d.target.push_back(static_cast<float>((s.x + 0.5) / state.board().width));
+          d.target.push_back(static_cast<float>((s.y + 0.5) / state.board().height));
+          d.episode.push_back(ep);
+        }
+        ++d.episodes_flagged;
+      }
+      state.ApplyActions(actions);
+    }
+  }
+  return d;
+}
+
+StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, const config::LocusConfig& config,
+                                       const EstimatorOptions& options) {
+  auto bundle = nn::ModelBundle::FromFile(policy_file, "--model");
+  if (!bundle.ok()) return bundle.status();
+  if (bundle->actor->head_index("action") < 0) return InvalidArgument("--model: the actor has no action head");
+  auto data = CollectEstimatorData(*bundle, config, options);
+  if (!data.ok()) return data.status();
+  EstimatorResult result;
+  result.data = std::move(data).value();
+  const EstimatorData& d = result.data;
+  if (d.episodes_flagged < 5)
+    return FailedPrecondition(fmt::format(
+        "the policy flagged 'unreachable' in only {} of {} unreachable episodes; an estimator needs a "
+        "policy that flags (train it longer)", d.episodes_flagged, d.episodes_rolled));
+
+  // Split by episode.
+  std::vector<int64_t> episodes;
+  for (int64_t e : d.episode)
+    if (episodes.empty() || episodes.back() != e) episodes.push_back(e);
+  Rng split_rng(DeriveSeed(options.seed, {kSplitStream}));
+  for (size_t i = episodes.size(); i > 1; --i) std::swap(episodes[i - 1], episodes[split_rng.UniformInt(i)]);
+  const size_t n_val = std::max<size_t>(1, static_cast<size_t>(options.validation_fraction * episodes.size()));
+  std::set<int64_t> val_eps(episodes.begin(), episodes.begin() + static_cast<std::ptrdiff_t>(n_val));
+  Split split;
+  for (size_t r = 0; r < d.episode.size(); ++r) (val_eps.count(d.episode[r]) ? split.validation : split.train).push_back(static_cast<int64_t>(r));
+  if (split.train.empty()) return FailedPrecondition("no training rows after the split (more --episodes)");
+  result.train_rows = static_cast<int64_t>(split.train.size());
+  result.validation_rows = static_cast<int64_t>(split.validation.size());
+  result.validation_episodes = static_cast<int64_t>(n_val);
+
+  nn::PolicyNetSpec spec = bundle->actor->spec();
+  spec.heads = {nn::ActionHead(spec.heads.front().outputs), nn::EstimateHead()};
+  const int dim = d.embedding_dim, size = d.obs_size;
+  auto game = env::Game::Create(config.env());
+  if (!game.ok()) return game.status();
+  const double width_m = config.env().width() * config.env().cell_size_m();
+  const double height_m = config.env().height() * config.env().cell_size_m();
+
+  std::vector<Variant> variants = {Variant::kTransfer};
+  if (options.comparisons) variants.insert(variants.end(), {Variant::kRandomFrozenTrunk, Variant::kScratch});
+  std::unique_ptr<Net> deployed;
+  for (Variant v : variants) {
+    const auto start = std::chrono::steady_clock::now();
+    auto net = std::make_unique<Net>(spec);
+    Rng init(DeriveSeed(options.seed, {0xE5719, static_cast<uint64_t>(v)}));
+    net->Init(init);
+    if (v == Variant::kTransfer) CopyMatchingTensors(*bundle->actor, *net);
+    const int action = net->head_index("action"), estimate = net->head_index("estimate");
+    net->SetHeadFrozen(action, true);
+    net->SetTrunkFrozen(v != Variant::kScratch);
+    nn::AdamOptions ao;
+    ao.learning_rate = options.learning_rate;
+    nn::Adam<float> adam(net->num_params(), ao);
+    EstimatorVariantResult vr;
+    vr.variant = VariantName(v);
+    const int B = options.batch_size;
+    std::vector<float> obs(static_cast<size_t>(B) * size), emb(static_cast<size_t>(B) * dim), tgt(2 * B), d_est(2 * B);
+    auto gather = [&](const std::vector<int64_t>& rows, size_t from, int count) {
+      for (int i = 0; i < count; ++i) {
+        const int64_t r = rows[from + i];
+        std::copy_n(d.obs.begin() + r * size, size, obs.begin() + static_cast<size_t>(i) * size);
+        std::copy_n(d.embedding.begin() + r * dim, dim, emb.begin() + static_cast<size_t>(i) * dim);
+        tgt[2 * i] = d.target[2 * r];
+        tgt[2 * i + 1] = d.target[2 * r + 1];
+      }
+    };
+    // MSE over `rows` (and the predictions, for the localization error).
+    auto evaluate = [&](const std::vector<int64_t>& rows, std::vector<float>* preds) {
+      double sum = 0;
+      for (size_t at = 0; at < rows.size(); at += B) {
+        const int count = static_cast<int>(std::min<size_t>(B, rows.size() - at));
+        gather(rows, at, count);
+        net->Forward(obs.data(), emb.data(), count);
+        const float* p = net->head_output(estimate);
+        for (int i = 0; i < 2 * count; ++i) sum += (p[i] - tgt[i]) * (p[i] - tgt[i]);
+        if (preds) preds->insert(preds->end(), p, p + 2 * count);
+      }
+      return rows.empty() ? 0.0 : sum / (2.0 * rows.size());
+    };
+    std::vector<int64_t> order = split.train;
+    Rng shuffle(DeriveSeed(options.seed, {0xE571A, static_cast<uint64_t>(v)}));
+    for (int epoch = 1; epoch <= options.epochs; ++epoch) {
+      for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.UniformInt(i)]);
+      double sum = 0;
+      for (size_t at = 0; at < order.size(); at += B) {
+        const int count = static_cast<int>(std::min<size_t>(B, order.size() - at));
+        gather(order, at, count);
+        net->ZeroGrad();
+        net->Forward(obs.data(), emb.data(), count);
+        sum += nn::MseLoss(net->head_output(estimate), tgt.data(), 2 * count, d_est.data()) * count;
+        std::vector<const float*> d_heads(2, nullptr);
+        d_heads[estimate] = d_est.data();
+        net->Backward(d_heads, count);
+        adam.Step(net->params(), net->grads());
+      }
+      result.curve.push_back({vr.variant, epoch, sum / order.size(), evaluate(split.validation, nullptr)});
+    }
+    vr.train_mse = evaluate(split.train, nullptr);
+    std::vector<float> preds;
+    vr.validation_mse = evaluate(split.validation, &preds);
+    // The team's estimate: the mean of its agents' estimates, per held-out episode.
+    std::map<int64_t, std::array<double, 5>> team;  // sum x, sum y, count, target x, target y
+    for (size_t i = 0; i < split.validation.size(); ++i) {
+      const int64_t r = split.validation[i];
+      auto& t = team[d.episode[r]];
+      t[0] += preds[2 * i];
+      t[1] += preds[2 * i + 1];
+      t[2] += 1;
+      t[3] = d.target[2 * r];
+      t[4] = d.target[2 * r + 1];
+    }
+    std::vector<double> errors;
+    for (const auto& [ep, t] : team)
+      errors.push_back(std::hypot((t[0] / t[2] - t[3]) * width_m, (t[1] / t[2] - t[4]) * height_m));
+    std::sort(errors.begin(), errors.end());
+    vr.mean_error_m = errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
+    vr.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
+    int64_t trained = 0;
+    for (const auto& s : net->slots()) {
+      const bool head_est = s.name.find("estimate") != std::string::npos;
+      const bool head_act = s.name.find("action") != std::string::npos;
+      if (head_est || (v == Variant::kScratch && !head_act)) trained += s.size();
+    }
+    vr.trained_params = trained;
+    vr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    result.variants.push_back(vr);
+    if (v == Variant::kTransfer) deployed = std::move(net);
+  }
+  // The deployed model: the policy file with the two-head actor (its action head and trunk are
+  // the policy's, bit for bit).
+  result.deployed = policy_file;
+  result.deployed.clear_training();
+  for (auto& net : *result.deployed.mutable_networks())
+    if (net.name() == "actor") net = nn::ExportNetwork("actor", *deployed);
+  (void)game;
+  return result;
+}
+
+}  // namespace locus::learner

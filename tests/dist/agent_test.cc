@@ -1,0 +1,257 @@
+// Live agents: the decision rule against the in-process greedy policy and the estimate head,
+// malformed observations, and a simulated deployment: two locus-agent processes drive a team
+// through full episodes, the test process playing the environment and talking to them only
+// over DDS, with a weight update mid-run.
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <map>
+
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "actor/agent.h"
+#include "common/nn/model_io.h"
+#include "common/rng.h"
+#include "env/game.h"
+#include "env/state.h"
+#include "idl/dds.h"
+#include "idl/locusPubSubTypes.h"
+#include "idl/topics.h"
+#include "learner/model_factory.h"
+#include "learner/model_policy.h"
+#include "tests/learner/tiny_config.h"
+#include "tests/process_util.h"
+
+namespace locus::actor {
+namespace {
+
+using namespace locus::testing;  // NOLINT
+using namespace std::chrono_literals;
+using ::testing::HasSubstr;
+
+int TestDomain() { return 1 + static_cast<int>(::getpid() % 99); }
+
+// A tiny model whose actor has the action and estimate heads; `flag_bias` pushes it to flag.
+model::ModelFile TwoHeadModel(uint64_t seed, float flag_bias, int64_t version) {
+  const config::LocusConfig config = learner::TinyConfig();
+  nn::ModelBundle bundle = learner::NewModelBundle(config, nullptr);
+  nn::PolicyNetSpec spec = bundle.actor->spec();
+  spec.heads.push_back(nn::EstimateHead());
+  auto actor = std::make_unique<nn::PolicyNet<float>>(spec);
+  Rng rng(seed);
+  actor->Init(rng);
+  for (const auto& s : actor->slots())
+    if (s.name == "head.action.bias") actor->params()[s.offset + env::kActionFlagUnreachable] += flag_bias;
+  bundle.actor = std::move(actor);
+  bundle.policy_version = version;
+  model::ModelFile file = bundle.ToFile();
+  *file.mutable_config() = config;
+  return file;
+}
+
+idl::Weights WeightsOf(const model::ModelFile& file) {
+  idl::Weights w;
+  w.schema_version(idl::kSchemaVersion);
+  w.run_id("agent-test");
+  w.policy_version(file.policy_version());
+  const std::string bytes = nn::SerializeModelFile(file);
+  w.model().assign(bytes.begin(), bytes.end());
+  return w;
+}
+
+idl::AgentObservation Observe(const env::State& s, int agent, uint64_t decision, bool with_layout) {
+  const env::Game& g = s.game();
+  idl::AgentObservation o;
+  o.team_id(0);
+  o.agent_id(static_cast<uint32_t>(agent));
+  o.schema_version(idl::kSchemaVersion);
+  o.decision_id(decision);
+  o.window(g.window());
+  o.obs().resize(g.actor_obs_size());
+  s.ObservationTensor(agent, o.obs());
+  o.mask().resize(env::kNumActions);
+  s.LegalActionMask(agent, o.mask());
+  o.height(g.height());
+  o.width(g.width());
+  if (with_layout) {
+    o.layout().resize(g.layout_size());
+    s.LayoutTensor(o.layout());
+  }
+  return o;
+}
+
+TEST(AgentPolicyTest, DecidesLikeTheInProcessGreedyPolicyAndEstimatesWithItsHead) {
+  const model::ModelFile file = TwoHeadModel(5, 0.0f, 3);
+  AgentPolicy policy;
+  ASSERT_TRUE(policy.Load(WeightsOf(file)).ok());
+  EXPECT_EQ(policy.version(), 3);
+  EXPECT_TRUE(policy.has_estimate_head());
+  auto bundle = nn::ModelBundle::FromFile(file, "test");
+  ASSERT_TRUE(bundle.ok());
+  learner::GreedyModelPolicy greedy(&*bundle);
+  auto game = env::Game::Create(learner::TinyConfig().env());
+  env::State s(*game);
+  int compared = 0;
+  for (uint64_t ep = 0; ep < 5; ++ep) {
+    s.Reset(ep);
+    greedy.BeginEpisode(s);
+    std::vector<float> layout((*game)->layout_size());
+    s.LayoutTensor(layout);
+    const float* emb = bundle->encoder->Forward(layout.data(), 1);
+    const std::vector<float> embedding(emb, emb + bundle->actor->spec().embedding_dim);
+    while (!s.done()) {
+      std::vector<int> expected(s.num_agents()), actions(s.num_agents());
+      greedy.Act(s, expected);
+      for (int a = 0; a < s.num_agents(); ++a) {
+        idl::AgentObservation o = Observe(s, a, compared, s.step() == 0);
+        o.estimate_requested(true);
+        idl::AgentAction act = policy.Decide(o);
+        ASSERT_EQ(act.error(), "");
+        EXPECT_EQ(act.action(), expected[a]);
+        actions[a] = act.action();
+        ASSERT_TRUE(act.has_estimate());
+        // The estimate head's output, as a fraction of the area, in metres.
+        bundle->actor->Forward(o.obs().data(), embedding.data(), 1);
+        const float* e = bundle->actor->head_output(bundle->actor->head_index("estimate"));
+        const auto& env_cfg = learner::TinyConfig().env();
+        EXPECT_NEAR(act.estimate_x_m(), e[0] * env_cfg.width() * env_cfg.cell_size_m(), 1e-3);
+        EXPECT_NEAR(act.estimate_y_m(), e[1] * env_cfg.height() * env_cfg.cell_size_m(), 1e-3);
+        ++compared;
+      }
+      s.ApplyActions(actions);
+    }
+  }
+  EXPECT_GT(compared, 20);
+}
+
+TEST(AgentPolicyTest, RefusesMalformedObservationsWithTheReason) {
+  AgentPolicy policy;
+  auto game = env::Game::Create(learner::TinyConfig().env());
+  env::State s(*game);
+  s.Reset(1);
+  EXPECT_THAT(policy.Decide(Observe(s, 0, 0, true)).error(), HasSubstr("no weights yet"));
+  ASSERT_TRUE(policy.Load(WeightsOf(TwoHeadModel(5, 0.0f, 1))).ok());
+  struct Case {
+    std::function<void(idl::AgentObservation&)> spoil;
+    std::string reason;
+  };
+  const std::vector<Case> cases = {
+      {[](auto& o) { o.window(7); }, "window 7"},
+      {[](auto& o) { o.obs().pop_back(); }, "obs has"},
+      {[](auto& o) { o.obs()[3] = std::nanf(""); }, "obs[3] is not finite"},
+      {[](auto& o) { o.mask().assign(env::kNumActions, 0); }, "allows no action"},
+      {[](auto& o) { o.mask()[0] = 9; }, "0 or 1"},
+      {[](auto& o) { o.layout().resize(3); }, "layout"},
+      {[](auto& o) { o.layout().clear(); }, "no layout yet"},
+      {[](auto& o) { o.schema_version(99); }, "schema_version 99"},
+  };
+  for (const Case& c : cases) {
+    idl::AgentObservation o = Observe(s, 0, 0, true);
+    c.spoil(o);
+    const idl::AgentAction a = policy.Decide(o);
+    EXPECT_EQ(a.action(), -1);
+    EXPECT_THAT(a.error(), HasSubstr(c.reason));
+  }
+  // Invalid weights are refused and the policy kept.
+  idl::Weights bad = WeightsOf(TwoHeadModel(6, 0.0f, 9));
+  bad.model().resize(100);
+  EXPECT_FALSE(policy.Load(bad).ok());
+  EXPECT_EQ(policy.version(), 1);
+}
+
+// The deployment: the test is the environment (and the weight source); the agents are processes.
+TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDecisions) {
+  const fs::path dir = fs::path(::testing::TempDir()) / ("locus_agent_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string domain = std::to_string(TestDomain());
+  const config::LocusConfig config = learner::TinyConfig();
+  const int n = config.env().num_agents();
+  std::vector<Child> agents;
+  for (int a = 0; a < n; ++a)
+    agents.push_back(Spawn({LOCUS_AGENT_BIN, "--agent-id", std::to_string(a), "--domain", domain}, dir,
+                           "agent" + std::to_string(a)));
+  dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  auto p = dds::Participant::Create(opt);
+  ASSERT_TRUE(p.ok());
+  auto wt = (*p)->Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
+  auto ot = (*p)->Topic<idl::AgentObservationPubSubType>(idl::kAgentObservationTopic);
+  auto at = (*p)->Topic<idl::AgentActionPubSubType>(idl::kAgentActionTopic);
+  auto wwriter = (*p)->Writer(*wt, dds::kWeightsWriterProfile);
+  auto owriter = (*p)->Writer(*ot, dds::kAgentWriterProfile);
+  auto areader = (*p)->Reader(*at, dds::kAgentReaderProfile);
+  ASSERT_TRUE(wwriter.ok() && owriter.ok() && areader.ok());
+  // Version 1 moves around; version 2 always flags "unreachable" (so estimates are produced).
+  std::map<int64_t, model::ModelFile> files = {{1, TwoHeadModel(11, 0.0f, 1)}, {2, TwoHeadModel(12, 100.0f, 2)}};
+  std::map<int64_t, nn::ModelBundle> bundles;
+  for (auto& [v, f] : files) bundles.emplace(v, std::move(nn::ModelBundle::FromFile(f, "test")).value());
+  idl::Weights w1 = WeightsOf(files[1]);
+  ASSERT_TRUE((*wwriter)->write(&w1));
+  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*owriter) >= n && dds::MatchedWriters(*areader) >= n; }, 30s));
+  for (int a = 0; a < n; ++a)
+    ASSERT_TRUE(WaitFor([&] { return Slurp(dir / ("agent" + std::to_string(a) + ".err")).find("policy v1") != std::string::npos; },
+                        30s)) << "agent " << a << " never got the weights";
+
+  auto game = env::Game::Create(config.env());
+  env::State s(*game);
+  uint64_t decision = 0;
+  int64_t swapped_at = -1, estimates = 0, episodes = 0, v2_decisions = 0;
+  idl::AgentAction act;
+  dds::fdds::SampleInfo info;
+  for (uint64_t ep = 0; ep < 6; ++ep, ++episodes) {
+    s.Reset(100 + ep);
+    std::map<int64_t, learner::GreedyModelPolicy> greedy;
+    for (auto& [v, b] : bundles) greedy.emplace(v, learner::GreedyModelPolicy(&b));
+    for (auto& [v, g] : greedy) g.BeginEpisode(s);
+    while (!s.done()) {
+      if (ep == 3 && swapped_at < 0) {  // the weight update, mid-run
+        idl::Weights w2 = WeightsOf(files[2]);
+        ASSERT_TRUE((*wwriter)->write(&w2));
+        swapped_at = static_cast<int64_t>(decision);
+      }
+      ++decision;
+      for (int a = 0; a < n; ++a) {
+        idl::AgentObservation o = Observe(s, a, decision, true);
+        ASSERT_TRUE((*owriter)->write(&o));
+      }
+      std::map<uint32_t, idl::AgentAction> got;
+      ASSERT_TRUE(WaitFor([&] {
+        while ((*areader)->take_next_sample(&act, &info) == ReturnCode_t::RETCODE_OK)
+          if (info.valid_data && act.decision_id() == decision) got[act.agent_id()] = act;
+        return static_cast<int>(got.size()) == n;
+      }, 10s)) << "decision " << decision << ": " << got.size() << " of " << n << " answers";
+      std::vector<int> actions(n);
+      for (auto& [id, a] : got) {
+        ASSERT_EQ(a.error(), "");
+        ASSERT_TRUE(bundles.count(a.policy_version())) << a.policy_version();
+        std::vector<int> expected(n);
+        greedy.at(a.policy_version()).Act(s, expected);
+        EXPECT_EQ(a.action(), expected[id]) << "decision " << decision << " agent " << id;
+        actions[id] = a.action();
+        if (a.policy_version() == 2) ++v2_decisions;
+        if (a.action() == env::kActionFlagUnreachable) {
+          EXPECT_TRUE(a.has_estimate());
+          EXPECT_TRUE(std::isfinite(a.estimate_x_m()) && std::isfinite(a.estimate_y_m()));
+          ++estimates;
+        }
+      }
+      s.ApplyActions(actions);
+    }
+  }
+  EXPECT_GT(v2_decisions, 0) << "the agents never used the new weights";
+  EXPECT_GT(estimates, 0) << "no estimate when the team flagged unreachable";
+  for (Child& c : agents) {
+    kill(c.pid, SIGTERM);
+    EXPECT_EQ(Wait(c, 20s), 0) << Slurp(c.err);
+  }
+  EXPECT_THAT(Slurp(dir / "agent0.err"), HasSubstr("policy v2"));
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace locus::actor

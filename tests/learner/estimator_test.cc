@@ -1,0 +1,106 @@
+// The transfer-learned estimator: data at the flag step, the frozen trunk and action head, the
+// head's training, the deployed two-head model, and the error for a policy that never flags.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "common/nn/model_bundle.h"
+#include "common/rng.h"
+#include "learner/estimator.h"
+#include "learner/model_factory.h"
+#include "tests/learner/tiny_config.h"
+
+namespace locus::learner {
+namespace {
+
+// A tiny policy whose greedy choice is always `action` (a large bias on it).
+model::ModelFile PolicyThatAlways(int action) {
+  const config::LocusConfig config = TinyConfig();
+  nn::ModelBundle bundle = NewModelBundle(config, nullptr);
+  for (const auto& s : bundle.actor->slots())
+    if (s.name == "head.action.bias") bundle.actor->params()[s.offset + action] = 100.0f;
+  model::ModelFile file = bundle.ToFile();
+  *file.mutable_config() = config;
+  return file;
+}
+
+EstimatorOptions Small() {
+  EstimatorOptions o;
+  o.episodes = 120;
+  o.epochs = 15;
+  o.batch_size = 16;
+  o.learning_rate = 3e-3;
+  return o;
+}
+
+TEST(EstimatorTest, RecordsEveryAgentAtTheFlagStepWithTheSourceCell) {
+  model::ModelFile file = PolicyThatAlways(10);
+  auto bundle = nn::ModelBundle::FromFile(file, "test");
+  ASSERT_TRUE(bundle.ok());
+  auto data = CollectEstimatorData(*bundle, TinyConfig(), Small());
+  ASSERT_TRUE(data.ok()) << data.status().ToString();
+  EXPECT_EQ(data->episodes_rolled, 120);
+  EXPECT_EQ(data->episodes_flagged, 120);  // the team flags at its first step
+  const int agents = TinyConfig().env().num_agents();
+  ASSERT_EQ(data->episode.size(), static_cast<size_t>(120 * agents));
+  EXPECT_EQ(data->obs.size(), data->episode.size() * data->obs_size);
+  for (size_t r = 0; r < data->episode.size(); ++r) {
+    EXPECT_GT(data->target[2 * r], 0.0f);
+    EXPECT_LT(data->target[2 * r], 1.0f);
+    if (r % agents) {
+      EXPECT_EQ(data->target[2 * r], data->target[2 * (r - 1)]);  // one source per episode
+    }
+  }
+}
+
+TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
+  const model::ModelFile file = PolicyThatAlways(10);
+  auto result = FitEstimator(file, TinyConfig(), Small());
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  ASSERT_EQ(result->variants.size(), 3u);
+  EXPECT_EQ(result->variants[0].variant, "transfer");
+  EXPECT_EQ(result->variants[0].trained_params, 16 * 2 + 2);  // the 16 -> 2 head only
+  EXPECT_GT(result->variants[2].trained_params, result->variants[0].trained_params);  // scratch trains the trunk
+  EXPECT_GT(result->validation_rows, 0);
+  // Training lowers the loss of every variant.
+  for (const std::string v : {"transfer", "random_frozen_trunk", "scratch"}) {
+    double first = -1, last = -1;
+    for (const auto& e : result->curve)
+      if (e.variant == v) {
+        if (first < 0) first = e.train_mse;
+        last = e.train_mse;
+      }
+    EXPECT_LT(last, first) << v;
+  }
+  for (const auto& v : result->variants) {
+    EXPECT_GT(v.mean_error_m, 0.0);
+    EXPECT_LT(v.mean_error_m, 250.0 * 1.5);  // within the area's diagonal
+  }
+  // The deployed model: the policy's trunk and action head bit for bit, plus the estimate head.
+  auto deployed = nn::ModelBundle::FromFile(result->deployed, "deployed");
+  auto policy = nn::ModelBundle::FromFile(file, "policy");
+  ASSERT_TRUE(deployed.ok()) << deployed.status().ToString();
+  ASSERT_TRUE(policy.ok());
+  nn::PolicyNet<float>& two = *deployed->actor;
+  nn::PolicyNet<float>& one = *policy->actor;
+  ASSERT_GE(two.head_index("estimate"), 0);
+  ASSERT_GE(two.head_index("action"), 0);
+  EXPECT_FALSE(result->deployed.has_training());
+  Rng rng(3);
+  std::vector<float> obs(static_cast<size_t>(4) * one.obs_size()), emb(4 * one.spec().embedding_dim);
+  for (auto& x : obs) x = static_cast<float>(rng.Uniform());
+  for (auto& x : emb) x = static_cast<float>(rng.Uniform());
+  one.Forward(obs.data(), emb.data(), 4);
+  std::vector<float> a(one.head_output(one.head_index("action")), one.head_output(one.head_index("action")) + 44);
+  two.Forward(obs.data(), emb.data(), 4);
+  std::vector<float> b(two.head_output(two.head_index("action")), two.head_output(two.head_index("action")) + 44);
+  EXPECT_EQ(a, b);
+}
+
+TEST(EstimatorTest, APolicyThatNeverFlagsIsAClearError) {
+  auto result = FitEstimator(PolicyThatAlways(8), TinyConfig(), Small());
+  ASSERT_FALSE(result.ok());
+  EXPECT_THAT(result.status().message(), ::testing::HasSubstr("flagged 'unreachable' in only 0 of 120"));
+}
+
+}  // namespace
+}  // namespace locus::learner
