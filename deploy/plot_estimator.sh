@@ -19,7 +19,7 @@ set terminal pngcairo size 900,560 noenhanced
 set output '$out'
 set datafile separator ','
 set title 'Estimator: MSE of the source position (fraction of the area) per epoch'
-set xlabel 'epoch'; set ylabel 'MSE'; set logscale y; set grid; set key outside right
+set xlabel 'epoch'; set ylabel 'MSE'; set logscale y; set grid; set key top right
 plot ${plot%, }
 GP
 echo "$out"

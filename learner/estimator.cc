@@ -236,6 +236,31 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
     result.variants.push_back(vr);
     if (v == Variant::kTransfer) deployed = std::move(net);
   }
+  // For scale: the error of always answering the training set's mean source position.
+  {
+    double mx = 0, my = 0;
+    for (int64_t r : split.train) {
+      mx += d.target[2 * r];
+      my += d.target[2 * r + 1];
+    }
+    mx /= static_cast<double>(split.train.size());
+    my /= static_cast<double>(split.train.size());
+    std::map<int64_t, std::pair<double, double>> truth;
+    double mse = 0;
+    for (int64_t r : split.validation) {
+      truth[d.episode[r]] = {d.target[2 * r], d.target[2 * r + 1]};
+      mse += ((d.target[2 * r] - mx) * (d.target[2 * r] - mx) + (d.target[2 * r + 1] - my) * (d.target[2 * r + 1] - my)) / 2;
+    }
+    std::vector<double> errors;
+    for (const auto& [ep, t] : truth) errors.push_back(std::hypot((mx - t.first) * width_m, (my - t.second) * height_m));
+    std::sort(errors.begin(), errors.end());
+    EstimatorVariantResult base;
+    base.variant = "mean_baseline";
+    base.validation_mse = split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
+    base.mean_error_m = errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
+    base.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
+    result.variants.push_back(base);
+  }
   // The deployed model: the policy file with the two-head actor (its action head and trunk are
   // the policy's, bit for bit).
   result.deployed = policy_file;

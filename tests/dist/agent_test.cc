@@ -253,5 +253,45 @@ TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDec
   fs::remove_all(dir);
 }
 
+TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
+  const fs::path dir = fs::path(::testing::TempDir()) / ("locus_serve_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const model::ModelFile file = TwoHeadModel(21, 0.0f, 17);
+  ASSERT_TRUE(nn::WriteModelFile((dir / "deployed.pb").string(), file).ok());
+  const std::string domain = std::to_string(TestDomain());
+  Child server = Spawn({LOCUS_LEARNER_BIN, "serve-weights", "--model", (dir / "deployed.pb").string(), "--domain", domain},
+                       dir, "serve");
+  ASSERT_TRUE(WaitFor([&] { return Slurp(server.err).find("on locus/weights") != std::string::npos; }, 30s))
+      << Slurp(server.err);
+  // A reader that joins afterwards gets the model at once.
+  dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  auto p = dds::Participant::Create(opt);
+  ASSERT_TRUE(p.ok());
+  auto wt = (*p)->Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
+  auto reader = (*p)->Reader(*wt, dds::kWeightsReaderProfile);
+  ASSERT_TRUE(reader.ok());
+  idl::Weights w;
+  dds::fdds::SampleInfo info;
+  ASSERT_TRUE(WaitFor([&] { return (*reader)->take_next_sample(&w, &info) == ReturnCode_t::RETCODE_OK && info.valid_data; }, 30s));
+  EXPECT_EQ(w.run_id(), "serve:deployed.pb");
+  EXPECT_EQ(w.policy_version(), 17);
+  AgentPolicy policy;
+  ASSERT_TRUE(policy.Load(w).ok());
+  EXPECT_TRUE(policy.has_estimate_head());
+  kill(server.pid, SIGTERM);
+  EXPECT_EQ(Wait(server, 20s), 0) << Slurp(server.err);
+  // A corrupt model is refused with the reason; nothing is served.
+  std::string bytes = Slurp(dir / "deployed.pb");
+  bytes[bytes.size() / 2] ^= 0x55;
+  ASSERT_TRUE(WriteFileAtomic((dir / "corrupt.pb").string(), bytes).ok());
+  Child bad = Spawn({LOCUS_LEARNER_BIN, "serve-weights", "--model", (dir / "corrupt.pb").string(), "--domain", domain},
+                    dir, "bad");
+  EXPECT_EQ(Wait(bad, 30s), 2);
+  EXPECT_THAT(Slurp(bad.err), HasSubstr("corrupt.pb"));
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace locus::actor

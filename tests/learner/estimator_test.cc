@@ -56,7 +56,9 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
   const model::ModelFile file = PolicyThatAlways(10);
   auto result = FitEstimator(file, TinyConfig(), Small());
   ASSERT_TRUE(result.ok()) << result.status().ToString();
-  ASSERT_EQ(result->variants.size(), 3u);
+  ASSERT_EQ(result->variants.size(), 4u);
+  EXPECT_EQ(result->variants[3].variant, "mean_baseline");
+  EXPECT_EQ(result->variants[3].trained_params, 0);
   EXPECT_EQ(result->variants[0].variant, "transfer");
   EXPECT_EQ(result->variants[0].trained_params, 16 * 2 + 2);  // the 16 -> 2 head only
   EXPECT_GT(result->variants[2].trained_params, result->variants[0].trained_params);  // scratch trains the trunk
@@ -72,7 +74,7 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
     EXPECT_LT(last, first) << v;
   }
   for (const auto& v : result->variants) {
-    EXPECT_GT(v.mean_error_m, 0.0);
+    EXPECT_GT(v.mean_error_m, 0.0) << v.variant;
     EXPECT_LT(v.mean_error_m, 250.0 * 1.5);  // within the area's diagonal
   }
   // The deployed model: the policy's trunk and action head bit for bit, plus the estimate head.
