@@ -558,8 +558,11 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
              s.update_, s.env_steps_, sps, s.bundle_.policy_version, train_eps.mean_return(),
              100 * train_eps.success_rate(), st.approx_kl, st.clip_fraction, st.explained_variance,
              st.entropy, st.value_loss, st.skipped ? fmt::format(" | {} steps skipped (non-finite)", st.skipped) : "",
-             options.source ? fmt::format(" | actors {} chunks {} lag {:.2f}/{} stale {} rejected {}", cs.actors,
-                                          cs.chunks, cs.lag_mean, cs.lag_max, cs.stale, cs.rejected)
+             options.source ? fmt::format(" | actors {} chunks {} lag {:.2f}/{} stale {} rejected {}{}", cs.actors,
+                                          cs.chunks, cs.lag_mean, cs.lag_max, cs.stale, cs.rejected,
+                                          progress.eval_success >= 0
+                                              ? fmt::format(" | last eval {:.0f}%", 100 * progress.eval_success)
+                                              : std::string())
                             : std::string());
     while (s.env_steps_ >= s.next_eval_) {
       if (s.next_eval_ + config.eval().interval_env_steps() > s.env_steps_) run_eval();
