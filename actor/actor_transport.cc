@@ -13,14 +13,9 @@ StatusOr<std::unique_ptr<ActorTransport>> ActorTransport::Create(const dds::Tran
   if (!p.ok()) return p.status();
   t->participant_ = std::move(p).value();
   dds::Participant& part = *t->participant_;
-  auto wt = part.Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
-  auto ct = part.Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
-  auto ht = part.Topic<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic);
-  for (const auto* topic : {&wt, &ct, &ht})
-    if (!topic->ok()) return topic->status();
-  auto w = part.Reader(*wt, dds::kWeightsReaderProfile);
-  auto c = part.Writer(*ct, dds::kTrajectoryWriterProfile);
-  auto h = part.Writer(*ht, dds::kHeartbeatWriterProfile);
+  auto w = part.ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsReaderProfile);
+  auto c = part.WriterOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic, dds::kTrajectoryWriterProfile);
+  auto h = part.WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic, dds::kHeartbeatWriterProfile);
   if (!w.ok()) return w.status();
   if (!c.ok()) return c.status();
   if (!h.ok()) return h.status();

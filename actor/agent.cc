@@ -108,14 +108,9 @@ StatusOr<int64_t> RunAgent(const AgentOptions& options) {
   auto p = dds::Participant::Create(options.transport);
   if (!p.ok()) return p.status();
   dds::Participant& part = **p;
-  auto wt = part.Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
-  auto ot = part.Topic<idl::AgentObservationPubSubType>(idl::kAgentObservationTopic);
-  auto at = part.Topic<idl::AgentActionPubSubType>(idl::kAgentActionTopic);
-  for (const auto* t : {&wt, &ot, &at})
-    if (!t->ok()) return t->status();
-  auto weights = part.Reader(*wt, dds::kWeightsReaderProfile);
-  auto observations = part.Reader(*ot, dds::kAgentReaderProfile);
-  auto actions = part.Writer(*at, dds::kAgentWriterProfile);
+  auto weights = part.ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsReaderProfile);
+  auto observations = part.ReaderOn<idl::AgentObservationPubSubType>(idl::kAgentObservationTopic, dds::kAgentReaderProfile);
+  auto actions = part.WriterOn<idl::AgentActionPubSubType>(idl::kAgentActionTopic, dds::kAgentWriterProfile);
   if (!weights.ok()) return weights.status();
   if (!observations.ok()) return observations.status();
   if (!actions.ok()) return actions.status();

@@ -63,6 +63,19 @@ class Participant {
   }
   StatusOr<fdds::DataWriter*> Writer(fdds::Topic* topic, const char* profile);
   StatusOr<fdds::DataReader*> Reader(fdds::Topic* topic, const char* profile);
+  // The topic and an endpoint on it, in one step.
+  template <typename PubSubType>
+  StatusOr<fdds::DataWriter*> WriterOn(const std::string& topic, const char* profile) {
+    auto t = Topic<PubSubType>(topic);
+    if (!t.ok()) return t.status();
+    return Writer(*t, profile);
+  }
+  template <typename PubSubType>
+  StatusOr<fdds::DataReader*> ReaderOn(const std::string& topic, const char* profile) {
+    auto t = Topic<PubSubType>(topic);
+    if (!t.ok()) return t.status();
+    return Reader(*t, profile);
+  }
   fdds::DomainParticipant* get() { return participant_; }
   const TransportOptions& options() const { return options_; }
 

@@ -16,16 +16,10 @@ StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(const dds::
   if (!p.ok()) return p.status();
   t->participant_ = std::move(p).value();
   dds::Participant& part = *t->participant_;
-  auto wt = part.Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
-  auto ct = part.Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
-  auto ht = part.Topic<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic);
-  auto st = part.Topic<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
-  for (const auto* topic : {&wt, &ct, &ht, &st})
-    if (!topic->ok()) return topic->status();
-  auto w = part.Writer(*wt, dds::kWeightsWriterProfile);
-  auto s = part.Writer(*st, dds::kStatusWriterProfile);
-  auto c = part.Reader(*ct, dds::kTrajectoryReaderProfile);
-  auto h = part.Reader(*ht, dds::kHeartbeatReaderProfile);
+  auto w = part.WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
+  auto s = part.WriterOn<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic, dds::kStatusWriterProfile);
+  auto c = part.ReaderOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic, dds::kTrajectoryReaderProfile);
+  auto h = part.ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic, dds::kHeartbeatReaderProfile);
   if (!w.ok()) return w.status();
   if (!s.ok()) return s.status();
   if (!c.ok()) return c.status();

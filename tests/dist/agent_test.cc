@@ -117,7 +117,8 @@ TEST(AgentPolicyTest, DecidesLikeTheInProcessGreedyPolicyAndEstimatesWithItsHead
         // The estimate head's output, as a fraction of the area, in metres.
         bundle->actor->Forward(o.obs().data(), embedding.data(), 1);
         const float* e = bundle->actor->head_output(bundle->actor->head_index("estimate"));
-        const auto& env_cfg = learner::TinyConfig().env();
+        const config::LocusConfig tiny = learner::TinyConfig();
+        const auto& env_cfg = tiny.env();
         EXPECT_NEAR(act.estimate_x_m(), e[0] * env_cfg.width() * env_cfg.cell_size_m(), 1e-3);
         EXPECT_NEAR(act.estimate_y_m(), e[1] * env_cfg.height() * env_cfg.cell_size_m(), 1e-3);
         ++compared;

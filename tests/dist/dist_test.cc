@@ -13,6 +13,7 @@
 #include <gtest/gtest.h>
 
 #include "common/file_util.h"
+#include "common/nn/model_io.h"
 #include "env/game.h"
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 
@@ -21,6 +22,7 @@
 #include "idl/topics.h"
 #include "learner/chunk.h"
 #include "learner/distributed.h"
+#include "learner/model_factory.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 
@@ -235,36 +237,66 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
 }
 
 TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
-  // Async, so that an actor whose newest sample was the hostile one keeps collecting.
-  WriteConfig("dist { mode: ASYNC }");
-  const fs::path run = dir_ / "run";
-  Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
-  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 2; }, 60s)) << Slurp(c.err);
+  // The test is the only weights writer here (no learner), so nothing races its samples.
+  Child& actor = Start({actor_, "--domain", domain_, "--actor-id", "7", "--envs", "1"}, "actor");
   dds::TransportOptions opt;
   opt.domain = TestDomain();
   auto participant = dds::Participant::Create(opt);
   ASSERT_TRUE(participant.ok());
-  auto topic = (*participant)->Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
-  auto writer = (*participant)->Writer(*topic, dds::kWeightsWriterProfile);
-  ASSERT_TRUE(writer.ok());
+  auto writer = (*participant)->WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
+  auto beats = (*participant)->ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                                        dds::kHeartbeatReaderProfile);
+  ASSERT_TRUE(writer.ok() && beats.ok());
   ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
+  auto weights = [&](int64_t version) {
+    config::LocusConfig config = TinyConfig();
+    nn::ModelBundle bundle = NewModelBundle(config, nullptr);
+    bundle.policy_version = version;
+    model::ModelFile file = bundle.ToFile();
+    *file.mutable_config() = config;
+    const std::string bytes = nn::SerializeModelFile(file);
+    idl::Weights w;
+    w.schema_version(idl::kSchemaVersion);
+    w.run_id("run-x");
+    w.policy_version(version);
+    w.model().assign(bytes.begin(), bytes.end());
+    return w;
+  };
+  // The actor's policy version, from its heartbeats.
+  auto version_is = [&](int64_t v) {
+    return WaitFor([&] {
+      idl::ActorHeartbeat hb;
+      eprosima::fastdds::dds::SampleInfo info;
+      bool seen = false;
+      while ((*beats)->take_next_sample(&hb, &info) == ReturnCode_t::RETCODE_OK)
+        if (info.valid_data && hb.actor_id() == 7) seen = hb.policy_version() == v;
+      return seen;
+    }, 30s);
+  };
+  idl::Weights v1 = weights(1);
+  ASSERT_TRUE((*writer)->write(&v1));
+  ASSERT_TRUE(version_is(1)) << Slurp(actor.err);
   idl::Weights garbage;
   garbage.schema_version(idl::kSchemaVersion);
   garbage.run_id("evil");
   garbage.policy_version(1 << 30);
   garbage.model().assign(5000, 0x5A);
-  idl::Weights future = garbage;
-  future.schema_version(idl::kSchemaVersion + 9);
   ASSERT_TRUE((*writer)->write(&garbage));
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 1; }, 30s)) << Slurp(actor.err);
+  EXPECT_THAT(Slurp(actor.err), HasSubstr("of run 'evil'"));
+  idl::Weights future = v1;
+  future.schema_version(idl::kSchemaVersion + 9);
+  future.policy_version(5);
   ASSERT_TRUE((*writer)->write(&future));
-  const fs::path actor_log = run / "actors" / "actor-0.log";
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor_log), "ignoring weights") >= 1; }, 30s)) << Slurp(actor_log);
-  EXPECT_THAT(Slurp(actor_log), HasSubstr("of run 'evil'"));
-  const int64_t rows = CsvRows(run / "train.csv");
-  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows + 5; }, 60s)) << "training stopped";
-  ASSERT_EQ(kill(c.pid, SIGINT), 0);
-  EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
-  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("rejected: none"));
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 2; }, 30s)) << Slurp(actor.err);
+  EXPECT_THAT(Slurp(actor.err), HasSubstr("schema_version 10"));
+  EXPECT_TRUE(version_is(1)) << "the actor dropped its policy";
+  // Valid weights are still taken.
+  idl::Weights v2 = weights(2);
+  ASSERT_TRUE((*writer)->write(&v2));
+  EXPECT_TRUE(version_is(2)) << Slurp(actor.err);
+  ASSERT_EQ(kill(actor.pid, SIGTERM), 0);
+  EXPECT_EQ(Wait(actor, 30s), 0) << Slurp(actor.err);
 }
 
 TEST_F(DistTest, RestartedLearnerResumesAndItsActorsCarryOn) {
@@ -281,8 +313,13 @@ TEST_F(DistTest, RestartedLearnerResumesAndItsActorsCarryOn) {
   EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("resuming"));
   ASSERT_EQ(CsvRows(run / "train.csv"), 6);
   const std::vector<double> chunks = Column(run / "train.csv", "chunks");
-  // Both actors delivered to both learners, every update.
-  for (size_t i = 0; i < chunks.size(); ++i) EXPECT_EQ(chunks[i], 2) << "update " << i + 1;
+  // Both actors delivered to both learners, every update. (The first update after the restart
+  // may also use a chunk of the same version that an actor finished for the stopped learner:
+  // the resumed learner publishes the same weights under that version.)
+  for (size_t i = 0; i < chunks.size(); ++i) EXPECT_GE(chunks[i], 2) << "update " << i + 1;
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log.substr(log.rfind("chunks used per actor")), HasSubstr("actor 0: "));
+  EXPECT_THAT(log.substr(log.rfind("chunks used per actor")), HasSubstr("actor 1: "));
   for (int i = 0; i < 2; ++i) {
     Child& a = children_[i];
     ASSERT_EQ(kill(a.pid, SIGTERM), 0);
