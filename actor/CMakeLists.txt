@@ -1,6 +1,6 @@
 # locus_actor: what runs on the acting side: the actor role (actor_transport.h) and process loop
 # (actor.h) of training, and the live agent of a deployed team member (agent.h).
-add_library(locus_actor STATIC actor.cc actor_transport.cc agent.cc)
+add_library(locus_actor STATIC actor.cc actor_transport.cc agent.cc weights.cc)
 locus_warnings(locus_actor)
 target_link_libraries(locus_actor PUBLIC locus_learner locus_idl)
 

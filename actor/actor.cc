@@ -13,6 +13,7 @@
 #include <spdlog/spdlog.h>
 
 #include "actor/actor_transport.h"
+#include "actor/weights.h"
 #include "common/config.h"
 #include "common/nn/model_bundle.h"
 #include "common/nn/model_io.h"
@@ -46,15 +47,10 @@ struct Policy {
 };
 
 StatusOr<Policy> ParseWeights(const idl::Weights& w) {
-  if (w.schema_version() != idl::kSchemaVersion)
-    return InvalidArgument(fmt::format("schema_version {} (this actor reads {})", w.schema_version(), idl::kSchemaVersion));
-  auto file = nn::ParseModelFile(std::string_view(reinterpret_cast<const char*>(w.model().data()), w.model().size()),
-                                 "weights");
-  if (!file.ok()) return file.status();
-  if (!file->has_config()) return InvalidArgument("the weights carry no run config");
-  LOCUS_RETURN_IF_ERROR(ValidateConfig(file->config()));
-  auto bundle = nn::ModelBundle::FromFile(*file, "weights");
-  if (!bundle.ok()) return bundle.status();
+  auto loaded = LoadWeights(w);
+  if (!loaded.ok()) return loaded.status();
+  const model::ModelFile* file = &loaded->file;
+  nn::ModelBundle* bundle = &loaded->bundle;
   if (!bundle->critic || !bundle->encoder) return InvalidArgument("the weights need an actor, a critic and an encoder");
   if (bundle->actor->spec() != learner::ActorSpec(file->config()) ||
       bundle->critic->spec() != learner::CriticSpec(file->config()))
@@ -63,7 +59,7 @@ StatusOr<Policy> ParseWeights(const idl::Weights& w) {
   p.run_id = w.run_id();
   p.version = w.policy_version();
   p.config = file->config();
-  p.bundle = std::move(bundle).value();
+  p.bundle = std::move(*bundle);
   learner::RunningMeanStd norm;
   if (file->has_value_norm()) LOCUS_RETURN_IF_ERROR(norm.FromProto(file->value_norm()));
   p.scale = learner::ValueScaleOf(p.config.ppo(), norm);

@@ -9,6 +9,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "actor/weights.h"
 #include "common/config.h"
 #include "common/nn/losses.h"
 #include "common/nn/model_io.h"
@@ -20,21 +21,16 @@
 namespace locus::actor {
 
 Status AgentPolicy::Load(const idl::Weights& w) {
-  if (w.schema_version() != idl::kSchemaVersion)
-    return InvalidArgument(fmt::format("schema_version {} (this agent reads {})", w.schema_version(), idl::kSchemaVersion));
-  auto file = nn::ParseModelFile(std::string_view(reinterpret_cast<const char*>(w.model().data()), w.model().size()),
-                                 "weights");
-  if (!file.ok()) return file.status();
-  if (!file->has_config()) return InvalidArgument("the weights carry no config");
-  LOCUS_RETURN_IF_ERROR(ValidateConfig(file->config()));
-  auto bundle = nn::ModelBundle::FromFile(*file, "weights");
-  if (!bundle.ok()) return bundle.status();
+  auto loaded = LoadWeights(w);
+  if (!loaded.ok()) return loaded.status();
+  const model::ModelFile* file = &loaded->file;
+  nn::ModelBundle* bundle = &loaded->bundle;
   const int action = bundle->actor->head_index("action");
   if (action < 0) return InvalidArgument("the actor has no action head");
   const int window = file->config().env().window();
   if (bundle->actor->obs_size() != env::kActorChannels * window * window)
     return InvalidArgument("the actor's input does not match the config's window");
-  bundle_ = std::move(bundle).value();
+  bundle_ = std::move(*bundle);
   config_ = file->config();
   run_id_ = w.run_id();
   version_ = w.policy_version();

@@ -4,7 +4,6 @@
 //   locus-actor [--domain D] [--envs E] [--actor-id I] [--profile locus_shm|locus_udp]
 //               [--discovery-server IP:PORT] [--dds-profiles FILE] [--threads T] [--max-chunks N]
 #include <atomic>
-#include <csignal>
 #include <cstdio>
 
 #include <CLI/CLI.hpp>
@@ -12,16 +11,7 @@
 #include <spdlog/spdlog.h>
 
 #include "actor/actor.h"
-
-namespace {
-
-std::atomic<bool> g_stop{false};
-extern "C" void OnStopSignal(int sig) {
-  g_stop.store(true);
-  std::signal(sig, SIG_DFL);
-}
-
-}  // namespace
+#include "common/stop_signal.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"locus-actor: runs environments with the learner's policy and publishes trajectories"};
@@ -45,9 +35,7 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   CLI11_PARSE(app, argc, argv);
   options.transport.name = "locus-actor";
-  options.stop = &g_stop;
-  std::signal(SIGINT, OnStopSignal);
-  std::signal(SIGTERM, OnStopSignal);
+  options.stop = &locus::InstallStopSignals();
   spdlog::set_default_logger(spdlog::stderr_color_mt("actor"));  // the log on stderr, like the learner's
   spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
   auto result = locus::actor::RunActor(options);

@@ -1,7 +1,6 @@
 // locus-agent: the policy on a deployed team member (actor/agent.h, docs/AGENT.md).
 //   locus-agent --agent-id A [--team T] [--domain D] [--profile P] [--discovery-server IP:PORT]
 #include <atomic>
-#include <csignal>
 #include <cstdio>
 
 #include <CLI/CLI.hpp>
@@ -9,14 +8,7 @@
 #include <spdlog/spdlog.h>
 
 #include "actor/agent.h"
-
-namespace {
-std::atomic<bool> g_stop{false};
-extern "C" void OnStopSignal(int sig) {
-  g_stop.store(true);
-  std::signal(sig, SIG_DFL);
-}
-}  // namespace
+#include "common/stop_signal.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"locus-agent: greedy decisions (and source estimates) for one deployed team member"};
@@ -31,9 +23,7 @@ int main(int argc, char** argv) {
   app.add_option("--max-decisions", options.max_decisions, "Exit after this many decisions")->check(CLI::PositiveNumber);
   CLI11_PARSE(app, argc, argv);
   options.transport.name = "locus-agent";
-  options.stop = &g_stop;
-  std::signal(SIGINT, OnStopSignal);
-  std::signal(SIGTERM, OnStopSignal);
+  options.stop = &locus::InstallStopSignals();
   spdlog::set_default_logger(spdlog::stderr_color_mt("agent"));
   spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
   auto result = locus::actor::RunAgent(options);

@@ -28,6 +28,7 @@ add_library(locus_common STATIC
   rng.cc
   config.cc
   file_util.cc
+  stop_signal.cc
   nn/layers.cc
   nn/sequential.cc
   nn/models.cc

@@ -68,18 +68,14 @@ std::string DefaultProfilesFile() {
   return LOCUS_DDS_PROFILES_DEFAULT;
 }
 
-StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOptions& options) {
-  if (options.domain < 0 || options.domain > 232)
-    return InvalidArgument(fmt::format("DDS domain {} is not 0..232", options.domain));
-  std::unique_ptr<Participant> p(new Participant());
-  p->options_ = options;
-  if (p->options_.profiles_file.empty()) p->options_.profiles_file = DefaultProfilesFile();
-  LOCUS_RETURN_IF_ERROR(LoadProfiles(p->options_.profiles_file));
+// The participant QoS that `options` describe (profiles loaded, profile found, server parsed).
+StatusOr<fdds::DomainParticipantQos> ParticipantQos(const TransportOptions& options) {
+  const std::string file = options.profiles_file.empty() ? DefaultProfilesFile() : options.profiles_file;
+  LOCUS_RETURN_IF_ERROR(LoadProfiles(file));
   auto* factory = fdds::DomainParticipantFactory::get_instance();
   fdds::DomainParticipantQos qos = factory->get_default_participant_qos();
   if (factory->get_participant_qos_from_profile(options.participant_profile, qos) != ReturnCode_t::RETCODE_OK)
-    return InvalidArgument(fmt::format("no participant profile '{}' in {}", options.participant_profile,
-                                       p->options_.profiles_file));
+    return InvalidArgument(fmt::format("no participant profile '{}' in {}", options.participant_profile, file));
   qos.name(options.name);
   if (!options.discovery_server.empty()) {
     eprosima::fastrtps::rtps::RemoteServerAttributes server;
@@ -88,7 +84,21 @@ StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOption
     discovery.discoveryProtocol = eprosima::fastrtps::rtps::DiscoveryProtocol_t::CLIENT;
     discovery.m_DiscoveryServers.push_back(server);
   }
-  p->participant_ = factory->create_participant(options.domain, qos);
+  return qos;
+}
+
+Status CheckTransportOptions(const TransportOptions& options) { return ParticipantQos(options).status(); }
+
+StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOptions& options) {
+  if (options.domain < 0 || options.domain > 232)
+    return InvalidArgument(fmt::format("DDS domain {} is not 0..232", options.domain));
+  std::unique_ptr<Participant> p(new Participant());
+  p->options_ = options;
+  if (p->options_.profiles_file.empty()) p->options_.profiles_file = DefaultProfilesFile();
+  auto qos = ParticipantQos(options);
+  if (!qos.ok()) return qos.status();
+  auto* factory = fdds::DomainParticipantFactory::get_instance();
+  p->participant_ = factory->create_participant(options.domain, *qos);
   if (p->participant_ == nullptr)
     return Internal(fmt::format("cannot create a DDS participant on domain {} with profile '{}'",
                                 options.domain, options.participant_profile));

@@ -49,6 +49,10 @@ struct TransportOptions {
 // $LOCUS_DDS_PROFILES when set, else the file in the source tree this binary was built from.
 std::string DefaultProfilesFile();
 
+// Checks everything Participant::Create would, short of creating it (the domain aside): the
+// profiles file loads, the participant profile exists, the discovery server parses.
+Status CheckTransportOptions(const TransportOptions& options);
+
 class Participant {
  public:
   static StatusOr<std::unique_ptr<Participant>> Create(const TransportOptions& options);

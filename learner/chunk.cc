@@ -41,7 +41,7 @@ void ToChunk(const RolloutBuffer& b, const std::vector<env::EpisodeStats>& episo
   c->critic_obs(b.critic_obs);
   c->embedding(b.embedding);
   c->masks(b.masks);
-  c->taken(std::vector<int32_t>(b.taken.begin(), b.taken.end()));
+  c->taken(b.taken);
   c->log_probs(b.log_probs);
   c->values(b.values);
   c->rewards(b.rewards);

@@ -36,23 +36,10 @@ int ChunkSteps(const config::LocusConfig& config) {
   return (config.ppo().horizon_env_steps() + envs - 1) / envs;
 }
 
-StatusOr<std::unique_ptr<DistributedSource>> DistributedSource::Create(const config::LocusConfig& config,
-                                                                       const DistributedOptions& options) {
+StatusOr<std::unique_ptr<DistributedSource>> DistributedSource::Create(const DistributedOptions& options) {
+  LOCUS_RETURN_IF_ERROR(dds::CheckTransportOptions(options.transport));
   std::unique_ptr<DistributedSource> s(new DistributedSource());
-  s->config_ = config;
   s->options_ = options;
-  auto game = env::Game::Create(config.env());
-  if (!game.ok()) return game.status();
-  s->expect_.steps = ChunkSteps(config);
-  s->expect_.agents = config.env().num_agents();
-  s->expect_.actor_obs_size = (*game)->actor_obs_size();
-  s->expect_.critic_obs_size = (*game)->critic_obs_size();
-  s->expect_.embedding_dim = config.model().autoencoder().embedding_dim();
-  s->expect_.actions = env::kNumActions;
-  s->env_steps_per_update_ = int64_t{s->expect_.steps} * config.ppo().num_envs();
-  auto transport = LearnerTransport::Create(options.transport);
-  if (!transport.ok()) return transport.status();
-  s->transport_ = std::move(transport).value();
   return s;
 }
 
@@ -60,10 +47,51 @@ DistributedSource::~DistributedSource() {
   if (spawner_) spawner_->StopAll();
 }
 
-void DistributedSource::Attach(spdlog::logger* log, const std::string& run_id) {
+Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id, const config::LocusConfig& config) {
   log_ = log;
   run_id_ = run_id;
+  config_ = config;
+  auto game = env::Game::Create(config.env());
+  if (!game.ok()) return game.status();
   expect_.run_id = run_id;
+  expect_.steps = ChunkSteps(config);
+  expect_.agents = config.env().num_agents();
+  expect_.actor_obs_size = (*game)->actor_obs_size();
+  expect_.critic_obs_size = (*game)->critic_obs_size();
+  expect_.embedding_dim = config.model().autoencoder().embedding_dim();
+  expect_.actions = env::kNumActions;
+  env_steps_per_update_ = int64_t{expect_.steps} * config.ppo().num_envs();
+  options_.transport.domain = options_.domain >= 0 ? options_.domain : config.dist().domain_id();
+  auto transport = LearnerTransport::Create(options_.transport);
+  if (!transport.ok()) return transport.status();
+  transport_ = std::move(transport).value();
+  return Status::Ok();
+}
+
+int64_t DistributedSource::TotalRejected() const {
+  int64_t n = 0;
+  for (int64_t r : rejects_) n += r;
+  return n;
+}
+
+Status DistributedSource::SpawnActors() {
+  std::vector<std::string> args = {"--domain", std::to_string(options_.transport.domain),
+                                   "--profile", options_.transport.participant_profile,
+                                   "--dds-profiles", options_.transport.profiles_file.empty()
+                                                         ? dds::DefaultProfilesFile()
+                                                         : options_.transport.profiles_file,
+                                   "--envs", std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors))};
+  if (!options_.transport.discovery_server.empty()) {
+    args.push_back("--discovery-server");
+    args.push_back(options_.transport.discovery_server);
+  }
+  spawner_ = std::make_unique<ActorSpawner>(options_.actor_binary.empty() ? DefaultActorBinary() : options_.actor_binary,
+                                            args, options_.spawn_actors,
+                                            (std::filesystem::path(options_.run_dir) / "actors").string());
+  LOCUS_RETURN_IF_ERROR(spawner_->Start());
+  for (int i = 0; i < spawner_->count(); ++i)
+    log_->info("actor {} started (pid {}), log {}/actors/actor-{}.log", i, spawner_->pid(i), options_.run_dir, i);
+  return Status::Ok();
 }
 
 void DistributedSource::Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk, const std::string& message) {
@@ -88,8 +116,7 @@ void DistributedSource::Accept(idl::TrajectoryChunk chunk, int64_t version) {
     }
   }
   last_seq_[actor] = chunk.chunk_seq();
-  live_[actor].seen = Clock::now();
-  live_[actor].policy_version = chunk.policy_version();
+  live_[actor] = Clock::now();
   if (chunk.policy_version() > version)
     return Reject(ChunkReject::kFutureVersion, chunk,
                   fmt::format("policy v{} is newer than the learner's v{}", chunk.policy_version(), version));
@@ -102,7 +129,7 @@ void DistributedSource::Accept(idl::TrajectoryChunk chunk, int64_t version) {
   pending_.push_back(std::move(chunk));
 }
 
-void DistributedSource::PollActors(int64_t version) {
+void DistributedSource::PollActors() {
   const auto now = Clock::now();
   if (spawner_)
     for (const ActorSpawner::Event& e : spawner_->Poll()) {
@@ -118,24 +145,23 @@ void DistributedSource::PollActors(int64_t version) {
   for (const idl::ActorHeartbeat& hb : beats) {
     if (hb.schema_version() != idl::kSchemaVersion) continue;
     const bool is_new = !live_.count(hb.actor_id());
-    live_[hb.actor_id()] = Live{now, hb.policy_version()};
+    live_[hb.actor_id()] = now;
     if (is_new)
       log_->info("actor {} is live (pid {}, {} envs, policy v{})", hb.actor_id(), hb.pid(), hb.envs(),
                  hb.policy_version());
   }
   const auto timeout = std::chrono::duration<double>(config_.dist().actor_timeout_s());
   for (auto it = live_.begin(); it != live_.end();) {
-    if (now - it->second.seen > timeout) {
-      log_->warn("actor {} lost: no heartbeat for {:.1f} s", it->first, Seconds(now - it->second.seen));
+    if (now - it->second > timeout) {
+      log_->warn("actor {} lost: no heartbeat for {:.1f} s", it->first, Seconds(now - it->second));
       it = live_.erase(it);
     } else {
       ++it;
     }
   }
-  (void)version;
 }
 
-bool DistributedSource::Ready(int64_t version, Clock::time_point first_chunk) {
+bool DistributedSource::Ready(Clock::time_point first_chunk) {
   if (pending_.empty()) return false;
   // The first update waits for the spawned actors, or --min-actors (within the patience), so
   // that the run starts with the experience of every actor rather than the fastest one's.
@@ -153,12 +179,11 @@ bool DistributedSource::Ready(int64_t version, Clock::time_point first_chunk) {
   }
   // Sync: one chunk of this version from every live actor (or the patience ran out).
   if (Seconds(Clock::now() - first_chunk) > config_.dist().sync_patience_s()) return true;
-  for (const auto& [id, live] : live_) {
+  for (const auto& [id, seen] : live_) {
     const bool delivered = std::any_of(pending_.begin(), pending_.end(),
                                        [&](const idl::TrajectoryChunk& c) { return c.actor_id() == id; });
     if (!delivered) return false;
   }
-  (void)version;
   return true;
 }
 
@@ -166,24 +191,7 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, Rollo
                                           ScenarioSummary& episodes, CollectStats& stats) {
   const int64_t version = weights.policy_version();
   LOCUS_RETURN_IF_ERROR(Publish(weights));
-  if (!spawner_ && options_.spawn_actors > 0) {
-    std::vector<std::string> args = {"--domain", std::to_string(options_.transport.domain),
-                                     "--profile", options_.transport.participant_profile,
-                                     "--dds-profiles", options_.transport.profiles_file.empty()
-                                                           ? dds::DefaultProfilesFile()
-                                                           : options_.transport.profiles_file,
-                                     "--envs", std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors))};
-    if (!options_.transport.discovery_server.empty()) {
-      args.push_back("--discovery-server");
-      args.push_back(options_.transport.discovery_server);
-    }
-    spawner_ = std::make_unique<ActorSpawner>(options_.actor_binary.empty() ? DefaultActorBinary() : options_.actor_binary,
-                                              args, options_.spawn_actors,
-                                              (std::filesystem::path(options_.run_dir) / "actors").string());
-    LOCUS_RETURN_IF_ERROR(spawner_->Start());
-    for (int i = 0; i < spawner_->count(); ++i)
-      log_->info("actor {} started (pid {}), log {}/actors/actor-{}.log", i, spawner_->pid(i), options_.run_dir, i);
-  }
+  if (!spawner_ && options_.spawn_actors > 0) LOCUS_RETURN_IF_ERROR(SpawnActors());
   // Async: what was kept from the last update may have become too old.
   if (config_.dist().mode() == config::ASYNC) {
     const auto old = pending_.size();
@@ -198,12 +206,12 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, Rollo
   std::vector<idl::TrajectoryChunk> arrived;
   while (true) {
     if (options_.stop && options_.stop->load()) return false;
-    PollActors(version);
+    PollActors();
     arrived.clear();
     transport_->TakeChunks(std::chrono::milliseconds(20), &arrived);
     for (auto& c : arrived) Accept(std::move(c), version);
     if (!pending_.empty() && first_chunk == Clock::time_point::max()) first_chunk = Clock::now();
-    if (Ready(version, first_chunk)) break;
+    if (Ready(first_chunk)) break;
     if (Seconds(Clock::now() - last_note) > 10.0) {
       last_note = Clock::now();
       log_->info("waiting for experience of policy v{}: {} live actor(s), {} chunk(s) in hand ({:.0f} s)", version,
@@ -216,11 +224,9 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, Rollo
   std::stable_sort(pending_.begin(), pending_.end(), [](const auto& a, const auto& b) {
     return a.policy_version() < b.policy_version();
   });
-  size_t taken = 0;
   for (const auto& c : pending_) {
     use.push_back(&c);
     steps += ChunkEnvSteps(c, expect_.agents);
-    ++taken;
     if (config_.dist().mode() == config::ASYNC && steps >= env_steps_per_update_) break;
   }
   CombineChunks(use, &out, &episodes);
@@ -235,14 +241,13 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, Rollo
     ++used_per_actor_[c->actor_id()];
   }
   stats.lag_mean = lag_sum / static_cast<double>(use.size());
-  int64_t rejected = 0;
-  for (int64_t r : rejects_) rejected += r;
+  const int64_t rejected = TotalRejected();
   stats.stale = stale_ - stale_reported_;
   stats.rejected = rejected - rejected_reported_;
   stale_reported_ = stale_;
   rejected_reported_ = rejected;
   used_ += static_cast<int64_t>(use.size());
-  pending_.erase(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(taken));
+  pending_.erase(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(use.size()));
   return true;
 }
 
@@ -270,9 +275,7 @@ void DistributedSource::Report(const LearnerProgress& p) {
   st.live_actors(static_cast<uint32_t>(live_.size()));
   st.chunks_used(static_cast<uint64_t>(used_));
   st.chunks_stale(static_cast<uint64_t>(stale_));
-  int64_t rejected = 0;
-  for (int64_t r : rejects_) rejected += r;
-  st.chunks_rejected(static_cast<uint64_t>(rejected));
+  st.chunks_rejected(static_cast<uint64_t>(TotalRejected()));
   transport_->PublishStatus(st);
 }
 

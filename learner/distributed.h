@@ -29,6 +29,7 @@ int ChunkSteps(const config::LocusConfig& config);
 
 struct DistributedOptions {
   dds::TransportOptions transport;
+  int domain = -1;                 // < 0: the run's dist.domain_id (transport.domain is set from it)
   int spawn_actors = 0;            // local actor processes to run (0: actors join on their own)
   int min_actors = 0;              // the first update waits for this many live actors (and the spawned)
   std::string actor_binary;        // locus-actor (default: next to this program)
@@ -38,27 +39,27 @@ struct DistributedOptions {
 
 class DistributedSource : public ExperienceSource {
  public:
-  static StatusOr<std::unique_ptr<DistributedSource>> Create(const config::LocusConfig& config,
-                                                             const DistributedOptions& options);
+  // Checks the transport options at once; the participant is created in Attach, once the
+  // run's config (and so its DDS domain) is known.
+  static StatusOr<std::unique_ptr<DistributedSource>> Create(const DistributedOptions& options);
   ~DistributedSource() override;
 
-  void Attach(spdlog::logger* log, const std::string& run_id) override;
+  Status Attach(spdlog::logger* log, const std::string& run_id, const config::LocusConfig& config) override;
   StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out, ScenarioSummary& episodes,
                          CollectStats& stats) override;
   Status Publish(const model::ModelFile& weights) override;
   void Report(const LearnerProgress& progress) override;
   std::string Summary() const override;
 
-  const std::map<uint32_t, int64_t>& chunks_used_per_actor() const { return used_per_actor_; }
-  const std::array<int64_t, kNumChunkRejects>& rejects() const { return rejects_; }
-
  private:
   DistributedSource() = default;
   using Clock = std::chrono::steady_clock;
-  void PollActors(int64_t version);
+  Status SpawnActors();
+  void PollActors();
   void Accept(idl::TrajectoryChunk chunk, int64_t version);
   void Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk, const std::string& message);
-  bool Ready(int64_t version, Clock::time_point first_chunk);
+  bool Ready(Clock::time_point first_chunk);
+  int64_t TotalRejected() const;
 
   config::LocusConfig config_;
   DistributedOptions options_;
@@ -70,17 +71,12 @@ class DistributedSource : public ExperienceSource {
   int64_t env_steps_per_update_ = 0;
   int64_t published_ = -1;
   bool all_spawned_live_ = false;
-  struct Live {
-    Clock::time_point seen;
-    int64_t policy_version = -1;
-  };
-  std::map<uint32_t, Live> live_;
+  std::map<uint32_t, Clock::time_point> live_;  // actor -> last heard of
   std::map<uint32_t, uint64_t> last_seq_;
   std::vector<idl::TrajectoryChunk> pending_;
   std::map<uint32_t, int64_t> used_per_actor_;
   std::array<int64_t, kNumChunkRejects> rejects_{};
   int64_t stale_ = 0, lost_ = 0, stale_reported_ = 0, rejected_reported_ = 0, used_ = 0;
-  LearnerProgress last_progress_;
 };
 
 }  // namespace locus::learner

@@ -141,8 +141,6 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
   nn::PolicyNetSpec spec = bundle->actor->spec();
   spec.heads = {nn::ActionHead(spec.heads.front().outputs), nn::EstimateHead()};
   const int dim = d.embedding_dim, size = d.obs_size;
-  auto game = env::Game::Create(config.env());
-  if (!game.ok()) return game.status();
   const double width_m = config.env().width() * config.env().cell_size_m();
   const double height_m = config.env().height() * config.env().cell_size_m();
 
@@ -267,7 +265,6 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
   result.deployed.clear_training();
   for (auto& net : *result.deployed.mutable_networks())
     if (net.name() == "actor") net = nn::ExportNetwork("actor", *deployed);
-  (void)game;
   return result;
 }
 

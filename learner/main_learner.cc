@@ -14,7 +14,6 @@
 #include <unistd.h>
 
 #include <atomic>
-#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -25,6 +24,7 @@
 
 #include "common/config.h"
 #include "common/file_util.h"
+#include "common/stop_signal.h"
 #include "common/nn/model_io.h"
 #include "common/nn/threads.h"
 #include "env/game.h"
@@ -111,8 +111,6 @@ int InitModel(const std::string& config_path, const std::string& out_path,
   return 0;
 }
 
-std::atomic<bool> g_stop{false};
-
 int FitEstimatorCommand(const std::string& model_path, const std::string& config_path, const std::string& out_path,
                         const locus::learner::EstimatorOptions& options) {
   auto file = locus::nn::ReadModelFile(model_path);
@@ -178,14 +176,9 @@ int ServeWeights(const std::string& model_path, const locus::dds::TransportOptio
   if (!published.ok()) return Fail(published.message());
   std::fprintf(stderr, "locus-learner serve-weights: %s (policy v%lld) on locus/weights, DDS domain %d; Ctrl-C stops\n",
                model_path.c_str(), static_cast<long long>(file->policy_version()), transport.domain);
-  while (!g_stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(100));  // until a signal
+  const std::atomic<bool>& stop = locus::InstallStopSignals();
+  while (!stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(100));  // until a signal
   return 0;
-}
-
-// First SIGINT/SIGTERM: ask the trainer to checkpoint and stop; a second one kills as usual.
-extern "C" void OnStopSignal(int sig) {
-  g_stop.store(true);
-  std::signal(sig, SIG_DFL);
 }
 
 struct DistFlags {
@@ -209,28 +202,17 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
   if (dist.serial && dist.spawn_actors > 0) return Fail("--spawn-actors is for the distributed learner; drop --serial");
   if (!resume_dir.empty() && !out_dir.empty() && out_dir != resume_dir)
     return Fail("--resume RUN_DIR continues that run in place; leave out --out");
-  std::signal(SIGINT, OnStopSignal);
-  std::signal(SIGTERM, OnStopSignal);
+  // First SIGINT/SIGTERM: the trainer checkpoints and stops; a second one kills as usual.
+  const std::atomic<bool>& stop = locus::InstallStopSignals();
   locus::learner::TrainerOptions options;
   options.run_dir = resume_dir.empty() ? out_dir : resume_dir;
   options.resume = !resume_dir.empty();
   options.stop_after_updates = stop_after_updates;
-  options.stop = &g_stop;
+  options.stop = &stop;
   std::unique_ptr<locus::learner::DistributedSource> source;
   if (!dist.serial) {
-    // The run's config decides the shapes the learner accepts: the given one, or the checkpoint's.
-    locus::config::LocusConfig run_config = config;
-    if (!resume_dir.empty()) {
-      auto found = locus::learner::FindLatestCheckpoint(resume_dir);
-      if (!found.ok()) return Fail(found.status().message());
-      run_config = found->file.config();
-      if (!config_path.empty()) *run_config.mutable_dist() = config.dist();
-    } else {
-      locus::Status valid = locus::ValidateConfig(run_config);
-      if (!valid.ok()) return Fail(config_path + ": " + valid.message());
-    }
     locus::learner::DistributedOptions dopt;
-    dopt.transport.domain = dist.domain >= 0 ? dist.domain : run_config.dist().domain_id();
+    dopt.domain = dist.domain;
     dopt.transport.participant_profile = dist.profile;
     dopt.transport.discovery_server = dist.discovery_server;
     dopt.transport.profiles_file = dist.dds_profiles;
@@ -238,8 +220,8 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     dopt.spawn_actors = dist.spawn_actors;
     dopt.min_actors = dist.min_actors;
     dopt.run_dir = options.run_dir;
-    dopt.stop = &g_stop;
-    auto created = locus::learner::DistributedSource::Create(run_config, dopt);
+    dopt.stop = &stop;
+    auto created = locus::learner::DistributedSource::Create(dopt);
     if (!created.ok()) return Fail(created.status().message());
     source = std::move(created).value();
     options.source = source.get();
@@ -329,8 +311,6 @@ int main(int argc, char** argv) {
     return FitEstimatorCommand(fit_model, fit_config, fit_out, fit_options);
   }
   if (serve->parsed()) {
-    std::signal(SIGINT, OnStopSignal);
-    std::signal(SIGTERM, OnStopSignal);
     serve_transport.name = "locus-weight-server";
     return ServeWeights(serve_model, serve_transport);
   }

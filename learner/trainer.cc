@@ -444,7 +444,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
   if (s.worker_) s.worker_->set_stop(options.stop);
   s.updater_.set_stop(options.stop);
   if (options.source) {
-    options.source->Attach(&log, run_id);
+    LOCUS_RETURN_IF_ERROR(options.source->Attach(&log, run_id, config));
     log.info("distributed PPO ({}), run {}: {} epochs, minibatch {}, {} env steps in total, {} thread(s)",
              config.dist().mode() == config::ASYNC
                  ? fmt::format("async, policy lag <= {}", config.dist().max_policy_lag())
@@ -509,7 +509,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     CollectStats cs;
     bool collected = false;
     if (options.source) {
-      if (!weights.has_value() || weights->policy_version() != s.bundle_.policy_version) weights = make_weights();
+      if (!weights) weights = make_weights();  // the first update's (later ones come with Publish below)
       auto got = options.source->Collect(*weights, s.rollout_, train_eps, cs);
       if (!got.ok()) return got.status();
       collected = *got;
@@ -525,11 +525,12 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
       result.interrupted = true;
       break;
     }
+    ++s.update_;
+    s.bundle_.policy_version = s.update_;
     if (options.source) {
       // The new version is published at once (inside the update's time), so that the actors
       // start on it while this update is logged and checkpointed; the next Collect finds it
       // published.
-      s.bundle_.policy_version = s.update_ + 1;
       weights = make_weights();
       LOCUS_RETURN_IF_ERROR(options.source->Publish(*weights));
     }
@@ -538,8 +539,6 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     s.env_steps_ += cs.env_steps;
     s.episodes_ += train_eps.episodes;
     s.skipped_ += st.skipped;
-    ++s.update_;
-    s.bundle_.policy_version = s.update_;
     s.elapsed_ += wall;
     const double sps = static_cast<double>(cs.env_steps) / wall;
     const ValueScale vs = s.updater_.value_scale();

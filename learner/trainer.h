@@ -50,8 +50,9 @@ struct LearnerProgress {
 class ExperienceSource {
  public:
   virtual ~ExperienceSource() = default;
-  // Called once before the first Collect: the run's log and id.
-  virtual void Attach(spdlog::logger* log, const std::string& run_id) = 0;
+  // Called once before the first Collect with the run's log, id and config (for a resumed run,
+  // the checkpoint's with the given train/dist changes).
+  virtual Status Attach(spdlog::logger* log, const std::string& run_id, const config::LocusConfig& config) = 0;
   // Publishes `weights` (the current policy: networks, config, value normaliser; version
   // weights.policy_version()) if it has not yet, and fills `out` with the next update's
   // experience for it. Returns false when stopped.

@@ -245,11 +245,11 @@ json BenchEndToEnd(const TransportBenchOptions& o, config::LocusConfig config, c
     t.stop_after_updates = o.updates;
     t.log_to_stderr = false;
     learner::DistributedOptions d;
-    d.transport.domain = o.domain + 10 + k;
+    d.domain = o.domain + 10 + k;
     d.spawn_actors = k;
     d.actor_binary = LOCUS_ACTOR_BIN;
     d.run_dir = t.run_dir;
-    auto source = learner::DistributedSource::Create(config, d);
+    auto source = learner::DistributedSource::Create(d);
     if (!source.ok()) return {{"error", source.status().message()}};
     t.source = source->get();
     auto r = learner::TrainSerial(&config, t);
