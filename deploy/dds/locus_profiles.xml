@@ -16,6 +16,10 @@
         <type>SHM</type>
         <segment_size>67108864</segment_size>
         <maxMessageSize>4194304</maxMessageSize>
+        <!-- A process that restarts after a crash re-opens the ports its dead predecessor left;
+             the default 1 s health check of each such port delayed a restarted actor's first
+             weights by 1-2 s (measured). -->
+        <healthy_check_timeout_ms>100</healthy_check_timeout_ms>
       </transport_descriptor>
       <!-- Several hosts: UDPv4 with 4 MiB socket buffers (net.core.rmem_max / wmem_max cap them). -->
       <transport_descriptor>
