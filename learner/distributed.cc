@@ -144,6 +144,17 @@ void DistributedSource::PollActors() {
   transport_->TakeHeartbeats(&beats);
   for (const idl::ActorHeartbeat& hb : beats) {
     if (hb.schema_version() != idl::kSchemaVersion) continue;
+    // An actor that follows another learner's run (one sharing the domain) is not ours: counting
+    // it would make every sync update wait for its chunks until the patience runs out. An actor
+    // without weights yet (empty run id) is about to join this run.
+    if (!hb.run_id().empty() && hb.run_id() != run_id_) {
+      if (foreign_.insert(hb.actor_id()).second)
+        log_->warn("ignoring actor {} (pid {}): it follows run '{}', not this run {}", hb.actor_id(), hb.pid(),
+                   hb.run_id().substr(0, 64), run_id_);
+      if (live_.erase(hb.actor_id()) > 0) log_->warn("actor {} left this run", hb.actor_id());
+      continue;
+    }
+    foreign_.erase(hb.actor_id());
     const bool is_new = !live_.count(hb.actor_id());
     live_[hb.actor_id()] = now;
     if (is_new)

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <map>
 #include <memory>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -72,6 +73,7 @@ class DistributedSource : public ExperienceSource {
   int64_t published_ = -1;
   bool all_spawned_live_ = false;
   std::map<uint32_t, Clock::time_point> live_;  // actor -> last heard of
+  std::set<uint32_t> foreign_;  // actors heard of that follow another run (logged once each)
   std::map<uint32_t, uint64_t> last_seq_;
   std::vector<idl::TrajectoryChunk> pending_;
   std::map<uint32_t, int64_t> used_per_actor_;

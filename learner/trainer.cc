@@ -499,6 +499,16 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     s.next_eval_ = config.eval().interval_env_steps();
   }
   model::ModelFile boundary = s.Checkpoint();
+  // A source that fails (its transport lost) ends the run, but only after the last complete
+  // update is checkpointed and its policy saved, as for a stop.
+  auto fail = [&](const Status& err) -> Status {
+    const int64_t last = boundary.training().update();
+    log.error("{}; saving the last complete update ({}) before stopping", err.ToString(), last);
+    Status saved = write_checkpoint(boundary, last);
+    if (saved.ok()) saved = nn::WriteModelFile((run_dir / "policy.pb").string(), PolicyFile(boundary));
+    if (!saved.ok()) log.error("could not save it: {}", saved.ToString());
+    return err;
+  };
   while (s.env_steps_ < total &&
          (options.stop_after_updates <= 0 || s.update_ < options.stop_after_updates)) {
     const auto update_start = Clock::now();
@@ -511,7 +521,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     if (options.source) {
       if (!weights) weights = make_weights();  // the first update's (later ones come with Publish below)
       auto got = options.source->Collect(*weights, s.rollout_, train_eps, cs);
-      if (!got.ok()) return got.status();
+      if (!got.ok()) return fail(got.status());
       collected = *got;
     } else {
       collected = s.worker_->Collect(steps_per_env, s.action_rng_, s.updater_.value_scale(), s.rollout_,
@@ -532,7 +542,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
       // start on it while this update is logged and checkpointed; the next Collect finds it
       // published.
       weights = make_weights();
-      LOCUS_RETURN_IF_ERROR(options.source->Publish(*weights));
+      if (Status published = options.source->Publish(*weights); !published.ok()) return fail(published);
     }
     const double update_s = Since(update_start) - rollout_s;
     const double wall = Since(update_start);

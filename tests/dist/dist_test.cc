@@ -236,6 +236,40 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   EXPECT_THAT(Slurp(log), HasSubstr("rejected: schema_version 1, shape 1, non_finite 1"));
 }
 
+TEST_F(DistTest, ActorsOfAnotherRunOnTheDomainDoNotCountAsLive) {
+  // Sync mode with the default 60 s patience: were the foreign actor counted as live, every
+  // update would wait for a chunk from it that never comes, and the 30 s deadline below fails.
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 1; }, 60s)) << Slurp(c.err);
+  dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  auto participant = dds::Participant::Create(opt);
+  ASSERT_TRUE(participant.ok()) << participant.status().ToString();
+  auto writer = (*participant)->WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                                          dds::kHeartbeatWriterProfile);
+  ASSERT_TRUE(writer.ok()) << writer.status().ToString();
+  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
+  idl::ActorHeartbeat hb;
+  hb.actor_id(900);
+  hb.schema_version(idl::kSchemaVersion);
+  hb.run_id("another-learners-run");
+  hb.policy_version(3);
+  hb.envs(2);
+  hb.pid(1);
+  const int64_t rows_before = CsvRows(run / "train.csv");
+  // Heartbeats every 20 ms (the waits' poll period) while the run makes 4 more updates.
+  ASSERT_TRUE(WaitFor([&] {
+    EXPECT_TRUE((*writer)->write(&hb));
+    return CsvRows(run / "train.csv") >= rows_before + 4;
+  }, 30s)) << Slurp(run / "learner.log");
+  EXPECT_THAT(Slurp(run / "learner.log"),
+              HasSubstr("ignoring actor 900 (pid 1): it follows run 'another-learners-run'"));
+  for (double v : Column(run / "train.csv", "actors")) EXPECT_EQ(v, 1);
+  ASSERT_EQ(kill(c.pid, SIGINT), 0);
+  EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
+}
+
 TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   // The test is the only weights writer here (no learner), so nothing races its samples.
   Child& actor = Start({actor_, "--domain", domain_, "--actor-id", "7", "--envs", "1"}, "actor");

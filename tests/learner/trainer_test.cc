@@ -351,6 +351,76 @@ TEST(TrainerTest, StopFlagCheckpointsTheLastCompleteUpdate) {
   fs::remove_all(dir);
 }
 
+// An experience source that collects like one actor would, then fails as a lost transport would.
+class FailingSource : public ExperienceSource {
+ public:
+  explicit FailingSource(int good_collects) : good_(good_collects) {}
+  Status Attach(spdlog::logger*, const std::string&, const config::LocusConfig& config) override {
+    config_ = config;
+    game_ = env::Game::Create(config.env()).value();
+    venv_ = std::make_unique<env::VectorEnv>(game_, config.ppo().num_envs(), 3, 4);
+    venv_->Reset();
+    return Status::Ok();
+  }
+  StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out, ScenarioSummary& episodes,
+                         CollectStats& stats) override {
+    if (collects_++ >= good_) return Status(StatusCode::kUnavailable, "the transport is gone");
+    auto bundle = nn::ModelBundle::FromFile(weights, "weights");
+    if (!bundle.ok()) return bundle.status();
+    bundle_ = std::move(*bundle);
+    RolloutWorker worker(&bundle_, venv_.get());
+    const int steps = config_.ppo().horizon_env_steps() / config_.ppo().num_envs();
+    if (!worker.Collect(steps, rng_, ValueScale{0.0, 1.0}, out, [&](const env::EpisodeStats& e) { episodes.Add(e); }))
+      return false;
+    stats.env_steps = int64_t{steps} * config_.ppo().num_envs();
+    stats.actors = stats.chunks = 1;
+    return true;
+  }
+  Status Publish(const model::ModelFile&) override {
+    ++published_;
+    return Status::Ok();
+  }
+  void Report(const LearnerProgress&) override {}
+  std::string Summary() const override { return "fake"; }
+  int published_ = 0;
+
+ private:
+  int good_, collects_ = 0;
+  config::LocusConfig config_;
+  std::shared_ptr<const env::Game> game_;
+  std::unique_ptr<env::VectorEnv> venv_;
+  nn::ModelBundle bundle_;
+  Rng rng_{9};
+};
+
+TEST(TrainerTest, SourceFailureEndsTheRunWithACheckpointOfTheLastCompleteUpdate) {
+  config::LocusConfig config = TinyConfig();
+  config.mutable_train()->set_total_env_steps(100000);
+  config.mutable_train()->set_checkpoint_every_updates(1000);  // no periodic checkpoint
+  const std::string dir = TempRunDir("source_failure");
+  FailingSource source(3);
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  opts.source = &source;
+  auto r = TrainSerial(&config, opts);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kUnavailable);
+  EXPECT_THAT(r.status().ToString(), HasSubstr("the transport is gone"));
+  EXPECT_EQ(source.published_, 3);
+  const fs::path ckpt = fs::path(dir) / "checkpoints" / "ckpt-00000003.pb";
+  ASSERT_TRUE(fs::exists(ckpt));
+  auto saved = nn::ReadModelFile(ckpt.string());
+  ASSERT_TRUE(saved.ok()) << saved.status().ToString();
+  EXPECT_EQ(saved->training().update(), 3);
+  auto policy = nn::ModelBundle::Load((fs::path(dir) / "policy.pb").string());
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  EXPECT_EQ(policy->policy_version, 3);
+  EXPECT_THAT(ReadFile((fs::path(dir) / "learner.log").string()).value(),
+              HasSubstr("saving the last complete update (3) before stopping"));
+  fs::remove_all(dir);
+}
+
 TEST(TrainerTest, GuardRailsNameTheProblem) {
   config::LocusConfig config = TinyConfig();
   const std::string dir = TempRunDir("guard");
