@@ -2,6 +2,7 @@
 #include "common/config.h"
 
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <ostream>
 #include <string>
@@ -218,6 +219,18 @@ TEST(ConfigTest, LoadParseErrorNamesFile) {
   EXPECT_EQ(loaded.status().code(), StatusCode::kInvalidArgument);
   EXPECT_THAT(loaded.status().message(), HasSubstr(path + ":2:"));
   EXPECT_THAT(loaded.status().message(), HasSubstr("bogus_field"));
+}
+
+TEST(ConfigTest, EveryShippedConfigLoadsAndValidates) {
+  int files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(kSourceDir + "/deploy/configs")) {
+    if (entry.path().extension() != ".textproto") continue;
+    ++files;
+    StatusOr<config::LocusConfig> loaded = LoadConfigFile(entry.path().string());
+    ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+    EXPECT_TRUE(ValidateConfig(*loaded).ok()) << entry.path();
+  }
+  EXPECT_GE(files, 3);  // default, quick, nav_ablation
 }
 
 TEST(ConfigTest, DefaultConfigFileLoadsAndMatchesDefaults) {
