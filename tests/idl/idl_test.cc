@@ -1,8 +1,8 @@
 // Tests of the generated DDS types (idl/locus.idl): CDR round trips, and the two QoS facts the
-// design relies on, checked over a real Fast DDS participant on shared memory (no network): a
-// late-joining reader of the TRANSIENT_LOCAL, KEEP_LAST 1 weights topic gets the latest weights
-// at once, and a keyed trajectory reader with unlimited resource limits hears from more actors
-// than the default max_instances of 10.
+// design relies on, checked with the shipped XML profiles over real Fast DDS participants on
+// shared memory (no network): a late-joining reader of the TRANSIENT_LOCAL, KEEP_LAST 1 weights
+// topic gets the latest weights at once, and the keyed trajectory reader, with unlimited
+// resource limits, hears from more actors than the default max_instances of 10.
 #include <unistd.h>
 
 #include <chrono>
@@ -10,20 +10,14 @@
 #include <numeric>
 #include <set>
 #include <string>
+#include <vector>
 
-#include <fastdds/dds/domain/DomainParticipant.hpp>
-#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
-#include <fastdds/dds/publisher/Publisher.hpp>
-#include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
-#include <fastdds/dds/subscriber/Subscriber.hpp>
-#include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
-#include <fastdds/dds/topic/TypeSupport.hpp>
-#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
 #include <gtest/gtest.h>
 
+#include "idl/dds.h"
 #include "idl/locus.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
@@ -100,110 +94,75 @@ TEST(IdlTest, TypesRoundTripThroughCdr) {
   EXPECT_TRUE(TrajectoryChunkPubSubType().m_isGetKeyDefined);
 }
 
-// A participant on shared memory only: nothing leaves the host.
-class ShmParticipant {
- public:
-  ShmParticipant() {
-    dds::DomainParticipantQos qos;
-    qos.transport().use_builtin_transports = false;
-    auto shm = std::make_shared<eprosima::fastdds::rtps::SharedMemTransportDescriptor>();
-    shm->segment_size(8 * 1024 * 1024);
-    qos.transport().user_transports.push_back(shm);
-    participant_ = dds::DomainParticipantFactory::get_instance()->create_participant(TestDomain(), qos);
-  }
-  ~ShmParticipant() {
-    if (participant_ == nullptr) return;
-    participant_->delete_contained_entities();
-    dds::DomainParticipantFactory::get_instance()->delete_participant(participant_);
-  }
-  dds::DomainParticipant* get() { return participant_; }
-  dds::Topic* Topic(const char* name, dds::TypeSupport type) {
-    type.register_type(participant_);
-    return participant_->create_topic(name, type.get_type_name(), dds::TOPIC_QOS_DEFAULT);
-  }
-
- private:
-  dds::DomainParticipant* participant_ = nullptr;
-};
+// The tests below use the shipped QoS profiles (deploy/dds/locus_profiles.xml) through
+// dds::Participant, on shared memory only: nothing leaves the host.
+std::unique_ptr<locus::dds::Participant> ShmParticipant() {
+  locus::dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  auto p = locus::dds::Participant::Create(opt);
+  EXPECT_TRUE(p.ok()) << p.status().ToString();
+  return p.ok() ? std::move(p).value() : nullptr;
+}
 
 TEST(IdlTest, LateJoinerGetsTheLatestWeightsAtOnce) {
-  ShmParticipant learner, agent;
-  ASSERT_NE(learner.get(), nullptr);
-  ASSERT_NE(agent.get(), nullptr);
-  dds::Topic* wt = learner.Topic(kWeightsTopic, dds::TypeSupport(new WeightsPubSubType()));
-  dds::DataWriterQos wq = dds::DATAWRITER_QOS_DEFAULT;
-  wq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
-  wq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
-  wq.history().kind = dds::KEEP_LAST_HISTORY_QOS;
-  wq.history().depth = 1;
-  dds::DataWriter* writer =
-      learner.get()->create_publisher(dds::PUBLISHER_QOS_DEFAULT)->create_datawriter(wt, wq);
-  ASSERT_NE(writer, nullptr);
+  auto learner = ShmParticipant(), agent = ShmParticipant();
+  ASSERT_TRUE(learner && agent);
+  auto writer = learner->WriterOn<WeightsPubSubType>(kWeightsTopic, locus::dds::kWeightsWriterProfile);
+  ASSERT_TRUE(writer.ok()) << writer.status().ToString();
   for (int64_t version : {1, 2, 3}) {
     Weights w;
     w.schema_version(kSchemaVersion);
     w.policy_version(version);
     w.model().assign(1'500'000, static_cast<uint8_t>(version));  // the size of a real model file
-    ASSERT_TRUE(writer->write(&w));
+    ASSERT_TRUE((*writer)->write(&w));
   }
   // The reader joins after every write.
-  dds::Topic* rt = agent.Topic(kWeightsTopic, dds::TypeSupport(new WeightsPubSubType()));
-  dds::DataReaderQos rq = dds::DATAREADER_QOS_DEFAULT;
-  rq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
-  rq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
-  rq.history().kind = dds::KEEP_LAST_HISTORY_QOS;
-  rq.history().depth = 1;
-  dds::DataReader* reader =
-      agent.get()->create_subscriber(dds::SUBSCRIBER_QOS_DEFAULT)->create_datareader(rt, rq);
-  ASSERT_NE(reader, nullptr);
-  ASSERT_TRUE(reader->wait_for_unread_message(Duration_t(20, 0))) << "no weights within 20 s";
+  auto reader = agent->ReaderOn<WeightsPubSubType>(kWeightsTopic, locus::dds::kWeightsReaderProfile);
+  ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+  ASSERT_TRUE((*reader)->wait_for_unread_message(Duration_t(20, 0))) << "no weights within 20 s";
   Weights got;
   dds::SampleInfo info;
-  ASSERT_EQ(reader->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
+  ASSERT_EQ((*reader)->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
   ASSERT_TRUE(info.valid_data);
   EXPECT_EQ(got.policy_version(), 3);  // only the latest version was kept for late joiners
   EXPECT_EQ(got.model().size(), 1'500'000u);
   EXPECT_EQ(got.model().front(), 3);
-  EXPECT_NE(reader->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
+  EXPECT_NE((*reader)->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
 }
 
+// The default max_instances is 10: a reader with it silently drops the 11th actor's chunks. The
+// shipped trajectory reader profile lifts the limit.
 TEST(IdlTest, KeyedChunksFromMoreActorsThanTheDefaultInstanceLimit) {
-  ShmParticipant learner, actors;
-  dds::Topic* rt = learner.Topic(kTrajectoryTopic, dds::TypeSupport(new TrajectoryChunkPubSubType()));
-  dds::Topic* wt = actors.Topic(kTrajectoryTopic, dds::TypeSupport(new TrajectoryChunkPubSubType()));
-  dds::DataReaderQos rq = dds::DATAREADER_QOS_DEFAULT;
-  rq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
-  rq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
-  rq.history().kind = dds::KEEP_ALL_HISTORY_QOS;
-  // The default max_instances is 10: a reader with it silently drops the 11th actor's chunks.
-  rq.resource_limits().max_instances = 0;
-  rq.resource_limits().max_samples = 0;
-  rq.resource_limits().max_samples_per_instance = 0;
-  dds::DataReader* reader =
-      learner.get()->create_subscriber(dds::SUBSCRIBER_QOS_DEFAULT)->create_datareader(rt, rq);
-  ASSERT_NE(reader, nullptr);
-  dds::DataWriterQos wq = dds::DATAWRITER_QOS_DEFAULT;
-  wq.reliability().kind = dds::RELIABLE_RELIABILITY_QOS;
-  wq.durability().kind = dds::TRANSIENT_LOCAL_DURABILITY_QOS;
-  wq.history().kind = dds::KEEP_ALL_HISTORY_QOS;
-  wq.resource_limits().max_instances = 0;
-  wq.resource_limits().max_samples = 0;
-  wq.resource_limits().max_samples_per_instance = 0;
-  dds::DataWriter* writer =
-      actors.get()->create_publisher(dds::PUBLISHER_QOS_DEFAULT)->create_datawriter(wt, wq);
-  ASSERT_NE(writer, nullptr);
+  auto learner = ShmParticipant(), actors = ShmParticipant();
+  ASSERT_TRUE(learner && actors);
+  auto reader = learner->ReaderOn<TrajectoryChunkPubSubType>(kTrajectoryTopic,
+                                                             locus::dds::kTrajectoryReaderProfile);
+  ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+  // One writer per actor, as in a run (the writer profile keeps the default instance limit; an
+  // actor writes one instance, its own id).
   constexpr uint32_t kActors = 16;
+  std::vector<eprosima::fastdds::dds::DataWriter*> writers;
+  for (uint32_t a = 0; a < kActors; ++a) {
+    auto writer = actors->WriterOn<TrajectoryChunkPubSubType>(kTrajectoryTopic,
+                                                              locus::dds::kTrajectoryWriterProfile);
+    ASSERT_TRUE(writer.ok()) << writer.status().ToString();
+    writers.push_back(*writer);
+  }
+  // The trajectory topic is VOLATILE: write once the reader is matched.
+  for (auto* w : writers)
+    ASSERT_TRUE(locus::dds::WaitUntil([&] { return locus::dds::MatchedReaders(w) > 0; },
+                                      std::chrono::seconds(20)));
   for (uint32_t a = 0; a < kActors; ++a) {
     TrajectoryChunk c = MakeChunk(a, 4, 2);
-    ASSERT_TRUE(writer->write(&c));
+    ASSERT_TRUE(writers[a]->write(&c)) << "actor " << a;
   }
   std::set<uint32_t> seen;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
   while (seen.size() < kActors && std::chrono::steady_clock::now() < deadline) {
-    if (!reader->wait_for_unread_message(Duration_t(1, 0))) continue;
+    if (!(*reader)->wait_for_unread_message(Duration_t(1, 0))) continue;
     TrajectoryChunk c;
     dds::SampleInfo info;
-    while (reader->take_next_sample(&c, &info) == ReturnCode_t::RETCODE_OK)
+    while ((*reader)->take_next_sample(&c, &info) == ReturnCode_t::RETCODE_OK)
       if (info.valid_data) {
         EXPECT_EQ(c, MakeChunk(c.actor_id(), 4, 2));
         seen.insert(c.actor_id());
