@@ -162,6 +162,8 @@ int FitEstimatorCommand(const std::string& model_path, const std::string& config
 }
 
 int ServeWeights(const std::string& model_path, const locus::dds::TransportOptions& transport) {
+  // Before anything is published: a signal that follows the "Ctrl-C stops" line must be caught.
+  const std::atomic<bool>& stop = locus::InstallStopSignals();
   auto file = locus::nn::ReadModelFile(model_path);
   if (!file.ok()) return Fail(file.status().message());
   auto bundle = locus::nn::ModelBundle::FromFile(*file, model_path);
@@ -176,7 +178,6 @@ int ServeWeights(const std::string& model_path, const locus::dds::TransportOptio
   if (!published.ok()) return Fail(published.message());
   std::fprintf(stderr, "locus-learner serve-weights: %s (policy v%lld) on locus/weights, DDS domain %d; Ctrl-C stops\n",
                model_path.c_str(), static_cast<long long>(file->policy_version()), transport.domain);
-  const std::atomic<bool>& stop = locus::InstallStopSignals();
   while (!stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(100));  // until a signal
   return 0;
 }

@@ -499,14 +499,17 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     s.next_eval_ = config.eval().interval_env_steps();
   }
   model::ModelFile boundary = s.Checkpoint();
-  // A source that fails (its transport lost) ends the run, but only after the last complete
-  // update is checkpointed and its policy saved, as for a stop.
+  const std::string policy_path = (run_dir / "policy.pb").string();
+  // Checkpoints the last complete update (an update a stop interrupted is dropped) and saves its
+  // policy: at the end of the run, and before a failing source ends it.
+  auto save_last = [&]() -> Status {
+    LOCUS_RETURN_IF_ERROR(write_checkpoint(boundary, boundary.training().update()));
+    return nn::WriteModelFile(policy_path, PolicyFile(boundary));
+  };
   auto fail = [&](const Status& err) -> Status {
-    const int64_t last = boundary.training().update();
-    log.error("{}; saving the last complete update ({}) before stopping", err.ToString(), last);
-    Status saved = write_checkpoint(boundary, last);
-    if (saved.ok()) saved = nn::WriteModelFile((run_dir / "policy.pb").string(), PolicyFile(boundary));
-    if (!saved.ok()) log.error("could not save it: {}", saved.ToString());
+    log.error("{}; saving the last complete update ({}) before stopping", err.ToString(),
+              boundary.training().update());
+    if (Status saved = save_last(); !saved.ok()) log.error("could not save it: {}", saved.ToString());
     return err;
   };
   while (s.env_steps_ < total &&
@@ -592,12 +595,10 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     if (s.update_ % config.train().checkpoint_every_updates() == 0)
       LOCUS_RETURN_IF_ERROR(write_checkpoint(boundary, s.update_));
   }
-  // The end, a stop request or --stop-after-updates: checkpoint the last complete update (an
-  // update the stop interrupted is dropped) and save its policy.
+  // The end, a stop request or --stop-after-updates.
+  LOCUS_RETURN_IF_ERROR(save_last());
   const int64_t last = boundary.training().update();
-  LOCUS_RETURN_IF_ERROR(write_checkpoint(boundary, last));
-  result.policy_path = (run_dir / "policy.pb").string();
-  LOCUS_RETURN_IF_ERROR(nn::WriteModelFile(result.policy_path, PolicyFile(boundary)));
+  result.policy_path = policy_path;
   result.updates = last;
   result.env_steps = boundary.training().env_steps();
   log.info("{} after update {} ({} env steps, {:.0f} s of training, {:.0f} env steps/s overall): "

@@ -164,7 +164,7 @@ TEST_F(DistTest, KilledActorIsRestartedGetsTheWeightsAtOnceAndTrainingGoesOn) {
   last >> got >> weights >> version >> of >> run_word >> run_id >> seconds;
   ASSERT_EQ(version.front(), 'v') << text;
   EXPECT_GE(seconds, 0.0) << text;
-  EXPECT_LT(seconds, 2.0) << "the restarted actor waited too long for the weights";
+  EXPECT_LT(seconds, 2.0) << "the restarted actor waited too long for the weights:\n" << text;
   EXPECT_GT(std::stoi(version.substr(1)), 0) << "the restarted actor got the first weights, not the latest";
   // Training goes on, with both actors again.
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_at_kill + 20; }, 60s));
