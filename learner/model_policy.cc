@@ -54,8 +54,14 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
   std::vector<float> env_emb(static_cast<size_t>(num_envs) * dim), row_emb(static_cast<size_t>(rows) * dim);
   std::vector<int> actions(rows);
   EvalSummary summary;
+  // Each env has a budget of `steps`. Every episode that starts within it counts and runs to
+  // its end; the ones that start after it do not. (Dropping the episodes in flight when the
+  // budget runs out instead would bias the summary toward short episodes: a long one, often a
+  // failure, is the likelier to be in flight.)
   const int64_t steps = (env_steps + num_envs - 1) / num_envs;
-  for (int64_t t = 0; t < steps; ++t) {
+  std::vector<uint8_t> counts(num_envs, 1);
+  int open = num_envs;
+  for (int64_t t = 0; open > 0; ++t) {
     if (dim > 0) {
       for (int e = 0; e < num_envs; ++e) {
         if (!venv.resets()[e] && t > 0) continue;
@@ -70,7 +76,18 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
     for (int r = 0; r < rows; ++r)
       actions[r] = nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, venv.masks().data() + r * A, A);
     venv.Step(actions);
-    for (const env::EpisodeStats& stats : venv.finished()) summary.Add(stats);
+    // finished() lists the episodes that ended in this step in env order.
+    size_t f = 0;
+    for (int e = 0; e < num_envs; ++e) {
+      if (!venv.resets()[e]) continue;
+      const env::EpisodeStats& stats = venv.finished()[f++];
+      if (!counts[e]) continue;
+      summary.Add(stats);
+      if (t + 1 >= steps) {  // the next episode of this env would start after its budget
+        counts[e] = 0;
+        --open;
+      }
+    }
   }
   return summary;
 }

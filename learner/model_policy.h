@@ -28,9 +28,11 @@ class GreedyModelPolicy : public TeamPolicy {
   std::vector<uint8_t> masks_;
 };
 
-// Greedy evaluation on a fresh VectorEnv of `num_envs` envs seeded with `seed`: every env steps
-// until `env_steps` steps have been taken in all; episodes that finish count (those cut off at
-// the end do not). The same seed gives the same boards, so successive evaluations compare.
+// Greedy evaluation on a fresh VectorEnv of `num_envs` envs seeded with `seed`, with a budget of
+// `env_steps` steps in all (env_steps / num_envs per env, rounded up): every episode that starts
+// within its env's budget counts and runs to its end, so the summary is not biased toward short
+// episodes; the ones that start after it do not count. The same seed gives the same boards,
+// so successive evaluations compare.
 EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Game> game,
                            int64_t env_steps, uint64_t seed, int num_envs = 16);
 

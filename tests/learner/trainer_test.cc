@@ -242,6 +242,24 @@ TEST_F(RolloutTest, GreedyPolicyIsTheMaskedArgmaxAndEvaluationIsRepeatable) {
   EXPECT_EQ(a.ToJson(), b.ToJson());
 }
 
+TEST_F(RolloutTest, GreedyEvaluationRunsEveryEpisodeStartedWithinTheBudgetToItsEnd) {
+  // No flag actions and no source: every episode times out after max_steps (12). With a budget
+  // of 200 steps on 4 envs (50 each), each env starts episodes at steps 0, 12, 24, 36 and 48:
+  // all five count, the last one run to step 60. Dropping the episode in flight at step 50
+  // would give 16 episodes and 192 steps.
+  config::LocusConfig config = config_;
+  config.mutable_env()->set_flag_actions(false);
+  auto* weights = config.mutable_env()->mutable_scenario_weights();
+  weights->set_reachable(0.0);
+  weights->set_unreachable(0.0);
+  weights->set_absent(1.0);
+  auto game = env::Game::Create(config.env());
+  ASSERT_TRUE(game.ok()) << game.status().ToString();
+  const EvalSummary s = EvaluateGreedy(bundle_, *game, 200, 3, 4);
+  EXPECT_EQ(s.overall.episodes, 20);
+  EXPECT_EQ(s.env_steps, 240);
+}
+
 TEST(TrainerTest, ResumedRunEqualsUninterruptedRun) {
   const config::LocusConfig config = TinyConfig();
   const std::string full = TempRunDir("full"), split = TempRunDir("split");
