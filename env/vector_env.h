@@ -63,7 +63,8 @@ class VectorEnv {
   // state (rows x 11 n n and E x h w; other rows are stale).
   std::span<const float> final_critic_obs() const { return final_critic_obs_; }
   std::span<const float> final_layouts() const { return final_layouts_; }
-  // Episodes that finished in the last Step (capacity reserved: no allocation).
+  // Episodes that finished in the last Step, one per env with resets() set, in env order
+  // (capacity reserved: no allocation).
   std::span<const EpisodeStats> finished() const { return finished_; }
 
   // The state of every environment, for checkpoints (valid after Reset).

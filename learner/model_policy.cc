@@ -59,7 +59,7 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
   // budget runs out instead would bias the summary toward short episodes: a long one, often a
   // failure, is the likelier to be in flight.)
   const int64_t steps = (env_steps + num_envs - 1) / num_envs;
-  std::vector<uint8_t> counts(num_envs, 1);
+  std::vector<uint8_t> counting(num_envs, 1);
   int open = num_envs;
   for (int64_t t = 0; open > 0; ++t) {
     if (dim > 0) {
@@ -76,15 +76,15 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
     for (int r = 0; r < rows; ++r)
       actions[r] = nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, venv.masks().data() + r * A, A);
     venv.Step(actions);
-    // finished() lists the episodes that ended in this step in env order.
+    // finished() holds one episode per env with resets() set, in env order.
     size_t f = 0;
     for (int e = 0; e < num_envs; ++e) {
       if (!venv.resets()[e]) continue;
       const env::EpisodeStats& stats = venv.finished()[f++];
-      if (!counts[e]) continue;
+      if (!counting[e]) continue;
       summary.Add(stats);
       if (t + 1 >= steps) {  // the next episode of this env would start after its budget
-        counts[e] = 0;
+        counting[e] = 0;
         --open;
       }
     }
