@@ -25,6 +25,7 @@
 #include "learner/model_policy.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
+#include "tests/test_domain.h"
 
 namespace locus::actor {
 namespace {
@@ -32,8 +33,6 @@ namespace {
 using namespace locus::testing;  // NOLINT
 using namespace std::chrono_literals;
 using ::testing::HasSubstr;
-
-int TestDomain() { return 1 + static_cast<int>(::getpid() % 99); }
 
 // A tiny model whose actor has the action and estimate heads; `flag_bias` pushes it to flag.
 model::ModelFile TwoHeadModel(uint64_t seed, float flag_bias, int64_t version) {

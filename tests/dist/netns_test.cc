@@ -18,6 +18,7 @@
 #include "common/file_util.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
+#include "tests/test_domain.h"
 
 namespace locus::learner {
 namespace {
@@ -123,7 +124,7 @@ TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverUdpWithADiscovery
   const std::string config = (dir_ / "tiny.textproto").string();
   ASSERT_TRUE(WriteFileAtomic(config, text).ok());
   const std::string server = learner_ip_ + ":11811";
-  const std::string domain = std::to_string(1 + ::getpid() % 99);
+  const std::string domain = std::to_string(TestDomain());
   Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}), "server");
   for (int i = 0; i < 2; ++i)
     Start(In(actor_ns_, {LOCUS_ACTOR_BIN, "--domain", domain, "--profile", "locus_udp", "--discovery-server", server,

@@ -21,6 +21,7 @@
 #include "idl/locus.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
+#include "tests/test_domain.h"
 
 namespace locus::idl {
 namespace {
@@ -29,8 +30,7 @@ namespace dds = eprosima::fastdds::dds;
 using eprosima::fastrtps::Duration_t;
 using eprosima::fastrtps::rtps::SerializedPayload_t;
 
-// Own domain per test process (the pid spreads parallel ctest processes over 100 domains).
-int TestDomain() { return 100 + static_cast<int>(::getpid() % 100); }
+using locus::testing::TestDomain;
 
 TrajectoryChunk MakeChunk(uint32_t actor, int steps, int streams) {
   TrajectoryChunk c;
@@ -102,6 +102,24 @@ std::unique_ptr<locus::dds::Participant> ShmParticipant() {
   auto p = locus::dds::Participant::Create(opt);
   EXPECT_TRUE(p.ok()) << p.status().ToString();
   return p.ok() ? std::move(p).value() : nullptr;
+}
+
+// A claimed test domain cannot be claimed again while its holder runs (flock conflicts between
+// two opens of the lock file even within one process, as between two processes).
+TEST(IdlTest, TestDomainIsHeldForTheProcess) {
+  const int mine = TestDomain();
+  EXPECT_GE(mine, locus::testing::kFirstTestDomain);
+  EXPECT_LT(mine, locus::testing::kFirstTestDomain + locus::testing::kTestDomains);
+  EXPECT_EQ(TestDomain(), mine);
+  const auto dir = locus::testing::TestDomainDir();
+  EXPECT_FALSE(locus::testing::ClaimDomain(dir, mine));
+  // A free one can be claimed once (its lock then stays with this process until it exits).
+  using locus::testing::kFirstTestDomain, locus::testing::kTestDomains;
+  int other = -1;
+  for (int d = kFirstTestDomain; other < 0 && d < kFirstTestDomain + kTestDomains; ++d)
+    if (d != mine && locus::testing::ClaimDomain(dir, d)) other = d;
+  ASSERT_GT(other, 0) << "every test domain is held";
+  EXPECT_FALSE(locus::testing::ClaimDomain(dir, other));
 }
 
 TEST(IdlTest, LateJoinerGetsTheLatestWeightsAtOnce) {
