@@ -30,7 +30,8 @@ inline bool ClaimDomain(const std::filesystem::path& dir, int d) {
   const std::string path = (dir / (std::to_string(d) + ".lock")).string();
   const int fd = ::open(path.c_str(), O_RDONLY | O_CREAT | O_CLOEXEC, 0666);
   if (fd < 0) return false;
-  if (::flock(fd, LOCK_EX | LOCK_NB) == 0) return true;  // fd stays open: the claim lasts as long as the process
+  // On success fd stays open: the claim lasts as long as the process.
+  if (::flock(fd, LOCK_EX | LOCK_NB) == 0) return true;
   ::close(fd);
   return false;
 }

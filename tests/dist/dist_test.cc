@@ -162,10 +162,11 @@ TEST_F(DistTest, KilledActorIsRestartedGetsTheLatestWeightsAndTrainingGoesOn) {
   last >> got >> weights >> version >> of >> run_word >> run_id >> seconds;
   ASSERT_EQ(version.front(), 'v') << text;
   EXPECT_GE(seconds, 0.0) << text;
-  // From the weights topic's history (transient local, depth 1: IdlTest.LateJoinerGetsTheLatest-
-  // WeightsAtOnce): a version at least as new as the one that was current when its predecessor
-  // died (train.csv's row k is written around policy vk's broadcast, hence the - 1). How fast it
-  // comes is a benchmark figure, not asserted here: a 2 s bound flaked on the 2-core CI machine.
+  // From the weights topic's history (transient local, depth 1; see
+  // IdlTest.LateJoinerGetsTheLatestWeightsAtOnce): a version at least as new as the one that was
+  // current when its predecessor died (train.csv's row k is written around policy vk's broadcast,
+  // hence the - 1). How fast it comes is a benchmark figure, not asserted here: a 2 s bound
+  // flaked on the 2-core CI machine.
   EXPECT_GE(std::stoi(version.substr(1)), rows_at_kill - 1)
       << "the restarted actor got old weights, not the latest:\n" << text;
   // Training goes on, with both actors again.
