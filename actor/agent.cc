@@ -14,6 +14,7 @@
 #include "common/nn/losses.h"
 #include "common/nn/model_io.h"
 #include "common/nn/threads.h"
+#include "env/game.h"
 #include "env/types.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
@@ -28,8 +29,11 @@ Status AgentPolicy::Load(const idl::Weights& w) {
   const int action = bundle->actor->head_index("action");
   if (action < 0) return InvalidArgument("the actor has no action head");
   const int window = file->config().env().window();
-  if (bundle->actor->obs_size() != env::kActorChannels * window * window)
-    return InvalidArgument("the actor's input does not match the config's window");
+  const int channels = env::Game::ActorChannels(file->config().env());
+  if (bundle->actor->obs_size() != channels * window * window)
+    return InvalidArgument(fmt::format(
+        "the actor takes {} inputs, the config's observation has {} channels of {} x {}",
+        bundle->actor->obs_size(), channels, window, window));
   bundle_ = std::move(*bundle);
   config_ = file->config();
   run_id_ = w.run_id();

@@ -22,6 +22,7 @@
 //   downsample             enum    BILINEAR_ANTIALIAS
 //   flag_actions           bool    true     false masks actions 9 and 10 (ODMTL)
 //   max_enclosure_interior int     3        enclosure interior side, unreachable scenario
+//   observe_pockets        bool    false    two more actor channels: the layout's pocket map
 #pragma once
 
 #include <memory>
@@ -50,10 +51,16 @@ class Game {
   double cpm_ref() const { return cpm_ref_; }
   const std::vector<double>& strengths() const { return strengths_; }
 
-  // Floats per agent in ObservationTensor (9 n n), CriticObservationTensor (11 n n) and
-  // LayoutTensor (h w).
-  int actor_obs_size() const { return kActorChannels * window() * window(); }
-  int critic_obs_size() const { return kCriticChannels * window() * window(); }
+  // Channels of ObservationTensor (9, or 11 with env.observe_pockets) and
+  // CriticObservationTensor (2 more: source_local, source_global).
+  int actor_channels() const { return ActorChannels(config_); }
+  int critic_channels() const { return actor_channels() + 2; }
+  static int ActorChannels(const config::EnvConfig& config) {
+    return kActorChannels + (config.observe_pockets() ? kPocketChannels : 0);
+  }
+  // Floats per agent in ObservationTensor, CriticObservationTensor and LayoutTensor (h w).
+  int actor_obs_size() const { return actor_channels() * window() * window(); }
+  int critic_obs_size() const { return critic_channels() * window() * window(); }
   int layout_size() const { return num_cells(); }
 
   // Resampling weights of the global maps: out[i][j] = sum_{y,x} row(i, y) * col(j, x) * M[y][x].

@@ -2,6 +2,8 @@
 
 #include <cstdlib>
 
+#include "common/check.h"
+
 namespace locus::env {
 
 bool GridView::CanMove(int x, int y, int move) const {
@@ -69,6 +71,23 @@ void ConnectedComponents(const GridView& grid, std::vector<int>& label, std::vec
     }
     sizes.push_back(count);
   }
+}
+
+int PocketMap(const GridView& grid, std::span<float> out, std::vector<int>& label,
+              std::vector<int>& sizes, std::vector<int>& stack) {
+  const int n = grid.height() * grid.width();
+  LOCUS_CHECK(out.size() == static_cast<size_t>(n));
+  ConnectedComponents(grid, label, sizes, stack);
+  int largest = -1;
+  for (int c = 0; c < static_cast<int>(sizes.size()); ++c)
+    if (largest < 0 || sizes[c] > sizes[largest]) largest = c;
+  int pockets = 0;
+  for (int i = 0; i < n; ++i) {
+    const bool pocket = label[i] >= 0 && label[i] != largest;
+    out[i] = pocket ? 1.0f : 0.0f;
+    pockets += pocket ? 1 : 0;
+  }
+  return pockets;
 }
 
 int ObstaclesOnSegment(const GridView& grid, Cell a, Cell b) {

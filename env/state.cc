@@ -24,6 +24,10 @@ State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
   visits_global_.resize(nn);
   readings_global_.resize(nn);
   source_global_.resize(nn);
+  if (game_->config().observe_pockets()) {
+    pockets_.resize(cells);
+    pockets_global_.resize(nn);
+  }
   scratch_.resize(static_cast<size_t>(game_->window()) * game_->width());
   inv_log_ref_ = 1.0 / std::log1p(game_->cpm_ref());
   Reset(0);
@@ -74,6 +78,21 @@ void State::StartEpisode() {
     if (board_.scenario == Scenario::kReachable) {
       BfsDistances(GridView(game_->height(), w, board_.obstacle), s, source_dist_, bfs_queue_);
     }
+  }
+  if (!pockets_.empty()) {
+    const GridView grid(game_->height(), w, board_.obstacle);
+    PocketMap(grid, pockets_, generator_scratch_.label, generator_scratch_.sizes,
+              generator_scratch_.stack);
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < n; ++j) {
+        double sum = 0.0;
+        const auto [y0, y1] = game_->row_taps(i);
+        const auto [x0, x1] = game_->col_taps(j);
+        for (int y = y0; y < y1; ++y)
+          for (int x = x0; x < x1; ++x)
+            sum += double(game_->row_weight(i, y)) * game_->col_weight(j, x) * pockets_[y * w + x];
+        pockets_global_[i * n + j] = static_cast<float>(sum);
+      }
   }
   // The agents take a first reading where they start, so the first observation has data.
   TakeReadings();
@@ -286,6 +305,17 @@ void State::WriteActorChannels(int agent, float* out) const {
   }
   std::copy(visits_global_.begin(), visits_global_.end(), visits_global);
   std::copy(readings_global_.begin(), readings_global_.end(), readings_global);
+  if (pockets_.empty()) return;
+  float* pockets_local = out + kPocketsLocal * nn;
+  for (int a = 0; a < n; ++a) {
+    const int y = c.y - r + a;
+    for (int b = 0; b < n; ++b) {
+      const int x = c.x - r + b;
+      const bool on_grid = y >= 0 && y < h && x >= 0 && x < w;
+      pockets_local[a * n + b] = on_grid ? pockets_[y * w + x] : 0.0f;
+    }
+  }
+  std::copy(pockets_global_.begin(), pockets_global_.end(), out + kPocketsGlobal * nn);
 }
 
 void State::ObservationTensor(int agent, std::span<float> out) const {
@@ -299,8 +329,9 @@ void State::CriticObservationTensor(int agent, std::span<float> out) const {
   LOCUS_CHECK(out.size() == static_cast<size_t>(game_->critic_obs_size()));
   WriteActorChannels(agent, out.data());
   const int n = game_->window(), r = n / 2, nn = n * n;
-  float* source_local = out.data() + kSourceLocal * nn;
-  float* source_global = out.data() + kSourceGlobal * nn;
+  // After the actor's channels: 9 and 10, or 11 and 12 with env.observe_pockets.
+  float* source_local = out.data() + game_->actor_channels() * nn;
+  float* source_global = source_local + nn;
   std::fill(source_local, source_local + nn, 0.0f);
   if (board_.has_source()) {
     const int a = board_.source.y - agents_[agent].y + r;

@@ -112,6 +112,8 @@ class State {
   std::vector<float> visits_global_;    // resample of visits / max
   std::vector<float> readings_global_;
   std::vector<float> source_global_;
+  // env.observe_pockets only: the layout's pocket map (h w) and its resampled n x n map.
+  std::vector<float> pockets_, pockets_global_;
   std::vector<float> scratch_;  // n x w, resampling intermediate
   double inv_log_ref_ = 0.0;
 

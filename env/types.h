@@ -43,6 +43,11 @@ enum Channel : int {
 };
 inline constexpr int kActorChannels = 9;
 inline constexpr int kCriticChannels = 11;
+// With env.observe_pockets the actor has two more channels, after the nine above, and the
+// critic's source channels follow them (Game::actor_channels(), Game::critic_channels()).
+inline constexpr int kPocketsLocal = 9;
+inline constexpr int kPocketsGlobal = 10;
+inline constexpr int kPocketChannels = 2;
 
 enum class Scenario : uint8_t { kReachable = 0, kUnreachable = 1, kAbsent = 2 };
 inline constexpr int kNumScenarios = 3;

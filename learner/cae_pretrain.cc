@@ -1,7 +1,9 @@
 #include "learner/cae_pretrain.h"
 
 #include <chrono>
+#include <algorithm>
 #include <cmath>
+#include <span>
 #include <vector>
 
 #include <fmt/format.h>
@@ -10,6 +12,7 @@
 #include "common/nn/losses.h"
 #include "common/nn/optim.h"
 #include "common/rng.h"
+#include "env/grid.h"
 
 namespace locus::learner {
 namespace {
@@ -19,23 +22,42 @@ constexpr uint64_t kCaeInitStream = 0xCAE0;
 constexpr uint64_t kCaeTrainStream = 0xCAE1;
 constexpr uint64_t kCaeHeldoutStream = 0xCAE2;
 
-void DrawLayouts(const env::Game& game, Rng& rng, int count, env::Board& board,
-                 env::Game::Scratch& scratch, std::vector<float>& out) {
+// Draws `count` layouts into `layouts` (count x hw) and, with `outputs` = 2, the decoder's
+// targets into `targets` (per layout: the layout, then its pocket map); with 1 the targets are
+// the layouts.
+void DrawLayouts(const env::Game& game, Rng& rng, int count, int outputs, env::Board& board,
+                 env::Game::Scratch& scratch, std::vector<float>& layouts,
+                 std::vector<float>& targets) {
   const int hw = game.num_cells();
-  out.resize(static_cast<size_t>(count) * hw);
+  layouts.resize(static_cast<size_t>(count) * hw);
+  targets.resize(static_cast<size_t>(count) * hw * outputs);
   for (int b = 0; b < count; ++b) {
     game.GenerateBoard(rng, &board, &scratch);
-    for (int i = 0; i < hw; ++i) out[b * hw + i] = board.obstacle[i] ? 1.0f : 0.0f;
+    float* layout = layouts.data() + size_t(b) * hw;
+    float* target = targets.data() + size_t(b) * hw * outputs;
+    for (int i = 0; i < hw; ++i) layout[i] = board.obstacle[i] ? 1.0f : 0.0f;
+    std::copy_n(layout, hw, target);
+    if (outputs == 2) {
+      env::PocketMap(env::GridView(game.height(), game.width(), board.obstacle),
+                     std::span<float>(target + hw, hw), scratch.label, scratch.sizes,
+                     scratch.stack);
+    }
   }
 }
 
 }  // namespace
 
 nlohmann::json CaeMetrics::ToJson() const {
-  return {{"layouts", layouts},
-          {"bce", bce},
-          {"cell_accuracy", cell_accuracy},
-          {"layout_accuracy", layout_accuracy}};
+  nlohmann::json j = {{"layouts", layouts},
+                      {"bce", bce},
+                      {"cell_accuracy", cell_accuracy},
+                      {"layout_accuracy", layout_accuracy}};
+  if (pocket_layouts >= 0) {
+    j["pocket_layouts"] = pocket_layouts;
+    j["pocket_presence_accuracy"] = pocket_presence_accuracy;
+    j["pocket_map_accuracy"] = pocket_map_accuracy;
+  }
+  return j;
 }
 
 CaeMetrics EvaluateAutoencoder(nn::LayoutCoder<float>& encoder, nn::LayoutCoder<float>& decoder,
@@ -43,30 +65,51 @@ CaeMetrics EvaluateAutoencoder(nn::LayoutCoder<float>& encoder, nn::LayoutCoder<
   Rng rng(seed);
   env::Board board;
   env::Game::Scratch scratch;
-  std::vector<float> layouts, d_scratch;
+  std::vector<float> layouts, targets, d_scratch;
   const int hw = game.num_cells();
+  const int outputs = decoder.spec().decoder_outputs;
   const int batch = 256;
   CaeMetrics m;
   double bce_sum = 0.0;
-  int64_t right = 0, perfect = 0;
+  int64_t right = 0, perfect = 0, with_pockets = 0, presence_right = 0, pocket_layouts_right = 0;
   for (int64_t done = 0; done < count; done += batch) {
     const int b = static_cast<int>(std::min<int64_t>(batch, count - done));
-    DrawLayouts(game, rng, b, board, scratch, layouts);
+    DrawLayouts(game, rng, b, outputs, board, scratch, layouts, targets);
     const float* logits = decoder.Forward(encoder.Forward(layouts.data(), b), b);
-    d_scratch.resize(layouts.size());
-    bce_sum += nn::BceWithLogitsLoss(logits, layouts.data(), int64_t{b} * hw, d_scratch.data()) *
-               double(b) * hw;
+    d_scratch.resize(targets.size());
+    bce_sum += nn::BceWithLogitsLoss(logits, targets.data(), int64_t{b} * hw * outputs,
+                                     d_scratch.data()) *
+               double(b) * hw * outputs;
     for (int s = 0; s < b; ++s) {
+      const float* out = logits + size_t(s) * hw * outputs;
+      const float* want = targets.data() + size_t(s) * hw * outputs;
       int wrong = 0;
-      for (int i = 0; i < hw; ++i) wrong += ((logits[s * hw + i] > 0.0f) != (layouts[s * hw + i] > 0.5f));
+      for (int i = 0; i < hw; ++i) wrong += ((out[i] > 0.0f) != (want[i] > 0.5f));
       right += hw - wrong;
       perfect += wrong == 0 ? 1 : 0;
+      if (outputs == 2) {
+        bool has = false, predicted = false;
+        int pocket_wrong = 0;
+        for (int i = hw; i < 2 * hw; ++i) {
+          has |= want[i] > 0.5f;
+          predicted |= out[i] > 0.0f;
+          pocket_wrong += (out[i] > 0.0f) != (want[i] > 0.5f);
+        }
+        with_pockets += has ? 1 : 0;
+        presence_right += has == predicted ? 1 : 0;
+        pocket_layouts_right += pocket_wrong == 0 ? 1 : 0;
+      }
     }
   }
   m.layouts = count;
-  m.bce = bce_sum / (double(count) * hw);
+  m.bce = bce_sum / (double(count) * hw * outputs);
   m.cell_accuracy = double(right) / (double(count) * hw);
   m.layout_accuracy = double(perfect) / double(count);
+  if (outputs == 2) {
+    m.pocket_layouts = with_pockets;
+    m.pocket_presence_accuracy = double(presence_right) / double(count);
+    m.pocket_map_accuracy = double(pocket_layouts_right) / double(count);
+  }
   return m;
 }
 
@@ -96,7 +139,7 @@ StatusOr<CaeResult> PretrainAutoencoder(const config::LocusConfig& config,
   Rng data_rng(DeriveSeed(config.seed(), {kCaeTrainStream}));
   env::Board board;
   env::Game::Scratch scratch;
-  std::vector<float> layouts, d_logits, d_embedding;
+  std::vector<float> layouts, targets, d_logits, d_embedding;
   const int hw = game->num_cells();
   const int batch = cfg.batch_size();
   const int64_t total = cfg.train_layouts();
@@ -105,12 +148,13 @@ StatusOr<CaeResult> PretrainAutoencoder(const config::LocusConfig& config,
   double running = 0.0;
   for (int64_t done = 0; done < total;) {
     const int b = static_cast<int>(std::min<int64_t>(batch, total - done));
-    DrawLayouts(*game, data_rng, b, board, scratch, layouts);
+    DrawLayouts(*game, data_rng, b, spec.decoder_outputs, board, scratch, layouts, targets);
     enc.ZeroGrad();
     dec.ZeroGrad();
     const float* logits = dec.Forward(enc.Forward(layouts.data(), b), b);
-    d_logits.resize(layouts.size());
-    const float loss = nn::BceWithLogitsLoss(logits, layouts.data(), int64_t{b} * hw, d_logits.data());
+    d_logits.resize(targets.size());
+    const float loss = nn::BceWithLogitsLoss(logits, targets.data(),
+                                             int64_t{b} * hw * spec.decoder_outputs, d_logits.data());
     if (!std::isfinite(loss))
       return Internal(fmt::format("autoencoder loss became {} after {} layouts", loss, done));
     d_embedding.resize(static_cast<size_t>(b) * spec.embedding_dim);

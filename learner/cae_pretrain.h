@@ -1,5 +1,5 @@
 // Pre-training of the layout autoencoder on layouts drawn from the environment's own generator
-// (SPEC section 2): BCE reconstruction, Adam, fresh layouts every batch; held-out layouts from a
+// (SPEC section 2): BCE reconstruction (and, with decode_pockets, of the pocket map), Adam, fresh layouts every batch; held-out layouts from a
 // separate seed stream measure reconstruction (mean per-cell BCE, fraction of cells right at
 // threshold 0.5). The decoder is discarded afterwards; the encoder embeds layouts for the policy.
 #pragma once
@@ -21,6 +21,12 @@ struct CaeMetrics {
   double cell_accuracy = 0.0;  // fraction of cells with (sigmoid > 0.5) == obstacle
   double layout_accuracy = 0.0;  // fraction of layouts reconstructed without a single wrong cell
   int64_t layouts = 0;
+  // With model.autoencoder.decode_pockets only (else pocket_layouts is -1): how many layouts
+  // have a pocket, the fraction of layouts whose pocket presence (any cell above 0.5) is right,
+  // and the fraction whose pocket map is right in every cell.
+  int64_t pocket_layouts = -1;
+  double pocket_presence_accuracy = 0.0;
+  double pocket_map_accuracy = 0.0;
   nlohmann::json ToJson() const;
 };
 

@@ -123,7 +123,7 @@ int main(int argc, char** argv) {
       return Fail(fmt::format("{}: the actor takes {} x {} x {} observations, the config's env gives "
                               "{} channels of {} x {}",
                               eval_model_path, actor.spec().in_channels, actor.spec().window,
-                              actor.spec().window, locus::env::kActorChannels, config->env().window(),
+                              actor.spec().window, (*game)->actor_channels(), config->env().window(),
                               config->env().window()));
     if (model->encoder && (model->encoder->spec().height != config->env().height() ||
                            model->encoder->spec().width != config->env().width()))

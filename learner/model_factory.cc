@@ -4,6 +4,7 @@
 
 #include "common/nn/model_io.h"
 #include "common/rng.h"
+#include "env/game.h"
 #include "env/types.h"
 
 namespace locus::learner {
@@ -12,14 +13,16 @@ constexpr uint64_t kModelInitStream = 0x1A17;
 }  // namespace
 
 nn::PolicyNetSpec ActorSpec(const config::LocusConfig& config) {
-  return nn::PolicyNetSpec::FromConfig(config.model().net(), env::kActorChannels,
+  return nn::PolicyNetSpec::FromConfig(config.model().net(),
+                                       env::Game::ActorChannels(config.env()),
                                        config.env().window(),
                                        config.model().autoencoder().embedding_dim(),
                                        {nn::ActionHead(env::kNumActions)});
 }
 
 nn::PolicyNetSpec CriticSpec(const config::LocusConfig& config) {
-  return nn::PolicyNetSpec::FromConfig(config.model().net(), env::kCriticChannels,
+  return nn::PolicyNetSpec::FromConfig(config.model().net(),
+                                       env::Game::ActorChannels(config.env()) + 2,
                                        config.env().window(),
                                        config.model().autoencoder().embedding_dim(),
                                        {nn::ValueHead()});

@@ -279,6 +279,11 @@ StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> AcquireEncoder(
   if (!result.ok()) return result.status();
   log.info("pretrain-cae done in {:.0f} s: held-out cell accuracy {:.4f}, BCE {:.4f}", result->seconds,
            result->heldout.cell_accuracy, result->heldout.bce);
+  if (result->heldout.pocket_layouts >= 0)
+    log.info("pretrain-cae pocket map: {} of {} held-out layouts have a pocket; presence right in "
+             "{:.4f}, whole map right in {:.4f}",
+             result->heldout.pocket_layouts, result->heldout.layouts,
+             result->heldout.pocket_presence_accuracy, result->heldout.pocket_map_accuracy);
   model::ModelFile file;
   *file.add_networks() = nn::ExportNetwork("layout_encoder", *result->encoder);
   *file.mutable_config() = config;

@@ -106,6 +106,7 @@ model::LayoutCoderArch ToProto(const AutoencoderSpec& spec, bool encoder) {
   a.set_encoder_hidden(spec.encoder_hidden);
   a.set_decoder_hidden(spec.decoder_hidden);
   a.set_decoder_channels(spec.decoder_channels);
+  a.set_decoder_outputs(spec.decoder_outputs);
   return a;
 }
 
@@ -119,6 +120,7 @@ StatusOr<AutoencoderSpec> AutoencoderSpecFromProto(const model::LayoutCoderArch&
   spec.encoder_hidden = a.encoder_hidden();
   spec.decoder_hidden = a.decoder_hidden();
   spec.decoder_channels = a.decoder_channels();
+  spec.decoder_outputs = a.decoder_outputs();
   Status valid = spec.Validate();
   if (!valid.ok()) return InvalidArgument("layout coder architecture: " + valid.message());
   return spec;

@@ -254,6 +254,7 @@ AutoencoderSpec AutoencoderSpec::FromConfig(const config::AutoencoderConfig& con
   spec.encoder_hidden = config.encoder_hidden();
   spec.decoder_hidden = config.decoder_hidden();
   spec.decoder_channels = config.decoder_channels();
+  spec.decoder_outputs = config.decode_pockets() ? 2 : 1;
   return spec;
 }
 
@@ -276,6 +277,9 @@ Status AutoencoderSpec::Validate() const {
   if (decoder_channels < 1 || decoder_channels > 64)
     return InvalidArgument(fmt::format(
         "model.autoencoder.decoder_channels = {} is out of range [1, 64]", decoder_channels));
+  if (decoder_outputs < 1 || decoder_outputs > 2)
+    return InvalidArgument(fmt::format(
+        "autoencoder: decoder_outputs = {} is out of range [1, 2]", decoder_outputs));
   int64_t params = 0;
   int c = 1, h = height, w = width;
   LOCUS_RETURN_IF_ERROR(WalkConvs(encoder_conv, c, h, w, "model.autoencoder.encoder_conv", &params));
@@ -292,9 +296,9 @@ int64_t AutoencoderSpec::ParamCount(bool encoder) const {
     return params + flat * encoder_hidden + encoder_hidden +
            int64_t{encoder_hidden} * embedding_dim + embedding_dim;
   }
-  const int64_t hw = int64_t{height} * width, ch = decoder_channels;
+  const int64_t hw = int64_t{height} * width, ch = decoder_channels, outs = decoder_outputs;
   return int64_t{embedding_dim} * decoder_hidden + decoder_hidden + decoder_hidden * ch * hw +
-         ch * hw + ch * ch * 9 + ch + ch * 9 + 1;
+         ch * hw + ch * ch * 9 + ch + ch * 9 * outs + outs;
 }
 
 template <typename T>
@@ -331,7 +335,8 @@ LayoutCoder<T>::LayoutCoder(const AutoencoderSpec& spec, Part part)
                                                      Shape::NCHW(c, spec_.height, spec_.width)));
     net_.Add("conv1", std::make_unique<Conv2d<T>>(net_.out_shape(), c, 3, 1, 1), kReluGain);
     net_.Add("relu_conv1", std::make_unique<ReLU<T>>(net_.out_shape()));
-    net_.Add("conv2", std::make_unique<Conv2d<T>>(net_.out_shape(), 1, 3, 1, 1), 1.0);
+    net_.Add("conv2",
+             std::make_unique<Conv2d<T>>(net_.out_shape(), spec_.decoder_outputs, 3, 1, 1), 1.0);
   }
   net_.AppendSlots(part == Part::kEncoder ? "encoder" : "decoder", 0, &slots_);
   params_.assign(net_.num_params(), T(0));

@@ -116,6 +116,9 @@ struct AutoencoderSpec {
   int encoder_hidden = 256;
   int decoder_hidden = 256;
   int decoder_channels = 8;
+  // Maps the decoder predicts: 1 (the layout) or 2 (the layout, then the pocket map of
+  // env::PocketMap). The encoder is the same either way.
+  int decoder_outputs = 1;
 
   static AutoencoderSpec FromConfig(const config::AutoencoderConfig& config, int height,
                                     int width);
@@ -126,7 +129,7 @@ struct AutoencoderSpec {
 };
 
 // Encoder: layout [batch, h w] (1 = obstacle) -> embedding [batch, embedding_dim] (linear).
-// Decoder: embedding -> logits [batch, h w] of the layout. Each is its own network (buffer).
+// Decoder: embedding -> logits [batch, decoder_outputs h w]: the layout, then the pocket map. Each is its own network (buffer).
 template <typename T>
 class LayoutCoder {
  public:

@@ -317,6 +317,21 @@ TEST(ModelFileTest, RoundTripIsExact) {
   std::filesystem::remove(path);
 }
 
+TEST(ModelFileTest, APocketDecoderRoundTripsWithItsTwoOutputMaps) {
+  AutoencoderSpec spec = SmallCoder();
+  spec.decoder_outputs = 2;
+  LayoutCoder<float> dec(spec, LayoutCoder<float>::Part::kDecoder);
+  Rng rng(3);
+  dec.Init(rng);
+  EXPECT_EQ(dec.out_size(), 2 * spec.height * spec.width);
+  auto loaded = LoadLayoutCoder(ExportNetwork("layout_decoder", dec));
+  ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+  EXPECT_EQ((*loaded)->spec(), spec);
+  EXPECT_TRUE(std::equal(dec.params().begin(), dec.params().end(), (*loaded)->params().begin()));
+  spec.decoder_outputs = 3;
+  EXPECT_THAT(spec.Validate().message(), HasSubstr("decoder_outputs = 3"));
+}
+
 TEST(ModelFileTest, TruncatedCorruptAndForeignFilesGiveClearErrors) {
   const std::string bytes = SerializeModelFile(SmallBundle().ToFile());
   auto expect_error = [](std::string_view data, const char* what) {
@@ -429,7 +444,9 @@ TEST(NetworkTest, ParamCountMatchesTheBuiltNetworks) {
   PolicyNetSpec small = SmallSpec();
   small.heads = {ActionHead(), EstimateHead()};
   EXPECT_EQ(small.ParamCount(), PolicyNet<float>(small).num_params());
-  for (const AutoencoderSpec& spec : {AutoencoderSpec(), SmallCoder()}) {
+  AutoencoderSpec pockets = SmallCoder();
+  pockets.decoder_outputs = 2;
+  for (const AutoencoderSpec& spec : {AutoencoderSpec(), SmallCoder(), pockets}) {
     EXPECT_EQ(spec.ParamCount(true),
               LayoutCoder<float>(spec, LayoutCoder<float>::Part::kEncoder).num_params());
     EXPECT_EQ(spec.ParamCount(false),

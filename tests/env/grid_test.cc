@@ -286,6 +286,44 @@ TEST(ComponentsTest, AgreesWithBfsReachability) {
   }
 }
 
+TEST(PocketMapTest, MarksWhatAClosedRingShutsInAndNothingForAnOpenOne) {
+  std::vector<int> label, sizes, stack;
+  const Drawn closed = Draw({"#######",
+                             "#..#...",
+                             "#..#...",
+                             "####...",
+                             "......."});
+  std::vector<float> map(closed.height * closed.width, -1.0f);
+  EXPECT_EQ(PocketMap(closed.view(), map, label, sizes, stack), 4);
+  for (int y = 0; y < closed.height; ++y)
+    for (int x = 0; x < closed.width; ++x) {
+      const bool inside = x >= 1 && x <= 2 && y >= 1 && y <= 2;
+      EXPECT_EQ(map[y * closed.width + x], inside ? 1.0f : 0.0f) << x << "," << y;
+    }
+  // The same room with a one-cell door, and a solid block: no pocket at all.
+  const Drawn door = Draw({"#######",
+                           "#..#...",
+                           "#......",
+                           "####...",
+                           "......."});
+  EXPECT_EQ(PocketMap(door.view(), map, label, sizes, stack), 0);
+  for (float v : map) EXPECT_EQ(v, 0.0f);
+  const Drawn block = Draw({".....", ".###.", ".###.", "....."});
+  map.assign(block.height * block.width, -1.0f);
+  EXPECT_EQ(PocketMap(block.view(), map, label, sizes, stack), 0);
+  for (float v : map) EXPECT_EQ(v, 0.0f);
+}
+
+TEST(PocketMapTest, ACellSealedByDiagonalObstaclesIsAPocket) {
+  std::vector<int> label, sizes, stack;
+  const Drawn d = Draw({".#...",
+                        "#....",
+                        "....."});
+  std::vector<float> map(d.height * d.width);
+  EXPECT_EQ(PocketMap(d.view(), map, label, sizes, stack), 1);
+  EXPECT_EQ(map[0], 1.0f);  // (0, 0): both ways out cut a corner
+}
+
 TEST(SegmentTest, SameCellCountsItself) {
   const Drawn d = Draw({"#.", ".."});
   EXPECT_EQ(ObstaclesOnSegment(d.view(), {0, 0}, {0, 0}), 1);

@@ -784,5 +784,61 @@ TEST(ActorTest, ChannelsWithoutReadingsDoNotDependOnTheSource) {
   EXPECT_EQ(Plane(Critic(*sa, 0), kSourceLocal, 5), std::vector<float>(25, 0.0f));
 }
 
+TEST(PocketChannelsTest, ShowWhatTheRingShutsInAndMoveTheSourceChannels) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      ..........
+      ..###.....
+      ..#S#.....
+      ..###.....
+      ..........
+      ..........
+      ..........
+      ..........
+      .........1
+  )";
+  const Board board = MustBoard(drawing, Scenario::kUnreachable, 1e9);
+  config::EnvConfig cfg = SmallConfig(7, 2);
+  auto plain = MustState(cfg, board);
+  cfg.set_observe_pockets(true);
+  auto state = MustState(cfg, board);
+  ASSERT_EQ(state->game().actor_channels(), 11);
+  ASSERT_EQ(state->game().critic_channels(), 13);
+  const int nn = 49;
+  for (int a = 0; a < 2; ++a) {
+    const std::vector<float> actor = Actor(*state, a), critic = Critic(*state, a);
+    ASSERT_EQ(actor.size(), 11u * nn);
+    ASSERT_EQ(critic.size(), 13u * nn);
+    // The SPEC's nine channels are unchanged, and the critic sees all eleven.
+    const std::vector<float> nine = Actor(*plain, a);
+    EXPECT_TRUE(std::equal(nine.begin(), nine.end(), actor.begin()));
+    EXPECT_TRUE(std::equal(actor.begin(), actor.end(), critic.begin()));
+    // The only pocket is the source's cell (3, 3), so the pocket map resamples exactly as the
+    // source does, and the source channels now come after the pockets.
+    const std::vector<float> plain_critic = Critic(*plain, a);
+    EXPECT_EQ(Plane(critic, 11, 7), Plane(plain_critic, kSourceLocal, 7));
+    EXPECT_EQ(Plane(critic, 12, 7), Plane(plain_critic, kSourceGlobal, 7));
+    EXPECT_EQ(Plane(actor, kPocketsGlobal, 7), Plane(plain_critic, kSourceGlobal, 7));
+  }
+  // Agent 0 at (0, 0): (3, 3) is window cell (6, 6); the cells off the grid are 0.
+  std::vector<float> local(nn, 0.0f);
+  local[6 * 7 + 6] = 1.0f;
+  EXPECT_EQ(Plane(Actor(*state, 0), kPocketsLocal, 7), local);
+  // Agent 1 at (9, 9) is too far to have it in its window.
+  EXPECT_EQ(Plane(Actor(*state, 1), kPocketsLocal, 7), std::vector<float>(nn, 0.0f));
+
+  // The same ring with a door shuts nothing in: both pocket channels are 0.
+  Board door = board;
+  door.obstacle[4 * 10 + 3] = 0;
+  door.scenario = Scenario::kReachable;
+  auto open = MustState(cfg, door);
+  for (int a = 0; a < 2; ++a) {
+    const std::vector<float> actor = Actor(*open, a);
+    EXPECT_EQ(Plane(actor, kPocketsLocal, 7), std::vector<float>(nn, 0.0f));
+    EXPECT_EQ(Plane(actor, kPocketsGlobal, 7), std::vector<float>(nn, 0.0f));
+  }
+}
+
 }  // namespace
 }  // namespace locus::env

@@ -1,5 +1,6 @@
 // Tests of the learner library: evaluation summaries, the model factory, model-forward, and the
 // layout autoencoder pre-training.
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <string>
@@ -10,6 +11,7 @@
 
 #include "common/config.h"
 #include "env/game.h"
+#include "env/grid.h"
 #include "learner/cae_pretrain.h"
 #include "learner/evaluate.h"
 #include "learner/model_factory.h"
@@ -135,6 +137,19 @@ TEST(ModelForwardTest, BadInputNamesTheField) {
          "no legal action");
 }
 
+TEST(ModelFactoryTest, PocketChannelsWidenTheActorAndTheCritic) {
+  config::LocusConfig config = SmallConfig();
+  const int nn = config.env().window() * config.env().window();
+  EXPECT_EQ(NewModelBundle(config, nullptr).actor->obs_size(), 9 * nn);
+  config.mutable_env()->set_observe_pockets(true);
+  nn::ModelBundle model = NewModelBundle(config, nullptr);
+  EXPECT_EQ(model.actor->obs_size(), 11 * nn);
+  EXPECT_EQ(model.critic->obs_size(), 13 * nn);
+  auto game = env::Game::Create(config.env()).value();
+  EXPECT_EQ(model.actor->obs_size(), game->actor_obs_size());
+  EXPECT_EQ(model.critic->obs_size(), game->critic_obs_size());
+}
+
 TEST(CaePretrainTest, ReconstructionImprovesOverTheUntrainedModel) {
   const config::LocusConfig config = SmallConfig();
   auto game = env::Game::Create(config.env()).value();
@@ -166,6 +181,39 @@ TEST(CaePretrainTest, ReconstructionImprovesOverTheUntrainedModel) {
   const double constant_guess = free_cells / (300.0 * game->num_cells());
   EXPECT_GT(trained.cell_accuracy, constant_guess + 0.02);
   EXPECT_GT(result->heldout.cell_accuracy, constant_guess + 0.02);
+  EXPECT_EQ(result->heldout.pocket_layouts, -1);  // no pocket map without decode_pockets
+  EXPECT_FALSE(result->heldout.ToJson().contains("pocket_layouts"));
+}
+
+TEST(CaePretrainTest, PocketDecoderLearnsWhichLayoutsShutCellsIn) {
+  config::LocusConfig config = SmallConfig();
+  config.mutable_model()->mutable_autoencoder()->set_decode_pockets(true);
+  auto game = env::Game::Create(config.env()).value();
+  auto result = PretrainAutoencoder(config, game, nullptr);
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  EXPECT_EQ(result->decoder->spec().decoder_outputs, 2);
+  EXPECT_EQ(result->encoder->spec().decoder_outputs, 2);
+  // Count the layouts with a pocket independently of the metrics.
+  Rng layouts(77);
+  env::Board board;
+  env::Game::Scratch scratch;
+  std::vector<float> map(game->num_cells());
+  int with_pockets = 0;
+  for (int i = 0; i < 300; ++i) {
+    game->GenerateBoard(layouts, &board, &scratch);
+    const env::GridView grid(game->height(), game->width(), board.obstacle);
+    with_pockets += env::PocketMap(grid, map, scratch.label, scratch.sizes, scratch.stack) > 0;
+  }
+  // Every unreachable episode (a third) has its enclosure; up to 6 pieces shut in more.
+  ASSERT_GT(with_pockets, 30);
+  const CaeMetrics trained = EvaluateAutoencoder(*result->encoder, *result->decoder, *game, 77, 300);
+  EXPECT_EQ(trained.pocket_layouts, with_pockets);
+  // Better than the best constant guess (every layout has a pocket, or none has); 0.79 against
+  // 0.62 when this was written.
+  const double rate = with_pockets / 300.0;
+  EXPECT_GT(trained.pocket_presence_accuracy, std::max(rate, 1.0 - rate) + 0.05);
+  EXPECT_GE(result->heldout.pocket_layouts, 1);
+  EXPECT_TRUE(result->heldout.ToJson().contains("pocket_presence_accuracy"));
 }
 
 TEST(CaePretrainTest, BadTrainingSettingsAreRejected) {
