@@ -46,9 +46,9 @@ void ConnectedComponents(const GridView& grid, std::vector<int>& label, std::vec
 
 // Marks the free cells outside the largest connected free region ("pockets": what an enclosure
 // shuts in, the team starting in the largest region) with 1, every other cell with 0. The
-// layout autoencoder can learn to predict this map (model.autoencoder.decode_pockets), so that
-// its embedding tells a closed ring from one with an opening. Returns the number of pocket
-// cells. `label`, `sizes` and `stack` are scratch space, as for ConnectedComponents.
+// actor observes it with env.observe_pockets, and the layout autoencoder's decoder can learn
+// to predict it (model.autoencoder.decode_pockets). Returns the number of pocket cells.
+// `label`, `sizes` and `stack` are scratch space, as for ConnectedComponents.
 int PocketMap(const GridView& grid, std::span<float> out, std::vector<int>& label,
               std::vector<int>& sizes, std::vector<int>& stack);
 

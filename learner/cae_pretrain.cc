@@ -1,7 +1,7 @@
 #include "learner/cae_pretrain.h"
 
-#include <chrono>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <span>
 #include <vector>

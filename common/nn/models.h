@@ -129,7 +129,8 @@ struct AutoencoderSpec {
 };
 
 // Encoder: layout [batch, h w] (1 = obstacle) -> embedding [batch, embedding_dim] (linear).
-// Decoder: embedding -> logits [batch, decoder_outputs h w]: the layout, then the pocket map. Each is its own network (buffer).
+// Decoder: embedding -> logits [batch, decoder_outputs h w]: the layout, then the pocket map.
+// Each is its own network (buffer).
 template <typename T>
 class LayoutCoder {
  public:
