@@ -83,16 +83,7 @@ void State::StartEpisode() {
     const GridView grid(game_->height(), w, board_.obstacle);
     PocketMap(grid, pockets_, generator_scratch_.label, generator_scratch_.sizes,
               generator_scratch_.stack);
-    for (int i = 0; i < n; ++i)
-      for (int j = 0; j < n; ++j) {
-        double sum = 0.0;
-        const auto [y0, y1] = game_->row_taps(i);
-        const auto [x0, x1] = game_->col_taps(j);
-        for (int y = y0; y < y1; ++y)
-          for (int x = x0; x < x1; ++x)
-            sum += double(game_->row_weight(i, y)) * game_->col_weight(j, x) * pockets_[y * w + x];
-        pockets_global_[i * n + j] = static_cast<float>(sum);
-      }
+    Downsample(pockets_, 1.0f, pockets_global_.data());
   }
   // The agents take a first reading where they start, so the first observation has data.
   TakeReadings();
