@@ -58,7 +58,7 @@ void State::StartEpisode() {
   cost_ = 0;
   return_ = 0.0;
   reward_ = 0.0;
-  terminal_ = timeout_ = success_ = false;
+  terminal_ = timeout_ = success_ = wrong_flag_ = false;
   std::fill(agent_count_.begin(), agent_count_.end(), 0);
   std::fill(visits_.begin(), visits_.end(), 0);
   std::fill(readings_.begin(), readings_.end(), 0.0f);
@@ -225,9 +225,12 @@ void State::ApplyActions(std::span<const int> actions) {
   bool wrong_flag = false;
   if (2 * votes_absent > n_agents) {
     (board_.scenario == Scenario::kAbsent ? success_ : wrong_flag) = true;
+    flagged_ = Scenario::kAbsent;
   } else if (2 * votes_unreachable > n_agents) {
     (board_.scenario == Scenario::kUnreachable ? success_ : wrong_flag) = true;
+    flagged_ = Scenario::kUnreachable;
   }
+  wrong_flag_ = wrong_flag;
   if (!wrong_flag && board_.scenario == Scenario::kReachable) {
     for (int a = 0; a < n_agents; ++a)
       if (agents_[a] == board_.source) success_ = true;
@@ -361,6 +364,8 @@ EpisodeStats State::stats() const {
   s.episode_return = return_;
   s.success = success_;
   s.timed_out = timeout_;
+  s.wrong_flag = wrong_flag_;
+  s.flagged = flagged_;
   s.seed = seed_;
   return s;
 }

@@ -76,6 +76,9 @@ class State {
   bool timeout() const { return timeout_; }
   bool done() const { return terminal_ || timeout_; }
   bool success() const { return success_; }
+  // The last step's strict majority raised the wrong flag; flagged() is the scenario it claimed.
+  bool wrong_flag() const { return wrong_flag_; }
+  Scenario flagged() const { return flagged_; }
   EpisodeStats stats() const;
 
   // The board with agents: '#' obstacle, '.' free, 'S' source, '0'..'9' agents ('*' for an agent
@@ -125,6 +128,8 @@ class State {
   bool terminal_ = false;
   bool timeout_ = false;
   bool success_ = false;
+  bool wrong_flag_ = false;
+  Scenario flagged_ = Scenario::kAbsent;
 };
 
 }  // namespace locus::env

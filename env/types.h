@@ -78,6 +78,10 @@ struct EpisodeStats {
   double episode_return = 0.0;  // sum of team rewards
   bool success = false;
   bool timed_out = false;
+  // A strict majority raised the wrong flag; `flagged` is the scenario it claimed (kAbsent for
+  // "no target", kUnreachable for "target unreachable").
+  bool wrong_flag = false;
+  Scenario flagged = Scenario::kAbsent;
   uint64_t seed = 0;      // the episode seed: State::Reset(seed) replays it
 };
 

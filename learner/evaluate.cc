@@ -15,12 +15,21 @@ void ScenarioSummary::Add(const env::EpisodeStats& stats) {
   total_length += stats.length;
   total_cost += static_cast<double>(stats.cost);
   total_return += stats.episode_return;
+  if (stats.wrong_flag) {
+    ++(stats.flagged == env::Scenario::kAbsent ? wrong_absent_flags : wrong_unreachable_flags);
+  }
+  timeouts += stats.timed_out ? 1 : 0;
 }
 
 json ScenarioSummary::ToJson() const {
-  return {{"episodes", episodes},       {"success_rate", success_rate()},
-          {"mean_length", mean_length()}, {"mean_cost", mean_cost()},
-          {"mean_return", mean_return()}};
+  return {{"episodes", episodes},
+          {"success_rate", success_rate()},
+          {"mean_length", mean_length()},
+          {"mean_cost", mean_cost()},
+          {"mean_return", mean_return()},
+          {"wrong_absent_flags", wrong_absent_flags},
+          {"wrong_unreachable_flags", wrong_unreachable_flags},
+          {"timeouts", timeouts}};
 }
 
 void EvalSummary::Add(const env::EpisodeStats& stats) {
@@ -83,7 +92,10 @@ void LogStep(std::ostream& out, int64_t episode, const env::State& state,
   record["done"] = state.done();
   record["terminal"] = state.terminal();
   record["timeout"] = state.timeout();
-  if (state.done()) record["success"] = state.success();
+  if (state.done()) {
+    record["success"] = state.success();
+    if (state.wrong_flag()) record["wrong_flag"] = env::ScenarioName(state.flagged());
+  }
   out << record.dump() << '\n';
 }
 

@@ -36,6 +36,11 @@ struct ScenarioSummary {
   double total_length = 0.0;
   double total_cost = 0.0;
   double total_return = 0.0;
+  // How the failures ended: a wrong majority flag ("no target", "target unreachable"), or the
+  // step limit.
+  int64_t wrong_absent_flags = 0;
+  int64_t wrong_unreachable_flags = 0;
+  int64_t timeouts = 0;
 
   void Add(const env::EpisodeStats& stats);
   double success_rate() const { return episodes ? static_cast<double>(successes) / episodes : 0.0; }

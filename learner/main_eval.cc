@@ -154,12 +154,16 @@ int main(int argc, char** argv) {
   }
   std::cout << fmt::format("policy {} | {} episodes | seed {}\n", policy->name(), episodes,
                            options.seed);
-  std::cout << fmt::format("{:<12} {:>8} {:>9} {:>9} {:>9} {:>10}\n", "scenario", "episodes",
-                           "success", "length", "cost", "return");
+  // The last three columns: the episodes a wrong "no target" or "target unreachable" majority
+  // flag ended, and the time-outs.
+  std::cout << fmt::format("{:<12} {:>8} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}\n",
+                           "scenario", "episodes", "success", "length", "cost", "return",
+                           "wrong:abs", "wrong:unr", "timeouts");
   auto row = [](const std::string& name, const locus::learner::ScenarioSummary& s) {
-    std::cout << fmt::format("{:<12} {:>8} {:>8.1f}% {:>9.2f} {:>9.2f} {:>10.2f}\n", name,
-                             s.episodes, 100.0 * s.success_rate(), s.mean_length(), s.mean_cost(),
-                             s.mean_return());
+    std::cout << fmt::format(
+        "{:<12} {:>8} {:>8.1f}% {:>9.2f} {:>9.2f} {:>10.2f} {:>9} {:>9} {:>9}\n", name, s.episodes,
+        100.0 * s.success_rate(), s.mean_length(), s.mean_cost(), s.mean_return(),
+        s.wrong_absent_flags, s.wrong_unreachable_flags, s.timeouts);
   };
   for (int s = 0; s < locus::env::kNumScenarios; ++s) {
     if (summary.per_scenario[s].episodes == 0) continue;

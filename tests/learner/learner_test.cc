@@ -2,6 +2,7 @@
 // layout autoencoder pre-training.
 #include <algorithm>
 #include <cmath>
+#include <span>
 #include <sstream>
 #include <string>
 
@@ -79,6 +80,85 @@ TEST(EvaluateTest, UniformSummaryAndEpisodeLog) {
   UniformPolicy again;
   options.episode_log = nullptr;
   EXPECT_EQ(Evaluate(game, again, options).ToJson(), j);
+}
+
+// Every agent takes the same action at every step.
+class ConstantPolicy : public TeamPolicy {
+ public:
+  explicit ConstantPolicy(int action) : action_(action) {}
+  std::string name() const override { return "constant"; }
+  void BeginEpisode(const env::State&) override {}
+  void Act(const env::State&, std::span<int> actions) override {
+    std::fill(actions.begin(), actions.end(), action_);
+  }
+
+ private:
+  int action_;
+};
+
+TEST(EvaluateTest, CountsHowTheFailuresEnded) {
+  config::EnvConfig env;
+  env.set_height(10);
+  env.set_width(10);
+  env.set_num_agents(3);
+  env.set_window(5);
+  env.set_max_steps(20);
+  auto game = env::Game::Create(env).value();
+  EvalOptions options;
+  options.episodes = 60;
+  options.seed = 4;
+  std::ostringstream log;
+  options.episode_log = &log;
+
+  // Always "target unreachable": right on unreachable boards, a wrong flag at step 1 elsewhere.
+  ConstantPolicy unreachable(env::kActionFlagUnreachable);
+  const json u = Evaluate(game, unreachable, options).ToJson();
+  for (const char* s : {"reachable", "unreachable", "absent"}) {
+    ASSERT_TRUE(u["scenarios"].contains(s)) << s;
+  }
+  const json& ur = u["scenarios"]["reachable"];
+  const json& ua = u["scenarios"]["absent"];
+  EXPECT_EQ(ur["wrong_unreachable_flags"], ur["episodes"]);
+  EXPECT_EQ(ur["wrong_absent_flags"], 0);
+  EXPECT_EQ(ur["timeouts"], 0);
+  EXPECT_EQ(u["scenarios"]["unreachable"]["wrong_unreachable_flags"], 0);
+  EXPECT_EQ(u["scenarios"]["unreachable"]["success_rate"], 1.0);
+  EXPECT_EQ(ua["wrong_unreachable_flags"], ua["episodes"]);
+  EXPECT_EQ(u["overall"]["wrong_unreachable_flags"],
+            ur["episodes"].get<int64_t>() + ua["episodes"].get<int64_t>());
+  // The episode log names the flag on the last record of each failed episode.
+  std::istringstream lines(log.str());
+  std::string line;
+  int64_t named = 0;
+  while (std::getline(lines, line)) {
+    const json r = json::parse(line);
+    if (!r["done"]) continue;
+    if (r["success"]) {
+      EXPECT_FALSE(r.contains("wrong_flag"));
+    } else {
+      EXPECT_EQ(r["wrong_flag"], "unreachable");
+      ++named;
+    }
+  }
+  EXPECT_EQ(named, u["overall"]["wrong_unreachable_flags"]);
+
+  // Always "no target": the mirror image.
+  options.episode_log = nullptr;
+  ConstantPolicy absent(env::kActionFlagNoTarget);
+  const json a = Evaluate(game, absent, options).ToJson();
+  for (const char* s : {"reachable", "unreachable"}) {
+    EXPECT_EQ(a["scenarios"][s]["wrong_absent_flags"], a["scenarios"][s]["episodes"]) << s;
+  }
+  EXPECT_EQ(a["scenarios"]["absent"]["success_rate"], 1.0);
+  EXPECT_EQ(a["overall"]["wrong_unreachable_flags"], 0);
+
+  // Always idle: every episode runs into the step limit (no agent starts on the source).
+  ConstantPolicy idle(env::kActionIdle);
+  const json i = Evaluate(game, idle, options).ToJson();
+  EXPECT_EQ(i["overall"]["timeouts"], 60);
+  EXPECT_EQ(i["overall"]["mean_length"], 20.0);
+  EXPECT_EQ(i["overall"]["wrong_absent_flags"], 0);
+  EXPECT_EQ(i["overall"]["wrong_unreachable_flags"], 0);
 }
 
 TEST(ModelFactoryTest, SpecNetworksFollowTheConfig) {
