@@ -155,6 +155,8 @@ Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(CheckRange("train", "checkpoint_every_updates",
                                    train.checkpoint_every_updates(), 1, 1'000'000));
   LOCUS_RETURN_IF_ERROR(CheckRange("train", "keep_checkpoints", train.keep_checkpoints(), 1, 1000));
+  LOCUS_RETURN_IF_ERROR(CheckRange("train", "average_policy_fraction",
+                                   train.average_policy_fraction(), 0.0, 1.0));
   const auto& dist = config.dist();
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "max_policy_lag", dist.max_policy_lag(), 0, 100));
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "chunk_steps", dist.chunk_steps(), 0, 100000));

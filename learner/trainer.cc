@@ -38,6 +38,9 @@ constexpr uint64_t kTrainEnvStream = 1;  // the serial learner's VectorEnv (acto
 constexpr uint64_t kActionStream = 0xAC71;
 constexpr uint64_t kShuffleStream = 0x5F1E;
 
+// The checkpoint's running mean of the actor's weights (train.average_policy_fraction).
+constexpr const char* kAverageNetwork = "actor_average";
+
 using Clock = std::chrono::steady_clock;
 double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
@@ -190,7 +193,37 @@ class Session {
     next_eval_ = t.next_eval_env_steps();
     elapsed_ = t.elapsed_seconds();
     bundle_.policy_version = file.policy_version();
+    if (t.averaged_updates() < 0) return InvalidArgument("negative averaged_updates");
+    averaged_ = t.averaged_updates();
+    average_.clear();
+    if (averaged_ > 0) {
+      const model::Network* avg = nn::FindNetwork(file, kAverageNetwork);
+      if (avg == nullptr)
+        return InvalidArgument(
+            fmt::format("the actor's mean over {} updates is missing (no network '{}')", averaged_,
+                        kAverageNetwork));
+      average_.resize(bundle_.actor->params().size());
+      LOCUS_RETURN_IF_ERROR(nn::ImportTensors(*avg, bundle_.actor->slots(), average_));
+    }
     return Status::Ok();
+  }
+
+  // train.average_policy_fraction: after an update, folds the actor's weights into the running
+  // mean once the run is past (1 - f) of `total` env steps. Returns true for the first update
+  // it folds in.
+  bool Accumulate(int64_t total) {
+    const double f = config_.train().average_policy_fraction();
+    if (f <= 0.0 || static_cast<double>(env_steps_) <= (1.0 - f) * static_cast<double>(total))
+      return false;
+    const auto w = bundle_.actor->params();
+    if (averaged_ == 0) {
+      average_.assign(w.begin(), w.end());
+    } else {
+      const double k = 1.0 / static_cast<double>(averaged_ + 1);
+      for (size_t i = 0; i < w.size(); ++i)
+        average_[i] += static_cast<float>((static_cast<double>(w[i]) - average_[i]) * k);
+    }
+    return ++averaged_ == 1;
   }
 
   model::ModelFile Checkpoint() {
@@ -217,6 +250,19 @@ class Session {
     *t->mutable_value_norm() = updater_.value_norm().ToProto();
     t->set_elapsed_seconds(elapsed_);
     t->set_skipped_steps(skipped_);
+    if (averaged_ > 0) {
+      t->set_averaged_updates(averaged_);
+      model::Network* avg = file.add_networks();
+      *avg = *nn::FindNetwork(file, "actor");
+      avg->set_name(kAverageNetwork);
+      avg->clear_adam();
+      // ExportNetwork writes one tensor per slot, in slot order.
+      const std::vector<nn::TensorSlot>& slots = bundle_.actor->slots();
+      for (size_t i = 0; i < slots.size(); ++i) {
+        auto* data = avg->mutable_tensors(static_cast<int>(i))->mutable_data();
+        std::copy_n(average_.begin() + slots[i].offset, slots[i].size(), data->begin());
+      }
+    }
     return file;
   }
 
@@ -230,12 +276,23 @@ class Session {
   RolloutBuffer rollout_;
   int64_t update_ = 0, env_steps_ = 0, episodes_ = 0, next_eval_ = 0, skipped_ = 0;
   double elapsed_ = 0.0;
+  std::vector<float> average_;  // the running mean of the actor's weights (its params' layout)
+  int64_t averaged_ = 0;        // updates in it
 };
 
-// A policy file: the networks without optimizer or training state.
+// A policy file: the networks without optimizer or training state. A checkpoint's running mean
+// of the actor (train.average_policy_fraction) becomes the policy file's actor.
 model::ModelFile PolicyFile(model::ModelFile checkpoint) {
+  auto* nets = checkpoint.mutable_networks();
+  for (int i = 0; i < nets->size(); ++i) {
+    if (nets->Get(i).name() != kAverageNetwork) continue;
+    for (auto& net : *nets)
+      if (net.name() == "actor") *net.mutable_tensors() = nets->Get(i).tensors();
+    nets->DeleteSubrange(i, 1);
+    break;
+  }
   checkpoint.clear_training();
-  for (auto& net : *checkpoint.mutable_networks()) net.clear_adam();
+  for (auto& net : *nets) net.clear_adam();
   return checkpoint;
 }
 
@@ -555,6 +612,9 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     const double update_s = Since(update_start) - rollout_s;
     const double wall = Since(update_start);
     s.env_steps_ += cs.env_steps;
+    if (s.Accumulate(total))
+      log.info("policy.pb will hold the mean of the actor's weights from update {} ({} env "
+               "steps) on", s.update_, s.env_steps_);
     s.episodes_ += train_eps.episodes;
     s.skipped_ += st.skipped;
     s.elapsed_ += wall;
@@ -612,6 +672,9 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
            result.env_steps, boundary.training().elapsed_seconds(),
            result.env_steps / std::max(1e-9, boundary.training().elapsed_seconds()),
            (run_dir / "checkpoints" / CheckpointName(last)).string(), result.policy_path);
+  if (const int64_t n = boundary.training().averaged_updates(); n > 0)
+    log.info("policy {} is the mean of the actor's weights over the last {} updates",
+             policy_path, n);
   if (options.source) log.info("{}", options.source->Summary());
   return result;
 }

@@ -129,7 +129,9 @@ INSTANTIATE_TEST_SUITE_P(
         BadCase{"env { reading_ref_cpm: -1 }", {"env.reading_ref_cpm"}},
         BadCase{"env { max_enclosure_interior: 9 }", {"env.max_enclosure_interior"}},
         BadCase{"eval { interval_env_steps: 0 }", {"eval.interval_env_steps"}},
-        BadCase{"eval { test_env_steps: 0 }", {"eval.test_env_steps"}}));
+        BadCase{"eval { test_env_steps: 0 }", {"eval.test_env_steps"}},
+        BadCase{"train { average_policy_fraction: 1.5 }", {"train.average_policy_fraction", "1.5"}},
+        BadCase{"train { average_policy_fraction: -0.1 }", {"train.average_policy_fraction"}}));
 
 TEST(ConfigTest, BoundaryValuesAreValid) {
   for (const char* text : {

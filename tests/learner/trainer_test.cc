@@ -1,14 +1,17 @@
 // Tests of rollouts, the PPO update and the serial trainer: rollout bookkeeping (values,
 // bootstraps, log-probs), the value normaliser, the direction of a PPO step, checkpoints that
 // resume to the same result as an uninterrupted run, and the run directory's guard rails.
+#include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
 #include <vector>
 
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -305,6 +308,107 @@ TEST(TrainerTest, ResumedRunEqualsUninterruptedRun) {
   EXPECT_FALSE(fs::exists(fs::path(full) / "checkpoints" / "ckpt-00000002.pb"));
   EXPECT_TRUE(fs::exists(fs::path(full) / "encoder.pb"));
   EXPECT_TRUE(fs::exists(fs::path(full) / "config.textproto"));
+  fs::remove_all(full);
+  fs::remove_all(split);
+}
+
+// The actor's weights in a checkpoint of `dir`.
+std::vector<float> ActorOf(const std::string& dir, int update) {
+  const fs::path path = fs::path(dir) / "checkpoints" / fmt::format("ckpt-{:08d}.pb", update);
+  auto b = nn::ModelBundle::Load(path.string());
+  EXPECT_TRUE(b.ok()) << b.status().ToString();
+  if (!b.ok()) return {};
+  return std::vector<float>(b->actor->params().begin(), b->actor->params().end());
+}
+
+TEST(TrainerTest, AveragedPolicyIsTheMeanOfTheLastUpdatesActors) {
+  config::LocusConfig config = TinyConfig();
+  config.mutable_train()->set_keep_checkpoints(10);
+  // 4 updates of 48 env steps: the last half of 192 env steps is updates 3 and 4.
+  config.mutable_train()->set_average_policy_fraction(0.5);
+  const std::string dir = TempRunDir("average");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  auto r = TrainSerial(&config, opts);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->updates, 4);
+
+  const std::vector<float> w3 = ActorOf(dir, 3), w4 = ActorOf(dir, 4);
+  ASSERT_EQ(w3.size(), w4.size());
+  auto policy = nn::ReadModelFile(r->policy_path);
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  EXPECT_EQ(nn::FindNetwork(*policy, "actor_average"), nullptr);  // folded into the actor
+  EXPECT_FALSE(policy->has_training());
+  auto pb = nn::ModelBundle::FromFile(*policy, "policy");
+  ASSERT_TRUE(pb.ok()) << pb.status().ToString();
+  const auto avg = pb->actor->params();
+  ASSERT_EQ(avg.size(), w4.size());
+  double moved = 0.0;
+  for (size_t i = 0; i < avg.size(); ++i) {
+    ASSERT_NEAR(avg[i], 0.5f * (w3[i] + w4[i]), 1e-6) << "weight " << i;
+    moved = std::max(moved, static_cast<double>(std::abs(w4[i] - w3[i])));
+  }
+  EXPECT_GT(moved, 1e-4);  // the two updates differ, so the mean is neither of them
+
+  // The checkpoints say how many updates their mean holds; the critic is the last update's.
+  auto c2 = nn::ReadModelFile((fs::path(dir) / "checkpoints" / "ckpt-00000002.pb").string());
+  auto c4 = nn::ReadModelFile((fs::path(dir) / "checkpoints" / "ckpt-00000004.pb").string());
+  ASSERT_TRUE(c2.ok() && c4.ok());
+  EXPECT_EQ(c2->training().averaged_updates(), 0);
+  EXPECT_EQ(nn::FindNetwork(*c2, "actor_average"), nullptr);
+  EXPECT_EQ(c4->training().averaged_updates(), 2);
+  auto b4 = nn::ModelBundle::FromFile(*c4, "ckpt 4");
+  ASSERT_TRUE(b4.ok());
+  const auto ca = pb->critic->params(), cb = b4->critic->params();
+  EXPECT_EQ(std::memcmp(ca.data(), cb.data(), ca.size() * sizeof(float)), 0);
+  fs::remove_all(dir);
+}
+
+TEST(TrainerTest, ResumedRunSavesTheSameAveragedPolicy) {
+  config::LocusConfig config = TinyConfig();
+  config.mutable_train()->set_average_policy_fraction(0.75);  // updates 2, 3 and 4
+  const std::string full = TempRunDir("avg_full"), split = TempRunDir("avg_split");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = full;
+  auto a = TrainSerial(&config, opts);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  opts.run_dir = split;
+  opts.stop_after_updates = 3;  // the checkpoint holds a mean of updates 2 and 3
+  ASSERT_TRUE(TrainSerial(&config, opts).ok());
+  opts.stop_after_updates = 0;
+  opts.resume = true;
+  auto b = TrainSerial(nullptr, opts);
+  ASSERT_TRUE(b.ok()) << b.status().ToString();
+  EXPECT_EQ(b->updates, 4);
+  auto pa = nn::ModelBundle::Load(a->policy_path), pb = nn::ModelBundle::Load(b->policy_path);
+  ASSERT_TRUE(pa.ok() && pb.ok());
+  const auto xa = pa->actor->params(), xb = pb->actor->params();
+  ASSERT_EQ(xa.size(), xb.size());
+  EXPECT_EQ(std::memcmp(xa.data(), xb.data(), xa.size() * sizeof(float)), 0)
+      << "the averaged actor differs after a resume";
+  // And it is not the last update's actor.
+  const std::vector<float> last = ActorOf(full, 4);
+  EXPECT_NE(std::memcmp(xa.data(), last.data(), xa.size() * sizeof(float)), 0);
+
+  // A newest checkpoint that has lost its mean is skipped, with the reason in the log; the run
+  // redoes update 4 from checkpoint 3 and saves the same policy again.
+  const std::string newest = (fs::path(split) / "checkpoints" / "ckpt-00000004.pb").string();
+  auto file = nn::ReadModelFile(newest);
+  ASSERT_TRUE(file.ok());
+  auto* nets = file->mutable_networks();
+  for (int i = 0; i < nets->size(); ++i)
+    if (nets->Get(i).name() == "actor_average") nets->DeleteSubrange(i--, 1);
+  ASSERT_TRUE(nn::WriteModelFile(newest, *file).ok());
+  auto c = TrainSerial(nullptr, opts);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_EQ(c->updates, 4);
+  EXPECT_THAT(ReadFile((fs::path(split) / "learner.log").string()).value(),
+              HasSubstr("no network 'actor_average'"));
+  auto pc = nn::ModelBundle::Load(c->policy_path);
+  ASSERT_TRUE(pc.ok());
+  EXPECT_EQ(std::memcmp(xa.data(), pc->actor->params().data(), xa.size() * sizeof(float)), 0);
   fs::remove_all(full);
   fs::remove_all(split);
 }
