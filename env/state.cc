@@ -59,6 +59,7 @@ void State::StartEpisode() {
   return_ = 0.0;
   reward_ = 0.0;
   terminal_ = timeout_ = success_ = wrong_flag_ = false;
+  flagged_ = Scenario::kAbsent;
   std::fill(agent_count_.begin(), agent_count_.end(), 0);
   std::fill(visits_.begin(), visits_.end(), 0);
   std::fill(readings_.begin(), readings_.end(), 0.0f);
