@@ -48,8 +48,48 @@ endfunction()
 add_subdirectory(common)
 add_subdirectory(idl)
 add_subdirectory(env)
-add_subdirectory(learner)
 add_subdirectory(actor)
+add_subdirectory(learner)
+
+# The layering rule (docs/ARCHITECTURE.md): dependencies run common <- env <- the acting side
+# (actor/) <- the learner, and idl/ (DDS) sits beside env/. Checked on every build: a source file
+# that includes a header its folder may not see fails the build, naming the file and line.
+set(LOCUS_LAYERING_SCRIPT ${PROJECT_BINARY_DIR}/check_layering.cmake)
+file(WRITE ${LOCUS_LAYERING_SCRIPT} [=[
+# folder: the include prefixes (and system headers) it may not use.
+set(rules
+  "common|learner/ actor/ env/ idl/ fastdds/ fastrtps/ fastcdr/"
+  "env|learner/ actor/ idl/ common/nn/ fastdds/ fastrtps/ fastcdr/"
+  "idl|learner/ actor/"
+  "actor|learner/")
+set(broken 0)
+foreach(rule ${rules})
+  string(REPLACE "|" ";" parts "${rule}")
+  list(GET parts 0 dir)
+  list(GET parts 1 banned)
+  string(REPLACE " " ";" banned "${banned}")
+  file(GLOB_RECURSE sources "${SOURCE_DIR}/${dir}/*.h" "${SOURCE_DIR}/${dir}/*.cc")
+  foreach(source ${sources})
+    file(STRINGS "${source}" lines REGEX "^[ \t]*#[ \t]*include")
+    foreach(line ${lines})
+      foreach(prefix ${banned})
+        if(line MATCHES "#[ \t]*include[ \t]*[<\"]${prefix}")
+          file(RELATIVE_PATH rel "${SOURCE_DIR}" "${source}")
+          message(SEND_ERROR "layering: ${rel}: '${line}': ${dir}/ may not include ${prefix}")
+          set(broken 1)
+        endif()
+      endforeach()
+    endforeach()
+  endforeach()
+endforeach()
+if(broken)
+  message(FATAL_ERROR "layering: dependencies must run common <- env <- actor <- learner "
+                      "(docs/ARCHITECTURE.md)")
+endif()
+]=])
+add_custom_target(locus_layering ALL
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -P ${LOCUS_LAYERING_SCRIPT}
+  COMMENT "layering check (common <- env <- actor <- learner)" VERBATIM)
 
 if(LOCUS_BUILD_TESTS)
   enable_testing()

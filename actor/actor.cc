@@ -13,20 +13,19 @@
 #include <spdlog/spdlog.h>
 
 #include "actor/actor_transport.h"
+#include "actor/chunk_writer.h"
+#include "actor/model_factory.h"
+#include "actor/rollout.h"
 #include "actor/weights.h"
 #include "common/config.h"
 #include "common/nn/model_bundle.h"
 #include "common/nn/model_io.h"
 #include "common/nn/threads.h"
 #include "common/rng.h"
+#include "common/running_stats.h"
 #include "env/game.h"
 #include "env/vector_env.h"
 #include "idl/topics.h"
-#include "learner/chunk.h"
-#include "learner/distributed.h"
-#include "learner/model_factory.h"
-#include "learner/ppo.h"
-#include "learner/rollout.h"
 
 namespace locus::actor {
 namespace {
@@ -43,7 +42,7 @@ struct Policy {
   int64_t version = -1;
   config::LocusConfig config;
   nn::ModelBundle bundle;
-  learner::ValueScale scale;
+  ValueScale scale;
 };
 
 StatusOr<Policy> ParseWeights(const idl::Weights& w) {
@@ -52,17 +51,17 @@ StatusOr<Policy> ParseWeights(const idl::Weights& w) {
   const model::ModelFile* file = &loaded->file;
   nn::ModelBundle* bundle = &loaded->bundle;
   if (!bundle->critic || !bundle->encoder) return InvalidArgument("the weights need an actor, a critic and an encoder");
-  if (bundle->actor->spec() != learner::ActorSpec(file->config()) ||
-      bundle->critic->spec() != learner::CriticSpec(file->config()))
+  if (bundle->actor->spec() != ActorSpec(file->config()) ||
+      bundle->critic->spec() != CriticSpec(file->config()))
     return InvalidArgument("the networks do not match the config they came with");
   Policy p;
   p.run_id = w.run_id();
   p.version = w.policy_version();
   p.config = file->config();
   p.bundle = std::move(*bundle);
-  learner::RunningMeanStd norm;
+  RunningMeanStd norm;
   if (file->has_value_norm()) LOCUS_RETURN_IF_ERROR(norm.FromProto(file->value_norm()));
-  p.scale = learner::ValueScaleOf(p.config.ppo(), norm);
+  p.scale = ValueScaleOf(p.config.ppo(), norm);
   return p;
 }
 
@@ -130,9 +129,9 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   std::unique_ptr<Policy> policy;
   std::shared_ptr<const env::Game> game;
   std::unique_ptr<env::VectorEnv> venv;
-  std::unique_ptr<learner::RolloutWorker> worker;
+  std::unique_ptr<RolloutWorker> worker;
   std::unique_ptr<Rng> rng;
-  learner::RolloutBuffer buffer;
+  RolloutBuffer buffer;
   idl::TrajectoryChunk chunk;
   std::vector<env::EpisodeStats> episodes;
   ActorResult result;
@@ -169,7 +168,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
           const int envs = options.envs > 0 ? options.envs : cfg.ppo().num_envs();
           venv = std::make_unique<env::VectorEnv>(game, envs, cfg.seed(), DeriveSeed(kActorEnvStream, {id, incarnation}));
           venv->Reset();
-          worker = std::make_unique<learner::RolloutWorker>(&policy->bundle, venv.get());
+          worker = std::make_unique<RolloutWorker>(&policy->bundle, venv.get());
           worker->set_stop(options.stop);
           rng = std::make_unique<Rng>(DeriveSeed(cfg.seed(), {kActorActionStream, id, incarnation}));
           seq = 0;
@@ -178,7 +177,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
           hb_envs = envs;
           hb_period = cfg.dist().heartbeat_period_s();
           spdlog::info("actor {}: run {}: {} envs x {} steps per chunk, {} mode", id, policy->run_id, envs,
-                       learner::ChunkSteps(cfg), cfg.dist().mode() == config::ASYNC ? "async" : "sync");
+                       ChunkSteps(cfg), cfg.dist().mode() == config::ASYNC ? "async" : "sync");
         } else {
           policy->version = parsed->version;
           policy->scale = parsed->scale;
@@ -200,11 +199,10 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
     if (sent_for_current >= quota()) continue;
     const auto t0 = Clock::now();
     episodes.clear();
-    if (!worker->Collect(learner::ChunkSteps(policy->config), *rng, policy->scale, buffer,
+    if (!worker->Collect(ChunkSteps(policy->config), *rng, policy->scale, buffer,
                          [&](const env::EpisodeStats& e) { episodes.push_back(e); }))
       break;
-    learner::ToChunk(buffer, episodes,
-                     learner::ChunkMeta{id, policy->run_id, seq++, policy->version}, &chunk);
+    ToChunk(buffer, episodes, ChunkMeta{id, policy->run_id, seq++, policy->version}, &chunk);
     const int64_t steps = int64_t{buffer.steps} * venv->num_envs();
     // No learner matched: keep the chunk and retry while it is still of the newest policy (a
     // learner that comes back publishes new weights, which make it stale).

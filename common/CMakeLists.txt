@@ -29,6 +29,7 @@ add_library(locus_common STATIC
   config.cc
   file_util.cc
   stop_signal.cc
+  running_stats.cc
   nn/layers.cc
   nn/sequential.cc
   nn/models.cc

@@ -132,7 +132,7 @@ Status ValidateConfig(const config::LocusConfig& config) {
       CheckRange<int64_t>("eval", "interval_env_steps", eval.interval_env_steps(), 1, 1'000'000'000'000));
   LOCUS_RETURN_IF_ERROR(
       CheckRange<int64_t>("eval", "test_env_steps", eval.test_env_steps(), 1, 1'000'000'000));
-  // Architecture sizes are checked against the env by learner::ValidateModelConfig; the plain
+  // Architecture sizes are checked against the env by actor::ValidateModelConfig; the plain
   // ranges are checked here, once, with everything else.
   const auto& model = config.model();
   LOCUS_RETURN_IF_ERROR(CheckRange("model", "threads", model.threads(), 1, 64));
@@ -192,6 +192,12 @@ std::string ConfigToText(const config::LocusConfig& config) {
   google::protobuf::TextFormat::Printer printer;
   printer.PrintToString(config, &out);
   return out;
+}
+
+int ChunkSteps(const config::LocusConfig& config) {
+  if (config.dist().chunk_steps() > 0) return config.dist().chunk_steps();
+  const int envs = config.ppo().num_envs();
+  return (config.ppo().horizon_env_steps() + envs - 1) / envs;
 }
 
 }  // namespace locus

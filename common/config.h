@@ -27,6 +27,10 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view prefix =
 // The `ppo` section alone (part of ValidateConfig).
 Status ValidatePpoConfig(const config::PpoConfig& ppo);
 
+// Env steps per env in one trajectory chunk: dist.chunk_steps, or
+// ceil(ppo.horizon_env_steps / ppo.num_envs).
+int ChunkSteps(const config::LocusConfig& config);
+
 // Text format of `config` with every field that has a value, for saving with a run.
 std::string ConfigToText(const config::LocusConfig& config);
 

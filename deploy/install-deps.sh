@@ -14,8 +14,8 @@ PACKAGES=(
   zlib1g-dev
   # command lines and JSON output
   libcli11-dev nlohmann-json3-dev
-  # tests and benchmarks
-  libgtest-dev libgmock-dev libbenchmark-dev
+  # tests and benchmarks; clang-format for the format check (deploy/check-format.sh)
+  libgtest-dev libgmock-dev libbenchmark-dev clang-format
   # network namespaces for the multi-host tests
   iproute2
   # training curves as PNG (deploy/plot_run.sh)

@@ -1,15 +1,33 @@
-# locus_learner: evaluation, autoencoder pre-training, rollouts, PPO, the serial trainer with its
-# checkpoints (and, later, the learner role over DDS).
-add_library(locus_learner STATIC evaluate.cc cae_pretrain.cc model_factory.cc model_forward.cc gae.cc
-            rollout.cc ppo.cc model_policy.cc trainer.cc chunk.cc learner_transport.cc distributed.cc
-            actor_spawner.cc estimator.cc)
-locus_warnings(locus_learner)
-target_link_libraries(locus_learner PUBLIC locus_env locus_common locus_idl nlohmann_json::nlohmann_json)
+# The learner side: one library per concern. Only locus_dist links Fast DDS.
+
+# locus_eval: evaluation of a team policy (evaluate.h), the greedy model policy and the batched
+# in-training evaluation (model_policy.h), and `model-forward` (model_forward.h).
+add_library(locus_eval STATIC evaluate.cc model_policy.cc model_forward.cc)
+locus_warnings(locus_eval)
+target_link_libraries(locus_eval PUBLIC locus_env locus_common nlohmann_json::nlohmann_json)
+
+# locus_pretrain: the layout autoencoder's pre-training (cae_pretrain.h) and the transfer-learned
+# source estimator (estimator.h).
+add_library(locus_pretrain STATIC cae_pretrain.cc estimator.cc)
+locus_warnings(locus_pretrain)
+target_link_libraries(locus_pretrain PUBLIC locus_eval locus_env locus_common)
+
+# locus_training: GAE, the PPO update and the training loop with its run directory and
+# checkpoints (trainer.h); serial mode collects with the acting side's rollout library.
+add_library(locus_training STATIC gae.cc ppo.cc trainer.cc)
+locus_warnings(locus_training)
+target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
+
+# locus_dist: the distributed learner role: chunk validation and combination (chunk.h), the
+# learner's DDS transport, the experience source over DDS and the actor spawner.
+add_library(locus_dist STATIC chunk.cc learner_transport.cc distributed.cc actor_spawner.cc)
+locus_warnings(locus_dist)
+target_link_libraries(locus_dist PUBLIC locus_training locus_idl)
 
 add_executable(locus-eval main_eval.cc)
 locus_warnings(locus-eval)
-target_link_libraries(locus-eval PRIVATE locus_learner CLI11::CLI11)
+target_link_libraries(locus-eval PRIVATE locus_eval CLI11::CLI11)
 
 add_executable(locus-learner main_learner.cc)
 locus_warnings(locus-learner)
-target_link_libraries(locus-learner PRIVATE locus_learner CLI11::CLI11)
+target_link_libraries(locus-learner PRIVATE locus_dist locus_training locus_pretrain CLI11::CLI11)

@@ -1,7 +1,7 @@
-// Trajectory chunks (idl::TrajectoryChunk, topic locus/trajectories): an actor's rollout buffer
-// and the episodes it finished, as one DDS sample; the learner's validation of every chunk it
-// receives (a malformed or hostile sample is rejected with a named reason, never trusted); and
-// the concatenation of accepted chunks into the one rollout a PPO update takes.
+// Trajectory chunks (idl::TrajectoryChunk, topic locus/trajectories; actors write them with
+// actor/chunk_writer.h): the learner's validation of every chunk it receives (a malformed or
+// hostile sample is rejected with a named reason, never trusted); and the concatenation of
+// accepted chunks into the one rollout a PPO update takes.
 #pragma once
 
 #include <array>
@@ -14,7 +14,7 @@
 #include "env/types.h"
 #include "idl/locus.h"
 #include "learner/evaluate.h"
-#include "learner/rollout.h"
+#include "actor/rollout.h"
 
 namespace locus::learner {
 
@@ -46,16 +46,6 @@ struct ChunkExpectation {
   int max_streams = 1 << 16;
 };
 
-struct ChunkMeta {
-  uint32_t actor_id = 0;
-  std::string run_id;
-  uint64_t chunk_seq = 0;
-  int64_t policy_version = 0;
-};
-
-void ToChunk(const RolloutBuffer& buffer, const std::vector<env::EpisodeStats>& episodes,
-             const ChunkMeta& meta, idl::TrajectoryChunk* out);
-
 // Everything that the chunk alone decides (not its version lag or sequence number).
 std::optional<ChunkError> ValidateChunk(const idl::TrajectoryChunk& chunk, const ChunkExpectation& expect);
 
@@ -64,7 +54,7 @@ int64_t ChunkEnvSteps(const idl::TrajectoryChunk& chunk, int agents);
 
 // Concatenates validated chunks of equal `steps` along streams into `out` (time-major, the
 // chunks' streams side by side) and adds their finished episodes to `episodes`.
-void CombineChunks(const std::vector<const idl::TrajectoryChunk*>& chunks, RolloutBuffer* out,
+void CombineChunks(const std::vector<const idl::TrajectoryChunk*>& chunks, actor::RolloutBuffer* out,
                    ScenarioSummary* episodes);
 
 }  // namespace locus::learner

@@ -8,6 +8,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "common/config.h"
 #include "common/nn/model_io.h"
 #include "env/game.h"
 #include "idl/topics.h"
@@ -29,12 +30,6 @@ std::string DefaultActorBinary() {
 }
 
 }  // namespace
-
-int ChunkSteps(const config::LocusConfig& config) {
-  if (config.dist().chunk_steps() > 0) return config.dist().chunk_steps();
-  const int envs = config.ppo().num_envs();
-  return (config.ppo().horizon_env_steps() + envs - 1) / envs;
-}
 
 StatusOr<std::unique_ptr<DistributedSource>> DistributedSource::Create(const DistributedOptions& options) {
   LOCUS_RETURN_IF_ERROR(dds::CheckTransportOptions(options.transport));
@@ -198,7 +193,7 @@ bool DistributedSource::Ready(Clock::time_point first_chunk) {
   return true;
 }
 
-StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, RolloutBuffer& out,
+StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, actor::RolloutBuffer& out,
                                           ScenarioSummary& episodes, CollectStats& stats) {
   const int64_t version = weights.policy_version();
   LOCUS_RETURN_IF_ERROR(Publish(weights));

@@ -25,9 +25,6 @@
 
 namespace locus::learner {
 
-// Env steps per env in one chunk: dist.chunk_steps, or ceil(ppo.horizon_env_steps / ppo.num_envs).
-int ChunkSteps(const config::LocusConfig& config);
-
 struct DistributedOptions {
   dds::TransportOptions transport;
   int domain = -1;                 // < 0: the run's dist.domain_id (transport.domain is set from it)
@@ -46,7 +43,7 @@ class DistributedSource : public ExperienceSource {
   ~DistributedSource() override;
 
   Status Attach(spdlog::logger* log, const std::string& run_id, const config::LocusConfig& config) override;
-  StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out, ScenarioSummary& episodes,
+  StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out, ScenarioSummary& episodes,
                          CollectStats& stats) override;
   Status Publish(const model::ModelFile& weights) override;
   void Report(const LearnerProgress& progress) override;

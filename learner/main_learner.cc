@@ -32,7 +32,7 @@
 #include "learner/distributed.h"
 #include "learner/estimator.h"
 #include "learner/learner_transport.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "learner/trainer.h"
 
 namespace {
@@ -88,15 +88,15 @@ int InitModel(const std::string& config_path, const std::string& out_path,
               const std::string& encoder_path) {
   auto config = locus::LoadConfigFile(config_path);
   if (!config.ok()) return Fail(config.status().message());
-  locus::Status model_ok = locus::learner::ValidateModelConfig(*config);
+  locus::Status model_ok = locus::actor::ValidateModelConfig(*config);
   if (!model_ok.ok()) return Fail(config_path + ": " + model_ok.message());
   std::unique_ptr<locus::nn::LayoutCoder<float>> encoder;
   if (!encoder_path.empty()) {
-    auto loaded = locus::learner::LoadLayoutEncoder(encoder_path, *config);
+    auto loaded = locus::actor::LoadLayoutEncoder(encoder_path, *config);
     if (!loaded.ok()) return Fail(loaded.status().message());
     encoder = std::move(loaded).value();
   }
-  locus::nn::ModelBundle bundle = locus::learner::NewModelBundle(*config, std::move(encoder));
+  locus::nn::ModelBundle bundle = locus::actor::NewModelBundle(*config, std::move(encoder));
   locus::model::ModelFile file = bundle.ToFile();
   *file.mutable_config() = *config;
   locus::Status written = locus::nn::WriteModelFile(out_path, file);

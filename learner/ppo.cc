@@ -12,48 +12,6 @@
 
 namespace locus::learner {
 
-void RunningMeanStd::Update(const float* x, int64_t n) {
-  if (n <= 0) return;
-  double sum = 0.0;
-  for (int64_t i = 0; i < n; ++i) sum += x[i];
-  const double batch_mean = sum / n;
-  double sq = 0.0;
-  for (int64_t i = 0; i < n; ++i) sq += (x[i] - batch_mean) * (x[i] - batch_mean);
-  const double batch_var = sq / n;
-  if (count_ == 0.0) {
-    mean_ = batch_mean;
-    var_ = batch_var;
-    count_ = static_cast<double>(n);
-    return;
-  }
-  const double total = count_ + n;
-  const double delta = batch_mean - mean_;
-  mean_ += delta * n / total;
-  var_ = (var_ * count_ + batch_var * n + delta * delta * count_ * n / total) / total;
-  count_ = total;
-}
-
-double RunningMeanStd::stddev() const { return std::max(std::sqrt(var_), 1e-4); }
-
-model::RunningStatsState RunningMeanStd::ToProto() const {
-  model::RunningStatsState s;
-  s.set_mean(mean_);
-  s.set_var(var_);
-  s.set_count(count_);
-  return s;
-}
-
-Status RunningMeanStd::FromProto(const model::RunningStatsState& state) {
-  if (!std::isfinite(state.mean()) || !std::isfinite(state.var()) || state.var() < 0.0 ||
-      !std::isfinite(state.count()) || state.count() < 0.0)
-    return InvalidArgument(fmt::format("value normaliser state (mean {}, var {}, count {}) is invalid",
-                                       state.mean(), state.var(), state.count()));
-  mean_ = state.mean();
-  var_ = state.var();
-  count_ = state.count();
-  return Status::Ok();
-}
-
 double ExplainedVariance(const float* predictions, const float* targets, int64_t n) {
   if (n <= 0) return std::numeric_limits<double>::quiet_NaN();
   double mt = 0.0, md = 0.0;
@@ -88,14 +46,9 @@ PpoUpdater::PpoUpdater(const config::PpoConfig& config, nn::ModelBundle* model)
       actor_opt_(model->actor->num_params(), AdamFor(config)),
       critic_opt_(model->critic->num_params(), AdamFor(config)) {}
 
-ValueScale ValueScaleOf(const config::PpoConfig& config, const RunningMeanStd& norm) {
-  if (!config.normalize_values() || norm.count() == 0.0) return {};
-  return {norm.mean(), norm.stddev()};
-}
+actor::ValueScale PpoUpdater::value_scale() const { return actor::ValueScaleOf(config_, value_norm_); }
 
-ValueScale PpoUpdater::value_scale() const { return ValueScaleOf(config_, value_norm_); }
-
-PpoUpdateStats PpoUpdater::Update(const RolloutBuffer& ro, double lr, Rng& shuffle) {
+PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng& shuffle) {
   const int64_t n = ro.size();
   LOCUS_CHECK(n > 0);
   PpoUpdateStats st;

@@ -15,29 +15,11 @@
 #include "common/proto/config.pb.h"
 #include "common/proto/model.pb.h"
 #include "common/rng.h"
+#include "common/running_stats.h"
 #include "common/status.h"
-#include "learner/rollout.h"
+#include "actor/rollout.h"
 
 namespace locus::learner {
-
-// Running mean and variance over every value seen (Chan et al.'s parallel update), in double.
-class RunningMeanStd {
- public:
-  void Update(const float* x, int64_t n);
-  double mean() const { return mean_; }
-  double var() const { return var_; }
-  double stddev() const;  // sqrt(var), at least 1e-4 (so targets never blow up)
-  double count() const { return count_; }
-  model::RunningStatsState ToProto() const;
-  Status FromProto(const model::RunningStatsState& state);
-
- private:
-  double mean_ = 0.0, var_ = 1.0, count_ = 0.0;
-};
-
-// The critic's output scale under `config`: the normaliser's, or identity (also what an actor
-// uses with the normaliser state that comes with the weights).
-ValueScale ValueScaleOf(const config::PpoConfig& config, const RunningMeanStd& norm);
 
 struct PpoUpdateStats {
   double policy_loss = 0, value_loss = 0, entropy = 0, approx_kl = 0, clip_fraction = 0;
@@ -57,9 +39,9 @@ class PpoUpdater {
   PpoUpdater(const config::PpoConfig& config, nn::ModelBundle* model);
 
   // The scale of the critic's output: the value normaliser's, or identity.
-  ValueScale value_scale() const;
+  actor::ValueScale value_scale() const;
   // One PPO update on `rollout` at learning rate `lr`; minibatch order from `shuffle`.
-  PpoUpdateStats Update(const RolloutBuffer& rollout, double lr, Rng& shuffle);
+  PpoUpdateStats Update(const actor::RolloutBuffer& rollout, double lr, Rng& shuffle);
 
   nn::Adam<float>& actor_optimizer() { return actor_opt_; }
   nn::Adam<float>& critic_optimizer() { return critic_opt_; }

@@ -24,10 +24,10 @@
 #include "env/game.h"
 #include "env/vector_env.h"
 #include "learner/cae_pretrain.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "learner/model_policy.h"
 #include "learner/ppo.h"
-#include "learner/rollout.h"
+#include "actor/rollout.h"
 
 namespace locus::learner {
 namespace fs = std::filesystem;
@@ -154,7 +154,7 @@ class Session {
         shuffle_rng_(DeriveSeed(config.seed(), {kShuffleStream})) {
     if (serial) {
       venv_ = std::make_unique<env::VectorEnv>(game_, config.ppo().num_envs(), config.seed(), kTrainEnvStream);
-      worker_ = std::make_unique<RolloutWorker>(&bundle_, venv_.get());
+      worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
       venv_->Reset();
     }
   }
@@ -270,10 +270,10 @@ class Session {
   std::shared_ptr<const env::Game> game_;
   nn::ModelBundle bundle_;
   std::unique_ptr<env::VectorEnv> venv_;   // serial mode only
-  std::unique_ptr<RolloutWorker> worker_;
+  std::unique_ptr<actor::RolloutWorker> worker_;
   PpoUpdater updater_;
   Rng action_rng_, shuffle_rng_;
-  RolloutBuffer rollout_;
+  actor::RolloutBuffer rollout_;
   int64_t update_ = 0, env_steps_ = 0, episodes_ = 0, next_eval_ = 0, skipped_ = 0;
   double elapsed_ = 0.0;
   std::vector<float> average_;  // the running mean of the actor's weights (its params' layout)
@@ -314,13 +314,13 @@ StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> AcquireEncoder(
     const std::string& run_dir, spdlog::logger& log) {
   if (!config.train().encoder_file().empty()) {
     log.info("layout encoder: {}", config.train().encoder_file());
-    return LoadLayoutEncoder(config.train().encoder_file(), config);
+    return actor::LoadLayoutEncoder(config.train().encoder_file(), config);
   }
   const std::string saved = (fs::path(run_dir) / "encoder.pb").string();
   std::error_code ec;
   if (fs::exists(saved, ec)) {
     log.info("layout encoder: {} (pre-trained earlier for this run)", saved);
-    return LoadLayoutEncoder(saved, config);
+    return actor::LoadLayoutEncoder(saved, config);
   }
   log.info("no train.encoder_file: pre-training the layout autoencoder on {} layouts first",
            config.model().autoencoder().train_layouts());
@@ -381,8 +381,8 @@ StatusOr<Candidate> ReadCandidate(const fs::path& path) {
   auto bundle = nn::ModelBundle::FromFile(*file, path.string());
   if (!bundle.ok()) return bundle.status();
   if (!bundle->critic) return InvalidArgument(path.string() + ": the checkpoint has no critic");
-  if (bundle->actor->spec() != ActorSpec(file->config()) ||
-      bundle->critic->spec() != CriticSpec(file->config()))
+  if (bundle->actor->spec() != actor::ActorSpec(file->config()) ||
+      bundle->critic->spec() != actor::CriticSpec(file->config()))
     return InvalidArgument(path.string() + ": the networks do not match the checkpoint's config");
   return Candidate{std::move(file).value(), std::move(bundle).value()};
 }
@@ -461,7 +461,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     if (given == nullptr) return InvalidArgument("a new run needs a config");
     config = *given;
     LOCUS_RETURN_IF_ERROR(ValidateConfig(config));
-    LOCUS_RETURN_IF_ERROR(ValidateModelConfig(config));
+    LOCUS_RETURN_IF_ERROR(actor::ValidateModelConfig(config));
     auto game = env::Game::Create(config.env());
     if (!game.ok()) return game.status();
     nn::SetNumThreads(config.model().threads());
@@ -472,7 +472,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
       r.interrupted = true;
       return r;
     }
-    session = std::make_unique<Session>(config, *game, NewModelBundle(config, std::move(encoder).value()),
+    session = std::make_unique<Session>(config, *game, actor::NewModelBundle(config, std::move(encoder).value()),
                                         options.source == nullptr);
   }
   Session& s = *session;
@@ -619,7 +619,7 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     s.skipped_ += st.skipped;
     s.elapsed_ += wall;
     const double sps = static_cast<double>(cs.env_steps) / wall;
-    const ValueScale vs = s.updater_.value_scale();
+    const actor::ValueScale vs = s.updater_.value_scale();
     train_csv << fmt::format(
         "{},{},{},{},{:.3f},{:.1f},{:.3f},{:.3f},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},"
         "{:.6g},{:.6g},{},{},{},{:.6g},{:.6g},{},{:.6g},{:.6g},{:.6g},{},{},{},{},{:.4g},{}\n",

@@ -19,7 +19,7 @@
 #include "common/proto/model.pb.h"
 #include "common/status.h"
 #include "learner/evaluate.h"
-#include "learner/rollout.h"
+#include "actor/rollout.h"
 
 namespace spdlog {
 class logger;
@@ -56,7 +56,7 @@ class ExperienceSource {
   // Publishes `weights` (the current policy: networks, config, value normaliser; version
   // weights.policy_version()) if it has not yet, and fills `out` with the next update's
   // experience for it. Returns false when stopped.
-  virtual StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out,
+  virtual StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out,
                                  ScenarioSummary& episodes, CollectStats& stats) = 0;
   // Publishes a new policy version as soon as it exists (Collect would otherwise do it).
   virtual Status Publish(const model::ModelFile& weights) = 0;

@@ -2,7 +2,8 @@
 # benchmarks in bench/ print JSON.
 include(GoogleTest)
 
-# locus_test(NAME DIR [ENV VAR=VALUE...]): the gtest binary of DIR, each test its own ctest test.
+# locus_test(NAME DIR [ENV VAR=VALUE...]): the gtest binary of DIR, each test its own ctest test;
+# each binary links the libraries of its area (target_link_libraries below).
 function(locus_test name dir)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cc)
   if(NOT sources)
@@ -11,15 +12,17 @@ function(locus_test name dir)
   add_executable(${name} ${sources})
   locus_warnings(${name})
   target_compile_definitions(${name} PRIVATE LOCUS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  target_link_libraries(${name} PRIVATE locus_learner locus_env locus_common GTest::gtest_main
-    GTest::gmock)
+  target_link_libraries(${name} PRIVATE GTest::gtest_main GTest::gmock)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ${ARGN})
 endfunction()
 
 locus_test(common_test common)
+target_link_libraries(common_test PRIVATE locus_common)
 locus_test(env_test env)
+target_link_libraries(env_test PRIVATE locus_env)
 # locus-learner links Fast DDS (see idl_test below).
 locus_test(learner_test learner ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
+target_link_libraries(learner_test PRIVATE locus_training locus_pretrain locus_eval)
 # libfastrtps 2.9.1 itself deletes its statistics readers through a base pointer of another size
 # (StatisticsReaderImpl, found by ASan's new-delete-type-mismatch in ~RTPSReader); that one check
 # is off for the DDS tests, every other ASan check stays on.
@@ -27,11 +30,12 @@ locus_test(idl_test idl ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 target_link_libraries(idl_test PRIVATE locus_idl)
 # The distributed tests run learners and actors as real processes over shared-memory DDS.
 locus_test(dist_test dist ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
-target_link_libraries(dist_test PRIVATE locus_actor locus_idl)
+target_link_libraries(dist_test PRIVATE locus_dist locus_actor locus_agent locus_idl)
 target_compile_definitions(dist_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                              LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"
-                                             LOCUS_AGENT_BIN="$<TARGET_FILE:locus-agent>")
-add_dependencies(dist_test locus-learner locus-actor locus-agent)
+                                             LOCUS_AGENT_BIN="$<TARGET_FILE:locus-agent>"
+                                             LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")
+add_dependencies(dist_test locus-learner locus-actor locus-agent locus-eval)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                                 LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")

@@ -1,7 +1,7 @@
 # locus-bench: measurement programs that print JSON (numbers never come from timed tests).
 add_executable(locus-bench locus_bench.cc bench_nn.cc bench_transport.cc bench_agent.cc alloc_counter.cc)
 locus_warnings(locus-bench)
-target_link_libraries(locus-bench PRIVATE locus_actor locus_learner locus_env locus_common locus_idl CLI11::CLI11
+target_link_libraries(locus-bench PRIVATE locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
   nlohmann_json::nlohmann_json)
 # `transport` spawns actors for its end-to-end case.
 target_compile_definitions(locus-bench PRIVATE LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"

@@ -20,7 +20,7 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 
 extern char** environ;
 
@@ -46,7 +46,7 @@ json BenchAgent(const std::string& config_path, int decisions, int domain) {
     config = *c;
   }
   // The SPEC actor with both heads, randomly initialised (latency does not depend on training).
-  nn::ModelBundle bundle = learner::NewModelBundle(config, nullptr);
+  nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
   nn::PolicyNetSpec spec = bundle.actor->spec();
   spec.heads.push_back(nn::EstimateHead());
   bundle.actor = std::make_unique<nn::PolicyNet<float>>(spec);

@@ -24,9 +24,10 @@
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
 #include "learner/cae_pretrain.h"
+#include "actor/chunk_writer.h"
 #include "learner/chunk.h"
 #include "learner/distributed.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "learner/trainer.h"
 
 extern char** environ;
@@ -54,19 +55,19 @@ config::LocusConfig LoadOrDie(const std::string& path) {
 // A chunk of the config's real shapes: one actor with ppo.num_envs / 2 envs (the --spawn-actors 2 split).
 idl::TrajectoryChunk RealChunk(const config::LocusConfig& config) {
   auto game = env::Game::Create(config.env());
-  learner::RolloutBuffer b;
+  actor::RolloutBuffer b;
   const int envs = std::max(1, config.ppo().num_envs() / 2);
-  b.Resize(learner::ChunkSteps(config), envs * config.env().num_agents(), (*game)->actor_obs_size(),
+  b.Resize(ChunkSteps(config), envs * config.env().num_agents(), (*game)->actor_obs_size(),
            (*game)->critic_obs_size(), config.model().autoencoder().embedding_dim(), env::kNumActions);
   std::fill(b.masks.begin(), b.masks.end(), 1);
   std::fill(b.log_probs.begin(), b.log_probs.end(), -2.0f);
   idl::TrajectoryChunk c;
-  learner::ToChunk(b, {}, learner::ChunkMeta{1, "bench", 0, 0}, &c);
+  actor::ToChunk(b, {}, actor::ChunkMeta{1, "bench", 0, 0}, &c);
   return c;
 }
 
 std::string RealWeights(const config::LocusConfig& config) {
-  nn::ModelBundle bundle = learner::NewModelBundle(config, nullptr);
+  nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
   model::ModelFile file = bundle.ToFile();
   *file.mutable_config() = config;
   return nn::SerializeModelFile(file);

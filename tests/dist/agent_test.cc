@@ -21,7 +21,7 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "learner/model_policy.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
@@ -37,7 +37,7 @@ using ::testing::HasSubstr;
 // A tiny model whose actor has the action and estimate heads; `flag_bias` pushes it to flag.
 model::ModelFile TwoHeadModel(uint64_t seed, float flag_bias, int64_t version) {
   const config::LocusConfig config = learner::TinyConfig();
-  nn::ModelBundle bundle = learner::NewModelBundle(config, nullptr);
+  nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
   nn::PolicyNetSpec spec = bundle.actor->spec();
   spec.heads.push_back(nn::EstimateHead());
   auto actor = std::make_unique<nn::PolicyNet<float>>(spec);

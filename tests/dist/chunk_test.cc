@@ -7,13 +7,14 @@
 
 #include "common/rng.h"
 #include "idl/topics.h"
+#include "actor/chunk_writer.h"
 #include "learner/chunk.h"
 
 namespace locus::learner {
 namespace {
 
-RolloutBuffer MakeBuffer(int steps, int streams, uint64_t seed) {
-  RolloutBuffer b;
+actor::RolloutBuffer MakeBuffer(int steps, int streams, uint64_t seed) {
+  actor::RolloutBuffer b;
   b.Resize(steps, streams, 6, 7, 3, env::kNumActions);
   Rng rng(seed);
   for (auto& x : b.actor_obs) x = static_cast<float>(rng.Uniform());
@@ -53,28 +54,28 @@ idl::TrajectoryChunk MakeChunk(uint32_t actor, int streams, uint64_t seed) {
   ep.episode_return = -4;
   ep.success = true;
   idl::TrajectoryChunk c;
-  ToChunk(MakeBuffer(4, streams, seed), {ep}, ChunkMeta{actor, "run-a", 0, 5}, &c);
+  actor::ToChunk(MakeBuffer(4, streams, seed), {ep}, actor::ChunkMeta{actor, "run-a", 0, 5}, &c);
   return c;
 }
 
 TEST(ChunkTest, ConvertsAndCombinesSideBySide) {
-  const RolloutBuffer a = MakeBuffer(4, 2, 1), b = MakeBuffer(4, 4, 2);
+  const actor::RolloutBuffer a = MakeBuffer(4, 2, 1), b = MakeBuffer(4, 4, 2);
   idl::TrajectoryChunk ca, cb;
-  ToChunk(a, {}, ChunkMeta{1, "run-a", 3, 5}, &ca);
-  ToChunk(b, {}, ChunkMeta{2, "run-a", 0, 5}, &cb);
+  actor::ToChunk(a, {}, actor::ChunkMeta{1, "run-a", 3, 5}, &ca);
+  actor::ToChunk(b, {}, actor::ChunkMeta{2, "run-a", 0, 5}, &cb);
   EXPECT_EQ(ca.schema_version(), idl::kSchemaVersion);
   EXPECT_EQ(ca.chunk_seq(), 3u);
   EXPECT_FALSE(ValidateChunk(ca, Expect()).has_value());
   EXPECT_FALSE(ValidateChunk(cb, Expect()).has_value());
   EXPECT_EQ(ChunkEnvSteps(cb, 2), 8);
-  RolloutBuffer out;
+  actor::RolloutBuffer out;
   ScenarioSummary episodes;
   CombineChunks({&ca, &cb}, &out, &episodes);
   ASSERT_EQ(out.steps, 4);
   ASSERT_EQ(out.streams, 6);
   for (int t = 0; t < 4; ++t)
     for (int s = 0; s < 6; ++s) {
-      const RolloutBuffer& src = s < 2 ? a : b;
+      const actor::RolloutBuffer& src = s < 2 ? a : b;
       const int ss = s < 2 ? s : s - 2;
       const size_t i = static_cast<size_t>(t) * 6 + s, j = static_cast<size_t>(t) * src.streams + ss;
       EXPECT_EQ(out.taken[i], src.taken[j]);

@@ -12,6 +12,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "common/config.h"
 #include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "env/game.h"
@@ -20,9 +21,10 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
+#include "actor/chunk_writer.h"
 #include "learner/chunk.h"
 #include "learner/distributed.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 #include "tests/test_domain.h"
@@ -195,18 +197,18 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   const config::LocusConfig config = TinyConfig();
   auto game = env::Game::Create(config.env());
   ASSERT_TRUE(game.ok());
-  RolloutBuffer b;
+  actor::RolloutBuffer b;
   const int steps = ChunkSteps(config), streams = 2;
   b.Resize(steps, streams, (*game)->actor_obs_size(), (*game)->critic_obs_size(),
            config.model().autoencoder().embedding_dim(), env::kNumActions);
   std::fill(b.masks.begin(), b.masks.end(), 1);
   std::fill(b.log_probs.begin(), b.log_probs.end(), -2.0f);
   idl::TrajectoryChunk shape, nan, version;
-  ToChunk(b, {}, ChunkMeta{500, run_id, 0, 0}, &shape);
+  actor::ToChunk(b, {}, actor::ChunkMeta{500, run_id, 0, 0}, &shape);
   shape.actor_obs().resize(shape.actor_obs().size() - 1);
-  ToChunk(b, {}, ChunkMeta{501, run_id, 0, 0}, &nan);
+  actor::ToChunk(b, {}, actor::ChunkMeta{501, run_id, 0, 0}, &nan);
   nan.values()[1] = std::numeric_limits<float>::quiet_NaN();
-  ToChunk(b, {}, ChunkMeta{502, run_id, 0, 0}, &version);
+  actor::ToChunk(b, {}, actor::ChunkMeta{502, run_id, 0, 0}, &version);
   version.schema_version(idl::kSchemaVersion + 41);
   const int64_t rows_before = CsvRows(run / "train.csv");
   for (auto* chunk : {&shape, &nan, &version}) ASSERT_TRUE((*writer)->write(chunk));
@@ -287,7 +289,7 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
   auto weights = [&](int64_t version) {
     config::LocusConfig config = TinyConfig();
-    nn::ModelBundle bundle = NewModelBundle(config, nullptr);
+    nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
     bundle.policy_version = version;
     model::ModelFile file = bundle.ToFile();
     *file.mutable_config() = config;

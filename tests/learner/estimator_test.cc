@@ -6,7 +6,7 @@
 #include "common/nn/model_bundle.h"
 #include "common/rng.h"
 #include "learner/estimator.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -15,7 +15,7 @@ namespace {
 // A tiny policy whose greedy choice is always `action` (a large bias on it).
 model::ModelFile PolicyThatAlways(int action) {
   const config::LocusConfig config = TinyConfig();
-  nn::ModelBundle bundle = NewModelBundle(config, nullptr);
+  nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
   for (const auto& s : bundle.actor->slots())
     if (s.name == "head.action.bias") bundle.actor->params()[s.offset + action] = 100.0f;
   model::ModelFile file = bundle.ToFile();

@@ -15,7 +15,7 @@
 #include "env/grid.h"
 #include "learner/cae_pretrain.h"
 #include "learner/evaluate.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "learner/model_forward.h"
 
 namespace locus::learner {
@@ -163,22 +163,22 @@ TEST(EvaluateTest, CountsHowTheFailuresEnded) {
 
 TEST(ModelFactoryTest, SpecNetworksFollowTheConfig) {
   config::LocusConfig config;  // SPEC defaults
-  EXPECT_TRUE(ValidateModelConfig(config).ok());
-  nn::ModelBundle b = NewModelBundle(config, nullptr);
+  EXPECT_TRUE(actor::ValidateModelConfig(config).ok());
+  nn::ModelBundle b = actor::NewModelBundle(config, nullptr);
   EXPECT_EQ(b.actor->num_params(), 353611);
   EXPECT_EQ(b.actor->spec().in_channels, 9);
   EXPECT_EQ(b.critic->spec().in_channels, 11);
   EXPECT_EQ(b.encoder->out_size(), 128);
   EXPECT_EQ(b.encoder->in_size(), 400);
   config.mutable_model()->mutable_net()->set_pool(9);
-  const Status bad = ValidateModelConfig(config);
+  const Status bad = actor::ValidateModelConfig(config);
   EXPECT_FALSE(bad.ok());
   EXPECT_THAT(bad.message(), HasSubstr("model.net.pool"));
 }
 
 TEST(ModelForwardTest, ProbabilitiesRespectTheMask) {
   const config::LocusConfig config = SmallConfig();
-  nn::ModelBundle model = NewModelBundle(config, nullptr);
+  nn::ModelBundle model = actor::NewModelBundle(config, nullptr);
   const int obs = model.actor->obs_size(), critic = model.critic->obs_size();
   json o = {{"actor", std::vector<double>(obs, 0.25)},
             {"critic", std::vector<double>(critic, 0.5)},
@@ -199,7 +199,7 @@ TEST(ModelForwardTest, ProbabilitiesRespectTheMask) {
 
 TEST(ModelForwardTest, BadInputNamesTheField) {
   const config::LocusConfig config = SmallConfig();
-  nn::ModelBundle model = NewModelBundle(config, nullptr);
+  nn::ModelBundle model = actor::NewModelBundle(config, nullptr);
   auto expect = [&](const json& input, const char* what) {
     auto out = ModelForward(model, input);
     ASSERT_FALSE(out.ok()) << what;
@@ -220,9 +220,9 @@ TEST(ModelForwardTest, BadInputNamesTheField) {
 TEST(ModelFactoryTest, PocketChannelsWidenTheActorAndTheCritic) {
   config::LocusConfig config = SmallConfig();
   const int nn = config.env().window() * config.env().window();
-  EXPECT_EQ(NewModelBundle(config, nullptr).actor->obs_size(), 9 * nn);
+  EXPECT_EQ(actor::NewModelBundle(config, nullptr).actor->obs_size(), 9 * nn);
   config.mutable_env()->set_observe_pockets(true);
-  nn::ModelBundle model = NewModelBundle(config, nullptr);
+  nn::ModelBundle model = actor::NewModelBundle(config, nullptr);
   EXPECT_EQ(model.actor->obs_size(), 11 * nn);
   EXPECT_EQ(model.critic->obs_size(), 13 * nn);
   auto game = env::Game::Create(config.env()).value();

@@ -23,10 +23,10 @@
 #include "env/game.h"
 #include "env/types.h"
 #include "env/vector_env.h"
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 #include "learner/model_policy.h"
 #include "learner/ppo.h"
-#include "learner/rollout.h"
+#include "actor/rollout.h"
 #include "learner/trainer.h"
 #include "tests/learner/tiny_config.h"
 
@@ -100,7 +100,7 @@ class RolloutTest : public ::testing::Test {
   void SetUp() override {
     config_ = TinyConfig();
     game_ = env::Game::Create(config_.env()).value();
-    bundle_ = NewModelBundle(config_, nullptr);
+    bundle_ = actor::NewModelBundle(config_, nullptr);
   }
   config::LocusConfig config_;
   std::shared_ptr<const env::Game> game_;
@@ -110,11 +110,11 @@ class RolloutTest : public ::testing::Test {
 TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
   env::VectorEnv venv(game_, 3, 11, 1);
   venv.Reset();
-  RolloutWorker worker(&bundle_, &venv);
+  actor::RolloutWorker worker(&bundle_, &venv);
   Rng rng(5);
-  RolloutBuffer ro;
+  actor::RolloutBuffer ro;
   int episodes = 0;
-  const ValueScale scale{2.0, 3.0};  // a de-normalisation, to see it applied everywhere
+  const actor::ValueScale scale{2.0, 3.0};  // a de-normalisation, to see it applied everywhere
   ASSERT_TRUE(worker.Collect(30, rng, scale, ro, [&](const env::EpisodeStats&) { ++episodes; }));
   ASSERT_EQ(ro.size(), 30 * 3 * 2);
   EXPECT_GT(episodes, 0);
@@ -154,7 +154,7 @@ TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
   }
   EXPECT_GT(timeouts, 0);  // 12-step episodes in 30 steps
   // Collecting again continues the same episodes (no reset between rollouts).
-  RolloutBuffer again;
+  actor::RolloutBuffer again;
   ASSERT_TRUE(worker.Collect(2, rng, scale, again, {}));
   (void)terminals;
 }
@@ -162,11 +162,11 @@ TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
 TEST_F(RolloutTest, RaisedStopFlagEndsCollection) {
   env::VectorEnv venv(game_, 2, 11, 1);
   venv.Reset();
-  RolloutWorker worker(&bundle_, &venv);
+  actor::RolloutWorker worker(&bundle_, &venv);
   std::atomic<bool> stop{true};
   worker.set_stop(&stop);
   Rng rng(5);
-  RolloutBuffer ro;
+  actor::RolloutBuffer ro;
   EXPECT_FALSE(worker.Collect(5, rng, {}, ro, {}));
 }
 
@@ -177,9 +177,9 @@ TEST_F(RolloutTest, RaisedStopFlagEndsCollection) {
 TEST_F(RolloutTest, UpdateMovesThePolicyTowardPositiveAdvantages) {
   env::VectorEnv venv(game_, 16, 11, 1);
   venv.Reset();
-  RolloutWorker worker(&bundle_, &venv);
+  actor::RolloutWorker worker(&bundle_, &venv);
   Rng rng(5);
-  RolloutBuffer ro;
+  actor::RolloutBuffer ro;
   ASSERT_TRUE(worker.Collect(8, rng, {}, ro, {}));
   int good = 0;
   for (int64_t i = 0; i < ro.size(); ++i) {
@@ -484,15 +484,15 @@ class FailingSource : public ExperienceSource {
     venv_->Reset();
     return Status::Ok();
   }
-  StatusOr<bool> Collect(const model::ModelFile& weights, RolloutBuffer& out, ScenarioSummary& episodes,
+  StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out, ScenarioSummary& episodes,
                          CollectStats& stats) override {
     if (collects_++ >= good_) return Status(StatusCode::kUnavailable, "the transport is gone");
     auto bundle = nn::ModelBundle::FromFile(weights, "weights");
     if (!bundle.ok()) return bundle.status();
     bundle_ = std::move(*bundle);
-    RolloutWorker worker(&bundle_, venv_.get());
+    actor::RolloutWorker worker(&bundle_, venv_.get());
     const int steps = config_.ppo().horizon_env_steps() / config_.ppo().num_envs();
-    if (!worker.Collect(steps, rng_, ValueScale{0.0, 1.0}, out, [&](const env::EpisodeStats& e) { episodes.Add(e); }))
+    if (!worker.Collect(steps, rng_, actor::ValueScale{0.0, 1.0}, out, [&](const env::EpisodeStats& e) { episodes.Add(e); }))
       return false;
     stats.env_steps = int64_t{steps} * config_.ppo().num_envs();
     stats.actors = stats.chunks = 1;

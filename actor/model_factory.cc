@@ -1,4 +1,4 @@
-#include "learner/model_factory.h"
+#include "actor/model_factory.h"
 
 #include <fmt/format.h>
 
@@ -7,7 +7,7 @@
 #include "env/game.h"
 #include "env/types.h"
 
-namespace locus::learner {
+namespace locus::actor {
 namespace {
 constexpr uint64_t kModelInitStream = 0x1A17;
 }  // namespace
@@ -79,4 +79,4 @@ nn::ModelBundle NewModelBundle(const config::LocusConfig& config,
   return b;
 }
 
-}  // namespace locus::learner
+}  // namespace locus::actor

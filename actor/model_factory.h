@@ -7,7 +7,7 @@
 #include "common/proto/config.pb.h"
 #include "common/status.h"
 
-namespace locus::learner {
+namespace locus::actor {
 
 nn::PolicyNetSpec ActorSpec(const config::LocusConfig& config);
 nn::PolicyNetSpec CriticSpec(const config::LocusConfig& config);
@@ -25,4 +25,4 @@ StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> LoadLayoutEncoder(const std::s
 nn::ModelBundle NewModelBundle(const config::LocusConfig& config,
                                std::unique_ptr<nn::LayoutCoder<float>> encoder);
 
-}  // namespace locus::learner
+}  // namespace locus::actor

@@ -1,8 +1,8 @@
 // Rollout collection: a VectorEnv driven by the current actor, with the centralized critic's
 // values, into a time-major sample buffer (SPEC section 3). Each agent-step is one sample: its
 // own observation, the layout embedding, mask, action, behaviour log-prob, the critic's value of
-// its privileged input, and the team reward. The serial learner and (issue 5) every actor
-// process use this same worker.
+// its privileged input, and the team reward. The serial learner and every actor process use
+// this same worker (the acting side's rollout library, locus_rollout).
 #pragma once
 
 #include <atomic>
@@ -12,13 +12,15 @@
 #include <vector>
 
 #include "common/nn/model_bundle.h"
+#include "common/proto/config.pb.h"
 #include "common/rng.h"
+#include "common/running_stats.h"
 #include "env/vector_env.h"
 
-namespace locus::learner {
+namespace locus::actor {
 
 // Samples of `steps` steps of `streams` parallel streams (stream = one agent of one env);
-// entry t * streams + s. next_values / terminal / episode_end feed ComputeGae (learner/gae.h).
+// entry t * streams + s. next_values / terminal / episode_end feed the learner's GAE.
 struct RolloutBuffer {
   int steps = 0, streams = 0;
   int actor_obs_size = 0, critic_obs_size = 0, embedding_dim = 0, actions = 0;
@@ -38,6 +40,10 @@ struct ValueScale {
   double mean = 0.0, stddev = 1.0;
   float operator()(float raw) const { return static_cast<float>(mean + stddev * raw); }
 };
+
+// The critic's output scale under `config`: the normaliser's, or identity (also what an actor
+// uses with the normaliser state that comes with the weights).
+ValueScale ValueScaleOf(const config::PpoConfig& config, const RunningMeanStd& norm);
 
 class RolloutWorker {
  public:
@@ -68,4 +74,4 @@ class RolloutWorker {
   std::vector<int> actions_, bootstrap_rows_;
 };
 
-}  // namespace locus::learner
+}  // namespace locus::actor

@@ -1,4 +1,4 @@
-#include "learner/rollout.h"
+#include "actor/rollout.h"
 
 #include <algorithm>
 
@@ -7,7 +7,12 @@
 #include "common/nn/threads.h"
 #include "env/types.h"
 
-namespace locus::learner {
+namespace locus::actor {
+
+ValueScale ValueScaleOf(const config::PpoConfig& config, const RunningMeanStd& norm) {
+  if (!config.normalize_values() || norm.count() == 0.0) return {};
+  return {norm.mean(), norm.stddev()};
+}
 
 void RolloutBuffer::Resize(int steps_in, int streams_in, int actor_size, int critic_size, int dim,
                            int num_actions) {
@@ -151,4 +156,4 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
   return true;
 }
 
-}  // namespace locus::learner
+}  // namespace locus::actor
