@@ -14,7 +14,7 @@ target_link_libraries(locus_weights PUBLIC locus_idl locus_common)
 
 # locus_actor: the actor of training: its DDS role (actor_transport.h), chunk writing
 # (chunk_writer.h) and process loop (actor.h).
-add_library(locus_actor STATIC actor.cc actor_transport.cc chunk_writer.cc)
+add_library(locus_actor STATIC actor.cc actor_parts.cc actor_transport.cc chunk_writer.cc)
 locus_warnings(locus_actor)
 target_link_libraries(locus_actor PUBLIC locus_rollout locus_weights locus_idl)
 

@@ -2,16 +2,18 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
-#include <condition_variable>
-#include <functional>
-#include <mutex>
+#include <memory>
+#include <optional>
 #include <random>
-#include <thread>
+#include <utility>
+#include <vector>
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "actor/actor_parts.h"
 #include "actor/actor_transport.h"
 #include "actor/chunk_writer.h"
 #include "actor/model_factory.h"
@@ -74,6 +76,106 @@ uint32_t DefaultActorId() {
   return static_cast<uint32_t>(h % 1000000000u) + 1000u;  // ids below 1000 are for --spawn-actors
 }
 
+// What a weights sample did to the run an actor follows.
+enum class Took { kIgnored, kNewRun, kNewVersion };
+
+// The run an actor follows: the policy of the newest weights sample, and what was built for the
+// run (its environments, rollout worker and action RNG), its chunk sequence and the quota of the
+// current policy version. A sample of another run, or of the same run with another config,
+// starts a new run; any other one is a new version of the current run.
+class FollowedRun {
+ public:
+  FollowedRun(uint32_t actor_id, uint64_t incarnation, const ActorOptions& options,
+              Clock::time_point start)
+      : id_(actor_id), incarnation_(incarnation), options_(options), start_(start) {}
+
+  // An error only when a new run's environments cannot be built; weights that do not parse are
+  // ignored with a warning.
+  StatusOr<Took> TakeWeights(const idl::Weights& w) {
+    auto parsed = ParseWeights(w);
+    if (!parsed.ok()) {
+      spdlog::warn("actor {}: ignoring weights v{} of run '{}': {}", id_, w.policy_version(),
+                   w.run_id().substr(0, 64), parsed.status().message());
+      return Took::kIgnored;
+    }
+    if (!policy_)
+      spdlog::info("actor {}: got weights v{} of run {} {:.3f} s after start", id_, parsed->version,
+                   parsed->run_id, Since(start_));
+    if (!policy_ || parsed->run_id != policy_->run_id ||
+        parsed->config.SerializeAsString() != policy_->config.SerializeAsString()) {
+      LOCUS_RETURN_IF_ERROR(NewRun(std::move(parsed).value()));
+      return Took::kNewRun;
+    }
+    NewVersion(std::move(parsed).value());
+    return Took::kNewVersion;
+  }
+
+  bool started() const { return policy_ != nullptr; }
+  const Policy& policy() const { return *policy_; }
+  int envs() const { return venv_->num_envs(); }
+  ChunkQuota& quota() { return *quota_; }
+
+  // One chunk's rollout with the current policy, next in the run's sequence, into `chunk`, and
+  // its env steps. False (no chunk) when the stop flag was raised.
+  bool CollectChunk(idl::TrajectoryChunk* chunk, int64_t* env_steps) {
+    episodes_.clear();
+    if (!worker_->Collect(ChunkSteps(policy_->config), *rng_, policy_->scale, buffer_,
+                          [&](const env::EpisodeStats& e) { episodes_.push_back(e); }))
+      return false;
+    ToChunk(buffer_, episodes_, ChunkMeta{id_, policy_->run_id, seq_++, policy_->version}, chunk);
+    *env_steps = int64_t{buffer_.steps} * venv_->num_envs();
+    return true;
+  }
+
+ private:
+  // The environments, worker and action RNG of the run's config, seeded by the actor id and
+  // incarnation; the chunk sequence starts again at 0.
+  Status NewRun(Policy policy) {
+    worker_.reset();
+    venv_.reset();
+    policy_ = std::make_unique<Policy>(std::move(policy));
+    const auto& cfg = policy_->config;
+    auto g = env::Game::Create(cfg.env());
+    if (!g.ok()) return g.status();
+    game_ = *g;
+    const int envs = options_.envs > 0 ? options_.envs : cfg.ppo().num_envs();
+    venv_ = std::make_unique<env::VectorEnv>(game_, envs, cfg.seed(),
+                                             DeriveSeed(kActorEnvStream, {id_, incarnation_}));
+    venv_->Reset();
+    worker_ = std::make_unique<RolloutWorker>(&policy_->bundle, venv_.get());
+    worker_->set_stop(options_.stop);
+    rng_ = std::make_unique<Rng>(DeriveSeed(cfg.seed(), {kActorActionStream, id_, incarnation_}));
+    seq_ = 0;
+    quota_.emplace(cfg.dist());
+    spdlog::info("actor {}: run {}: {} envs x {} steps per chunk, {} mode", id_, policy_->run_id,
+                 envs, ChunkSteps(cfg), cfg.dist().mode() == config::ASYNC ? "async" : "sync");
+    return Status::Ok();
+  }
+
+  // The same run's networks, swapped in place: the worker keeps its pointer to the bundle.
+  void NewVersion(Policy policy) {
+    policy_->version = policy.version;
+    policy_->scale = policy.scale;
+    policy_->bundle = std::move(policy.bundle);
+    worker_->InvalidateEmbeddings();
+    quota_->NewVersion();
+  }
+
+  const uint32_t id_;
+  const uint64_t incarnation_;
+  const ActorOptions& options_;
+  const Clock::time_point start_;
+  std::unique_ptr<Policy> policy_;
+  std::shared_ptr<const env::Game> game_;
+  std::unique_ptr<env::VectorEnv> venv_;
+  std::unique_ptr<RolloutWorker> worker_;
+  std::unique_ptr<Rng> rng_;
+  uint64_t seq_ = 0;
+  std::optional<ChunkQuota> quota_;
+  RolloutBuffer buffer_;
+  std::vector<env::EpisodeStats> episodes_;
+};
+
 }  // namespace
 
 StatusOr<ActorResult> RunActor(const ActorOptions& options) {
@@ -87,143 +189,41 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   const auto start = Clock::now();
   spdlog::info("actor {} (pid {}): waiting for weights on DDS domain {} ({})", id, ::getpid(),
                options.transport.domain, options.transport.participant_profile);
+  HeartbeatThread heartbeat(id, [&](idl::ActorHeartbeat& hb) { transport.WriteHeartbeat(hb); });
+  const ChunkLink link{
+      [&](idl::TrajectoryChunk& c) { return transport.WriteChunk(c, std::chrono::seconds(1)); },
+      [&] { return transport.HasNewWeights(); }};
 
-  // Shared with the heartbeat thread.
-  std::mutex mu;
-  std::condition_variable cv;
-  bool done = false;
-  int64_t hb_version = -1, hb_env_steps = 0, hb_chunks = 0, hb_envs = 0;
-  double hb_sps = 0.0, hb_period = 0.5;
-  std::string hb_run;
-  std::thread heartbeat([&] {
-    std::unique_lock lock(mu);
-    while (!done) {
-      idl::ActorHeartbeat hb;
-      hb.actor_id(id);
-      hb.schema_version(idl::kSchemaVersion);
-      hb.run_id(hb_run);
-      hb.policy_version(hb_version);
-      hb.env_steps(static_cast<uint64_t>(hb_env_steps));
-      hb.env_steps_per_s(hb_sps);
-      hb.chunks_sent(static_cast<uint64_t>(hb_chunks));
-      hb.envs(static_cast<uint32_t>(hb_envs));
-      hb.pid(::getpid());
-      lock.unlock();
-      transport.WriteHeartbeat(hb);
-      lock.lock();
-      cv.wait_for(lock, std::chrono::duration<double>(hb_period), [&] { return done; });
-    }
-  });
-  struct Joiner {
-    std::function<void()> f;
-    ~Joiner() { f(); }
-  } joiner{[&] {
-    {
-      std::lock_guard lock(mu);
-      done = true;
-    }
-    cv.notify_all();
-    heartbeat.join();
-  }};
-
-  std::unique_ptr<Policy> policy;
-  std::shared_ptr<const env::Game> game;
-  std::unique_ptr<env::VectorEnv> venv;
-  std::unique_ptr<RolloutWorker> worker;
-  std::unique_ptr<Rng> rng;
-  RolloutBuffer buffer;
+  FollowedRun run(id, incarnation, options, start);
   idl::TrajectoryChunk chunk;
-  std::vector<env::EpisodeStats> episodes;
   ActorResult result;
-  uint64_t seq = 0;
-  // Chunks sent with the current policy version. Sync mode sends one per version; async mode at
-  // most max_policy_lag + 1 (any more would be too old when they are used), which bounds the
-  // backlog an actor faster than the learner can build.
-  int sent_for_current = 0;
   auto last_wait_note = start;
   while (!(options.stop && options.stop->load())) {
-    auto quota = [&] {
-      return policy->config.dist().mode() == config::SYNC ? 1 : policy->config.dist().max_policy_lag() + 1;
-    };
-    const bool must_wait = !policy || sent_for_current >= quota();
+    const bool must_wait = !run.started() || run.quota().spent();
     if (auto w = transport.TakeWeights(std::chrono::milliseconds(must_wait ? 100 : 0))) {
-      auto parsed = ParseWeights(*w);
-      if (!parsed.ok()) {
-        spdlog::warn("actor {}: ignoring weights v{} of run '{}': {}", id, w->policy_version(), w->run_id().substr(0, 64),
-                     parsed.status().message());
-      } else {
-        const bool new_run = !policy || parsed->run_id != policy->run_id ||
-                             parsed->config.SerializeAsString() != policy->config.SerializeAsString();
-        if (!policy)
-          spdlog::info("actor {}: got weights v{} of run {} {:.3f} s after start", id, parsed->version, parsed->run_id,
-                       Since(start));
-        if (new_run) {
-          worker.reset();
-          venv.reset();
-          policy = std::make_unique<Policy>(std::move(parsed).value());
-          const auto& cfg = policy->config;
-          auto g = env::Game::Create(cfg.env());
-          if (!g.ok()) return g.status();
-          game = *g;
-          const int envs = options.envs > 0 ? options.envs : cfg.ppo().num_envs();
-          venv = std::make_unique<env::VectorEnv>(game, envs, cfg.seed(), DeriveSeed(kActorEnvStream, {id, incarnation}));
-          venv->Reset();
-          worker = std::make_unique<RolloutWorker>(&policy->bundle, venv.get());
-          worker->set_stop(options.stop);
-          rng = std::make_unique<Rng>(DeriveSeed(cfg.seed(), {kActorActionStream, id, incarnation}));
-          seq = 0;
-          std::lock_guard lock(mu);
-          hb_run = policy->run_id;
-          hb_envs = envs;
-          hb_period = cfg.dist().heartbeat_period_s();
-          spdlog::info("actor {}: run {}: {} envs x {} steps per chunk, {} mode", id, policy->run_id, envs,
-                       ChunkSteps(cfg), cfg.dist().mode() == config::ASYNC ? "async" : "sync");
-        } else {
-          policy->version = parsed->version;
-          policy->scale = parsed->scale;
-          policy->bundle = std::move(parsed->bundle);  // in place: the worker keeps its pointer
-          worker->InvalidateEmbeddings();
-        }
-        sent_for_current = 0;
-        std::lock_guard lock(mu);
-        hb_version = policy->version;
+      auto took = run.TakeWeights(*w);
+      if (!took.ok()) return took.status();
+      if (*took != Took::kIgnored) {
+        const Policy& p = run.policy();
+        heartbeat.SetPolicy(p.run_id, p.version, run.envs(), p.config.dist().heartbeat_period_s());
       }
     }
-    if (!policy) {
+    if (!run.started()) {
       if (Since(last_wait_note) > 10.0) {
         last_wait_note = Clock::now();
         spdlog::info("actor {}: still waiting for weights ({:.0f} s)", id, Since(start));
       }
       continue;
     }
-    if (sent_for_current >= quota()) continue;
+    if (run.quota().spent()) continue;
     const auto t0 = Clock::now();
-    episodes.clear();
-    if (!worker->Collect(ChunkSteps(policy->config), *rng, policy->scale, buffer,
-                         [&](const env::EpisodeStats& e) { episodes.push_back(e); }))
-      break;
-    ToChunk(buffer, episodes, ChunkMeta{id, policy->run_id, seq++, policy->version}, &chunk);
-    const int64_t steps = int64_t{buffer.steps} * venv->num_envs();
-    // No learner matched: keep the chunk and retry while it is still of the newest policy (a
-    // learner that comes back publishes new weights, which make it stale).
-    bool sent = false;
-    for (int attempt = 0; !sent && !(options.stop && options.stop->load()); ++attempt) {
-      sent = transport.WriteChunk(chunk, std::chrono::seconds(1));
-      if (sent) break;
-      if (attempt % 10 == 0)
-        spdlog::warn("actor {}: chunk {} (policy v{}) not delivered yet: no learner matched", id, seq - 1,
-                     policy->version);
-      if (transport.HasNewWeights()) break;
-    }
-    if (sent) ++result.chunks_sent;
-    ++sent_for_current;
+    int64_t steps = 0;
+    if (!run.CollectChunk(&chunk, &steps)) break;
+    if (SendChunk(chunk, link, options.stop)) ++result.chunks_sent;
+    run.quota().Count();
     result.env_steps += steps;
-    {
-      std::lock_guard lock(mu);
-      hb_env_steps = result.env_steps;
-      hb_chunks = result.chunks_sent;
-      hb_sps = static_cast<double>(steps) / std::max(1e-9, Since(t0));
-    }
+    heartbeat.SetProgress(result.env_steps, result.chunks_sent,
+                          static_cast<double>(steps) / std::max(1e-9, Since(t0)));
     if (options.max_chunks > 0 && result.chunks_sent >= options.max_chunks) break;
   }
   spdlog::info("actor {}: stopping after {} chunks ({} env steps)", id, result.chunks_sent, result.env_steps);
