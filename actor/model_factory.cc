@@ -62,6 +62,17 @@ StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> LoadLayoutEncoder(
   return encoder;
 }
 
+void SetFlagLogitBias(const config::LocusConfig& config, nn::PolicyNet<float>& actor) {
+  const double bias = config.model().flag_logit_bias();
+  if (bias == 0.0) return;
+  const std::span<float> params = actor.params();
+  for (const nn::TensorSlot& slot : actor.slots()) {
+    if (slot.name != "head.action.bias") continue;
+    for (int action : {env::kActionFlagNoTarget, env::kActionFlagUnreachable})
+      params[slot.offset + action] = static_cast<float>(bias);
+  }
+}
+
 nn::ModelBundle NewModelBundle(const config::LocusConfig& config,
                                std::unique_ptr<nn::LayoutCoder<float>> encoder) {
   Rng rng(DeriveSeed(config.seed(), {kModelInitStream}));
@@ -70,6 +81,7 @@ nn::ModelBundle NewModelBundle(const config::LocusConfig& config,
   b.critic = std::make_unique<nn::PolicyNet<float>>(CriticSpec(config));
   b.actor->Init(rng);
   b.critic->Init(rng);
+  SetFlagLogitBias(config, *b.actor);
   if (!encoder) {
     encoder = std::make_unique<nn::LayoutCoder<float>>(LayoutAutoencoderSpec(config),
                                                       nn::LayoutCoder<float>::Part::kEncoder);

@@ -136,6 +136,7 @@ Status ValidateConfig(const config::LocusConfig& config) {
   // ranges are checked here, once, with everything else.
   const auto& model = config.model();
   LOCUS_RETURN_IF_ERROR(CheckRange("model", "threads", model.threads(), 1, 64));
+  LOCUS_RETURN_IF_ERROR(CheckRange("model", "flag_logit_bias", model.flag_logit_bias(), -20.0, 0.0));
   const auto& ae = model.autoencoder();
   LOCUS_RETURN_IF_ERROR(
       CheckRange("model.autoencoder", "embedding_dim", ae.embedding_dim(), 1, 4096));

@@ -11,8 +11,10 @@
 #include <nlohmann/json.hpp>
 
 #include "common/config.h"
+#include "common/rng.h"
 #include "env/game.h"
 #include "env/grid.h"
+#include "env/types.h"
 #include "learner/cae_pretrain.h"
 #include "learner/evaluate.h"
 #include "actor/model_factory.h"
@@ -215,6 +217,45 @@ TEST(ModelForwardTest, BadInputNamesTheField) {
            {{{"actor", std::vector<double>(obs, 0.5)}, {"layout", std::vector<double>(100, 0)},
              {"mask", std::vector<int>(11, 0)}}}}},
          "no legal action");
+}
+
+TEST(ModelFactoryTest, FlagLogitBiasMakesTheFirstFlagsRare) {
+  config::LocusConfig config = SmallConfig();
+  nn::ModelBundle plain = actor::NewModelBundle(config, nullptr);
+  config.mutable_model()->set_flag_logit_bias(-4.0);
+  nn::ModelBundle biased = actor::NewModelBundle(config, nullptr);
+  // Only the two flag biases differ from the plain initialisation (same seed, same draws).
+  const auto a = plain.actor->params(), b = biased.actor->params();
+  ASSERT_EQ(a.size(), b.size());
+  int differ = 0;
+  for (size_t i = 0; i < a.size(); ++i) differ += a[i] != b[i];
+  EXPECT_EQ(differ, 2);
+  // The starting probabilities: with the head's near-zero weights every legal action has about
+  // the same logit, so a flag gets about e^b / (9 + 2 e^b) (b = 0: 1/11).
+  Rng rng(7);
+  const int obs = plain.actor->obs_size();
+  double p_plain = 0, p_biased = 0;
+  const int samples = 50;
+  for (int k = 0; k < samples; ++k) {
+    std::vector<double> actor(obs), layout(100);
+    for (double& v : actor) v = rng.Uniform();
+    for (double& v : layout) v = rng.Uniform() < 0.2 ? 1.0 : 0.0;
+    const json input = {{"observations", {{{"actor", actor}, {"layout", layout}}}}};
+    const json out_plain = ModelForward(plain, input).value()["outputs"][0]["probs"];
+    const json out_biased = ModelForward(biased, input).value()["outputs"][0]["probs"];
+    for (int f : {env::kActionFlagNoTarget, env::kActionFlagUnreachable}) {
+      p_plain += out_plain[f].get<double>() / (2 * samples);
+      p_biased += out_biased[f].get<double>() / (2 * samples);
+    }
+  }
+  const double expected = std::exp(-4.0) / (9 + 2 * std::exp(-4.0));
+  EXPECT_NEAR(p_plain, 1.0 / 11, 0.02);
+  EXPECT_NEAR(p_biased, expected, 0.3 * expected);
+  // A bias outside [-20, 0] is refused by name.
+  config.mutable_model()->set_flag_logit_bias(1.0);
+  const Status bad = ValidateConfig(config);
+  EXPECT_FALSE(bad.ok());
+  EXPECT_THAT(bad.message(), HasSubstr("model.flag_logit_bias"));
 }
 
 TEST(ModelFactoryTest, PocketChannelsWidenTheActorAndTheCritic) {
