@@ -20,7 +20,7 @@ target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretr
 
 # locus_dist: the distributed learner role: chunk validation and combination (chunk.h), the
 # learner's DDS transport, the experience source over DDS and the actor spawner.
-add_library(locus_dist STATIC chunk.cc learner_transport.cc distributed.cc actor_spawner.cc)
+add_library(locus_dist STATIC chunk.cc chunk_ingest.cc learner_transport.cc distributed.cc actor_spawner.cc)
 locus_warnings(locus_dist)
 target_link_libraries(locus_dist PUBLIC locus_training locus_idl)
 

@@ -5,21 +5,18 @@
 //   sync   one chunk of the current version from every live actor (strictly on-policy);
 //   async  chunks at most dist.max_policy_lag versions old, until a rollout's worth of env steps.
 // Actors are live while their heartbeats arrive (dist.actor_timeout_s); with --spawn-actors the
-// learner also runs them as child processes and restarts any that die.
+// learner also runs them as child processes and restarts any that die. The rules for every
+// chunk and heartbeat are ChunkIngest's (learner/chunk_ingest.h); this class is their transport.
 #pragma once
 
 #include <atomic>
-#include <chrono>
-#include <map>
 #include <memory>
-#include <set>
 #include <string>
-#include <vector>
 
 #include "common/proto/config.pb.h"
 #include "idl/dds.h"
 #include "learner/actor_spawner.h"
-#include "learner/chunk.h"
+#include "learner/chunk_ingest.h"
 #include "learner/learner_transport.h"
 #include "learner/trainer.h"
 
@@ -51,13 +48,8 @@ class DistributedSource : public ExperienceSource {
 
  private:
   DistributedSource() = default;
-  using Clock = std::chrono::steady_clock;
   Status SpawnActors();
   void PollActors();
-  void Accept(idl::TrajectoryChunk chunk, int64_t version);
-  void Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk, const std::string& message);
-  bool Ready(Clock::time_point first_chunk);
-  int64_t TotalRejected() const;
 
   config::LocusConfig config_;
   DistributedOptions options_;
@@ -65,17 +57,8 @@ class DistributedSource : public ExperienceSource {
   std::unique_ptr<ActorSpawner> spawner_;
   spdlog::logger* log_ = nullptr;
   std::string run_id_;
-  ChunkExpectation expect_;
-  int64_t env_steps_per_update_ = 0;
   int64_t published_ = -1;
-  bool all_spawned_live_ = false;
-  std::map<uint32_t, Clock::time_point> live_;  // actor -> last heard of
-  std::set<uint32_t> foreign_;  // actors heard of that follow another run (logged once each)
-  std::map<uint32_t, uint64_t> last_seq_;
-  std::vector<idl::TrajectoryChunk> pending_;
-  std::map<uint32_t, int64_t> used_per_actor_;
-  std::array<int64_t, kNumChunkRejects> rejects_{};
-  int64_t stale_ = 0, lost_ = 0, stale_reported_ = 0, rejected_reported_ = 0, used_ = 0;
+  ChunkIngest ingest_;  // every chunk and heartbeat decision: the live set, pending, rejects
 };
 
 }  // namespace locus::learner

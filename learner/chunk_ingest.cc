@@ -1,0 +1,192 @@
+#include "learner/chunk_ingest.h"
+
+#include <algorithm>
+#include <utility>
+
+#include <fmt/format.h>
+
+#include "idl/topics.h"
+
+namespace locus::learner {
+namespace {
+
+double Seconds(std::chrono::steady_clock::duration d) {
+  return std::chrono::duration<double>(d).count();
+}
+
+}  // namespace
+
+ChunkIngest::ChunkIngest(spdlog::logger* log, const config::LocusConfig& config,
+                         ChunkExpectation expect, int first_update_actors)
+    : log_(log),
+      dist_(config.dist()),
+      expect_(std::move(expect)),
+      first_update_actors_(first_update_actors),
+      env_steps_per_update_(int64_t{expect_.steps} * config.ppo().num_envs()) {}
+
+int64_t ChunkIngest::rejected() const {
+  int64_t n = 0;
+  for (int64_t r : rejects_) n += r;
+  return n;
+}
+
+void ChunkIngest::BeginCollect(int64_t version, Clock::time_point now) {
+  version_ = version;
+  // Async: what was kept from the last update may have become too old.
+  if (dist_.mode() == config::ASYNC) {
+    const auto old = pending_.size();
+    std::erase_if(pending_, [&](const idl::TrajectoryChunk& c) {
+      return version - c.policy_version() > dist_.max_policy_lag();
+    });
+    stale_ += static_cast<int64_t>(old - pending_.size());
+  }
+  first_chunk_ = pending_.empty() ? Clock::time_point::max() : now;
+}
+
+void ChunkIngest::Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk,
+                         const std::string& message) {
+  const int64_t n = ++rejects_[static_cast<int>(reason)];
+  if (n <= 5 || n % 100 == 0)
+    log_->warn("rejected chunk from actor {} (seq {}, policy v{}): {}: {}{}", chunk.actor_id(),
+               chunk.chunk_seq(), chunk.policy_version(), ChunkRejectName(reason), message,
+               n > 5 ? fmt::format(" ({} of this kind so far)", n) : "");
+}
+
+void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now) {
+  if (auto err = ValidateChunk(chunk, expect_)) return Reject(err->reason, chunk, err->message);
+  const uint32_t actor = chunk.actor_id();
+  // Sequence numbers: 0 starts an actor's incarnation; anything else must follow the last one.
+  if (auto it = last_seq_.find(actor); it != last_seq_.end() && chunk.chunk_seq() != 0) {
+    if (chunk.chunk_seq() <= it->second)
+      return Reject(ChunkReject::kOutOfOrder, chunk,
+                    fmt::format("chunk_seq {} after {}", chunk.chunk_seq(), it->second));
+    if (chunk.chunk_seq() > it->second + 1) {
+      lost_ += static_cast<int64_t>(chunk.chunk_seq() - it->second - 1);
+      log_->warn("actor {}: chunks {}..{} never arrived", actor, it->second + 1,
+                 chunk.chunk_seq() - 1);
+    }
+  }
+  last_seq_[actor] = chunk.chunk_seq();
+  live_[actor] = now;
+  if (chunk.policy_version() > version_)
+    return Reject(ChunkReject::kFutureVersion, chunk,
+                  fmt::format("policy v{} is newer than the learner's v{}", chunk.policy_version(),
+                              version_));
+  const int64_t lag = version_ - chunk.policy_version();
+  const int64_t allowed = dist_.mode() == config::ASYNC ? dist_.max_policy_lag() : 0;
+  if (lag > allowed) {
+    ++stale_;
+    return;
+  }
+  pending_.push_back(std::move(chunk));
+}
+
+void ChunkIngest::Heartbeat(const idl::ActorHeartbeat& hb, Clock::time_point now) {
+  if (hb.schema_version() != idl::kSchemaVersion) return;
+  // An actor that follows another learner's run (one sharing the domain) is not ours: counting
+  // it would make every sync update wait for its chunks until the patience runs out. An actor
+  // without weights yet (empty run id) is about to join this run.
+  if (!hb.run_id().empty() && hb.run_id() != expect_.run_id) {
+    if (foreign_.insert(hb.actor_id()).second)
+      log_->warn("ignoring actor {} (pid {}): it follows run '{}', not this run {}", hb.actor_id(),
+                 hb.pid(), hb.run_id().substr(0, 64), expect_.run_id);
+    if (live_.erase(hb.actor_id()) > 0) log_->warn("actor {} left this run", hb.actor_id());
+    return;
+  }
+  foreign_.erase(hb.actor_id());
+  const bool is_new = !live_.count(hb.actor_id());
+  live_[hb.actor_id()] = now;
+  if (is_new)
+    log_->info("actor {} is live (pid {}, {} envs, policy v{})", hb.actor_id(), hb.pid(), hb.envs(),
+               hb.policy_version());
+}
+
+void ChunkIngest::ActorDied(uint32_t actor) { live_.erase(actor); }
+
+void ChunkIngest::ExpireActors(Clock::time_point now) {
+  const auto timeout = std::chrono::duration<double>(dist_.actor_timeout_s());
+  for (auto it = live_.begin(); it != live_.end();) {
+    if (now - it->second > timeout) {
+      log_->warn("actor {} lost: no heartbeat for {:.1f} s", it->first, Seconds(now - it->second));
+      it = live_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+}
+
+bool ChunkIngest::Ready(Clock::time_point now) {
+  if (pending_.empty()) return false;
+  if (first_chunk_ == Clock::time_point::max()) first_chunk_ = now;
+  // The first update waits for the spawned actors, or --min-actors (within the patience), so
+  // that the run starts with the experience of every actor rather than the fastest one's.
+  if (!all_spawned_live_) {
+    if (live_actors() < first_update_actors_ &&
+        Seconds(now - first_chunk_) < dist_.sync_patience_s())
+      return false;
+    all_spawned_live_ = true;
+  }
+  if (dist_.mode() == config::ASYNC) {
+    int64_t steps = 0;
+    for (const auto& c : pending_) steps += ChunkEnvSteps(c, expect_.agents);
+    return steps >= env_steps_per_update_;
+  }
+  // Sync: one chunk of this version from every live actor (or the patience ran out).
+  if (Seconds(now - first_chunk_) > dist_.sync_patience_s()) return true;
+  for (const auto& [id, seen] : live_) {
+    const bool delivered =
+        std::any_of(pending_.begin(), pending_.end(),
+                    [&](const idl::TrajectoryChunk& c) { return c.actor_id() == id; });
+    if (!delivered) return false;
+  }
+  return true;
+}
+
+void ChunkIngest::Take(actor::RolloutBuffer& out, ScenarioSummary& episodes, CollectStats& stats) {
+  // The chunks to use: sync, all (one version); async, oldest first up to a rollout's worth.
+  std::vector<const idl::TrajectoryChunk*> use;
+  int64_t steps = 0;
+  std::stable_sort(pending_.begin(), pending_.end(), [](const auto& a, const auto& b) {
+    return a.policy_version() < b.policy_version();
+  });
+  for (const auto& c : pending_) {
+    use.push_back(&c);
+    steps += ChunkEnvSteps(c, expect_.agents);
+    if (dist_.mode() == config::ASYNC && steps >= env_steps_per_update_) break;
+  }
+  CombineChunks(use, &out, &episodes);
+  stats.env_steps = steps;
+  stats.actors = live_actors();
+  stats.chunks = static_cast<int>(use.size());
+  double lag_sum = 0;
+  for (const auto* c : use) {
+    const int lag = static_cast<int>(version_ - c->policy_version());
+    lag_sum += lag;
+    stats.lag_max = std::max(stats.lag_max, lag);
+    ++used_per_actor_[c->actor_id()];
+  }
+  stats.lag_mean = lag_sum / static_cast<double>(use.size());
+  const int64_t total_rejected = rejected();
+  stats.stale = stale_ - stale_reported_;
+  stats.rejected = total_rejected - rejected_reported_;
+  stale_reported_ = stale_;
+  rejected_reported_ = total_rejected;
+  used_ += static_cast<int64_t>(use.size());
+  pending_.erase(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(use.size()));
+}
+
+std::string ChunkIngest::Summary() const {
+  std::string used;
+  for (const auto& [id, n] : used_per_actor_) used += fmt::format(" actor {}: {},", id, n);
+  if (!used.empty()) used.pop_back();
+  std::string rejects;
+  for (int r = 0; r < kNumChunkRejects; ++r)
+    if (rejects_[r] > 0)
+      rejects += fmt::format(" {} {},", ChunkRejectName(static_cast<ChunkReject>(r)), rejects_[r]);
+  if (!rejects.empty()) rejects.pop_back();
+  return fmt::format("chunks used per actor:{}; stale {}; lost {}; rejected:{}",
+                     used.empty() ? " none" : used, stale_, lost_,
+                     rejects.empty() ? " none" : rejects);
+}
+
+}  // namespace locus::learner

@@ -1,0 +1,95 @@
+// The distributed learner's rules for the experience it receives (docs/DISTRIBUTED.md), apart
+// from any DDS participant: every trajectory chunk is validated (learner/chunk.h), checked
+// against its actor's sequence numbers and the learner's policy version, and then pending, stale
+// or rejected (rejects counted and logged by reason); heartbeats of this run keep actors live;
+// Ready says when an update may start and Take hands it the chunks its mode allows:
+//   sync   one chunk of the current version from every live actor (strictly on-policy);
+//   async  chunks at most dist.max_policy_lag versions old, until a rollout's worth of env steps.
+// Every decision that depends on time takes `now`, so that the patience and the heartbeat
+// time-out can be tested without waiting. DistributedSource (learner/distributed.h) feeds it
+// from the transport.
+#pragma once
+
+#include <array>
+#include <chrono>
+#include <cstdint>
+#include <map>
+#include <set>
+#include <string>
+#include <vector>
+
+#include <spdlog/logger.h>
+
+#include "actor/rollout.h"
+#include "common/proto/config.pb.h"
+#include "idl/locus.h"
+#include "learner/chunk.h"
+#include "learner/evaluate.h"
+#include "learner/trainer.h"
+
+namespace locus::learner {
+
+class ChunkIngest {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  // Counts nothing and takes nothing; only a placeholder until the run is known.
+  ChunkIngest() = default;
+  // `expect` is what every chunk of the run must be (its run id included); the first update
+  // waits for `first_update_actors` live actors (within dist.sync_patience_s); a rollout's worth
+  // is expect.steps x ppo.num_envs env steps. Logs go to `log`, which must outlive this.
+  ChunkIngest(spdlog::logger* log, const config::LocusConfig& config, ChunkExpectation expect,
+              int first_update_actors);
+
+  // Starts collecting for the update of policy `version`: async drops (and counts as stale) the
+  // pending chunks that have become too old for it.
+  void BeginCollect(int64_t version, Clock::time_point now);
+  // One chunk as it arrived: pending, stale or rejected. An accepted sequence number (even of a
+  // chunk that turns out stale or from the future) keeps its actor live.
+  void Accept(idl::TrajectoryChunk chunk, Clock::time_point now);
+  // One heartbeat: an actor of this run (or one without weights yet) is live as of `now`; one of
+  // another run is ignored and leaves the live set.
+  void Heartbeat(const idl::ActorHeartbeat& heartbeat, Clock::time_point now);
+  // The actor's process is gone (the spawner saw it die).
+  void ActorDied(uint32_t actor);
+  // Drops the actors not heard of for dist.actor_timeout_s.
+  void ExpireActors(Clock::time_point now);
+  // Whether the update may start. The patience counts from the first call that finds a chunk
+  // in hand.
+  bool Ready(Clock::time_point now);
+  // The chunks the update uses (sync: all; async: oldest versions first up to a rollout's
+  // worth), combined into `out`, with their finished episodes and the stats since the last
+  // Take; the rest stays pending. Only after Ready.
+  void Take(actor::RolloutBuffer& out, ScenarioSummary& episodes, CollectStats& stats);
+
+  int live_actors() const { return static_cast<int>(live_.size()); }
+  int pending_chunks() const { return static_cast<int>(pending_.size()); }
+  int64_t used() const { return used_; }
+  int64_t stale() const { return stale_; }
+  int64_t lost() const { return lost_; }  // chunks that never arrived (sequence gaps)
+  int64_t rejected() const;
+  int64_t rejected(ChunkReject reason) const { return rejects_[static_cast<int>(reason)]; }
+  // Chunks used per actor, stale, lost and rejects by reason, for the end of the run.
+  std::string Summary() const;
+
+ private:
+  void Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk, const std::string& message);
+
+  spdlog::logger* log_ = nullptr;
+  config::DistConfig dist_;
+  ChunkExpectation expect_;
+  int first_update_actors_ = 0;
+  int64_t env_steps_per_update_ = 0;
+  int64_t version_ = 0;
+  Clock::time_point first_chunk_ = Clock::time_point::max();
+  bool all_spawned_live_ = false;
+  std::map<uint32_t, Clock::time_point> live_;  // actor -> last heard of
+  std::set<uint32_t> foreign_;  // actors heard of that follow another run (logged once each)
+  std::map<uint32_t, uint64_t> last_seq_;
+  std::vector<idl::TrajectoryChunk> pending_;
+  std::map<uint32_t, int64_t> used_per_actor_;
+  std::array<int64_t, kNumChunkRejects> rejects_{};
+  int64_t stale_ = 0, lost_ = 0, stale_reported_ = 0, rejected_reported_ = 0, used_ = 0;
+};
+
+}  // namespace locus::learner

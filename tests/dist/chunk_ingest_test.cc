@@ -1,0 +1,450 @@
+// The learner's rules for the chunks and heartbeats it receives (ChunkIngest), without DDS: every
+// reject reason, sequence numbers, policy lag in both modes, readiness with an injected clock,
+// the choice of chunks and the per-update stats.
+#include <chrono>
+#include <limits>
+#include <memory>
+#include <sstream>
+#include <string>
+
+#include <gtest/gtest.h>
+#include <spdlog/sinks/ostream_sink.h>
+
+#include "actor/chunk_writer.h"
+#include "common/rng.h"
+#include "idl/topics.h"
+#include "learner/chunk_ingest.h"
+
+namespace locus::learner {
+namespace {
+
+using Clock = ChunkIngest::Clock;
+
+// Chunks of 4 steps x 2 streams of a 2-agent game: 4 env steps each; with ppo.num_envs 2 a
+// rollout's worth is 8 env steps, two chunks.
+constexpr int kSteps = 4, kStreams = 2;
+
+actor::RolloutBuffer MakeBuffer(uint64_t seed) {
+  actor::RolloutBuffer b;
+  b.Resize(kSteps, kStreams, 6, 7, 3, env::kNumActions);
+  Rng rng(seed);
+  for (auto& x : b.actor_obs) x = static_cast<float>(rng.Uniform());
+  for (auto& x : b.critic_obs) x = static_cast<float>(rng.Uniform());
+  for (auto& x : b.embedding) x = static_cast<float>(rng.Uniform());
+  for (size_t i = 0; i < b.taken.size(); ++i) {
+    for (int a = 0; a < env::kNumActions; ++a)
+      b.masks[i * env::kNumActions + a] = (a % 2 == 0) ? 1 : 0;
+    b.taken[i] = 2 * static_cast<int32_t>(i % 5);
+    b.log_probs[i] = -1.5f;
+    b.values[i] = static_cast<float>(i);
+    b.rewards[i] = -1.0f;
+    b.next_values[i] = static_cast<float>(i) + 0.5f;
+    b.terminal[i] = 0;
+    b.episode_end[i] = 0;
+  }
+  return b;
+}
+
+idl::TrajectoryChunk MakeChunk(uint32_t actor, uint64_t seq, int64_t version,
+                               const std::string& run_id = "run-a") {
+  idl::TrajectoryChunk c;
+  actor::ToChunk(MakeBuffer(actor * 1000 + seq), {}, actor::ChunkMeta{actor, run_id, seq, version},
+                 &c);
+  return c;
+}
+
+idl::ActorHeartbeat MakeHeartbeat(uint32_t actor, const std::string& run_id = "run-a") {
+  idl::ActorHeartbeat hb;
+  hb.actor_id(actor);
+  hb.schema_version(idl::kSchemaVersion);
+  hb.run_id(run_id);
+  hb.pid(100 + actor);
+  hb.envs(2);
+  return hb;
+}
+
+Clock::duration Secs(double s) {
+  return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
+}
+
+int Count(const std::string& text, const std::string& what) {
+  int n = 0;
+  for (size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
+class ChunkIngestTest : public ::testing::Test {
+ protected:
+  ChunkIngest Make(config::DistMode mode, int first_update_actors = 0, int max_lag = 1) {
+    config::LocusConfig config;
+    config.mutable_ppo()->set_num_envs(2);
+    config.mutable_dist()->set_mode(mode);
+    config.mutable_dist()->set_max_policy_lag(max_lag);
+    config.mutable_dist()->set_actor_timeout_s(3.0);
+    config.mutable_dist()->set_sync_patience_s(60.0);
+    ChunkExpectation e;
+    e.run_id = "run-a";
+    e.steps = kSteps;
+    e.agents = 2;
+    e.actor_obs_size = 6;
+    e.critic_obs_size = 7;
+    e.embedding_dim = 3;
+    e.actions = env::kNumActions;
+    return ChunkIngest(log_.get(), config, e, first_update_actors);
+  }
+
+  std::ostringstream logged_;
+  std::shared_ptr<spdlog::logger> log_ = std::make_shared<spdlog::logger>(
+      "ingest", std::make_shared<spdlog::sinks::ostream_sink_st>(logged_));
+  const Clock::time_point t0_ = Clock::time_point() + std::chrono::hours(1);
+  actor::RolloutBuffer out_;
+  ScenarioSummary episodes_;
+};
+
+TEST_F(ChunkIngestTest, AnotherRunsChunkIsRejectedAsRunIdAndKeepsNoActorLive) {
+  ChunkIngest ingest = Make(config::SYNC);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0, "run-b"), t0_);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kRunId), 1);
+  EXPECT_EQ(ingest.rejected(), 1);
+  EXPECT_EQ(ingest.pending_chunks(), 0);
+  EXPECT_EQ(ingest.live_actors(), 0);
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(100)));
+  EXPECT_EQ(Count(logged_.str(), "rejected chunk from actor 1 (seq 0, policy v0): run_id:"), 1);
+}
+
+TEST_F(ChunkIngestTest, MalformedChunksAreRejectedByReason) {
+  ChunkIngest ingest = Make(config::SYNC);
+  ingest.BeginCollect(0, t0_);
+  idl::TrajectoryChunk nan = MakeChunk(1, 0, 0);
+  nan.rewards()[3] = std::numeric_limits<float>::quiet_NaN();
+  ingest.Accept(nan, t0_);
+  idl::TrajectoryChunk shape = MakeChunk(1, 0, 0);
+  shape.steps(kSteps + 1);
+  ingest.Accept(shape, t0_);
+  idl::TrajectoryChunk masked = MakeChunk(1, 0, 0);
+  masked.taken()[2] = 1;
+  ingest.Accept(masked, t0_);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kNonFinite), 1);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kShape), 1);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kInvalidAction), 1);
+  EXPECT_EQ(ingest.rejected(), 3);
+  EXPECT_EQ(ingest.pending_chunks(), 0);
+  // A rejected chunk does not take its actor's sequence number: seq 0 is still the first.
+  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  EXPECT_EQ(ingest.pending_chunks(), 1);
+  EXPECT_EQ(ingest.rejected(), 3);
+}
+
+TEST_F(ChunkIngestTest, RejectLogsAreRateLimitedPerReason) {
+  ChunkIngest ingest = Make(config::SYNC);
+  ingest.BeginCollect(0, t0_);
+  for (int i = 0; i < 100; ++i) ingest.Accept(MakeChunk(1, 0, 0, "run-b"), t0_);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kRunId), 100);
+  // The first five, then every hundredth.
+  EXPECT_EQ(Count(logged_.str(), "rejected chunk from actor 1"), 6);
+  EXPECT_EQ(Count(logged_.str(), "(100 of this kind so far)"), 1);
+}
+
+TEST_F(ChunkIngestTest, SequenceZeroRestartsAnActor) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 100);
+  ingest.BeginCollect(0, t0_);
+  for (uint64_t seq : {0, 1, 2, 0, 1}) ingest.Accept(MakeChunk(1, seq, 0), t0_);
+  EXPECT_EQ(ingest.pending_chunks(), 5);
+  EXPECT_EQ(ingest.rejected(), 0);
+  EXPECT_EQ(ingest.lost(), 0);
+}
+
+TEST_F(ChunkIngestTest, RepeatedOrLowerSequenceNumberIsRejectedOutOfOrder) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 100);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeChunk(1, 1, 0), t0_);
+  ingest.Accept(MakeChunk(1, 1, 0), t0_);  // repeated
+  ingest.Accept(MakeChunk(1, 2, 0), t0_);
+  ingest.Accept(MakeChunk(1, 1, 0), t0_);  // lower
+  EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 2);
+  EXPECT_EQ(ingest.pending_chunks(), 3);
+  EXPECT_EQ(Count(logged_.str(), "out_of_order: chunk_seq 1 after 2"), 1);
+  // Another actor's numbers are its own.
+  ingest.Accept(MakeChunk(2, 1, 0), t0_);
+  EXPECT_EQ(ingest.rejected(), 2);
+}
+
+TEST_F(ChunkIngestTest, SequenceGapCountsLostChunks) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 100);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeChunk(1, 4, 0), t0_);
+  ingest.Accept(MakeChunk(1, 6, 0), t0_);
+  EXPECT_EQ(ingest.lost(), 4);
+  EXPECT_EQ(ingest.pending_chunks(), 3);  // the chunks after a gap are still good
+  EXPECT_EQ(Count(logged_.str(), "actor 1: chunks 1..3 never arrived"), 1);
+  EXPECT_EQ(Count(logged_.str(), "actor 1: chunks 5..5 never arrived"), 1);
+  EXPECT_NE(ingest.Summary().find("lost 4"), std::string::npos) << ingest.Summary();
+}
+
+TEST_F(ChunkIngestTest, FutureVersionIsRejectedButItsActorIsHeardOf) {
+  ChunkIngest ingest = Make(config::ASYNC);
+  ingest.BeginCollect(5, t0_);
+  ingest.Accept(MakeChunk(1, 0, 6), t0_);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kFutureVersion), 1);
+  EXPECT_EQ(ingest.pending_chunks(), 0);
+  EXPECT_EQ(ingest.live_actors(), 1);
+  EXPECT_EQ(Count(logged_.str(), "policy v6 is newer than the learner's v5"), 1);
+  // Its sequence number counted: the same number again is out of order.
+  ingest.Accept(MakeChunk(1, 1, 5), t0_);
+  ingest.Accept(MakeChunk(1, 1, 5), t0_);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 1);
+}
+
+TEST_F(ChunkIngestTest, SyncCountsAnOlderVersionAsStaleAndDoesNotUseIt) {
+  ChunkIngest ingest = Make(config::SYNC);
+  ingest.Heartbeat(MakeHeartbeat(1), t0_);
+  ingest.BeginCollect(5, t0_);
+  ingest.Accept(MakeChunk(1, 0, 4), t0_);
+  EXPECT_EQ(ingest.stale(), 1);
+  EXPECT_EQ(ingest.rejected(), 0);
+  EXPECT_EQ(ingest.pending_chunks(), 0);
+  EXPECT_FALSE(ingest.Ready(t0_));
+  ingest.Accept(MakeChunk(1, 1, 5), t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 1);
+  EXPECT_EQ(stats.stale, 1);
+  EXPECT_EQ(stats.lag_max, 0);
+}
+
+TEST_F(ChunkIngestTest, AsyncCountsAVersionBeyondTheLagAsStaleAndUsesTheRest) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 1);
+  ingest.BeginCollect(5, t0_);
+  ingest.Accept(MakeChunk(1, 0, 3), t0_);  // lag 2 > 1
+  ingest.Accept(MakeChunk(1, 1, 4), t0_);  // lag 1
+  EXPECT_EQ(ingest.stale(), 1);
+  EXPECT_EQ(ingest.pending_chunks(), 1);
+  EXPECT_FALSE(ingest.Ready(t0_));  // 4 of 8 env steps
+  ingest.Accept(MakeChunk(2, 0, 5), t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 2);
+  EXPECT_EQ(stats.env_steps, 8);
+  EXPECT_EQ(stats.stale, 1);
+  EXPECT_EQ(stats.lag_max, 1);
+  EXPECT_DOUBLE_EQ(stats.lag_mean, 0.5);
+  EXPECT_EQ(out_.steps, kSteps);
+  EXPECT_EQ(out_.streams, 2 * kStreams);
+}
+
+TEST_F(ChunkIngestTest, AsyncDropsPendingChunksThatAgedPastTheLag) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 1);
+  ingest.BeginCollect(5, t0_);
+  ingest.Accept(MakeChunk(1, 0, 4), t0_);
+  ingest.Accept(MakeChunk(1, 1, 5), t0_);
+  ingest.Accept(MakeChunk(1, 2, 5), t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 2);
+  ASSERT_EQ(ingest.pending_chunks(), 1);  // a v5 chunk beyond the rollout's worth
+  ingest.BeginCollect(6, t0_);            // lag 1: kept
+  EXPECT_EQ(ingest.pending_chunks(), 1);
+  EXPECT_EQ(ingest.stale(), 0);
+  ingest.BeginCollect(7, t0_);  // lag 2: dropped as stale
+  EXPECT_EQ(ingest.pending_chunks(), 0);
+  EXPECT_EQ(ingest.stale(), 1);
+  ingest.Accept(MakeChunk(1, 3, 7), t0_);
+  ingest.Accept(MakeChunk(1, 4, 7), t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats next;
+  ingest.Take(out_, episodes_, next);
+  EXPECT_EQ(next.stale, 1);
+}
+
+TEST_F(ChunkIngestTest, SyncWaitsForEveryLiveActorThenGivesUpAfterThePatience) {
+  ChunkIngest ingest = Make(config::SYNC);
+  for (uint32_t id : {1, 2, 3}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
+  ingest.BeginCollect(0, t0_);
+  EXPECT_FALSE(ingest.Ready(t0_));  // nothing in hand: the patience has not started
+  ingest.Accept(MakeChunk(1, 0, 0), t0_ + Secs(10));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(10)));  // the patience starts here
+  ingest.Accept(MakeChunk(2, 0, 0), t0_ + Secs(20));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(20)));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(69)));  // 59 s of 60: actor 3 is still awaited
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(71)));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 2);
+  EXPECT_EQ(stats.actors, 3);
+
+  // The next update: as soon as every live actor has delivered.
+  ingest.BeginCollect(1, t0_ + Secs(80));
+  ingest.Accept(MakeChunk(1, 1, 1), t0_ + Secs(80));
+  ingest.Accept(MakeChunk(3, 0, 1), t0_ + Secs(80));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(80)));
+  ingest.Accept(MakeChunk(2, 1, 1), t0_ + Secs(81));
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(81)));
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 3);
+  EXPECT_EQ(ingest.pending_chunks(), 0);
+}
+
+TEST_F(ChunkIngestTest, SyncDoesNotWaitForADeadActor) {
+  ChunkIngest ingest = Make(config::SYNC);
+  for (uint32_t id : {1, 2}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  EXPECT_FALSE(ingest.Ready(t0_));
+  ingest.ActorDied(2);
+  EXPECT_EQ(ingest.live_actors(), 1);
+  EXPECT_TRUE(ingest.Ready(t0_));
+}
+
+TEST_F(ChunkIngestTest, FirstUpdateWaitsForTheSpawnedActorsOnly) {
+  ChunkIngest ingest = Make(config::ASYNC, /*first_update_actors=*/2);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeChunk(1, 1, 0), t0_);
+  EXPECT_EQ(ingest.live_actors(), 1);
+  EXPECT_FALSE(ingest.Ready(t0_));  // a rollout's worth, but only one of two actors
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(30)));
+  ingest.Heartbeat(MakeHeartbeat(2), t0_ + Secs(31));
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(31)));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  // Later updates do not wait for the count again.
+  ingest.ActorDied(2);
+  ingest.BeginCollect(1, t0_ + Secs(40));
+  ingest.Accept(MakeChunk(1, 2, 1), t0_ + Secs(40));
+  ingest.Accept(MakeChunk(1, 3, 1), t0_ + Secs(40));
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(40)));
+}
+
+TEST_F(ChunkIngestTest, FirstUpdateStopsWaitingForMinActorsAfterThePatience) {
+  ChunkIngest ingest = Make(config::SYNC, /*first_update_actors=*/3);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  EXPECT_FALSE(ingest.Ready(t0_));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(59)));
+  // The one live actor has delivered: once the patience is over the update goes ahead.
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(60)));
+}
+
+TEST_F(ChunkIngestTest, AsyncTakesTheOldestVersionsFirstUpToARolloutsWorth) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 2);
+  ingest.BeginCollect(5, t0_);
+  ingest.Accept(MakeChunk(1, 0, 5), t0_);
+  ingest.Accept(MakeChunk(2, 0, 3), t0_);
+  ingest.Accept(MakeChunk(3, 0, 4), t0_);
+  ingest.Accept(MakeChunk(4, 0, 5), t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 2);
+  EXPECT_EQ(stats.env_steps, 8);
+  EXPECT_EQ(stats.lag_max, 2);
+  EXPECT_DOUBLE_EQ(stats.lag_mean, 1.5);
+  EXPECT_EQ(ingest.pending_chunks(), 2);
+  EXPECT_EQ(ingest.used(), 2);
+  EXPECT_EQ(ingest.Summary(),
+            "chunks used per actor: actor 2: 1, actor 3: 1; stale 0; lost 0; rejected: none");
+  // The v3 chunk came first, then v4: their streams, side by side.
+  const actor::RolloutBuffer v3 = MakeBuffer(2 * 1000), v4 = MakeBuffer(3 * 1000);
+  ASSERT_EQ(out_.streams, 2 * kStreams);
+  EXPECT_EQ(out_.actor_obs[0], v3.actor_obs[0]);
+  EXPECT_EQ(out_.actor_obs[kStreams * 6], v4.actor_obs[0]);
+  // The next update takes the two v5 chunks.
+  ingest.BeginCollect(5, t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats next;
+  ingest.Take(out_, episodes_, next);
+  EXPECT_EQ(next.chunks, 2);
+  EXPECT_EQ(next.lag_max, 0);
+  EXPECT_EQ(ingest.Summary(),
+            "chunks used per actor: actor 1: 1, actor 2: 1, actor 3: 1, actor 4: 1; stale 0; lost "
+            "0; rejected: none");
+}
+
+TEST_F(ChunkIngestTest, HeartbeatsOfAnotherRunAreIgnored) {
+  ChunkIngest ingest = Make(config::SYNC);
+  ingest.Heartbeat(MakeHeartbeat(1, "run-b"), t0_);
+  ingest.Heartbeat(MakeHeartbeat(1, "run-b"), t0_);
+  EXPECT_EQ(ingest.live_actors(), 0);
+  EXPECT_EQ(Count(logged_.str(), "ignoring actor 1 (pid 101): it follows run 'run-b'"), 1);
+  // An actor without weights yet joins this run; one that moves to another run leaves it.
+  ingest.Heartbeat(MakeHeartbeat(2, ""), t0_);
+  EXPECT_EQ(ingest.live_actors(), 1);
+  EXPECT_EQ(Count(logged_.str(), "actor 2 is live (pid 102, 2 envs, policy v0)"), 1);
+  ingest.Heartbeat(MakeHeartbeat(2, "run-b"), t0_);
+  EXPECT_EQ(ingest.live_actors(), 0);
+  EXPECT_EQ(Count(logged_.str(), "actor 2 left this run"), 1);
+  // An unknown schema counts for nothing.
+  idl::ActorHeartbeat other_schema = MakeHeartbeat(3);
+  other_schema.schema_version(idl::kSchemaVersion + 1);
+  ingest.Heartbeat(other_schema, t0_);
+  EXPECT_EQ(ingest.live_actors(), 0);
+}
+
+TEST_F(ChunkIngestTest, ActorIsLostAfterTheTimeoutWithoutHeartbeatOrChunk) {
+  ChunkIngest ingest = Make(config::SYNC);
+  ingest.Heartbeat(MakeHeartbeat(1), t0_);
+  ingest.Heartbeat(MakeHeartbeat(2), t0_);
+  ingest.ExpireActors(t0_ + Secs(2.9));
+  EXPECT_EQ(ingest.live_actors(), 2);
+  ingest.Heartbeat(MakeHeartbeat(1), t0_ + Secs(2));
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(2, 0, 0), t0_ + Secs(2.5));  // an accepted chunk is news too
+  ingest.ExpireActors(t0_ + Secs(4.9));
+  EXPECT_EQ(ingest.live_actors(), 2);
+  ingest.Heartbeat(MakeHeartbeat(2), t0_ + Secs(5));
+  ingest.ExpireActors(t0_ + Secs(5.1));
+  EXPECT_EQ(ingest.live_actors(), 1);
+  EXPECT_EQ(Count(logged_.str(), "actor 1 lost: no heartbeat for 3.1 s"), 1);
+  // Heard of again: live again.
+  ingest.Heartbeat(MakeHeartbeat(1), t0_ + Secs(6));
+  EXPECT_EQ(ingest.live_actors(), 2);
+}
+
+TEST_F(ChunkIngestTest, StatsCountSinceTheLastUpdate) {
+  ChunkIngest ingest = Make(config::SYNC);
+  ingest.Heartbeat(MakeHeartbeat(1), t0_);
+  ingest.BeginCollect(3, t0_);
+  ingest.Accept(MakeChunk(1, 0, 3, "run-b"), t0_);
+  ingest.Accept(MakeChunk(1, 0, 9), t0_);  // future
+  ingest.Accept(MakeChunk(1, 1, 2), t0_);  // stale
+  ingest.Accept(MakeChunk(1, 2, 3), t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.rejected, 2);
+  EXPECT_EQ(stats.stale, 1);
+  EXPECT_EQ(stats.chunks, 1);
+  EXPECT_EQ(stats.env_steps, 4);
+  EXPECT_EQ(stats.actors, 1);
+  EXPECT_EQ(stats.lag_max, 0);
+  EXPECT_DOUBLE_EQ(stats.lag_mean, 0.0);
+
+  ingest.BeginCollect(4, t0_);
+  ingest.Accept(MakeChunk(1, 3, 3), t0_);  // stale
+  ingest.Accept(MakeChunk(1, 4, 4), t0_);
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats next;
+  ingest.Take(out_, episodes_, next);
+  EXPECT_EQ(next.rejected, 0);
+  EXPECT_EQ(next.stale, 1);
+  EXPECT_EQ(ingest.rejected(), 2);
+  EXPECT_EQ(ingest.stale(), 2);
+  EXPECT_EQ(ingest.used(), 2);
+  EXPECT_EQ(ingest.Summary(),
+            "chunks used per actor: actor 1: 2; stale 2; lost 0; rejected: run_id 1, "
+            "future_version 1");
+}
+
+TEST(ChunkIngestDefaultTest, SummaryOfAnIngestThatSawNothing) {
+  EXPECT_EQ(ChunkIngest().Summary(),
+            "chunks used per actor: none; stale 0; lost 0; rejected: none");
+}
+
+}  // namespace
+}  // namespace locus::learner
