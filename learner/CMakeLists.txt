@@ -14,7 +14,7 @@ target_link_libraries(locus_pretrain PUBLIC locus_eval locus_env locus_common)
 
 # locus_training: GAE, the PPO update and the training loop with its run directory and
 # checkpoints (trainer.h); serial mode collects with the acting side's rollout library.
-add_library(locus_training STATIC gae.cc ppo.cc trainer.cc)
+add_library(locus_training STATIC gae.cc ppo.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc)
 locus_warnings(locus_training)
 target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
 

@@ -1,0 +1,146 @@
+#include "learner/run_dir.h"
+
+#include <fmt/format.h>
+#include <spdlog/sinks/basic_file_sink.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <random>
+
+#include "common/config.h"
+#include "common/file_util.h"
+#include "common/nn/model_io.h"
+#include "learner/metrics.h"
+
+namespace locus::learner {
+namespace fs = std::filesystem;
+namespace {
+
+std::shared_ptr<spdlog::logger> MakeLogger(const std::string& run_dir, bool to_stderr) {
+  std::vector<spdlog::sink_ptr> sinks;
+  if (to_stderr) sinks.push_back(std::make_shared<spdlog::sinks::stderr_color_sink_mt>());
+  sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(
+      (fs::path(run_dir) / "learner.log").string(), /*truncate=*/false));
+  auto logger = std::make_shared<spdlog::logger>("learner", sinks.begin(), sinks.end());
+  logger->set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
+  logger->flush_on(spdlog::level::info);
+  return logger;
+}
+
+// The saved run id, or a new one (saved).
+StatusOr<std::string> ReadOrCreateRunId(const std::string& path) {
+  auto saved = ReadFile(path);
+  if (saved.ok() && !saved->empty()) return saved->substr(0, saved->find('\n'));
+  const std::string run_id = fmt::format(
+      "{:016x}",
+      std::random_device{}() * 0x9E3779B97F4A7C15ull ^
+          static_cast<uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count()));
+  LOCUS_RETURN_IF_ERROR(WriteFileAtomic(path, run_id + "\n"));
+  return run_id;
+}
+
+}  // namespace
+
+std::string CheckpointName(int64_t update) { return fmt::format("ckpt-{:08d}.pb", update); }
+
+std::vector<fs::path> ListCheckpoints(const std::string& run_dir) {
+  std::vector<fs::path> out;
+  std::error_code ec;
+  const fs::path dir = fs::path(run_dir) / "checkpoints";
+  if (!fs::is_directory(dir, ec)) return out;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name.size() == 16 && name.rfind("ckpt-", 0) == 0 && name.ends_with(".pb"))
+      out.push_back(entry.path());
+  }
+  std::sort(out.begin(), out.end(), std::greater<>());
+  return out;
+}
+
+Status TruncateCsv(const fs::path& path, const std::string& header, int64_t update) {
+  std::error_code ec;
+  std::string kept = header + "\n";
+  if (fs::exists(path, ec)) {
+    std::ifstream in(path);
+    std::string line;
+    bool first = true;
+    while (std::getline(in, line)) {
+      if (first) {
+        first = false;
+        continue;
+      }
+      const auto comma = line.find(',');
+      try {
+        if (comma != std::string::npos && std::stoll(line.substr(0, comma)) <= update)
+          kept += line + "\n";
+      } catch (const std::exception&) {
+        // A torn last line of a killed run: dropped.
+      }
+    }
+  }
+  return WriteFileAtomic(path.string(), kept);
+}
+
+StatusOr<RunDirectory> RunDirectory::Open(const std::string& path, bool resume,
+                                          bool log_to_stderr) {
+  const fs::path dir(path);
+  if (resume && ListCheckpoints(path).empty())
+    return NotFound(fmt::format("{}: no checkpoint to resume from (in {})", dir.string(),
+                                (dir / "checkpoints").string()));
+  std::error_code ec;
+  fs::create_directories(dir / "checkpoints", ec);
+  if (ec)
+    return InvalidArgument(
+        fmt::format("cannot create run directory {}: {}", dir.string(), ec.message()));
+  if (!resume && !ListCheckpoints(path).empty())
+    return InvalidArgument(fmt::format(
+        "{} already holds a training run (checkpoints/): resume it with --resume {} or choose "
+        "another --out",
+        dir.string(), dir.string()));
+  RunDirectory run;
+  run.path_ = dir;
+  run.log_ = MakeLogger(path, log_to_stderr);
+  return run;
+}
+
+Status RunDirectory::Begin(const config::LocusConfig& config, int64_t update) {
+  keep_checkpoints_ = config.train().keep_checkpoints();
+  LOCUS_RETURN_IF_ERROR(
+      WriteFileAtomic((path_ / "config.textproto").string(), ConfigToText(config)));
+  LOCUS_RETURN_IF_ERROR(TruncateCsv(path_ / "train.csv", TrainHeader(), update));
+  LOCUS_RETURN_IF_ERROR(TruncateCsv(path_ / "eval.csv", EvalHeader(), update));
+  auto run_id = ReadOrCreateRunId((path_ / "run_id").string());
+  if (!run_id.ok()) return run_id.status();
+  run_id_ = std::move(run_id).value();
+  train_csv_.open(path_ / "train.csv", std::ios::app);
+  eval_csv_.open(path_ / "eval.csv", std::ios::app);
+  return Status::Ok();
+}
+
+void RunDirectory::AppendTrain(const std::string& row) { train_csv_ << row << "\n" << std::flush; }
+
+void RunDirectory::AppendEval(const std::string& row) { eval_csv_ << row << "\n" << std::flush; }
+
+std::string RunDirectory::CheckpointPath(int64_t update) const {
+  return (path_ / "checkpoints" / CheckpointName(update)).string();
+}
+
+Status RunDirectory::WriteCheckpoint(const model::ModelFile& checkpoint) {
+  LOCUS_RETURN_IF_ERROR(
+      nn::WriteModelFile(CheckpointPath(checkpoint.training().update()), checkpoint));
+  const std::vector<fs::path> all = Checkpoints();
+  std::error_code ec;  // a checkpoint that will not go is left for the next write to retry
+  for (size_t i = static_cast<size_t>(keep_checkpoints_); i < all.size(); ++i)
+    fs::remove(all[i], ec);
+  return Status::Ok();
+}
+
+std::string RunDirectory::PolicyPath() const { return (path_ / "policy.pb").string(); }
+
+Status RunDirectory::WritePolicy(const model::ModelFile& policy) const {
+  return nn::WriteModelFile(PolicyPath(), policy);
+}
+
+}  // namespace locus::learner

@@ -1,0 +1,67 @@
+// The run directory of a training run (what it holds: learner/trainer.h): the guard rails of a
+// new and a resumed run, the files the run writes, and its checkpoints and their retention.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/proto/config.pb.h"
+#include "common/proto/model.pb.h"
+#include "common/status.h"
+
+namespace spdlog {
+class logger;
+}
+
+namespace locus::learner {
+
+// The file name of update `update`'s checkpoint: ckpt-UUUUUUUU.pb.
+std::string CheckpointName(int64_t update);
+// The checkpoint paths of run_dir (by name), newest first.
+std::vector<std::filesystem::path> ListCheckpoints(const std::string& run_dir);
+// Rewrites the CSV at `path` as `header` and the rows whose first column (the update) is
+// <= `update`: a resumed run rewrites what the interrupted one logged after its checkpoint.
+// A row that does not start with a number, the torn last line of a killed run, is dropped.
+Status TruncateCsv(const std::filesystem::path& path, const std::string& header, int64_t update);
+
+class RunDirectory {
+ public:
+  // A new run creates `path` (and checkpoints/) and refuses one that holds checkpoints; a
+  // resumed run needs a checkpoint there. The log goes to learner.log (appended to) and, with
+  // `log_to_stderr`, to the terminal.
+  static StatusOr<RunDirectory> Open(const std::string& path, bool resume, bool log_to_stderr);
+
+  // Starts the run's files once its config and the update it starts from are known: writes
+  // config.textproto, cuts train.csv and eval.csv back to `update` (a new run's get their
+  // headers), and reads run_id or creates it.
+  Status Begin(const config::LocusConfig& config, int64_t update);
+
+  const std::filesystem::path& path() const { return path_; }
+  spdlog::logger& log() const { return *log_; }
+  // The id that tells this run's trajectory chunks from any other's; it survives restarts.
+  const std::string& run_id() const { return run_id_; }
+  std::vector<std::filesystem::path> Checkpoints() const { return ListCheckpoints(path_.string()); }
+
+  // Appends a row (without its newline) and flushes it.
+  void AppendTrain(const std::string& row);
+  void AppendEval(const std::string& row);
+
+  std::string CheckpointPath(int64_t update) const;
+  // Writes `checkpoint` under its update's name and keeps the newest train.keep_checkpoints.
+  Status WriteCheckpoint(const model::ModelFile& checkpoint);
+  std::string PolicyPath() const;
+  Status WritePolicy(const model::ModelFile& policy) const;
+
+ private:
+  std::filesystem::path path_;
+  std::shared_ptr<spdlog::logger> log_;
+  std::string run_id_;
+  int64_t keep_checkpoints_ = 0;
+  std::ofstream train_csv_, eval_csv_;
+};
+
+}  // namespace locus::learner

@@ -1,0 +1,105 @@
+#include "learner/session.h"
+
+#include "learner/checkpoint.h"
+
+namespace locus::learner {
+namespace {
+
+// Seed streams of the run seed (the model init, CAE and eval streams are elsewhere).
+constexpr uint64_t kTrainEnvStream = 1;  // the serial learner's VectorEnv (actors use others)
+constexpr uint64_t kActionStream = 0xAC71;
+constexpr uint64_t kShuffleStream = 0x5F1E;
+
+}  // namespace
+
+Session::Session(const config::LocusConfig& config, std::shared_ptr<const env::Game> game,
+                 nn::ModelBundle bundle, bool serial)
+    : config_(config),
+      game_(std::move(game)),
+      bundle_(std::move(bundle)),
+      updater_(config.ppo(), &bundle_),
+      action_rng_(DeriveSeed(config.seed(), {kActionStream})),
+      shuffle_rng_(DeriveSeed(config.seed(), {kShuffleStream})) {
+  if (serial) {
+    venv_ = std::make_unique<env::VectorEnv>(game_, config.ppo().num_envs(), config.seed(),
+                                             kTrainEnvStream);
+    worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
+    venv_->Reset();
+  }
+}
+
+Status Session::Restore(const model::ModelFile& file) {
+  const model::TrainingState& t = file.training();
+  LOCUS_RETURN_IF_ERROR(OptimizersFromProto(file, updater_));
+  LOCUS_RETURN_IF_ERROR(updater_.value_norm().FromProto(t.value_norm()));
+  if (t.update() < 0 || t.env_steps() < 0 || t.episodes() < 0 || t.next_eval_env_steps() < 0)
+    return InvalidArgument("negative step counters");
+  if (!action_rng_.set_state(RngFromProto(t.action_rng())) ||
+      !shuffle_rng_.set_state(RngFromProto(t.shuffle_rng())))
+    return InvalidArgument("an RNG state is missing or all zero");
+  const std::vector<env::EnvSnapshot> snaps = EnvsFromProto(t);
+  // A checkpoint of the distributed learner has no environments: a serial resume of it
+  // starts its environments fresh.
+  if (venv_ && !snaps.empty()) {
+    LOCUS_RETURN_IF_ERROR(venv_->Restore(snaps));
+    worker_->InvalidateEmbeddings();
+  }
+  update_ = t.update();
+  env_steps_ = t.env_steps();
+  episodes_ = t.episodes();
+  next_eval_ = t.next_eval_env_steps();
+  elapsed_ = t.elapsed_seconds();
+  bundle_.policy_version = file.policy_version();
+  if (t.averaged_updates() < 0) return InvalidArgument("negative averaged_updates");
+  averaged_ = t.averaged_updates();
+  average_.clear();
+  if (averaged_ > 0)
+    LOCUS_RETURN_IF_ERROR(ReadAverageNetwork(file, averaged_, *bundle_.actor, average_));
+  return Status::Ok();
+}
+
+bool Session::Accumulate(int64_t total) {
+  const double f = config_.train().average_policy_fraction();
+  if (f <= 0.0 || static_cast<double>(env_steps_) <= (1.0 - f) * static_cast<double>(total))
+    return false;
+  const auto w = bundle_.actor->params();
+  if (averaged_ == 0) {
+    average_.assign(w.begin(), w.end());
+  } else {
+    const double k = 1.0 / static_cast<double>(averaged_ + 1);
+    for (size_t i = 0; i < w.size(); ++i)
+      average_[i] += static_cast<float>((static_cast<double>(w[i]) - average_[i]) * k);
+  }
+  return ++averaged_ == 1;
+}
+
+model::ModelFile Session::Checkpoint() {
+  model::ModelFile file = bundle_.ToFile();
+  *file.mutable_config() = config_;
+  OptimizersToProto(updater_, file);
+  model::TrainingState* t = file.mutable_training();
+  t->set_update(update_);
+  t->set_env_steps(env_steps_);
+  t->set_episodes(episodes_);
+  t->set_next_eval_env_steps(next_eval_);
+  *t->mutable_action_rng() = RngToProto(action_rng_);
+  *t->mutable_shuffle_rng() = RngToProto(shuffle_rng_);
+  if (venv_) EnvsToProto(venv_->Snapshot(), *t);
+  *t->mutable_value_norm() = updater_.value_norm().ToProto();
+  t->set_elapsed_seconds(elapsed_);
+  t->set_skipped_steps(skipped_);
+  if (averaged_ > 0) {
+    t->set_averaged_updates(averaged_);
+    AddAverageNetwork(*bundle_.actor, average_, file);
+  }
+  return file;
+}
+
+model::ModelFile Session::Weights() const {
+  model::ModelFile w = bundle_.ToFile();
+  *w.mutable_config() = config_;
+  *w.mutable_value_norm() = updater_.value_norm().ToProto();
+  return w;
+}
+
+}  // namespace locus::learner

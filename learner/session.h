@@ -1,0 +1,53 @@
+// A training run in memory: models, environments, optimizers, RNGs and counters, and the
+// checkpoint that holds all of it (the codec: learner/checkpoint.h).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "actor/rollout.h"
+#include "common/nn/model_bundle.h"
+#include "common/proto/config.pb.h"
+#include "common/proto/model.pb.h"
+#include "common/rng.h"
+#include "common/status.h"
+#include "env/game.h"
+#include "env/vector_env.h"
+#include "learner/ppo.h"
+
+namespace locus::learner {
+
+class Session {
+ public:
+  // `serial`: the session runs its own environments (the distributed learner has none).
+  Session(const config::LocusConfig& config, std::shared_ptr<const env::Game> game,
+          nn::ModelBundle bundle, bool serial);
+
+  // Restores everything but the networks' weights (already in the bundle) from a checkpoint.
+  Status Restore(const model::ModelFile& file);
+
+  // train.average_policy_fraction: after an update, folds the actor's weights into the running
+  // mean once the run is past (1 - f) of `total` env steps. Returns true for the first update
+  // it folds in.
+  bool Accumulate(int64_t total);
+
+  model::ModelFile Checkpoint();
+  // The weights the actors get: the networks, the config and the value normaliser.
+  model::ModelFile Weights() const;
+
+  config::LocusConfig config_;
+  std::shared_ptr<const env::Game> game_;
+  nn::ModelBundle bundle_;
+  std::unique_ptr<env::VectorEnv> venv_;  // serial mode only
+  std::unique_ptr<actor::RolloutWorker> worker_;
+  PpoUpdater updater_;
+  Rng action_rng_, shuffle_rng_;
+  actor::RolloutBuffer rollout_;
+  int64_t update_ = 0, env_steps_ = 0, episodes_ = 0, next_eval_ = 0, skipped_ = 0;
+  double elapsed_ = 0.0;
+  std::vector<float> average_;  // the running mean of the actor's weights (its params' layout)
+  int64_t averaged_ = 0;        // updates in it
+};
+
+}  // namespace locus::learner
