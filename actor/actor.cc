@@ -33,7 +33,9 @@ namespace locus::actor {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+double Since(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
 
 constexpr uint64_t kActorEnvStream = 0xAC7012;
 constexpr uint64_t kActorActionStream = 0xAC7013;
@@ -52,7 +54,8 @@ StatusOr<Policy> ParseWeights(const idl::Weights& w) {
   if (!loaded.ok()) return loaded.status();
   const model::ModelFile* file = &loaded->file;
   nn::ModelBundle* bundle = &loaded->bundle;
-  if (!bundle->critic || !bundle->encoder) return InvalidArgument("the weights need an actor, a critic and an encoder");
+  if (!bundle->critic || !bundle->encoder)
+    return InvalidArgument("the weights need an actor, a critic and an encoder");
   if (bundle->actor->spec() != ActorSpec(file->config()) ||
       bundle->critic->spec() != CriticSpec(file->config()))
     return InvalidArgument("the networks do not match the config they came with");
@@ -179,9 +182,10 @@ class FollowedRun {
 }  // namespace
 
 StatusOr<ActorResult> RunActor(const ActorOptions& options) {
-  const uint32_t id = options.actor_id >= 0 ? static_cast<uint32_t>(options.actor_id) : DefaultActorId();
-  const uint64_t incarnation =
-      options.incarnation >= 0 ? static_cast<uint64_t>(options.incarnation) : std::random_device{}();
+  const uint32_t id =
+      options.actor_id >= 0 ? static_cast<uint32_t>(options.actor_id) : DefaultActorId();
+  const uint64_t incarnation = options.incarnation >= 0 ? static_cast<uint64_t>(options.incarnation)
+                                                        : std::random_device{}();
   auto transport_or = ActorTransport::Create(options.transport);
   if (!transport_or.ok()) return transport_or.status();
   ActorTransport& transport = **transport_or;
@@ -226,7 +230,8 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
                           static_cast<double>(steps) / std::max(1e-9, Since(t0)));
     if (options.max_chunks > 0 && result.chunks_sent >= options.max_chunks) break;
   }
-  spdlog::info("actor {}: stopping after {} chunks ({} env steps)", id, result.chunks_sent, result.env_steps);
+  spdlog::info("actor {}: stopping after {} chunks ({} env steps)", id, result.chunks_sent,
+               result.env_steps);
   return result;
 }
 

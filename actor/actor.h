@@ -19,11 +19,11 @@ namespace locus::actor {
 
 struct ActorOptions {
   dds::TransportOptions transport;
-  int64_t actor_id = -1;      // < 0: derived from the host name and pid
-  int envs = 0;               // environments; 0: the run's ppo.num_envs
-  int64_t incarnation = -1;   // seeds the environments with the actor id; < 0: random
-  int threads = 1;            // NN kernel threads
-  int64_t max_chunks = 0;     // > 0: exit after sending this many chunks
+  int64_t actor_id = -1;     // < 0: derived from the host name and pid
+  int envs = 0;              // environments; 0: the run's ppo.num_envs
+  int64_t incarnation = -1;  // seeds the environments with the actor id; < 0: random
+  int threads = 1;           // NN kernel threads
+  int64_t max_chunks = 0;    // > 0: exit after sending this many chunks
   const std::atomic<bool>* stop = nullptr;
 };
 

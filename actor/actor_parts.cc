@@ -1,10 +1,11 @@
 #include "actor/actor_parts.h"
 
-#include <spdlog/spdlog.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <utility>
+
+#include <spdlog/spdlog.h>
 
 #include "idl/topics.h"
 

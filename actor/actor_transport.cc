@@ -7,15 +7,18 @@
 
 namespace locus::actor {
 
-StatusOr<std::unique_ptr<ActorTransport>> ActorTransport::Create(const dds::TransportOptions& options) {
+StatusOr<std::unique_ptr<ActorTransport>> ActorTransport::Create(
+    const dds::TransportOptions& options) {
   std::unique_ptr<ActorTransport> t(new ActorTransport());
   auto p = dds::Participant::Create(options);
   if (!p.ok()) return p.status();
   t->participant_ = std::move(p).value();
   dds::Participant& part = *t->participant_;
   auto w = part.ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsReaderProfile);
-  auto c = part.WriterOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic, dds::kTrajectoryWriterProfile);
-  auto h = part.WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic, dds::kHeartbeatWriterProfile);
+  auto c = part.WriterOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic,
+                                                         dds::kTrajectoryWriterProfile);
+  auto h = part.WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                        dds::kHeartbeatWriterProfile);
   if (!w.ok()) return w.status();
   if (!c.ok()) return c.status();
   if (!h.ok()) return h.status();
@@ -27,7 +30,8 @@ StatusOr<std::unique_ptr<ActorTransport>> ActorTransport::Create(const dds::Tran
 
 std::optional<idl::Weights> ActorTransport::TakeWeights(std::chrono::milliseconds wait) {
   if (weights_->get_unread_count() == 0 && wait.count() > 0)
-    weights_->wait_for_unread_message(eprosima::fastrtps::Duration_t(std::chrono::duration<double>(wait).count()));
+    weights_->wait_for_unread_message(
+        eprosima::fastrtps::Duration_t(std::chrono::duration<double>(wait).count()));
   std::optional<idl::Weights> newest;
   dds::fdds::SampleInfo info;
   idl::Weights w;
@@ -38,16 +42,20 @@ std::optional<idl::Weights> ActorTransport::TakeWeights(std::chrono::millisecond
 
 bool ActorTransport::HasNewWeights() const { return weights_->get_unread_count() > 0; }
 
-bool ActorTransport::WriteChunk(idl::TrajectoryChunk& chunk, std::chrono::duration<double> match_timeout) {
-  if (!dds::WaitUntil([&] { return dds::MatchedReaders(chunks_) > 0; }, match_timeout)) return false;
+bool ActorTransport::WriteChunk(idl::TrajectoryChunk& chunk,
+                                std::chrono::duration<double> match_timeout) {
+  if (!dds::WaitUntil([&] { return dds::MatchedReaders(chunks_) > 0; }, match_timeout))
+    return false;
   // One chunk in flight: the previous one must be acknowledged first, so the KEEP_LAST history
   // never overwrites a chunk the learner has not received (backpressure instead of loss).
-  if (chunks_->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(std::chrono::duration<double>(match_timeout).count())) !=
-      ReturnCode_t::RETCODE_OK)
+  if (chunks_->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(
+          std::chrono::duration<double>(match_timeout).count())) != ReturnCode_t::RETCODE_OK)
     return false;
   return chunks_->write(&chunk);
 }
 
-void ActorTransport::WriteHeartbeat(idl::ActorHeartbeat& heartbeat) { heartbeats_->write(&heartbeat); }
+void ActorTransport::WriteHeartbeat(idl::ActorHeartbeat& heartbeat) {
+  heartbeats_->write(&heartbeat);
+}
 
 }  // namespace locus::actor

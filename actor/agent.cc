@@ -59,11 +59,13 @@ idl::AgentAction AgentPolicy::Decide(const idl::AgentObservation& o) {
   };
   if (!loaded()) return refuse("no weights yet");
   if (o.schema_version() != idl::kSchemaVersion)
-    return refuse(fmt::format("schema_version {} (this agent reads {})", o.schema_version(), idl::kSchemaVersion));
+    return refuse(fmt::format("schema_version {} (this agent reads {})", o.schema_version(),
+                              idl::kSchemaVersion));
   const int n = config_.env().window(), h = config_.env().height(), w = config_.env().width();
   if (o.window() != n) return refuse(fmt::format("window {} (the model's is {})", o.window(), n));
   if (o.obs().size() != static_cast<size_t>(bundle_.actor->obs_size()))
-    return refuse(fmt::format("obs has {} values, {} needed", o.obs().size(), bundle_.actor->obs_size()));
+    return refuse(
+        fmt::format("obs has {} values, {} needed", o.obs().size(), bundle_.actor->obs_size()));
   if (o.mask().size() != static_cast<size_t>(env::kNumActions))
     return refuse(fmt::format("mask has {} entries, {} needed", o.mask().size(), env::kNumActions));
   bool any = false;
@@ -78,8 +80,8 @@ idl::AgentAction AgentPolicy::Decide(const idl::AgentObservation& o) {
   if (dim > 0) {
     if (!o.layout().empty()) {
       if (o.height() != h || o.width() != w || o.layout().size() != static_cast<size_t>(h) * w)
-        return refuse(fmt::format("layout {} x {} with {} cells (the model's area is {} x {})", o.height(), o.width(),
-                                  o.layout().size(), h, w));
+        return refuse(fmt::format("layout {} x {} with {} cells (the model's area is {} x {})",
+                                  o.height(), o.width(), o.layout().size(), h, w));
       for (float x : o.layout())
         if (!std::isfinite(x)) return refuse("layout is not finite");
       if (o.layout() != layout_) {
@@ -92,7 +94,8 @@ idl::AgentAction AgentPolicy::Decide(const idl::AgentObservation& o) {
     }
   }
   bundle_.actor->Forward(o.obs().data(), embedding_.data(), 1);
-  const int action = nn::MaskedArgmax(bundle_.actor->head_output(action_head_), o.mask().data(), env::kNumActions);
+  const int action =
+      nn::MaskedArgmax(bundle_.actor->head_output(action_head_), o.mask().data(), env::kNumActions);
   a.action(action);
   if (estimate_head_ >= 0 && (action == env::kActionFlagUnreachable || o.estimate_requested())) {
     const float* e = bundle_.actor->head_output(estimate_head_);
@@ -108,15 +111,18 @@ StatusOr<int64_t> RunAgent(const AgentOptions& options) {
   auto p = dds::Participant::Create(options.transport);
   if (!p.ok()) return p.status();
   dds::Participant& part = **p;
-  auto weights = part.ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsReaderProfile);
-  auto observations = part.ReaderOn<idl::AgentObservationPubSubType>(idl::kAgentObservationTopic, dds::kAgentReaderProfile);
-  auto actions = part.WriterOn<idl::AgentActionPubSubType>(idl::kAgentActionTopic, dds::kAgentWriterProfile);
+  auto weights =
+      part.ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsReaderProfile);
+  auto observations = part.ReaderOn<idl::AgentObservationPubSubType>(idl::kAgentObservationTopic,
+                                                                     dds::kAgentReaderProfile);
+  auto actions =
+      part.WriterOn<idl::AgentActionPubSubType>(idl::kAgentActionTopic, dds::kAgentWriterProfile);
   if (!weights.ok()) return weights.status();
   if (!observations.ok()) return observations.status();
   if (!actions.ok()) return actions.status();
   nn::SetNumThreads(options.threads);
-  spdlog::info("agent {}/{} (pid {}): waiting for weights on DDS domain {}", options.team_id, options.agent_id,
-               ::getpid(), options.transport.domain);
+  spdlog::info("agent {}/{} (pid {}): waiting for weights on DDS domain {}", options.team_id,
+               options.agent_id, ::getpid(), options.transport.domain);
   AgentPolicy policy;
   int64_t decisions = 0;
   idl::Weights w;
@@ -129,18 +135,22 @@ StatusOr<int64_t> RunAgent(const AgentOptions& options) {
       const int64_t before = policy.version();
       Status loaded = policy.Load(w);
       if (!loaded.ok())
-        spdlog::warn("agent {}/{}: ignoring weights v{} of '{}': {}", options.team_id, options.agent_id,
-                     w.policy_version(), w.run_id().substr(0, 64), loaded.message());
+        spdlog::warn("agent {}/{}: ignoring weights v{} of '{}': {}", options.team_id,
+                     options.agent_id, w.policy_version(), w.run_id().substr(0, 64),
+                     loaded.message());
       else
-        spdlog::info("agent {}/{}: policy v{} of '{}' (was v{}){}", options.team_id, options.agent_id, policy.version(),
-                     policy.run_id(), before, policy.has_estimate_head() ? ", with the estimate head" : "");
+        spdlog::info("agent {}/{}: policy v{} of '{}' (was v{}){}", options.team_id,
+                     options.agent_id, policy.version(), policy.run_id(), before,
+                     policy.has_estimate_head() ? ", with the estimate head" : "");
     }
     (*observations)->wait_for_unread_message(eprosima::fastrtps::Duration_t(0.05));
     while ((*observations)->take_next_sample(&o, &info) == ReturnCode_t::RETCODE_OK) {
-      if (!info.valid_data || o.team_id() != options.team_id || o.agent_id() != options.agent_id) continue;
+      if (!info.valid_data || o.team_id() != options.team_id || o.agent_id() != options.agent_id)
+        continue;
       idl::AgentAction a = policy.Decide(o);
       if (a.action() < 0)
-        spdlog::warn("agent {}/{}: refused decision {}: {}", options.team_id, options.agent_id, o.decision_id(), a.error());
+        spdlog::warn("agent {}/{}: refused decision {}: {}", options.team_id, options.agent_id,
+                     o.decision_id(), a.error());
       (*actions)->write(&a);
       ++decisions;
       if (options.max_decisions > 0 && decisions >= options.max_decisions) return decisions;

@@ -4,8 +4,8 @@
 
 namespace locus::actor {
 
-void ToChunk(const RolloutBuffer& b, const std::vector<env::EpisodeStats>& episodes, const ChunkMeta& meta,
-             idl::TrajectoryChunk* c) {
+void ToChunk(const RolloutBuffer& b, const std::vector<env::EpisodeStats>& episodes,
+             const ChunkMeta& meta, idl::TrajectoryChunk* c) {
   c->actor_id(meta.actor_id);
   c->schema_version(idl::kSchemaVersion);
   c->run_id(meta.run_id);

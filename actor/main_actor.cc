@@ -14,21 +14,25 @@
 #include "common/stop_signal.h"
 
 int main(int argc, char** argv) {
-  CLI::App app{"locus-actor: runs environments with the learner's policy and publishes trajectories"};
+  CLI::App app{
+      "locus-actor: runs environments with the learner's policy and publishes trajectories"};
   locus::actor::ActorOptions options;
-  app.add_option("--domain", options.transport.domain, "DDS domain id of the run")->check(CLI::Range(0, 232));
+  app.add_option("--domain", options.transport.domain, "DDS domain id of the run")
+      ->check(CLI::Range(0, 232));
   app.add_option("--envs", options.envs, "Environments to run (default: the run's ppo.num_envs)")
       ->check(CLI::Range(1, 4096));
   app.add_option("--actor-id", options.actor_id, "Actor id (default: from the host name and pid)")
       ->check(CLI::Range(int64_t{0}, int64_t{4294967295}));
-  app.add_option("--incarnation", options.incarnation, "Seeds the environments with the actor id (default: random)")
+  app.add_option("--incarnation", options.incarnation,
+                 "Seeds the environments with the actor id (default: random)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--profile", options.transport.participant_profile,
                  "DDS participant profile: locus_shm (one host) or locus_udp (several)");
   app.add_option("--discovery-server", options.transport.discovery_server,
                  "IP:PORT of a Fast DDS discovery server (use with --profile locus_udp)");
-  app.add_option("--dds-profiles", options.transport.profiles_file,
-                 "Fast DDS XML profiles (default: $LOCUS_DDS_PROFILES or deploy/dds/locus_profiles.xml)")
+  app.add_option(
+         "--dds-profiles", options.transport.profiles_file,
+         "Fast DDS XML profiles (default: $LOCUS_DDS_PROFILES or deploy/dds/locus_profiles.xml)")
       ->check(CLI::ExistingFile);
   app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
   app.add_option("--max-chunks", options.max_chunks, "Exit after sending this many chunks")
@@ -36,7 +40,8 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   options.transport.name = "locus-actor";
   options.stop = &locus::InstallStopSignals();
-  spdlog::set_default_logger(spdlog::stderr_color_mt("actor"));  // the log on stderr, like the learner's
+  spdlog::set_default_logger(
+      spdlog::stderr_color_mt("actor"));  // the log on stderr, like the learner's
   spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
   auto result = locus::actor::RunActor(options);
   if (!result.ok()) {

@@ -16,11 +16,15 @@ int main(int argc, char** argv) {
   app.add_option("--agent-id", options.agent_id, "This agent's id in its team")->required();
   app.add_option("--team", options.team_id, "Team id");
   app.add_option("--domain", options.transport.domain, "DDS domain id")->check(CLI::Range(0, 232));
-  app.add_option("--profile", options.transport.participant_profile, "DDS participant profile (locus_shm, locus_udp)");
-  app.add_option("--discovery-server", options.transport.discovery_server, "IP:PORT of a Fast DDS discovery server");
-  app.add_option("--dds-profiles", options.transport.profiles_file, "Fast DDS XML profiles")->check(CLI::ExistingFile);
+  app.add_option("--profile", options.transport.participant_profile,
+                 "DDS participant profile (locus_shm, locus_udp)");
+  app.add_option("--discovery-server", options.transport.discovery_server,
+                 "IP:PORT of a Fast DDS discovery server");
+  app.add_option("--dds-profiles", options.transport.profiles_file, "Fast DDS XML profiles")
+      ->check(CLI::ExistingFile);
   app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
-  app.add_option("--max-decisions", options.max_decisions, "Exit after this many decisions")->check(CLI::PositiveNumber);
+  app.add_option("--max-decisions", options.max_decisions, "Exit after this many decisions")
+      ->check(CLI::PositiveNumber);
   CLI11_PARSE(app, argc, argv);
   options.transport.name = "locus-agent";
   options.stop = &locus::InstallStopSignals();

@@ -13,19 +13,15 @@ constexpr uint64_t kModelInitStream = 0x1A17;
 }  // namespace
 
 nn::PolicyNetSpec ActorSpec(const config::LocusConfig& config) {
-  return nn::PolicyNetSpec::FromConfig(config.model().net(),
-                                       env::Game::ActorChannels(config.env()),
-                                       config.env().window(),
-                                       config.model().autoencoder().embedding_dim(),
-                                       {nn::ActionHead(env::kNumActions)});
+  return nn::PolicyNetSpec::FromConfig(
+      config.model().net(), env::Game::ActorChannels(config.env()), config.env().window(),
+      config.model().autoencoder().embedding_dim(), {nn::ActionHead(env::kNumActions)});
 }
 
 nn::PolicyNetSpec CriticSpec(const config::LocusConfig& config) {
-  return nn::PolicyNetSpec::FromConfig(config.model().net(),
-                                       env::Game::ActorChannels(config.env()) + 2,
-                                       config.env().window(),
-                                       config.model().autoencoder().embedding_dim(),
-                                       {nn::ValueHead()});
+  return nn::PolicyNetSpec::FromConfig(
+      config.model().net(), env::Game::ActorChannels(config.env()) + 2, config.env().window(),
+      config.model().autoencoder().embedding_dim(), {nn::ValueHead()});
 }
 
 nn::AutoencoderSpec LayoutAutoencoderSpec(const config::LocusConfig& config) {
@@ -52,13 +48,14 @@ StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> LoadLayoutEncoder(
     return InvalidArgument(path + ": 'layout_encoder' is a decoder");
   if (encoder->spec().height != config.env().height() ||
       encoder->spec().width != config.env().width())
-    return InvalidArgument(fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
-                                       path, encoder->spec().height, encoder->spec().width,
-                                       config.env().height(), config.env().width()));
+    return InvalidArgument(
+        fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}", path,
+                    encoder->spec().height, encoder->spec().width, config.env().height(),
+                    config.env().width()));
   if (encoder->out_size() != config.model().autoencoder().embedding_dim())
-    return InvalidArgument(fmt::format("{}: the encoder embeds to {} values, the config's actor takes {}",
-                                       path, encoder->out_size(),
-                                       config.model().autoencoder().embedding_dim()));
+    return InvalidArgument(
+        fmt::format("{}: the encoder embeds to {} values, the config's actor takes {}", path,
+                    encoder->out_size(), config.model().autoencoder().embedding_dim()));
   return encoder;
 }
 
@@ -84,7 +81,7 @@ nn::ModelBundle NewModelBundle(const config::LocusConfig& config,
   SetFlagLogitBias(config, *b.actor);
   if (!encoder) {
     encoder = std::make_unique<nn::LayoutCoder<float>>(LayoutAutoencoderSpec(config),
-                                                      nn::LayoutCoder<float>::Part::kEncoder);
+                                                       nn::LayoutCoder<float>::Part::kEncoder);
     encoder->Init(rng);
   }
   b.encoder = std::move(encoder);

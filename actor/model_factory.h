@@ -17,8 +17,8 @@ Status ValidateModelConfig(const config::LocusConfig& config);
 
 // Loads the 'layout_encoder' of the model file at `path` and checks it fits `config` (grid size,
 // embedding width); errors name the file.
-StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> LoadLayoutEncoder(const std::string& path,
-                                                                    const config::LocusConfig& config);
+StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> LoadLayoutEncoder(
+    const std::string& path, const config::LocusConfig& config);
 
 // Sets the action head's two flag biases to model.flag_logit_bias (no change when it is 0).
 void SetFlagLogitBias(const config::LocusConfig& config, nn::PolicyNet<float>& actor);

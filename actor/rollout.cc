@@ -85,7 +85,8 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
     const size_t base = static_cast<size_t>(t) * rows_;
     float* emb = out.embedding.data() + base * dim_;
     for (int r = 0; r < rows_; ++r)
-      std::copy_n(env_embedding_.begin() + (r / n_) * dim_, dim_, emb + static_cast<size_t>(r) * dim_);
+      std::copy_n(env_embedding_.begin() + (r / n_) * dim_, dim_,
+                  emb + static_cast<size_t>(r) * dim_);
     float* aobs = out.actor_obs.data() + base * actor_size;
     float* cobs = out.critic_obs.data() + base * critic_size;
     uint8_t* masks = out.masks.data() + base * A;
@@ -106,7 +107,8 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
       out.values[base + r] = scale(raw_values[r]);
       // V(s_{t+1}) of the previous step, unless its episode ended there (then it holds the
       // time-out bootstrap, or 0 for a terminal state).
-      if (t > 0 && !out.episode_end[base - rows_ + r]) out.next_values[base - rows_ + r] = out.values[base + r];
+      if (t > 0 && !out.episode_end[base - rows_ + r])
+        out.next_values[base - rows_ + r] = out.values[base + r];
     }
     env_->Step(actions_);
 

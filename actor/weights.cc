@@ -10,9 +10,11 @@ namespace locus::actor {
 
 StatusOr<LoadedWeights> LoadWeights(const idl::Weights& w) {
   if (w.schema_version() != idl::kSchemaVersion)
-    return InvalidArgument(fmt::format("schema_version {} (this program reads {})", w.schema_version(), idl::kSchemaVersion));
-  auto file = nn::ParseModelFile(std::string_view(reinterpret_cast<const char*>(w.model().data()), w.model().size()),
-                                 "weights");
+    return InvalidArgument(fmt::format("schema_version {} (this program reads {})",
+                                       w.schema_version(), idl::kSchemaVersion));
+  auto file = nn::ParseModelFile(
+      std::string_view(reinterpret_cast<const char*>(w.model().data()), w.model().size()),
+      "weights");
   if (!file.ok()) return file.status();
   if (!file->has_config()) return InvalidArgument("the weights carry no run config");
   LOCUS_RETURN_IF_ERROR(ValidateConfig(file->config()));

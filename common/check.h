@@ -5,18 +5,18 @@
 #include <cstdio>
 #include <cstdlib>
 
-#define LOCUS_CHECK(cond)                                                              \
-  do {                                                                                 \
-    if (!(cond)) [[unlikely]] {                                                        \
-      std::fprintf(stderr, "%s:%d: check failed: %s\n", __FILE__, __LINE__, #cond);    \
-      std::abort();                                                                    \
-    }                                                                                  \
+#define LOCUS_CHECK(cond)                                                           \
+  do {                                                                              \
+    if (!(cond)) [[unlikely]] {                                                     \
+      std::fprintf(stderr, "%s:%d: check failed: %s\n", __FILE__, __LINE__, #cond); \
+      std::abort();                                                                 \
+    }                                                                               \
   } while (false)
 
-#define LOCUS_CHECK_MSG(cond, msg)                                                          \
-  do {                                                                                      \
-    if (!(cond)) [[unlikely]] {                                                             \
+#define LOCUS_CHECK_MSG(cond, msg)                                                            \
+  do {                                                                                        \
+    if (!(cond)) [[unlikely]] {                                                               \
       std::fprintf(stderr, "%s:%d: check failed: %s (%s)\n", __FILE__, __LINE__, #cond, msg); \
-      std::abort();                                                                         \
-    }                                                                                       \
+      std::abort();                                                                           \
+    }                                                                                         \
   } while (false)

@@ -1,13 +1,12 @@
 #include "common/config.h"
 
-#include <google/protobuf/io/tokenizer.h>
-#include <google/protobuf/text_format.h>
-
 #include <cmath>
 #include <fstream>
 #include <sstream>
 
 #include <fmt/format.h>
+#include <google/protobuf/io/tokenizer.h>
+#include <google/protobuf/text_format.h>
 
 namespace locus {
 namespace {
@@ -17,7 +16,8 @@ class CollectErrors : public google::protobuf::io::ErrorCollector {
   explicit CollectErrors(std::string_view source) : source_(source) {}
   void AddError(int line, google::protobuf::io::ColumnNumber column,
                 const std::string& message) override {
-    if (first_.empty()) first_ = fmt::format("{}:{}:{}: {}", source_, line + 1, column + 1, message);
+    if (first_.empty())
+      first_ = fmt::format("{}:{}:{}: {}", source_, line + 1, column + 1, message);
   }
   void AddWarning(int, google::protobuf::io::ColumnNumber, const std::string&) override {}
   const std::string& first() const { return first_; }
@@ -119,29 +119,30 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view p) {
   LOCUS_RETURN_IF_ERROR(
       CheckRange(p, "max_enclosure_interior", env.max_enclosure_interior(), 1, 8));
   if (w.unreachable() > 0 && env.max_enclosure_interior() + 2 > std::min(env.height(), env.width()))
-    return InvalidArgument(fmt::format(
-        "{}.max_enclosure_interior = {} does not fit a closed ring in a {} x {} grid", p,
-        env.max_enclosure_interior(), env.height(), env.width()));
+    return InvalidArgument(
+        fmt::format("{}.max_enclosure_interior = {} does not fit a closed ring in a {} x {} grid",
+                    p, env.max_enclosure_interior(), env.height(), env.width()));
   return Status::Ok();
 }
 
 Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(ValidateEnvConfig(config.env()));
   const auto& eval = config.eval();
-  LOCUS_RETURN_IF_ERROR(
-      CheckRange<int64_t>("eval", "interval_env_steps", eval.interval_env_steps(), 1, 1'000'000'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>("eval", "interval_env_steps", eval.interval_env_steps(),
+                                            1, 1'000'000'000'000));
   LOCUS_RETURN_IF_ERROR(
       CheckRange<int64_t>("eval", "test_env_steps", eval.test_env_steps(), 1, 1'000'000'000));
   // Architecture sizes are checked against the env by actor::ValidateModelConfig; the plain
   // ranges are checked here, once, with everything else.
   const auto& model = config.model();
   LOCUS_RETURN_IF_ERROR(CheckRange("model", "threads", model.threads(), 1, 64));
-  LOCUS_RETURN_IF_ERROR(CheckRange("model", "flag_logit_bias", model.flag_logit_bias(), -20.0, 0.0));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange("model", "flag_logit_bias", model.flag_logit_bias(), -20.0, 0.0));
   const auto& ae = model.autoencoder();
   LOCUS_RETURN_IF_ERROR(
       CheckRange("model.autoencoder", "embedding_dim", ae.embedding_dim(), 1, 4096));
-  LOCUS_RETURN_IF_ERROR(
-      CheckRange<int64_t>("model.autoencoder", "train_layouts", ae.train_layouts(), 1, 1'000'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>("model.autoencoder", "train_layouts",
+                                            ae.train_layouts(), 1, 1'000'000'000));
   LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>("model.autoencoder", "heldout_layouts",
                                             ae.heldout_layouts(), 1, 100'000'000));
   LOCUS_RETURN_IF_ERROR(CheckRange("model.autoencoder", "batch_size", ae.batch_size(), 1, 65536));
@@ -156,8 +157,8 @@ Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(CheckRange("train", "checkpoint_every_updates",
                                    train.checkpoint_every_updates(), 1, 1'000'000));
   LOCUS_RETURN_IF_ERROR(CheckRange("train", "keep_checkpoints", train.keep_checkpoints(), 1, 1000));
-  LOCUS_RETURN_IF_ERROR(CheckRange("train", "average_policy_fraction",
-                                   train.average_policy_fraction(), 0.0, 1.0));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange("train", "average_policy_fraction", train.average_policy_fraction(), 0.0, 1.0));
   const auto& dist = config.dist();
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "max_policy_lag", dist.max_policy_lag(), 0, 100));
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "chunk_steps", dist.chunk_steps(), 0, 100000));
@@ -165,7 +166,8 @@ Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "actor_timeout_s", dist.actor_timeout_s(), 0.1, 3600.0));
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "heartbeat_period_s", dist.heartbeat_period_s(), 0.01,
                                    dist.actor_timeout_s() / 2));
-  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "sync_patience_s", dist.sync_patience_s(), 0.1, 86400.0));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange("dist", "sync_patience_s", dist.sync_patience_s(), 0.1, 86400.0));
   return Status::Ok();
 }
 

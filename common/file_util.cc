@@ -28,7 +28,9 @@ Status WriteFileAtomic(const std::string& path, std::string_view contents) {
   const std::filesystem::path dir = target.has_parent_path() ? target.parent_path() : ".";
   std::string tmp = (dir / fmt::format(".{}.tmpXXXXXX", target.filename().string())).string();
   const int fd = ::mkstemp(tmp.data());
-  if (fd < 0) return Internal(fmt::format("cannot create a temporary file next to '{}': {}", path, std::strerror(errno)));
+  if (fd < 0)
+    return Internal(
+        fmt::format("cannot create a temporary file next to '{}': {}", path, std::strerror(errno)));
   size_t written = 0;
   while (written < contents.size()) {
     const ssize_t n = ::write(fd, contents.data() + written, contents.size() - written);

@@ -41,8 +41,9 @@ model::RunningStatsState RunningMeanStd::ToProto() const {
 Status RunningMeanStd::FromProto(const model::RunningStatsState& state) {
   if (!std::isfinite(state.mean()) || !std::isfinite(state.var()) || state.var() < 0.0 ||
       !std::isfinite(state.count()) || state.count() < 0.0)
-    return InvalidArgument(fmt::format("value normaliser state (mean {}, var {}, count {}) is invalid",
-                                       state.mean(), state.var(), state.count()));
+    return InvalidArgument(
+        fmt::format("value normaliser state (mean {}, var {}, count {}) is invalid", state.mean(),
+                    state.var(), state.count()));
   mean_ = state.mean();
   var_ = state.var();
   count_ = state.count();

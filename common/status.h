@@ -40,7 +40,9 @@ class [[nodiscard]] Status {
   std::string message_;
 };
 
-inline Status InvalidArgument(std::string m) { return {StatusCode::kInvalidArgument, std::move(m)}; }
+inline Status InvalidArgument(std::string m) {
+  return {StatusCode::kInvalidArgument, std::move(m)};
+}
 inline Status NotFound(std::string m) { return {StatusCode::kNotFound, std::move(m)}; }
 inline Status DataLoss(std::string m) { return {StatusCode::kDataLoss, std::move(m)}; }
 inline Status FailedPrecondition(std::string m) {
@@ -52,7 +54,7 @@ inline Status Internal(std::string m) { return {StatusCode::kInternal, std::move
 template <typename T>
 class [[nodiscard]] StatusOr {
  public:
-  StatusOr(T value) : value_(std::move(value)) {}  // NOLINT: implicit by design
+  StatusOr(T value) : value_(std::move(value)) {}         // NOLINT: implicit by design
   StatusOr(Status status) : status_(std::move(status)) {  // NOLINT: implicit by design
     if (status_.ok()) status_ = Internal("StatusOr constructed from an OK status without a value");
   }
@@ -90,8 +92,8 @@ class [[nodiscard]] StatusOr {
 }  // namespace locus
 
 // Propagates a non-OK Status to the caller.
-#define LOCUS_RETURN_IF_ERROR(expr)            \
-  do {                                         \
-    ::locus::Status locus_status_ = (expr);    \
+#define LOCUS_RETURN_IF_ERROR(expr)                \
+  do {                                             \
+    ::locus::Status locus_status_ = (expr);        \
     if (!locus_status_.ok()) return locus_status_; \
   } while (false)

@@ -13,9 +13,12 @@ namespace locus::env {
 
 std::string_view ScenarioName(Scenario scenario) {
   switch (scenario) {
-    case Scenario::kReachable: return "reachable";
-    case Scenario::kUnreachable: return "unreachable";
-    case Scenario::kAbsent: return "absent";
+    case Scenario::kReachable:
+      return "reachable";
+    case Scenario::kUnreachable:
+      return "unreachable";
+    case Scenario::kAbsent:
+      return "absent";
   }
   return "unknown";
 }
@@ -73,9 +76,9 @@ Game::Game(const config::EnvConfig& config) : config_(config) {
   } else if (!config_.has_strength_range()) {
     strengths_ = {1e8, 5e8, 1e9};  // the paper's grid (config.proto documents this default)
   }
-  const double max_strength =
-      config_.has_strength_range() ? config_.strength_range().max()
-                                   : *std::max_element(strengths_.begin(), strengths_.end());
+  const double max_strength = config_.has_strength_range()
+                                  ? config_.strength_range().max()
+                                  : *std::max_element(strengths_.begin(), strengths_.end());
   const double d_min = config_.min_distance_m();
   cpm_ref_ = config_.reading_ref_cpm() > 0.0
                  ? config_.reading_ref_cpm()
@@ -106,8 +109,8 @@ void Game::AddObstaclePiece(Rng& rng, std::vector<uint8_t>& obstacle) const {
     const int length = static_cast<int>(rng.UniformInt(3, std::max(3, span / 2)));
     const int x0 = static_cast<int>(rng.UniformInt(0, w - 1));
     const int y0 = static_cast<int>(rng.UniformInt(0, h - 1));
-    const int gap = (length >= 5 && rng.Bernoulli(0.5))
-                        ? static_cast<int>(rng.UniformInt(1, length - 2)) : -1;
+    const int gap =
+        (length >= 5 && rng.Bernoulli(0.5)) ? static_cast<int>(rng.UniformInt(1, length - 2)) : -1;
     for (int i = 0; i < length; ++i) {
       if (i == gap) continue;
       horizontal ? set(x0 + i, y0) : set(x0, y0 + i);
@@ -222,21 +225,20 @@ void Game::GenerateBoard(Rng& rng, Board* out, Scratch* scratch) const {
 Status Game::ValidateBoard(const Board& board) const {
   const int h = height(), w = width();
   if (board.height != h || board.width != w)
-    return InvalidArgument(fmt::format("board is {} x {}, the game is {} x {}", board.height,
-                                       board.width, h, w));
+    return InvalidArgument(
+        fmt::format("board is {} x {}, the game is {} x {}", board.height, board.width, h, w));
   if (static_cast<int>(board.obstacle.size()) != h * w)
-    return InvalidArgument(fmt::format("board has {} obstacle cells, expected {}",
-                                       board.obstacle.size(), h * w));
+    return InvalidArgument(
+        fmt::format("board has {} obstacle cells, expected {}", board.obstacle.size(), h * w));
   if (static_cast<int>(board.agents.size()) != num_agents())
-    return InvalidArgument(fmt::format("board has {} agents, the game has {}",
-                                       board.agents.size(), num_agents()));
+    return InvalidArgument(
+        fmt::format("board has {} agents, the game has {}", board.agents.size(), num_agents()));
   const GridView grid(h, w, board.obstacle);
   for (size_t a = 0; a < board.agents.size(); ++a) {
     const Cell c = board.agents[a];
     if (!grid.inside(c.x, c.y) || grid.blocked(c.x, c.y))
-      return InvalidArgument(
-          fmt::format("agent {} starts at ({}, {}), which is off the grid or an obstacle", a, c.x,
-                      c.y));
+      return InvalidArgument(fmt::format(
+          "agent {} starts at ({}, {}), which is off the grid or an obstacle", a, c.x, c.y));
   }
   if (!board.has_source()) return Status::Ok();
   if (!std::isfinite(board.strength) || board.strength <= 0)

@@ -103,8 +103,8 @@ double State::MeanReading(Cell cell) const {
     const int crossed =
         ObstaclesOnSegment(GridView(game_->height(), game_->width(), board_.obstacle), cell, s);
     const double r = std::max(d, cfg.min_distance_m());
-    lambda += cfg.detector_k() * board_.strength * std::exp(-cfg.attenuation_mu() * crossed) /
-              (r * r);
+    lambda +=
+        cfg.detector_k() * board_.strength * std::exp(-cfg.attenuation_mu() * crossed) / (r * r);
   }
   cached = lambda;
   return lambda;
@@ -116,8 +116,8 @@ void State::TakeReadings() {
     const int64_t cpm = rng_.Poisson(MeanReading(c));
     last_reading_[a] = cpm;
     const int i = Index(c);
-    readings_[i] = static_cast<float>(
-        std::min(1.0, std::log1p(static_cast<double>(cpm)) * inv_log_ref_));
+    readings_[i] =
+        static_cast<float>(std::min(1.0, std::log1p(static_cast<double>(cpm)) * inv_log_ref_));
     max_visits_ = std::max(max_visits_, ++visits_[i]);
   }
 }
@@ -388,7 +388,8 @@ std::string State::ToAscii() const {
           ch = '*';
         } else {
           for (int a = 0; a < num_agents(); ++a)
-            if (agents_[a] == c) ch = a < 10 ? static_cast<char>('0' + a) : static_cast<char>('a' + a - 10);
+            if (agents_[a] == c)
+              ch = a < 10 ? static_cast<char>('0' + a) : static_cast<char>('a' + a - 10);
         }
       }
       out.push_back(ch);

@@ -100,19 +100,19 @@ class State {
   Rng rng_;
   uint64_t seed_ = 0;
   std::vector<Cell> agents_;
-  std::vector<int> agent_count_;   // agents per cell
-  std::vector<int> visits_;        // team visits per cell
-  std::vector<float> visits_f_;    // visits_ as floats, for resampling
+  std::vector<int> agent_count_;  // agents per cell
+  std::vector<int> visits_;       // team visits per cell
+  std::vector<float> visits_f_;   // visits_ as floats, for resampling
   int max_visits_ = 0;
-  std::vector<float> readings_;    // normalised latest reading per cell, 0 if never visited
+  std::vector<float> readings_;  // normalised latest reading per cell, 0 if never visited
   std::vector<int64_t> last_reading_;
-  std::vector<float> layout_;      // obstacle map as floats
-  std::vector<int> source_dist_;   // BFS steps from the source (reachable scenario)
+  std::vector<float> layout_;     // obstacle map as floats
+  std::vector<int> source_dist_;  // BFS steps from the source (reachable scenario)
   std::vector<int> bfs_queue_;
   Game::Scratch generator_scratch_;
   mutable std::vector<double> lambda_cache_;  // mean reading per cell; < 0: not computed yet
-  std::vector<float> agents_global_;    // resample of the agent-count map
-  std::vector<float> visits_global_;    // resample of visits / max
+  std::vector<float> agents_global_;          // resample of the agent-count map
+  std::vector<float> visits_global_;          // resample of visits / max
   std::vector<float> readings_global_;
   std::vector<float> source_global_;
   // env.observe_pockets only: the layout's pocket map (h w) and its resampled n x n map.

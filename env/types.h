@@ -61,8 +61,8 @@ struct Board {
   int width = 0;
   std::vector<uint8_t> obstacle;  // height * width, 1 = obstacle
   Scenario scenario = Scenario::kAbsent;
-  Cell source;            // meaningful unless scenario == kAbsent
-  double strength = 0.0;  // S; 0 when absent
+  Cell source;               // meaningful unless scenario == kAbsent
+  double strength = 0.0;     // S; 0 when absent
   std::vector<Cell> agents;  // start cells, one per agent
 
   bool is_obstacle(int x, int y) const { return obstacle[y * width + x] != 0; }
@@ -73,8 +73,8 @@ struct Board {
 struct EpisodeStats {
   Scenario scenario = Scenario::kAbsent;
   double strength = 0.0;
-  int length = 0;         // steps taken
-  int64_t cost = 0;       // total moves by all agents
+  int length = 0;               // steps taken
+  int64_t cost = 0;             // total moves by all agents
   double episode_return = 0.0;  // sum of team rewards
   bool success = false;
   bool timed_out = false;
@@ -82,7 +82,7 @@ struct EpisodeStats {
   // "no target", kUnreachable for "target unreachable").
   bool wrong_flag = false;
   Scenario flagged = Scenario::kAbsent;
-  uint64_t seed = 0;      // the episode seed: State::Reset(seed) replays it
+  uint64_t seed = 0;  // the episode seed: State::Reset(seed) replays it
 };
 
 }  // namespace locus::env

@@ -27,8 +27,8 @@ class UniformSweep {
   struct Agent {
     std::vector<int> waypoints;  // cell indices in sweep order
     size_t next = 0;
-    int target = -1;             // waypoint whose distance field is in `dist`
-    std::vector<int> dist;       // BFS steps to `target`
+    int target = -1;        // waypoint whose distance field is in `dist`
+    std::vector<int> dist;  // BFS steps to `target`
   };
   std::vector<Agent> agents_;
   std::vector<int> queue_;

@@ -80,8 +80,8 @@ void VectorEnv::Step(std::span<const int> actions) {
     if (s.done()) {
       for (int a = 0; a < n; ++a) {
         const size_t row = static_cast<size_t>(e) * n + a;
-        s.CriticObservationTensor(a,
-                                  std::span<float>(final_critic_obs_).subspan(row * critic, critic));
+        s.CriticObservationTensor(
+            a, std::span<float>(final_critic_obs_).subspan(row * critic, critic));
       }
       std::copy_n(layouts_.begin() + e * hw, hw, final_layouts_.begin() + e * hw);
       finished_.push_back(s.stats());
@@ -103,8 +103,8 @@ std::vector<EnvSnapshot> VectorEnv::Snapshot() const {
 
 Status VectorEnv::Restore(std::span<const EnvSnapshot> snapshots) {
   if (snapshots.size() != static_cast<size_t>(num_envs()))
-    return InvalidArgument(fmt::format("env snapshot: {} environments, expected {}",
-                                       snapshots.size(), num_envs()));
+    return InvalidArgument(
+        fmt::format("env snapshot: {} environments, expected {}", snapshots.size(), num_envs()));
   const int n = num_agents();
   // Rebuild into scratch states first so that a bad snapshot changes nothing.
   std::vector<State> rebuilt;
@@ -116,8 +116,8 @@ Status VectorEnv::Restore(std::span<const EnvSnapshot> snapshots) {
     if (!probe.set_state(snap.seed_stream))
       return InvalidArgument(fmt::format("env snapshot {}: the seed stream state is all zero", e));
     if (snap.actions.size() % n != 0)
-      return InvalidArgument(fmt::format("env snapshot {}: {} actions is not a multiple of {} agents",
-                                         e, snap.actions.size(), n));
+      return InvalidArgument(fmt::format(
+          "env snapshot {}: {} actions is not a multiple of {} agents", e, snap.actions.size(), n));
     rebuilt.emplace_back(game_);
     State& s = rebuilt.back();
     s.Reset(snap.episode_seed);

@@ -31,12 +31,14 @@ Status LoadProfiles(const std::string& path) {
       ReturnCode_t::RETCODE_OK)
     return InvalidArgument(fmt::format(
         "cannot load the DDS profiles {} (missing or not valid Fast DDS XML; set --dds-profiles or "
-        "LOCUS_DDS_PROFILES)", path));
+        "LOCUS_DDS_PROFILES)",
+        path));
   loaded.insert(path);
   return Status::Ok();
 }
 
-Status ParseServer(const std::string& address, eprosima::fastrtps::rtps::RemoteServerAttributes* server) {
+Status ParseServer(const std::string& address,
+                   eprosima::fastrtps::rtps::RemoteServerAttributes* server) {
   const auto colon = address.rfind(':');
   if (colon == std::string::npos || colon == 0)
     return InvalidArgument(fmt::format("discovery server '{}' is not IP:PORT", address));
@@ -54,7 +56,8 @@ Status ParseServer(const std::string& address, eprosima::fastrtps::rtps::RemoteS
   eprosima::fastrtps::rtps::Locator_t locator;
   if (!eprosima::fastrtps::rtps::IPLocator::setIPv4(locator, ip) ||
       !eprosima::fastrtps::rtps::IPLocator::isIPv4(ip))
-    return InvalidArgument(fmt::format("discovery server '{}': '{}' is not an IPv4 address", address, ip));
+    return InvalidArgument(
+        fmt::format("discovery server '{}': '{}' is not an IPv4 address", address, ip));
   locator.port = static_cast<uint32_t>(port);
   server->ReadguidPrefix(kServerPrefix);
   server->metatrafficUnicastLocatorList.push_back(locator);
@@ -64,18 +67,22 @@ Status ParseServer(const std::string& address, eprosima::fastrtps::rtps::RemoteS
 }  // namespace
 
 std::string DefaultProfilesFile() {
-  if (const char* env = std::getenv("LOCUS_DDS_PROFILES"); env != nullptr && *env != '\0') return env;
+  if (const char* env = std::getenv("LOCUS_DDS_PROFILES"); env != nullptr && *env != '\0')
+    return env;
   return LOCUS_DDS_PROFILES_DEFAULT;
 }
 
 // The participant QoS that `options` describe (profiles loaded, profile found, server parsed).
 StatusOr<fdds::DomainParticipantQos> ParticipantQos(const TransportOptions& options) {
-  const std::string file = options.profiles_file.empty() ? DefaultProfilesFile() : options.profiles_file;
+  const std::string file =
+      options.profiles_file.empty() ? DefaultProfilesFile() : options.profiles_file;
   LOCUS_RETURN_IF_ERROR(LoadProfiles(file));
   auto* factory = fdds::DomainParticipantFactory::get_instance();
   fdds::DomainParticipantQos qos = factory->get_default_participant_qos();
-  if (factory->get_participant_qos_from_profile(options.participant_profile, qos) != ReturnCode_t::RETCODE_OK)
-    return InvalidArgument(fmt::format("no participant profile '{}' in {}", options.participant_profile, file));
+  if (factory->get_participant_qos_from_profile(options.participant_profile, qos) !=
+      ReturnCode_t::RETCODE_OK)
+    return InvalidArgument(
+        fmt::format("no participant profile '{}' in {}", options.participant_profile, file));
   qos.name(options.name);
   if (!options.discovery_server.empty()) {
     eprosima::fastrtps::rtps::RemoteServerAttributes server;
@@ -87,7 +94,9 @@ StatusOr<fdds::DomainParticipantQos> ParticipantQos(const TransportOptions& opti
   return qos;
 }
 
-Status CheckTransportOptions(const TransportOptions& options) { return ParticipantQos(options).status(); }
+Status CheckTransportOptions(const TransportOptions& options) {
+  return ParticipantQos(options).status();
+}
 
 StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOptions& options) {
   if (options.domain < 0 || options.domain > 232)
@@ -104,7 +113,8 @@ StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOption
                                 options.domain, options.participant_profile));
   p->publisher_ = p->participant_->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
   p->subscriber_ = p->participant_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
-  if (p->publisher_ == nullptr || p->subscriber_ == nullptr) return Internal("cannot create a DDS publisher/subscriber");
+  if (p->publisher_ == nullptr || p->subscriber_ == nullptr)
+    return Internal("cannot create a DDS publisher/subscriber");
   return p;
 }
 
@@ -118,7 +128,8 @@ StatusOr<fdds::Topic*> Participant::TopicOf(const std::string& name, fdds::TypeS
   if (auto it = topics_.find(name); it != topics_.end()) return it->second;
   if (type.register_type(participant_) != ReturnCode_t::RETCODE_OK)
     return Internal(fmt::format("cannot register type {}", type.get_type_name()));
-  fdds::Topic* topic = participant_->create_topic(name, type.get_type_name(), fdds::TOPIC_QOS_DEFAULT);
+  fdds::Topic* topic =
+      participant_->create_topic(name, type.get_type_name(), fdds::TOPIC_QOS_DEFAULT);
   if (topic == nullptr) return Internal(fmt::format("cannot create topic {}", name));
   topics_[name] = topic;
   return topic;

@@ -23,8 +23,9 @@ namespace locus::dds {
 namespace fdds = eprosima::fastdds::dds;
 
 // Profile names in the XML file.
-inline constexpr const char* kShmProfile = "locus_shm";   // one host: shared memory only, 64 MiB segment
-inline constexpr const char* kUdpProfile = "locus_udp";   // several hosts: UDPv4 only, 4 MiB buffers
+inline constexpr const char* kShmProfile =
+    "locus_shm";  // one host: shared memory only, 64 MiB segment
+inline constexpr const char* kUdpProfile = "locus_udp";  // several hosts: UDPv4 only, 4 MiB buffers
 inline constexpr const char* kWeightsWriterProfile = "locus_weights_writer";
 inline constexpr const char* kWeightsReaderProfile = "locus_weights_reader";
 inline constexpr const char* kTrajectoryWriterProfile = "locus_trajectory_writer";
@@ -33,12 +34,13 @@ inline constexpr const char* kHeartbeatWriterProfile = "locus_heartbeat_writer";
 inline constexpr const char* kHeartbeatReaderProfile = "locus_heartbeat_reader";
 inline constexpr const char* kStatusWriterProfile = "locus_status_writer";
 inline constexpr const char* kStatusReaderProfile = "locus_status_reader";
-inline constexpr const char* kAgentWriterProfile = "locus_agent_writer";  // observations and actions
+inline constexpr const char* kAgentWriterProfile =
+    "locus_agent_writer";  // observations and actions
 inline constexpr const char* kAgentReaderProfile = "locus_agent_reader";
 
 struct TransportOptions {
   int domain = 0;
-  std::string profiles_file;                   // empty: DefaultProfilesFile()
+  std::string profiles_file;  // empty: DefaultProfilesFile()
   std::string participant_profile = kShmProfile;
   // "IP:PORT" of a Fast DDS discovery server (`fastdds discovery -i 0 -l IP -p PORT`): the
   // participant becomes its client (no multicast discovery). Use with the UDP profile.

@@ -12,15 +12,18 @@ add_library(locus_pretrain STATIC cae_pretrain.cc estimator.cc)
 locus_warnings(locus_pretrain)
 target_link_libraries(locus_pretrain PUBLIC locus_eval locus_env locus_common)
 
-# locus_training: GAE, the PPO update and the training loop with its run directory and
-# checkpoints (trainer.h); serial mode collects with the acting side's rollout library.
-add_library(locus_training STATIC gae.cc ppo.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc)
+# locus_training: GAE, the PPO update and the training loop (trainer.h) over its parts: the run
+# directory (run_dir.h), the session (session.h), the checkpoint codec (checkpoint.h) and the
+# CSV rows (metrics.h); serial mode collects with the acting side's rollout library.
+add_library(locus_training STATIC
+  gae.cc ppo.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc)
 locus_warnings(locus_training)
 target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
 
 # locus_dist: the distributed learner role: chunk validation and combination (chunk.h), the
 # learner's DDS transport, the experience source over DDS and the actor spawner.
-add_library(locus_dist STATIC chunk.cc chunk_ingest.cc learner_transport.cc distributed.cc actor_spawner.cc)
+add_library(locus_dist STATIC
+  chunk.cc chunk_ingest.cc learner_transport.cc distributed.cc actor_spawner.cc)
 locus_warnings(locus_dist)
 target_link_libraries(locus_dist PUBLIC locus_training locus_idl)
 

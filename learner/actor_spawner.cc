@@ -19,8 +19,12 @@ namespace locus::learner {
 
 using Clock = std::chrono::steady_clock;
 
-ActorSpawner::ActorSpawner(std::string binary, std::vector<std::string> args, int count, std::string log_dir)
-    : binary_(std::move(binary)), log_dir_(std::move(log_dir)), args_(std::move(args)), slots_(count) {}
+ActorSpawner::ActorSpawner(std::string binary, std::vector<std::string> args, int count,
+                           std::string log_dir)
+    : binary_(std::move(binary)),
+      log_dir_(std::move(log_dir)),
+      args_(std::move(args)),
+      slots_(count) {}
 
 ActorSpawner::~ActorSpawner() { StopAll(); }
 
@@ -28,8 +32,8 @@ StatusOr<pid_t> ActorSpawner::Spawn(int i) {
   Slot& slot = slots_[i];
   std::vector<std::string> argv_s = {binary_};
   argv_s.insert(argv_s.end(), args_.begin(), args_.end());
-  for (const std::string& a : {std::string("--actor-id"), std::to_string(i), std::string("--incarnation"),
-                               std::to_string(slot.incarnation)})
+  for (const std::string& a : {std::string("--actor-id"), std::to_string(i),
+                               std::string("--incarnation"), std::to_string(slot.incarnation)})
     argv_s.push_back(a);
   std::vector<char*> argv;
   for (std::string& a : argv_s) argv.push_back(a.data());
@@ -85,7 +89,8 @@ std::vector<ActorSpawner::Event> ActorSpawner::Poll() {
       // Quick deaths back off (up to 10 s) so that a broken actor does not spin.
       const double lived = std::chrono::duration<double>(now - slot.started).count();
       slot.backoff_s = lived < 5.0 ? std::min(10.0, std::max(0.5, 2 * slot.backoff_s)) : 0.0;
-      slot.restart_at = now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(slot.backoff_s));
+      slot.restart_at = now + std::chrono::duration_cast<Clock::duration>(
+                                  std::chrono::duration<double>(slot.backoff_s));
       slot.pid = 0;
       events.push_back(e);
     }
@@ -100,15 +105,19 @@ std::vector<ActorSpawner::Event> ActorSpawner::Poll() {
 void ActorSpawner::StopAll() {
   for (Slot& s : slots_)
     if (s.pid > 0) ::kill(s.pid, SIGTERM);
-  dds::WaitUntil([&] {
-    bool all = true;
-    for (Slot& s : slots_) {
-      if (s.pid <= 0) continue;
-      if (::waitpid(s.pid, nullptr, WNOHANG) == s.pid) s.pid = 0;
-      else all = false;
-    }
-    return all;
-  }, std::chrono::seconds(10));
+  dds::WaitUntil(
+      [&] {
+        bool all = true;
+        for (Slot& s : slots_) {
+          if (s.pid <= 0) continue;
+          if (::waitpid(s.pid, nullptr, WNOHANG) == s.pid)
+            s.pid = 0;
+          else
+            all = false;
+        }
+        return all;
+      },
+      std::chrono::seconds(10));
   for (Slot& s : slots_)
     if (s.pid > 0) {
       ::kill(s.pid, SIGKILL);

@@ -77,9 +77,9 @@ CaeMetrics EvaluateAutoencoder(nn::LayoutCoder<float>& encoder, nn::LayoutCoder<
     DrawLayouts(game, rng, b, outputs, board, scratch, layouts, targets);
     const float* logits = decoder.Forward(encoder.Forward(layouts.data(), b), b);
     d_scratch.resize(targets.size());
-    bce_sum += nn::BceWithLogitsLoss(logits, targets.data(), int64_t{b} * hw * outputs,
-                                     d_scratch.data()) *
-               double(b) * hw * outputs;
+    bce_sum +=
+        nn::BceWithLogitsLoss(logits, targets.data(), int64_t{b} * hw * outputs, d_scratch.data()) *
+        double(b) * hw * outputs;
     for (int s = 0; s < b; ++s) {
       const float* out = logits + size_t(s) * hw * outputs;
       const float* want = targets.data() + size_t(s) * hw * outputs;
@@ -153,8 +153,8 @@ StatusOr<CaeResult> PretrainAutoencoder(const config::LocusConfig& config,
     dec.ZeroGrad();
     const float* logits = dec.Forward(enc.Forward(layouts.data(), b), b);
     d_logits.resize(targets.size());
-    const float loss = nn::BceWithLogitsLoss(logits, targets.data(),
-                                             int64_t{b} * hw * spec.decoder_outputs, d_logits.data());
+    const float loss = nn::BceWithLogitsLoss(
+        logits, targets.data(), int64_t{b} * hw * spec.decoder_outputs, d_logits.data());
     if (!std::isfinite(loss))
       return Internal(fmt::format("autoencoder loss became {} after {} layouts", loss, done));
     d_embedding.resize(static_cast<size_t>(b) * spec.embedding_dim);
@@ -165,15 +165,17 @@ StatusOr<CaeResult> PretrainAutoencoder(const config::LocusConfig& config,
     done += b;
     running = done == b ? loss : 0.98 * running + 0.02 * loss;
     const auto now = std::chrono::steady_clock::now();
-    if (progress && (std::chrono::duration<double>(now - last_report).count() >= 1.0 || done == total)) {
+    if (progress &&
+        (std::chrono::duration<double>(now - last_report).count() >= 1.0 || done == total)) {
       last_report = now;
       const double secs = std::chrono::duration<double>(now - start).count();
       progress({done, total, running, done / std::max(secs, 1e-9)});
     }
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  result.heldout = EvaluateAutoencoder(enc, dec, *game, DeriveSeed(config.seed(), {kCaeHeldoutStream}),
-                                       std::max<int64_t>(1, cfg.heldout_layouts()));
+  result.heldout =
+      EvaluateAutoencoder(enc, dec, *game, DeriveSeed(config.seed(), {kCaeHeldoutStream}),
+                          std::max<int64_t>(1, cfg.heldout_layouts()));
   return result;
 }
 

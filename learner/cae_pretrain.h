@@ -1,7 +1,8 @@
 // Pre-training of the layout autoencoder on layouts drawn from the environment's own generator
 // (SPEC section 2): BCE reconstruction (with decode_pockets, of the pocket map too), Adam,
 // fresh layouts every batch; held-out layouts from a separate seed stream measure
-// reconstruction (mean per-cell BCE, fraction of cells right at threshold 0.5). The decoder is discarded afterwards; the encoder embeds layouts for the policy.
+// reconstruction (mean per-cell BCE, fraction of cells right at threshold 0.5). The decoder is
+// discarded afterwards; the encoder embeds layouts for the policy.
 #pragma once
 
 #include <functional>
@@ -17,8 +18,8 @@
 namespace locus::learner {
 
 struct CaeMetrics {
-  double bce = 0.0;            // mean per-cell binary cross-entropy, over every decoder output
-  double cell_accuracy = 0.0;  // fraction of cells with (sigmoid > 0.5) == obstacle
+  double bce = 0.0;              // mean per-cell binary cross-entropy, over every decoder output
+  double cell_accuracy = 0.0;    // fraction of cells with (sigmoid > 0.5) == obstacle
   double layout_accuracy = 0.0;  // fraction of layouts reconstructed without a single wrong cell
   int64_t layouts = 0;
   // With model.autoencoder.decode_pockets only (else pocket_layouts is -1): how many layouts

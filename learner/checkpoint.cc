@@ -1,10 +1,10 @@
 #include "learner/checkpoint.h"
 
-#include <fmt/format.h>
-#include <google/protobuf/util/message_differencer.h>
-
 #include <algorithm>
 #include <cmath>
+
+#include <fmt/format.h>
+#include <google/protobuf/util/message_differencer.h>
 
 #include "actor/model_factory.h"
 #include "common/config.h"

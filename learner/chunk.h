@@ -11,10 +11,10 @@
 #include <string_view>
 #include <vector>
 
+#include "actor/rollout.h"
 #include "env/types.h"
 #include "idl/locus.h"
 #include "learner/evaluate.h"
-#include "actor/rollout.h"
 
 namespace locus::learner {
 
@@ -24,7 +24,7 @@ enum class ChunkReject {
   kShape,          // shapes differ from the run's, or arrays disagree with the shapes
   kNonFinite,      // NaN / Inf (or an impossible log-prob)
   kInvalidAction,  // an action out of range or masked, an empty mask, a mask not 0/1
-  kBadFlags,       // terminal / episode_end not 0/1, terminal without episode_end, bad episode records
+  kBadFlags,  // terminal / episode_end not 0/1, terminal without episode_end, bad episode records
   kFutureVersion,  // a policy version the learner has not published
   kOutOfOrder,     // a chunk sequence number not after the actor's last one
   kCount
@@ -40,21 +40,22 @@ struct ChunkError {
 // What the learner's run expects of every chunk.
 struct ChunkExpectation {
   std::string run_id;
-  int steps = 0;            // dist.chunk_steps (resolved)
-  int agents = 0;           // streams must be a positive multiple of it
+  int steps = 0;   // dist.chunk_steps (resolved)
+  int agents = 0;  // streams must be a positive multiple of it
   int actor_obs_size = 0, critic_obs_size = 0, embedding_dim = 0, actions = 0;
   int max_streams = 1 << 16;
 };
 
 // Everything that the chunk alone decides (not its version lag or sequence number).
-std::optional<ChunkError> ValidateChunk(const idl::TrajectoryChunk& chunk, const ChunkExpectation& expect);
+std::optional<ChunkError> ValidateChunk(const idl::TrajectoryChunk& chunk,
+                                        const ChunkExpectation& expect);
 
 // Env steps in a validated chunk.
 int64_t ChunkEnvSteps(const idl::TrajectoryChunk& chunk, int agents);
 
 // Concatenates validated chunks of equal `steps` along streams into `out` (time-major, the
 // chunks' streams side by side) and adds their finished episodes to `episodes`.
-void CombineChunks(const std::vector<const idl::TrajectoryChunk*>& chunks, actor::RolloutBuffer* out,
-                   ScenarioSummary* episodes);
+void CombineChunks(const std::vector<const idl::TrajectoryChunk*>& chunks,
+                   actor::RolloutBuffer* out, ScenarioSummary* episodes);
 
 }  // namespace locus::learner

@@ -17,7 +17,9 @@ namespace {
 
 using Clock = ChunkIngest::Clock;
 
-double Seconds(std::chrono::steady_clock::duration d) { return std::chrono::duration<double>(d).count(); }
+double Seconds(std::chrono::steady_clock::duration d) {
+  return std::chrono::duration<double>(d).count();
+}
 
 // The locus-actor next to this program.
 std::string DefaultActorBinary() {
@@ -25,14 +27,16 @@ std::string DefaultActorBinary() {
   const auto self = std::filesystem::read_symlink("/proc/self/exe", ec);
   if (ec) return "locus-actor";
   // build/<preset>/learner/locus-learner -> build/<preset>/actor/locus-actor
-  for (const auto& candidate : {self.parent_path() / "locus-actor", self.parent_path().parent_path() / "actor" / "locus-actor"})
+  for (const auto& candidate : {self.parent_path() / "locus-actor",
+                                self.parent_path().parent_path() / "actor" / "locus-actor"})
     if (std::filesystem::exists(candidate, ec)) return candidate.string();
   return "locus-actor";
 }
 
 }  // namespace
 
-StatusOr<std::unique_ptr<DistributedSource>> DistributedSource::Create(const DistributedOptions& options) {
+StatusOr<std::unique_ptr<DistributedSource>> DistributedSource::Create(
+    const DistributedOptions& options) {
   LOCUS_RETURN_IF_ERROR(dds::CheckTransportOptions(options.transport));
   std::unique_ptr<DistributedSource> s(new DistributedSource());
   s->options_ = options;
@@ -43,7 +47,8 @@ DistributedSource::~DistributedSource() {
   if (spawner_) spawner_->StopAll();
 }
 
-Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id, const config::LocusConfig& config) {
+Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id,
+                                 const config::LocusConfig& config) {
   log_ = log;
   run_id_ = run_id;
   config_ = config;
@@ -69,22 +74,27 @@ Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id,
 }
 
 Status DistributedSource::SpawnActors() {
-  std::vector<std::string> args = {"--domain", std::to_string(options_.transport.domain),
-                                   "--profile", options_.transport.participant_profile,
-                                   "--dds-profiles", options_.transport.profiles_file.empty()
-                                                         ? dds::DefaultProfilesFile()
-                                                         : options_.transport.profiles_file,
-                                   "--envs", std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors))};
+  std::vector<std::string> args = {
+      "--domain",
+      std::to_string(options_.transport.domain),
+      "--profile",
+      options_.transport.participant_profile,
+      "--dds-profiles",
+      options_.transport.profiles_file.empty() ? dds::DefaultProfilesFile()
+                                               : options_.transport.profiles_file,
+      "--envs",
+      std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors))};
   if (!options_.transport.discovery_server.empty()) {
     args.push_back("--discovery-server");
     args.push_back(options_.transport.discovery_server);
   }
-  spawner_ = std::make_unique<ActorSpawner>(options_.actor_binary.empty() ? DefaultActorBinary() : options_.actor_binary,
-                                            args, options_.spawn_actors,
-                                            (std::filesystem::path(options_.run_dir) / "actors").string());
+  spawner_ = std::make_unique<ActorSpawner>(
+      options_.actor_binary.empty() ? DefaultActorBinary() : options_.actor_binary, args,
+      options_.spawn_actors, (std::filesystem::path(options_.run_dir) / "actors").string());
   LOCUS_RETURN_IF_ERROR(spawner_->Start());
   for (int i = 0; i < spawner_->count(); ++i)
-    log_->info("actor {} started (pid {}), log {}/actors/actor-{}.log", i, spawner_->pid(i), options_.run_dir, i);
+    log_->info("actor {} started (pid {}), log {}/actors/actor-{}.log", i, spawner_->pid(i),
+               options_.run_dir, i);
   return Status::Ok();
 }
 
@@ -105,8 +115,9 @@ void DistributedSource::PollActors() {
   ingest_.ExpireActors(now);
 }
 
-StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, actor::RolloutBuffer& out,
-                                          ScenarioSummary& episodes, CollectStats& stats) {
+StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights,
+                                          actor::RolloutBuffer& out, ScenarioSummary& episodes,
+                                          CollectStats& stats) {
   const int64_t version = weights.policy_version();
   LOCUS_RETURN_IF_ERROR(Publish(weights));
   if (!spawner_ && options_.spawn_actors > 0) LOCUS_RETURN_IF_ERROR(SpawnActors());
@@ -123,8 +134,9 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, actor
     if (ingest_.Ready(Clock::now())) break;
     if (Seconds(Clock::now() - last_note) > 10.0) {
       last_note = Clock::now();
-      log_->info("waiting for experience of policy v{}: {} live actor(s), {} chunk(s) in hand ({:.0f} s)", version,
-                 ingest_.live_actors(), ingest_.pending_chunks(), Seconds(last_note - start));
+      log_->info(
+          "waiting for experience of policy v{}: {} live actor(s), {} chunk(s) in hand ({:.0f} s)",
+          version, ingest_.live_actors(), ingest_.pending_chunks(), Seconds(last_note - start));
     }
   }
   ingest_.Take(out, episodes, stats);
@@ -133,7 +145,8 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights, actor
 
 Status DistributedSource::Publish(const model::ModelFile& weights) {
   if (weights.policy_version() == published_) return Status::Ok();
-  LOCUS_RETURN_IF_ERROR(transport_->PublishWeights(run_id_, weights.policy_version(), nn::SerializeModelFile(weights)));
+  LOCUS_RETURN_IF_ERROR(transport_->PublishWeights(run_id_, weights.policy_version(),
+                                                   nn::SerializeModelFile(weights)));
   published_ = weights.policy_version();
   return Status::Ok();
 }

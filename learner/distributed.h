@@ -24,11 +24,11 @@ namespace locus::learner {
 
 struct DistributedOptions {
   dds::TransportOptions transport;
-  int domain = -1;                 // < 0: the run's dist.domain_id (transport.domain is set from it)
-  int spawn_actors = 0;            // local actor processes to run (0: actors join on their own)
-  int min_actors = 0;              // the first update waits for this many live actors (and the spawned)
-  std::string actor_binary;        // locus-actor (default: next to this program)
-  std::string run_dir;             // for RUN_DIR/actors/*.log
+  int domain = -1;           // < 0: the run's dist.domain_id (transport.domain is set from it)
+  int spawn_actors = 0;      // local actor processes to run (0: actors join on their own)
+  int min_actors = 0;        // the first update waits for this many live actors (and the spawned)
+  std::string actor_binary;  // locus-actor (default: next to this program)
+  std::string run_dir;       // for RUN_DIR/actors/*.log
   const std::atomic<bool>* stop = nullptr;
 };
 
@@ -39,9 +39,10 @@ class DistributedSource : public ExperienceSource {
   static StatusOr<std::unique_ptr<DistributedSource>> Create(const DistributedOptions& options);
   ~DistributedSource() override;
 
-  Status Attach(spdlog::logger* log, const std::string& run_id, const config::LocusConfig& config) override;
-  StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out, ScenarioSummary& episodes,
-                         CollectStats& stats) override;
+  Status Attach(spdlog::logger* log, const std::string& run_id,
+                const config::LocusConfig& config) override;
+  StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out,
+                         ScenarioSummary& episodes, CollectStats& stats) override;
   Status Publish(const model::ModelFile& weights) override;
   void Report(const LearnerProgress& progress) override;
   std::string Summary() const override;

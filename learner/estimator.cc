@@ -27,9 +27,12 @@ constexpr uint64_t kSplitStream = 0xE5718;
 enum class Variant { kTransfer, kRandomFrozenTrunk, kScratch };
 const char* VariantName(Variant v) {
   switch (v) {
-    case Variant::kTransfer: return "transfer";
-    case Variant::kRandomFrozenTrunk: return "random_frozen_trunk";
-    case Variant::kScratch: return "scratch";
+    case Variant::kTransfer:
+      return "transfer";
+    case Variant::kRandomFrozenTrunk:
+      return "random_frozen_trunk";
+    case Variant::kScratch:
+      return "scratch";
   }
   return "?";
 }
@@ -56,7 +59,8 @@ struct Split {
 
 }  // namespace
 
-StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy, const config::LocusConfig& config,
+StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy,
+                                             const config::LocusConfig& config,
                                              const EstimatorOptions& options) {
   config::LocusConfig c = config;
   auto* w = c.mutable_env()->mutable_scenario_weights();
@@ -66,8 +70,9 @@ StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy, const conf
   auto game = env::Game::Create(c.env());
   if (!game.ok()) return game.status();
   if (policy.actor->obs_size() != (*game)->actor_obs_size())
-    return InvalidArgument(fmt::format("the policy's actor takes {} observation values, the config's environment gives {}",
-                                       policy.actor->obs_size(), (*game)->actor_obs_size()));
+    return InvalidArgument(fmt::format(
+        "the policy's actor takes {} observation values, the config's environment gives {}",
+        policy.actor->obs_size(), (*game)->actor_obs_size()));
   GreedyModelPolicy greedy(&policy);
   env::State state(*game);
   const int n = state.num_agents(), size = (*game)->actor_obs_size();
@@ -88,7 +93,8 @@ StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy, const conf
     ++d.episodes_rolled;
     while (!state.done()) {
       greedy.Act(state, actions);
-      const int flags = static_cast<int>(std::count(actions.begin(), actions.end(), env::kActionFlagUnreachable));
+      const int flags =
+          static_cast<int>(std::count(actions.begin(), actions.end(), env::kActionFlagUnreachable));
       if (2 * flags > n) {
         const env::Cell s = state.board().source;
         for (int a = 0; a < n; ++a) {
@@ -108,32 +114,42 @@ StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy, const conf
   return d;
 }
 
-StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, const config::LocusConfig& config,
+StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
+                                       const config::LocusConfig& config,
                                        const EstimatorOptions& options) {
   auto bundle = nn::ModelBundle::FromFile(policy_file, "--model");
   if (!bundle.ok()) return bundle.status();
-  if (bundle->actor->head_index("action") < 0) return InvalidArgument("--model: the actor has no action head");
+  if (bundle->actor->head_index("action") < 0)
+    return InvalidArgument("--model: the actor has no action head");
   auto data = CollectEstimatorData(*bundle, config, options);
   if (!data.ok()) return data.status();
   EstimatorResult result;
   result.data = std::move(data).value();
   const EstimatorData& d = result.data;
   if (d.episodes_flagged < 5)
-    return FailedPrecondition(fmt::format(
-        "the policy flagged 'unreachable' in only {} of {} unreachable episodes; an estimator needs a "
-        "policy that flags (train it longer)", d.episodes_flagged, d.episodes_rolled));
+    return FailedPrecondition(
+        fmt::format("the policy flagged 'unreachable' in only {} of {} unreachable episodes; an "
+                    "estimator needs a "
+                    "policy that flags (train it longer)",
+                    d.episodes_flagged, d.episodes_rolled));
 
   // Split by episode.
   std::vector<int64_t> episodes;
   for (int64_t e : d.episode)
     if (episodes.empty() || episodes.back() != e) episodes.push_back(e);
   Rng split_rng(DeriveSeed(options.seed, {kSplitStream}));
-  for (size_t i = episodes.size(); i > 1; --i) std::swap(episodes[i - 1], episodes[split_rng.UniformInt(i)]);
-  const size_t n_val = std::max<size_t>(1, static_cast<size_t>(options.validation_fraction * episodes.size()));
-  std::set<int64_t> val_eps(episodes.begin(), episodes.begin() + static_cast<std::ptrdiff_t>(n_val));
+  for (size_t i = episodes.size(); i > 1; --i)
+    std::swap(episodes[i - 1], episodes[split_rng.UniformInt(i)]);
+  const size_t n_val =
+      std::max<size_t>(1, static_cast<size_t>(options.validation_fraction * episodes.size()));
+  std::set<int64_t> val_eps(episodes.begin(),
+                            episodes.begin() + static_cast<std::ptrdiff_t>(n_val));
   Split split;
-  for (size_t r = 0; r < d.episode.size(); ++r) (val_eps.count(d.episode[r]) ? split.validation : split.train).push_back(static_cast<int64_t>(r));
-  if (split.train.empty()) return FailedPrecondition("no training rows after the split (more --episodes)");
+  for (size_t r = 0; r < d.episode.size(); ++r)
+    (val_eps.count(d.episode[r]) ? split.validation : split.train)
+        .push_back(static_cast<int64_t>(r));
+  if (split.train.empty())
+    return FailedPrecondition("no training rows after the split (more --episodes)");
   result.train_rows = static_cast<int64_t>(split.train.size());
   result.validation_rows = static_cast<int64_t>(split.validation.size());
   result.validation_episodes = static_cast<int64_t>(n_val);
@@ -145,7 +161,8 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
   const double height_m = config.env().height() * config.env().cell_size_m();
 
   std::vector<Variant> variants = {Variant::kTransfer};
-  if (options.comparisons) variants.insert(variants.end(), {Variant::kRandomFrozenTrunk, Variant::kScratch});
+  if (options.comparisons)
+    variants.insert(variants.end(), {Variant::kRandomFrozenTrunk, Variant::kScratch});
   std::unique_ptr<Net> deployed;
   for (Variant v : variants) {
     const auto start = std::chrono::steady_clock::now();
@@ -162,7 +179,8 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
     EstimatorVariantResult vr;
     vr.variant = VariantName(v);
     const int B = options.batch_size;
-    std::vector<float> obs(static_cast<size_t>(B) * size), emb(static_cast<size_t>(B) * dim), tgt(2 * B), d_est(2 * B);
+    std::vector<float> obs(static_cast<size_t>(B) * size), emb(static_cast<size_t>(B) * dim),
+        tgt(2 * B), d_est(2 * B);
     auto gather = [&](const std::vector<int64_t>& rows, size_t from, int count) {
       for (int i = 0; i < count; ++i) {
         const int64_t r = rows[from + i];
@@ -188,7 +206,8 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
     std::vector<int64_t> order = split.train;
     Rng shuffle(DeriveSeed(options.seed, {0xE571A, static_cast<uint64_t>(v)}));
     for (int epoch = 1; epoch <= options.epochs; ++epoch) {
-      for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.UniformInt(i)]);
+      for (size_t i = order.size(); i > 1; --i)
+        std::swap(order[i - 1], order[shuffle.UniformInt(i)]);
       double sum = 0;
       for (size_t at = 0; at < order.size(); at += B) {
         const int count = static_cast<int>(std::min<size_t>(B, order.size() - at));
@@ -201,7 +220,8 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
         net->Backward(d_heads, count);
         adam.Step(net->params(), net->grads());
       }
-      result.curve.push_back({vr.variant, epoch, sum / order.size(), evaluate(split.validation, nullptr)});
+      result.curve.push_back(
+          {vr.variant, epoch, sum / order.size(), evaluate(split.validation, nullptr)});
     }
     vr.train_mse = evaluate(split.train, nullptr);
     std::vector<float> preds;
@@ -221,7 +241,8 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
     for (const auto& [ep, t] : team)
       errors.push_back(std::hypot((t[0] / t[2] - t[3]) * width_m, (t[1] / t[2] - t[4]) * height_m));
     std::sort(errors.begin(), errors.end());
-    vr.mean_error_m = errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
+    vr.mean_error_m =
+        errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
     vr.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
     int64_t trained = 0;
     for (const auto& s : net->slots()) {
@@ -247,15 +268,20 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, cons
     double mse = 0;
     for (int64_t r : split.validation) {
       truth[d.episode[r]] = {d.target[2 * r], d.target[2 * r + 1]};
-      mse += ((d.target[2 * r] - mx) * (d.target[2 * r] - mx) + (d.target[2 * r + 1] - my) * (d.target[2 * r + 1] - my)) / 2;
+      mse += ((d.target[2 * r] - mx) * (d.target[2 * r] - mx) +
+              (d.target[2 * r + 1] - my) * (d.target[2 * r + 1] - my)) /
+             2;
     }
     std::vector<double> errors;
-    for (const auto& [ep, t] : truth) errors.push_back(std::hypot((mx - t.first) * width_m, (my - t.second) * height_m));
+    for (const auto& [ep, t] : truth)
+      errors.push_back(std::hypot((mx - t.first) * width_m, (my - t.second) * height_m));
     std::sort(errors.begin(), errors.end());
     EstimatorVariantResult base;
     base.variant = "mean_baseline";
-    base.validation_mse = split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
-    base.mean_error_m = errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
+    base.validation_mse =
+        split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
+    base.mean_error_m =
+        errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
     base.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
     result.variants.push_back(base);
   }

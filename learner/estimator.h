@@ -19,13 +19,13 @@
 namespace locus::learner {
 
 struct EstimatorOptions {
-  int64_t episodes = 2000;       // unreachable episodes rolled out
+  int64_t episodes = 2000;           // unreachable episodes rolled out
   double validation_fraction = 0.2;  // of the episodes (split by episode)
   int epochs = 40;
   int batch_size = 64;
   double learning_rate = 1e-3;
-  uint64_t seed = 0x357;         // episodes, split, head init and minibatch order
-  bool comparisons = true;       // also random-frozen-trunk and from-scratch
+  uint64_t seed = 0x357;    // episodes, split, head init and minibatch order
+  bool comparisons = true;  // also random-frozen-trunk and from-scratch
 };
 
 // The recorded data: one row per agent at each episode's flag step.
@@ -43,7 +43,7 @@ struct EstimatorEpoch {
 };
 
 struct EstimatorVariantResult {
-  std::string variant;   // "transfer", "random_frozen_trunk", "scratch"
+  std::string variant;  // "transfer", "random_frozen_trunk", "scratch"
   double train_mse = 0, validation_mse = 0;
   double mean_error_m = 0, median_error_m = 0;  // team estimate (mean of its agents'), held out
   int64_t trained_params = 0;
@@ -59,10 +59,12 @@ struct EstimatorResult {
 };
 
 // Rolls out `policy` (greedy) on unreachable episodes of `config`'s environment.
-StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy, const config::LocusConfig& config,
+StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy,
+                                             const config::LocusConfig& config,
                                              const EstimatorOptions& options);
 
-StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file, const config::LocusConfig& config,
+StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
+                                       const config::LocusConfig& config,
                                        const EstimatorOptions& options);
 
 }  // namespace locus::learner

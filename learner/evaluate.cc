@@ -115,8 +115,8 @@ EvalSummary Evaluate(std::shared_ptr<const env::Game> game, TeamPolicy& policy,
     while (!state.done()) {
       for (int a = 0; a < n; ++a) {
         previous[a] = state.agent_cell(a);
-        state.LegalActionMask(a, std::span<uint8_t>(masks).subspan(a * env::kNumActions,
-                                                                    env::kNumActions));
+        state.LegalActionMask(
+            a, std::span<uint8_t>(masks).subspan(a * env::kNumActions, env::kNumActions));
       }
       policy.Act(state, actions);
       for (int a = 0; a < n; ++a)
@@ -124,7 +124,8 @@ EvalSummary Evaluate(std::shared_ptr<const env::Game> game, TeamPolicy& policy,
                             masks[a * env::kNumActions + actions[a]] != 0,
                         "policy chose an out-of-range or masked action");
       state.ApplyActions(actions);
-      if (options.episode_log) LogStep(*options.episode_log, episode, state, previous, masks, actions);
+      if (options.episode_log)
+        LogStep(*options.episode_log, episode, state, previous, masks, actions);
     }
     summary.Add(state.stats());
   }

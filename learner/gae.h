@@ -20,7 +20,6 @@ namespace locus::learner {
 void ComputeGae(int steps, int streams, std::span<const float> rewards,
                 std::span<const float> values, std::span<const float> next_values,
                 std::span<const uint8_t> terminal, std::span<const uint8_t> episode_end,
-                double gamma, double lambda, std::span<float> advantages,
-                std::span<float> returns);
+                double gamma, double lambda, std::span<float> advantages, std::span<float> returns);
 
 }  // namespace locus::learner

@@ -10,16 +10,20 @@ namespace locus::learner {
 
 using dds::fdds::SampleInfo;
 
-StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(const dds::TransportOptions& options) {
+StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(
+    const dds::TransportOptions& options) {
   std::unique_ptr<LearnerTransport> t(new LearnerTransport());
   auto p = dds::Participant::Create(options);
   if (!p.ok()) return p.status();
   t->participant_ = std::move(p).value();
   dds::Participant& part = *t->participant_;
   auto w = part.WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
-  auto s = part.WriterOn<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic, dds::kStatusWriterProfile);
-  auto c = part.ReaderOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic, dds::kTrajectoryReaderProfile);
-  auto h = part.ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic, dds::kHeartbeatReaderProfile);
+  auto s = part.WriterOn<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic,
+                                                       dds::kStatusWriterProfile);
+  auto c = part.ReaderOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic,
+                                                         dds::kTrajectoryReaderProfile);
+  auto h = part.ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                        dds::kHeartbeatReaderProfile);
   if (!w.ok()) return w.status();
   if (!s.ok()) return s.status();
   if (!c.ok()) return c.status();
@@ -31,18 +35,21 @@ StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(const dds::
   return t;
 }
 
-Status LearnerTransport::PublishWeights(const std::string& run_id, int64_t version, std::string_view model_bytes) {
+Status LearnerTransport::PublishWeights(const std::string& run_id, int64_t version,
+                                        std::string_view model_bytes) {
   idl::Weights w;
   w.schema_version(idl::kSchemaVersion);
   w.run_id(run_id);
   w.policy_version(version);
   w.model().assign(model_bytes.begin(), model_bytes.end());
   if (!weights_->write(&w))
-    return Internal(fmt::format("DDS write of weights v{} ({} bytes) failed", version, model_bytes.size()));
+    return Internal(
+        fmt::format("DDS write of weights v{} ({} bytes) failed", version, model_bytes.size()));
   return Status::Ok();
 }
 
-void LearnerTransport::TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out) {
+void LearnerTransport::TakeChunks(std::chrono::milliseconds wait,
+                                  std::vector<idl::TrajectoryChunk>* out) {
   if (chunks_->get_unread_count() == 0) {
     const double s = std::chrono::duration<double>(wait).count();
     chunks_->wait_for_unread_message(eprosima::fastrtps::Duration_t(s));
@@ -50,7 +57,8 @@ void LearnerTransport::TakeChunks(std::chrono::milliseconds wait, std::vector<id
   SampleInfo info;
   idl::TrajectoryChunk chunk;
   // A bounded batch, so that a stream faster than the learner cannot keep it here.
-  for (int i = 0; i < 64 && chunks_->take_next_sample(&chunk, &info) == ReturnCode_t::RETCODE_OK; ++i)
+  for (int i = 0; i < 64 && chunks_->take_next_sample(&chunk, &info) == ReturnCode_t::RETCODE_OK;
+       ++i)
     if (info.valid_data) out->push_back(std::move(chunk));
 }
 

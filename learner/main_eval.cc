@@ -10,13 +10,13 @@
 #include <fmt/format.h>
 
 #include "common/config.h"
+#include "common/file_util.h"
+#include "common/nn/model_bundle.h"
+#include "common/nn/threads.h"
 #include "env/game.h"
 #include "learner/evaluate.h"
 #include "learner/model_forward.h"
 #include "learner/model_policy.h"
-#include "common/nn/threads.h"
-#include "common/file_util.h"
-#include "common/nn/model_bundle.h"
 
 namespace {
 
@@ -36,8 +36,7 @@ int main(int argc, char** argv) {
   std::string scenario_name;
   std::string episode_log_path;
   bool json_output = false;
-  app.add_option("--policy", policy_name, "Policy to evaluate")
-      ->check(CLI::IsMember({"uniform"}));
+  app.add_option("--policy", policy_name, "Policy to evaluate")->check(CLI::IsMember({"uniform"}));
   std::string eval_model_path;
   app.add_option("--model", eval_model_path,
                  "Evaluate this model file's actor, greedy (masked argmax); the config defaults to "
@@ -51,7 +50,8 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"reachable", "unreachable", "absent"}));
   app.add_option("--episode-log", episode_log_path, "Write one JSON object per step (JSON Lines)");
   app.add_flag("--json", json_output, "Print the summary as JSON");
-  auto* forward = app.add_subcommand("model-forward", "run a model on observations from a JSON file");
+  auto* forward =
+      app.add_subcommand("model-forward", "run a model on observations from a JSON file");
   std::string model_path, input_path;
   forward->add_option("--model", model_path, "Model file")->required()->check(CLI::ExistingFile);
   forward->add_option("--input", input_path, "Observations (JSON, docs/MODEL_FORMAT.md)")
@@ -120,17 +120,17 @@ int main(int argc, char** argv) {
   if (model) {
     const auto& actor = *model->actor;
     if (actor.obs_size() != (*game)->actor_obs_size())
-      return Fail(fmt::format("{}: the actor takes {} x {} x {} observations, the config's env gives "
-                              "{} channels of {} x {}",
-                              eval_model_path, actor.spec().in_channels, actor.spec().window,
-                              actor.spec().window, (*game)->actor_channels(), config->env().window(),
-                              config->env().window()));
+      return Fail(fmt::format(
+          "{}: the actor takes {} x {} x {} observations, the config's env gives "
+          "{} channels of {} x {}",
+          eval_model_path, actor.spec().in_channels, actor.spec().window, actor.spec().window,
+          (*game)->actor_channels(), config->env().window(), config->env().window()));
     if (model->encoder && (model->encoder->spec().height != config->env().height() ||
                            model->encoder->spec().width != config->env().width()))
-      return Fail(fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
-                              eval_model_path, model->encoder->spec().height,
-                              model->encoder->spec().width, config->env().height(),
-                              config->env().width()));
+      return Fail(
+          fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
+                      eval_model_path, model->encoder->spec().height, model->encoder->spec().width,
+                      config->env().height(), config->env().width()));
     locus::nn::SetNumThreads(1);  // batch-N decisions: one thread is fastest
     policy = std::make_unique<locus::learner::GreedyModelPolicy>(
         &*model, fmt::format("model v{}", model->policy_version));
@@ -156,9 +156,9 @@ int main(int argc, char** argv) {
                            options.seed);
   // The last three columns: the episodes a wrong "no target" or "target unreachable" majority
   // flag ended, and the time-outs.
-  std::cout << fmt::format("{:<12} {:>8} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}\n",
-                           "scenario", "episodes", "success", "length", "cost", "return",
-                           "wrong:abs", "wrong:unr", "timeouts");
+  std::cout << fmt::format("{:<12} {:>8} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}\n", "scenario",
+                           "episodes", "success", "length", "cost", "return", "wrong:abs",
+                           "wrong:unr", "timeouts");
   auto row = [](const std::string& name, const locus::learner::ScenarioSummary& s) {
     std::cout << fmt::format(
         "{:<12} {:>8} {:>8.1f}% {:>9.2f} {:>9.2f} {:>10.2f} {:>9} {:>9} {:>9}\n", name, s.episodes,

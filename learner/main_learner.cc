@@ -1,5 +1,6 @@
 // locus-learner: the learner process.
-//   --config FILE --out RUN_DIR [--spawn-actors K] [--domain D] [--profile P] [--discovery-server IP:PORT]
+//   --config FILE --out RUN_DIR [--spawn-actors K] [--domain D] [--profile P] [--discovery-server
+//   IP:PORT]
 //                                             the distributed learner: actors over DDS
 //   --serial --config FILE --out RUN_DIR      train in one process (rollouts + PPO, no DDS)
 //   [--serial] --resume RUN_DIR [--config FILE] continue a run from its newest valid checkpoint
@@ -8,9 +9,11 @@
 //   init-model --config FILE --out FILE [--encoder FILE]
 //                                             a freshly initialised actor + critic model file
 //   fit-estimator --model POLICY [--config FILE] --out FILE
-//                                             the transfer-learned estimate head (learner/estimator.h)
+//                                             the transfer-learned estimate head
+//                                             (learner/estimator.h)
 //   serve-weights --model FILE [--domain D] [--profile P] [--discovery-server IP:PORT]
-//                                             publishes a fixed model on locus/weights until stopped
+//                                             publishes a fixed model on locus/weights until
+//                                             stopped
 #include <unistd.h>
 
 #include <atomic>
@@ -22,17 +25,17 @@
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 
+#include "actor/model_factory.h"
 #include "common/config.h"
 #include "common/file_util.h"
-#include "common/stop_signal.h"
 #include "common/nn/model_io.h"
 #include "common/nn/threads.h"
+#include "common/stop_signal.h"
 #include "env/game.h"
 #include "learner/cae_pretrain.h"
 #include "learner/distributed.h"
 #include "learner/estimator.h"
 #include "learner/learner_transport.h"
-#include "actor/model_factory.h"
 #include "learner/trainer.h"
 
 namespace {
@@ -52,9 +55,9 @@ int PretrainCae(const std::string& config_path, const std::string& out_path, boo
   int last_decile = -1;
   auto progress = [&](const locus::learner::CaeProgress& p) {
     const double frac = double(p.layouts_done) / double(p.layouts_total);
-    const std::string line = fmt::format(
-        "pretrain-cae {:>3.0f}%  {}/{} layouts  train BCE {:.4f}  {:.0f} layouts/s", 100 * frac,
-        p.layouts_done, p.layouts_total, p.train_bce, p.layouts_per_sec);
+    const std::string line =
+        fmt::format("pretrain-cae {:>3.0f}%  {}/{} layouts  train BCE {:.4f}  {:.0f} layouts/s",
+                    100 * frac, p.layouts_done, p.layouts_total, p.train_bce, p.layouts_per_sec);
     if (tty) {
       std::fprintf(stderr, "\r%s   ", line.c_str());
       if (p.layouts_done == p.layouts_total) std::fprintf(stderr, "\n");
@@ -68,7 +71,8 @@ int PretrainCae(const std::string& config_path, const std::string& out_path, boo
 
   locus::model::ModelFile file;
   *file.add_networks() = locus::nn::ExportNetwork("layout_encoder", *result->encoder);
-  if (keep_decoder) *file.add_networks() = locus::nn::ExportNetwork("layout_decoder", *result->decoder);
+  if (keep_decoder)
+    *file.add_networks() = locus::nn::ExportNetwork("layout_decoder", *result->decoder);
   *file.mutable_config() = *config;
   locus::Status written = locus::nn::WriteModelFile(out_path, file);
   if (!written.ok()) return Fail(written.message());
@@ -111,7 +115,8 @@ int InitModel(const std::string& config_path, const std::string& out_path,
   return 0;
 }
 
-int FitEstimatorCommand(const std::string& model_path, const std::string& config_path, const std::string& out_path,
+int FitEstimatorCommand(const std::string& model_path, const std::string& config_path,
+                        const std::string& out_path,
                         const locus::learner::EstimatorOptions& options) {
   auto file = locus::nn::ReadModelFile(model_path);
   if (!file.ok()) return Fail(file.status().message());
@@ -168,17 +173,23 @@ int ServeWeights(const std::string& model_path, const locus::dds::TransportOptio
   if (!file.ok()) return Fail(file.status().message());
   auto bundle = locus::nn::ModelBundle::FromFile(*file, model_path);
   if (!bundle.ok()) return Fail(bundle.status().message());
-  if (!file->has_config()) return Fail(model_path + " carries no config (agents take theirs from the weights)");
+  if (!file->has_config())
+    return Fail(model_path + " carries no config (agents take theirs from the weights)");
   file->clear_training();
   for (auto& net : *file->mutable_networks()) net.clear_adam();
   auto t = locus::learner::LearnerTransport::Create(transport);
   if (!t.ok()) return Fail(t.status().message());
   const std::string run_id = "serve:" + std::filesystem::path(model_path).filename().string();
-  locus::Status published = (*t)->PublishWeights(run_id, file->policy_version(), locus::nn::SerializeModelFile(*file));
+  locus::Status published =
+      (*t)->PublishWeights(run_id, file->policy_version(), locus::nn::SerializeModelFile(*file));
   if (!published.ok()) return Fail(published.message());
-  std::fprintf(stderr, "locus-learner serve-weights: %s (policy v%lld) on locus/weights, DDS domain %d; Ctrl-C stops\n",
-               model_path.c_str(), static_cast<long long>(file->policy_version()), transport.domain);
-  while (!stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(100));  // until a signal
+  std::fprintf(stderr,
+               "locus-learner serve-weights: %s (policy v%lld) on locus/weights, DDS domain %d; "
+               "Ctrl-C stops\n",
+               model_path.c_str(), static_cast<long long>(file->policy_version()),
+               transport.domain);
+  while (!stop.load())
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));  // until a signal
   return 0;
 }
 
@@ -198,9 +209,11 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     if (!loaded.ok()) return Fail(loaded.status().message());
     config = *loaded;
   }
-  if (resume_dir.empty() && config_path.empty()) return Fail("training needs --config FILE (or --resume RUN_DIR)");
+  if (resume_dir.empty() && config_path.empty())
+    return Fail("training needs --config FILE (or --resume RUN_DIR)");
   if (resume_dir.empty() && out_dir.empty()) return Fail("training needs --out RUN_DIR");
-  if (dist.serial && dist.spawn_actors > 0) return Fail("--spawn-actors is for the distributed learner; drop --serial");
+  if (dist.serial && dist.spawn_actors > 0)
+    return Fail("--spawn-actors is for the distributed learner; drop --serial");
   if (!resume_dir.empty() && !out_dir.empty() && out_dir != resume_dir)
     return Fail("--resume RUN_DIR continues that run in place; leave out --out");
   // First SIGINT/SIGTERM: the trainer checkpoints and stops; a second one kills as usual.
@@ -250,27 +263,34 @@ int main(int argc, char** argv) {
   std::string train_config, train_out, resume_dir;
   int64_t stop_after = 0;
   app.add_flag("--serial", dist.serial, "Train in one process: rollouts and updates here, no DDS");
-  app.add_option("--spawn-actors", dist.spawn_actors, "Start (and restart) this many local locus-actor processes")
+  app.add_option("--spawn-actors", dist.spawn_actors,
+                 "Start (and restart) this many local locus-actor processes")
       ->check(CLI::Range(1, 999));
-  app.add_option("--min-actors", dist.min_actors,
-                 "The first update waits (up to dist.sync_patience_s) until this many actors are live")
+  app.add_option(
+         "--min-actors", dist.min_actors,
+         "The first update waits (up to dist.sync_patience_s) until this many actors are live")
       ->check(CLI::Range(1, 100000));
   app.add_option("--domain", dist.domain, "DDS domain id (default: the config's dist.domain_id)")
       ->check(CLI::Range(0, 232));
-  app.add_option("--profile", dist.profile, "DDS participant profile: locus_shm (one host) or locus_udp (several)");
+  app.add_option("--profile", dist.profile,
+                 "DDS participant profile: locus_shm (one host) or locus_udp (several)");
   app.add_option("--discovery-server", dist.discovery_server,
                  "IP:PORT of a Fast DDS discovery server (use with --profile locus_udp)");
-  app.add_option("--dds-profiles", dist.dds_profiles,
-                 "Fast DDS XML profiles (default: $LOCUS_DDS_PROFILES or deploy/dds/locus_profiles.xml)")
+  app.add_option(
+         "--dds-profiles", dist.dds_profiles,
+         "Fast DDS XML profiles (default: $LOCUS_DDS_PROFILES or deploy/dds/locus_profiles.xml)")
       ->check(CLI::ExistingFile);
-  app.add_option("--config", train_config, "Run config (text-format LocusConfig)")->check(CLI::ExistingFile);
+  app.add_option("--config", train_config, "Run config (text-format LocusConfig)")
+      ->check(CLI::ExistingFile);
   app.add_option("--out", train_out, "Run directory to create (checkpoints, CSVs, policy.pb)");
-  app.add_option("--resume", resume_dir, "Continue the run in this directory from its newest valid checkpoint")
+  app.add_option("--resume", resume_dir,
+                 "Continue the run in this directory from its newest valid checkpoint")
       ->check(CLI::ExistingDirectory);
   app.add_option("--stop-after-updates", stop_after,
                  "Checkpoint and stop once the run has done this many updates in total")
       ->check(CLI::PositiveNumber);
-  auto* cae = app.add_subcommand("pretrain-cae", "train the layout autoencoder and save the encoder");
+  auto* cae =
+      app.add_subcommand("pretrain-cae", "train the layout autoencoder and save the encoder");
   std::string config_path, out_path;
   bool keep_decoder = false;
   cae->add_option("--config", config_path, "Run config (text-format LocusConfig)")
@@ -284,28 +304,42 @@ int main(int argc, char** argv) {
   init->add_option("--out", init_out, "Model file to write")->required();
   init->add_option("--encoder", init_encoder, "Pre-trained layout encoder (default: random)")
       ->check(CLI::ExistingFile);
-  auto* fit = app.add_subcommand("fit-estimator", "train the estimate head on the policy's frozen trunk");
+  auto* fit =
+      app.add_subcommand("fit-estimator", "train the estimate head on the policy's frozen trunk");
   std::string fit_model, fit_config, fit_out;
   locus::learner::EstimatorOptions fit_options;
-  fit->add_option("--model", fit_model, "Trained policy (policy.pb)")->required()->check(CLI::ExistingFile);
-  fit->add_option("--config", fit_config, "Config (default: the one saved in the model)")->check(CLI::ExistingFile);
-  fit->add_option("--out", fit_out, "Model file to write (actor with action + estimate heads)")->required();
-  fit->add_option("--episodes", fit_options.episodes, "Unreachable episodes to roll out")->check(CLI::Range(10, 10000000));
+  fit->add_option("--model", fit_model, "Trained policy (policy.pb)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  fit->add_option("--config", fit_config, "Config (default: the one saved in the model)")
+      ->check(CLI::ExistingFile);
+  fit->add_option("--out", fit_out, "Model file to write (actor with action + estimate heads)")
+      ->required();
+  fit->add_option("--episodes", fit_options.episodes, "Unreachable episodes to roll out")
+      ->check(CLI::Range(10, 10000000));
   fit->add_option("--epochs", fit_options.epochs, "Training epochs")->check(CLI::Range(1, 100000));
-  fit->add_option("--lr", fit_options.learning_rate, "Adam learning rate")->check(CLI::Range(1e-7, 1.0));
-  fit->add_option("--validation-fraction", fit_options.validation_fraction, "Held-out share of the episodes")
+  fit->add_option("--lr", fit_options.learning_rate, "Adam learning rate")
+      ->check(CLI::Range(1e-7, 1.0));
+  fit->add_option("--validation-fraction", fit_options.validation_fraction,
+                  "Held-out share of the episodes")
       ->check(CLI::Range(0.01, 0.9));
   fit->add_option("--seed", fit_options.seed, "Episodes, split and initialisation");
   bool no_comparisons = false;
-  fit->add_flag("--no-comparisons", no_comparisons, "Skip the random-trunk and from-scratch comparisons");
-  auto* serve = app.add_subcommand("serve-weights", "publish a fixed model on the weights topic (no training)");
+  fit->add_flag("--no-comparisons", no_comparisons,
+                "Skip the random-trunk and from-scratch comparisons");
+  auto* serve = app.add_subcommand("serve-weights",
+                                   "publish a fixed model on the weights topic (no training)");
   std::string serve_model;
   locus::dds::TransportOptions serve_transport;
-  serve->add_option("--model", serve_model, "Model file to serve")->required()->check(CLI::ExistingFile);
+  serve->add_option("--model", serve_model, "Model file to serve")
+      ->required()
+      ->check(CLI::ExistingFile);
   serve->add_option("--domain", serve_transport.domain, "DDS domain id")->check(CLI::Range(0, 232));
   serve->add_option("--profile", serve_transport.participant_profile, "DDS participant profile");
-  serve->add_option("--discovery-server", serve_transport.discovery_server, "IP:PORT of a discovery server");
-  serve->add_option("--dds-profiles", serve_transport.profiles_file, "Fast DDS XML profiles")->check(CLI::ExistingFile);
+  serve->add_option("--discovery-server", serve_transport.discovery_server,
+                    "IP:PORT of a discovery server");
+  serve->add_option("--dds-profiles", serve_transport.profiles_file, "Fast DDS XML profiles")
+      ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
   if (fit->parsed()) {
     fit_options.comparisons = !no_comparisons;

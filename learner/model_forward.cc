@@ -82,16 +82,16 @@ StatusOr<json> ModelForward(nn::ModelBundle& model, const json& input) {
         const float* e = model.encoder->Forward(layout.data(), 1);
         std::copy_n(e, emb_dim, embedding.begin());
       } else {
-        return InvalidArgument(
-            fmt::format("observations[{}]: needs \"layout\" (h*w) or \"embedding\" ({})", i, emb_dim));
+        return InvalidArgument(fmt::format(
+            "observations[{}]: needs \"layout\" (h*w) or \"embedding\" ({})", i, emb_dim));
       }
     }
     actor.Forward(obs.data(), embedding.data(), 1);
     const float* logits = actor.head_output(action_head);
     for (int a = 0; a < actions; ++a)
       if (!std::isfinite(logits[a]))
-        return InvalidArgument(fmt::format(
-            "observations[{}]: the actor's logits are not finite for this input", i));
+        return InvalidArgument(
+            fmt::format("observations[{}]: the actor's logits are not finite for this input", i));
     nn::MaskedLogSoftmax(logits, mask.data(), 1, actions, logp.data());
     json probs = json::array(), logits_json = json::array();
     for (int a = 0; a < actions; ++a) {
@@ -109,7 +109,8 @@ StatusOr<json> ModelForward(nn::ModelBundle& model, const json& input) {
     }
     if (o.contains("critic")) {
       if (!model.critic)
-        return InvalidArgument(fmt::format("observations[{}].critic given but the model has no critic", i));
+        return InvalidArgument(
+            fmt::format("observations[{}].critic given but the model has no critic", i));
       LOCUS_RETURN_IF_ERROR(ReadField(o, i, "critic", model.critic->obs_size(), critic_obs));
       model.critic->Forward(critic_obs.data(), embedding.data(), 1);
       out["value"] = model.critic->head_output(model.critic->head_index("value"))[0];

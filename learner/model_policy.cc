@@ -51,7 +51,8 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
   const int n = venv.num_agents(), rows = venv.rows(), A = env::kNumActions;
   const int dim = actor.spec().embedding_dim;
   const size_t hw = game->layout_size();
-  std::vector<float> env_emb(static_cast<size_t>(num_envs) * dim), row_emb(static_cast<size_t>(rows) * dim);
+  std::vector<float> env_emb(static_cast<size_t>(num_envs) * dim),
+      row_emb(static_cast<size_t>(rows) * dim);
   std::vector<int> actions(rows);
   EvalSummary summary;
   // Each env has a budget of `steps`. Every episode that starts within it counts and runs to
@@ -69,12 +70,14 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
         std::copy_n(emb, dim, env_emb.begin() + static_cast<size_t>(e) * dim);
       }
       for (int r = 0; r < rows; ++r)
-        std::copy_n(env_emb.begin() + (r / n) * dim, dim, row_emb.begin() + static_cast<size_t>(r) * dim);
+        std::copy_n(env_emb.begin() + (r / n) * dim, dim,
+                    row_emb.begin() + static_cast<size_t>(r) * dim);
     }
     actor.Forward(venv.actor_obs().data(), row_emb.data(), rows);
     const float* logits = actor.head_output(action_head);
     for (int r = 0; r < rows; ++r)
-      actions[r] = nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, venv.masks().data() + r * A, A);
+      actions[r] =
+          nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, venv.masks().data() + r * A, A);
     venv.Step(actions);
     // finished() holds one episode per env with resets() set, in env order.
     size_t f = 0;

@@ -46,7 +46,9 @@ PpoUpdater::PpoUpdater(const config::PpoConfig& config, nn::ModelBundle* model)
       actor_opt_(model->actor->num_params(), AdamFor(config)),
       critic_opt_(model->critic->num_params(), AdamFor(config)) {}
 
-actor::ValueScale PpoUpdater::value_scale() const { return actor::ValueScaleOf(config_, value_norm_); }
+actor::ValueScale PpoUpdater::value_scale() const {
+  return actor::ValueScaleOf(config_, value_norm_);
+}
 
 PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng& shuffle) {
   const int64_t n = ro.size();
@@ -167,8 +169,8 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
             critic.Forward(mb_critic_.data(), mb_emb_.data(), b);
           });
       const nn::PpoLossStats ls =
-          nn::PpoLoss(mb, actor.head_output(action_head), critic.head_output(value_head),
-                      loss_opts, scratch_.data(), d_logits_.data(), d_values_.data());
+          nn::PpoLoss(mb, actor.head_output(action_head), critic.head_output(value_head), loss_opts,
+                      scratch_.data(), d_logits_.data(), d_values_.data());
       if (!std::isfinite(ls.total)) {
         ++st.skipped;
         continue;
@@ -202,7 +204,8 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
       sum_gn_c += gn_c;
     }
     st.epochs = epoch + 1;
-    if (config_.target_kl() > 0 && epoch_batches > 0 && epoch_kl / epoch_batches > config_.target_kl())
+    if (config_.target_kl() > 0 && epoch_batches > 0 &&
+        epoch_kl / epoch_batches > config_.target_kl())
       break;
   }
   if (counted > 0) {

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "actor/rollout.h"
 #include "common/nn/losses.h"
 #include "common/nn/model_bundle.h"
 #include "common/nn/optim.h"
@@ -17,7 +18,6 @@
 #include "common/rng.h"
 #include "common/running_stats.h"
 #include "common/status.h"
-#include "actor/rollout.h"
 
 namespace locus::learner {
 
@@ -27,11 +27,11 @@ struct PpoUpdateStats {
   double actor_grad_norm = 0, critic_grad_norm = 0;  // mean, before clipping
   double learning_rate = 0;
   double mean_advantage = 0, mean_return = 0, mean_value = 0;
-  int epochs = 0;           // run (fewer than configured when target_kl stopped them)
-  int minibatches = 0;      // Adam steps taken
-  int skipped = 0;          // minibatches skipped for a non-finite loss or gradient
+  int epochs = 0;       // run (fewer than configured when target_kl stopped them)
+  int minibatches = 0;  // Adam steps taken
+  int skipped = 0;      // minibatches skipped for a non-finite loss or gradient
   int64_t samples = 0;
-  bool cancelled = false;   // the stop flag was raised: the networks are part-updated
+  bool cancelled = false;  // the stop flag was raised: the networks are part-updated
 };
 
 class PpoUpdater {

@@ -1,13 +1,13 @@
 #include "learner/run_dir.h"
 
+#include <algorithm>
+#include <chrono>
+#include <random>
+
 #include <fmt/format.h>
 #include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
-
-#include <algorithm>
-#include <chrono>
-#include <random>
 
 #include "common/config.h"
 #include "common/file_util.h"

@@ -1,12 +1,12 @@
 #include "learner/trainer.h"
 
-#include <fmt/format.h>
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <optional>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
 
 #include "actor/model_factory.h"
 #include "actor/rollout.h"
@@ -51,7 +51,8 @@ StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> AcquireEncoder(
            config.model().autoencoder().train_layouts());
   int last_decile = -1;
   auto progress = [&](const CaeProgress& p) {
-    const int decile = static_cast<int>(10.0 * p.layouts_done / std::max<int64_t>(1, p.layouts_total));
+    const int decile =
+        static_cast<int>(10.0 * p.layouts_done / std::max<int64_t>(1, p.layouts_total));
     if (decile == last_decile) return;
     last_decile = decile;
     log.info("pretrain-cae {:>3}%  {}/{} layouts  train BCE {:.4f}  {:.0f} layouts/s", decile * 10,
@@ -59,13 +60,14 @@ StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> AcquireEncoder(
   };
   auto result = PretrainAutoencoder(config, game, progress);
   if (!result.ok()) return result.status();
-  log.info("pretrain-cae done in {:.0f} s: held-out cell accuracy {:.4f}, BCE {:.4f}", result->seconds,
-           result->heldout.cell_accuracy, result->heldout.bce);
+  log.info("pretrain-cae done in {:.0f} s: held-out cell accuracy {:.4f}, BCE {:.4f}",
+           result->seconds, result->heldout.cell_accuracy, result->heldout.bce);
   if (result->heldout.pocket_layouts >= 0)
-    log.info("pretrain-cae pocket map: {} of {} held-out layouts have a pocket; presence right in "
-             "{:.4f}, whole map right in {:.4f}",
-             result->heldout.pocket_layouts, result->heldout.layouts,
-             result->heldout.pocket_presence_accuracy, result->heldout.pocket_map_accuracy);
+    log.info(
+        "pretrain-cae pocket map: {} of {} held-out layouts have a pocket; presence right in "
+        "{:.4f}, whole map right in {:.4f}",
+        result->heldout.pocket_layouts, result->heldout.layouts,
+        result->heldout.pocket_presence_accuracy, result->heldout.pocket_map_accuracy);
   model::ModelFile file;
   *file.add_networks() = nn::ExportNetwork("layout_encoder", *result->encoder);
   *file.mutable_config() = config;

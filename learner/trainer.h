@@ -15,11 +15,11 @@
 #include <memory>
 #include <string>
 
+#include "actor/rollout.h"
 #include "common/proto/config.pb.h"
 #include "common/proto/model.pb.h"
 #include "common/status.h"
 #include "learner/evaluate.h"
-#include "actor/rollout.h"
 
 namespace spdlog {
 class logger;
@@ -30,11 +30,11 @@ namespace locus::learner {
 // Where a distributed update's experience came from (zeros in serial mode).
 struct CollectStats {
   int64_t env_steps = 0;
-  int actors = 0;            // live actors when the update started
-  int chunks = 0;            // chunks used
-  int64_t stale = 0;         // chunks dropped since the last update: too old for the mode
-  int64_t rejected = 0;      // chunks rejected since the last update: failed validation
-  double lag_mean = 0.0;     // policy lag of the chunks used (versions behind the learner)
+  int actors = 0;         // live actors when the update started
+  int chunks = 0;         // chunks used
+  int64_t stale = 0;      // chunks dropped since the last update: too old for the mode
+  int64_t rejected = 0;   // chunks rejected since the last update: failed validation
+  double lag_mean = 0.0;  // policy lag of the chunks used (versions behind the learner)
   int lag_max = 0;
 };
 
@@ -52,7 +52,8 @@ class ExperienceSource {
   virtual ~ExperienceSource() = default;
   // Called once before the first Collect with the run's log, id and config (for a resumed run,
   // the checkpoint's with the given train/dist changes).
-  virtual Status Attach(spdlog::logger* log, const std::string& run_id, const config::LocusConfig& config) = 0;
+  virtual Status Attach(spdlog::logger* log, const std::string& run_id,
+                        const config::LocusConfig& config) = 0;
   // Publishes `weights` (the current policy: networks, config, value normaliser; version
   // weights.policy_version()) if it has not yet, and fills `out` with the next update's
   // experience for it. Returns false when stopped.
@@ -67,8 +68,8 @@ class ExperienceSource {
 
 struct TrainerOptions {
   std::string run_dir;
-  bool resume = false;            // continue the run in run_dir from its newest valid checkpoint
-  int64_t stop_after_updates = 0; // > 0: stop (with a checkpoint) after this many updates in total
+  bool resume = false;             // continue the run in run_dir from its newest valid checkpoint
+  int64_t stop_after_updates = 0;  // > 0: stop (with a checkpoint) after this many updates in total
   const std::atomic<bool>* stop = nullptr;  // set by a signal handler: checkpoint and stop
   bool log_to_stderr = true;
   ExperienceSource* source = nullptr;  // null: serial mode
@@ -77,7 +78,7 @@ struct TrainerOptions {
 struct TrainResult {
   int64_t updates = 0;
   int64_t env_steps = 0;
-  bool interrupted = false;   // stopped by `stop`
+  bool interrupted = false;  // stopped by `stop`
   std::string policy_path;
 };
 

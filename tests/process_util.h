@@ -31,14 +31,17 @@ struct Child {
   fs::path out, err;
 };
 
-inline Child Spawn(const std::vector<std::string>& args, const fs::path& dir, const std::string& tag) {
+inline Child Spawn(const std::vector<std::string>& args, const fs::path& dir,
+                   const std::string& tag) {
   Child c;
   c.out = dir / (tag + ".out");
   c.err = dir / (tag + ".err");
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, c.err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.out.c_str(),
+                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, c.err.c_str(),
+                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
   std::vector<char*> argv;
   for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
@@ -52,7 +55,8 @@ inline bool WaitFor(const std::function<bool()>& done, std::chrono::duration<dou
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   while (!done()) {
     if (std::chrono::steady_clock::now() >= deadline) return false;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));  // polling a condition, deadline above
+    std::this_thread::sleep_for(
+        std::chrono::milliseconds(20));  // polling a condition, deadline above
   }
   return true;
 }
@@ -61,12 +65,14 @@ inline bool WaitFor(const std::function<bool()>& done, std::chrono::duration<dou
 // killed), or -1 after killing it at the deadline.
 inline int Wait(Child& c, std::chrono::duration<double> timeout = std::chrono::seconds(120)) {
   int code = -1;
-  const bool exited = WaitFor([&] {
-    int status = 0;
-    if (waitpid(c.pid, &status, WNOHANG) != c.pid) return false;
-    code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    return true;
-  }, timeout);
+  const bool exited = WaitFor(
+      [&] {
+        int status = 0;
+        if (waitpid(c.pid, &status, WNOHANG) != c.pid) return false;
+        code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+        return true;
+      },
+      timeout);
   if (!exited) {
     kill(c.pid, SIGKILL);
     waitpid(c.pid, nullptr, 0);

@@ -1,15 +1,16 @@
 #include "common/nn/layers.h"
 
-#include <Eigen/QR>
+#include <omp.h>
+
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 
+#include <Eigen/QR>
+
 #include "common/check.h"
 #include "common/nn/threads.h"
-
-#include <omp.h>
-#include <cstdlib>
 
 namespace locus::nn {
 
@@ -163,10 +164,17 @@ void Conv2d<T>::Im2Col(const T* in, int b0, int count, T* col) const {
     const T* sample = in + (b0 + i) * in_size;
     T* dst = col + i * per_sample;
     switch (c_in) {  // the SPEC networks' channel counts get fixed-size copies
-      case 9: Im2ColSample<9>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_); break;
-      case 16: Im2ColSample<16>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_); break;
-      case 32: Im2ColSample<32>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_); break;
-      default: Im2ColSample<0>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_);
+      case 9:
+        Im2ColSample<9>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_);
+        break;
+      case 16:
+        Im2ColSample<16>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_);
+        break;
+      case 32:
+        Im2ColSample<32>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_);
+        break;
+      default:
+        Im2ColSample<0>(sample, dst, c_in, s.height, s.width, ho, wo, k, stride_, padding_);
     }
   }
 }
@@ -212,12 +220,14 @@ void Conv2d<T>::Forward(const T* in, T* out, int batch) {
     ToChannelsLast(in, batch, c_in, hw, nhwc_.data());
   }
   const T* in_nhwc = channels_last_ ? in : nhwc_.data();
-  const int64_t out_c = this->out_.channels, positions = int64_t{this->out_.height} * this->out_.width;
+  const int64_t out_c = this->out_.channels,
+                positions = int64_t{this->out_.height} * this->out_.width;
   w_perm_.resize(static_cast<size_t>(out_c * patch_));
   for (int64_t o = 0; o < out_c; ++o)
     for (int c = 0; c < c_in; ++c)
       for (int p = 0; p < kk; ++p)
-        w_perm_[o * patch_ + int64_t{p} * c_in + c] = this->params_[o * patch_ + int64_t{c} * kk + p];
+        w_perm_[o * patch_ + int64_t{p} * c_in + c] =
+            this->params_[o * patch_ + int64_t{c} * kk + p];
   const int chunk = ChunkSamples();
   const int chunks = (batch + chunk - 1) / chunk;
   const int threads = std::min(NumThreads(), chunks);
@@ -239,7 +249,8 @@ void Conv2d<T>::Forward(const T* in, T* out, int batch) {
   const int64_t col_stride = int64_t{chunk} * positions * patch_;
   if (threads > 1) {
 #pragma omp parallel for num_threads(threads) schedule(static)
-    for (int index = 0; index < chunks; ++index) run_chunk(index, cols + omp_get_thread_num() * col_stride);
+    for (int index = 0; index < chunks; ++index)
+      run_chunk(index, cols + omp_get_thread_num() * col_stride);
   } else {
     for (int index = 0; index < chunks; ++index) run_chunk(index, cols);
   }
@@ -247,7 +258,8 @@ void Conv2d<T>::Forward(const T* in, T* out, int batch) {
 
 template <typename T>
 void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in, int batch) {
-  const int64_t out_c = this->out_.channels, positions = int64_t{this->out_.height} * this->out_.width;
+  const int64_t out_c = this->out_.channels,
+                positions = int64_t{this->out_.height} * this->out_.width;
   const int c_in = this->in_.channels, kk = kernel_ * kernel_;
   const bool weights_grad = !this->frozen_;
   if (!weights_grad && d_in == nullptr) return;
@@ -281,7 +293,8 @@ void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in,
     for (int64_t o = 0; o < out_c; ++o)
       for (int c = 0; c < c_in; ++c)
         for (int p = 0; p < kk; ++p)
-          this->grads_[o * patch_ + int64_t{c} * kk + p] += d_w_perm_[o * patch_ + int64_t{p} * c_in + c];
+          this->grads_[o * patch_ + int64_t{c} * kk + p] +=
+              d_w_perm_[o * patch_ + int64_t{p} * c_in + c];
     ConstMatMap<T> d_o_all(d_out, int64_t{batch} * positions, out_c);
     Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>> d_b(this->grads_ + out_c * patch_, out_c);
     d_b += d_o_all.colwise().sum();
@@ -424,8 +437,7 @@ void MaxPool2d<T>::Forward(const T* in, T* out, int batch) {
 }
 
 template <typename T>
-void MaxPool2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in,
-                            int batch) {
+void MaxPool2d<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* d_in, int batch) {
   if (d_in == nullptr) return;
   const int64_t in_size = this->in_.size(), out_size = this->out_.size();
   std::fill_n(d_in, batch * in_size, T(0));
@@ -480,15 +492,15 @@ void Reshape<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* 
   if (d_in != nullptr) std::copy_n(d_out, batch * this->in_.size(), d_in);
 }
 
-#define LOCUS_INSTANTIATE_LAYERS(T)                                        \
-  template class Layer<T>;                                                 \
-  template class Conv2d<T>;                                                \
-  template class Linear<T>;                                                \
-  template class ReLU<T>;                                                  \
-  template class Sigmoid<T>;                                               \
-  template class MaxPool2d<T>;                                             \
-  template class Flatten<T>;                                               \
-  template class Reshape<T>;                                               \
+#define LOCUS_INSTANTIATE_LAYERS(T) \
+  template class Layer<T>;          \
+  template class Conv2d<T>;         \
+  template class Linear<T>;         \
+  template class ReLU<T>;           \
+  template class Sigmoid<T>;        \
+  template class MaxPool2d<T>;      \
+  template class Flatten<T>;        \
+  template class Reshape<T>;        \
   template void OrthogonalInit<T>(Rng&, int64_t, int64_t, double, T*);
 LOCUS_INSTANTIATE_LAYERS(float)
 LOCUS_INSTANTIATE_LAYERS(double)

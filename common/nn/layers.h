@@ -85,9 +85,9 @@ class Conv2d : public Layer<T> {
   int kernel_, stride_, padding_;
   int64_t patch_;  // in_channels * kernel * kernel
   bool channels_last_;
-  AlignedVector<T> nhwc_;    // the input transposed to NHWC, when it is channel-major
-  AlignedVector<T> col_;     // per thread: [chunk * Ho * Wo, patch]
-  AlignedVector<T> d_in_nhwc_;  // the NHWC input gradient, when the input is channel-major
+  AlignedVector<T> nhwc_;               // the input transposed to NHWC, when it is channel-major
+  AlignedVector<T> col_;                // per thread: [chunk * Ho * Wo, patch]
+  AlignedVector<T> d_in_nhwc_;          // the NHWC input gradient, when the input is channel-major
   AlignedVector<T> w_perm_, d_w_perm_;  // [out, ky, kx, c] weights and their gradient
 };
 

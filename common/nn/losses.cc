@@ -97,7 +97,8 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
     for (int i = 0; i < n; ++i) adv_mean += mb.advantages[i];
     adv_mean /= n;
     double var = 0.0;
-    for (int i = 0; i < n; ++i) var += (mb.advantages[i] - adv_mean) * (mb.advantages[i] - adv_mean);
+    for (int i = 0; i < n; ++i)
+      var += (mb.advantages[i] - adv_mean) * (mb.advantages[i] - adv_mean);
     adv_std = std::sqrt(var / (n - 1)) + 1e-8;  // unbiased, as torch.std
   } else if (o.normalize_advantages) {
     adv_mean = 0.0;
@@ -139,7 +140,8 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
     const double v = values[i], r = mb.returns[i];
     double err = v - r, grad = err;
     if (o.clip_value) {
-      const double v_clip = mb.old_values[i] + std::clamp(v - mb.old_values[i], -o.value_clip, o.value_clip);
+      const double v_clip =
+          mb.old_values[i] + std::clamp(v - mb.old_values[i], -o.value_clip, o.value_clip);
       const double err_clip = v_clip - r;
       if (err_clip * err_clip > err * err) {
         err = err_clip;
@@ -153,14 +155,14 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
   return s;
 }
 
-#define LOCUS_INSTANTIATE_LOSSES(T)                                                          \
-  template T MseLoss<T>(const T*, const T*, int64_t, T*);                                    \
-  template T BceWithLogitsLoss<T>(const T*, const T*, int64_t, T*);                          \
-  template void MaskedLogSoftmax<T>(const T*, const uint8_t*, int, int, T*);                 \
-  template int SampleCategorical<T>(const T*, int, Rng&);                                    \
-  template int MaskedArgmax<T>(const T*, const uint8_t*, int);                               \
-  template T CategoricalEntropy<T>(const T*, const uint8_t*, int);                           \
-  template PpoLossStats PpoLoss<T>(const PpoMinibatch<T>&, const T*, const T*,               \
+#define LOCUS_INSTANTIATE_LOSSES(T)                                            \
+  template T MseLoss<T>(const T*, const T*, int64_t, T*);                      \
+  template T BceWithLogitsLoss<T>(const T*, const T*, int64_t, T*);            \
+  template void MaskedLogSoftmax<T>(const T*, const uint8_t*, int, int, T*);   \
+  template int SampleCategorical<T>(const T*, int, Rng&);                      \
+  template int MaskedArgmax<T>(const T*, const uint8_t*, int);                 \
+  template T CategoricalEntropy<T>(const T*, const uint8_t*, int);             \
+  template PpoLossStats PpoLoss<T>(const PpoMinibatch<T>&, const T*, const T*, \
                                    const PpoLossOptions&, T*, T*, T*);
 LOCUS_INSTANTIATE_LOSSES(float)
 LOCUS_INSTANTIATE_LOSSES(double)

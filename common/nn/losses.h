@@ -36,10 +36,10 @@ T CategoricalEntropy(const T* log_probs, const uint8_t* mask, int actions);
 
 // PPO (clipped surrogate + value loss + entropy bonus) on one minibatch.
 struct PpoLossOptions {
-  double clip = 0.2;               // epsilon of the clipped surrogate
-  double value_coef = 0.5;         // c1
-  double entropy_coef = 0.01;      // c2
-  bool clip_value = false;         // PPO2-style value clipping around old values
+  double clip = 0.2;           // epsilon of the clipped surrogate
+  double value_coef = 0.5;     // c1
+  double entropy_coef = 0.01;  // c2
+  bool clip_value = false;     // PPO2-style value clipping around old values
   double value_clip = 0.2;
   bool normalize_advantages = true;  // per minibatch: (A - mean) / (std + 1e-8)
 };
@@ -48,28 +48,27 @@ template <typename T>
 struct PpoMinibatch {
   int size = 0;
   int actions = 11;
-  const uint8_t* masks = nullptr;     // [size, actions]
-  const int32_t* taken = nullptr;     // [size] actions taken
-  const T* old_log_probs = nullptr;   // [size] behaviour log-probs
-  const T* advantages = nullptr;      // [size] (raw; normalised here if asked)
-  const T* returns = nullptr;         // [size] value targets
-  const T* old_values = nullptr;      // [size] values at collection (for value clipping)
+  const uint8_t* masks = nullptr;    // [size, actions]
+  const int32_t* taken = nullptr;    // [size] actions taken
+  const T* old_log_probs = nullptr;  // [size] behaviour log-probs
+  const T* advantages = nullptr;     // [size] (raw; normalised here if asked)
+  const T* returns = nullptr;        // [size] value targets
+  const T* old_values = nullptr;     // [size] values at collection (for value clipping)
 };
 
 struct PpoLossStats {
-  double total = 0.0;         // policy + c1 value - c2 entropy
-  double policy_loss = 0.0;   // -mean(min(r A, clip(r) A))
-  double value_loss = 0.0;    // 0.5 mean((V - R)^2) (or its clipped form)
-  double entropy = 0.0;       // mean entropy
-  double approx_kl = 0.0;     // mean((r - 1) - log r)
-  double clip_fraction = 0.0; // fraction with |r - 1| > clip
+  double total = 0.0;          // policy + c1 value - c2 entropy
+  double policy_loss = 0.0;    // -mean(min(r A, clip(r) A))
+  double value_loss = 0.0;     // 0.5 mean((V - R)^2) (or its clipped form)
+  double entropy = 0.0;        // mean entropy
+  double approx_kl = 0.0;      // mean((r - 1) - log r)
+  double clip_fraction = 0.0;  // fraction with |r - 1| > clip
 };
 
 // logits [size, actions] and values [size] of the current networks. Writes d_logits (policy and
 // entropy terms) and d_values (c1 times the value term); log_probs_scratch has size*actions room.
 template <typename T>
 PpoLossStats PpoLoss(const PpoMinibatch<T>& batch, const T* logits, const T* values,
-                     const PpoLossOptions& options, T* log_probs_scratch, T* d_logits,
-                     T* d_values);
+                     const PpoLossOptions& options, T* log_probs_scratch, T* d_logits, T* d_values);
 
 }  // namespace locus::nn

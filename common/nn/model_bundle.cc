@@ -7,7 +7,9 @@ namespace locus::nn {
 StatusOr<ModelBundle> ModelBundle::FromFile(const model::ModelFile& file, std::string_view source) {
   ModelBundle b;
   b.policy_version = file.policy_version();
-  auto fail = [&](const Status& s) { return InvalidArgument(fmt::format("{}: {}", source, s.message())); };
+  auto fail = [&](const Status& s) {
+    return InvalidArgument(fmt::format("{}: {}", source, s.message()));
+  };
   const model::Network* actor = FindNetwork(file, "actor");
   if (actor == nullptr) return InvalidArgument(fmt::format("{}: no network named 'actor'", source));
   auto a = LoadPolicyNet(*actor);
@@ -25,7 +27,8 @@ StatusOr<ModelBundle> ModelBundle::FromFile(const model::ModelFile& file, std::s
     b.critic = std::move(c).value();
     const int value = b.critic->head_index("value");
     if (value < 0 || b.critic->spec().heads[value].outputs != 1)
-      return InvalidArgument(fmt::format("{}: the critic needs a 'value' head with 1 output", source));
+      return InvalidArgument(
+          fmt::format("{}: the critic needs a 'value' head with 1 output", source));
     if (b.critic->spec().window != b.actor->spec().window ||
         b.critic->spec().embedding_dim != b.actor->spec().embedding_dim)
       return InvalidArgument(fmt::format(
@@ -37,7 +40,8 @@ StatusOr<ModelBundle> ModelBundle::FromFile(const model::ModelFile& file, std::s
   const model::Network* encoder = FindNetwork(file, "layout_encoder");
   if (emb > 0 && encoder == nullptr)
     return InvalidArgument(
-        fmt::format("{}: the actor takes a {}-d layout embedding but there is no 'layout_encoder'", source, emb));
+        fmt::format("{}: the actor takes a {}-d layout embedding but there is no 'layout_encoder'",
+                    source, emb));
   if (encoder != nullptr) {
     auto e = LoadLayoutCoder(*encoder);
     if (!e.ok()) return fail(e.status());

@@ -14,8 +14,8 @@ namespace locus::nn {
 
 struct ModelBundle {
   std::unique_ptr<PolicyNet<float>> actor;
-  std::unique_ptr<PolicyNet<float>> critic;       // may be null (deployed models)
-  std::unique_ptr<LayoutCoder<float>> encoder;    // null iff actor's embedding_dim == 0
+  std::unique_ptr<PolicyNet<float>> critic;     // may be null (deployed models)
+  std::unique_ptr<LayoutCoder<float>> encoder;  // null iff actor's embedding_dim == 0
   int64_t policy_version = 0;
 
   // Loads networks "actor" (required), "critic" and "layout_encoder" from `file` and checks that

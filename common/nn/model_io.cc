@@ -44,7 +44,8 @@ void AddTensors(const Net& net, model::Network* out) {
     model::Tensor* t = out->add_tensors();
     t->set_name(slot.name);
     for (int64_t d : slot.shape) t->add_shape(d);
-    t->mutable_data()->Add(params.begin() + slot.offset, params.begin() + slot.offset + slot.size());
+    t->mutable_data()->Add(params.begin() + slot.offset,
+                           params.begin() + slot.offset + slot.size());
   }
 }
 
@@ -55,9 +56,9 @@ Status CheckTensorTotal(const model::Network& network, int64_t expected) {
   int64_t total = 0;
   for (const model::Tensor& t : network.tensors()) total += t.data_size();
   if (expected > 2 * total + (int64_t{1} << 20))
-    return InvalidArgument(fmt::format(
-        "network '{}': its tensors hold {} values, its architecture has {} parameters",
-        network.name(), total, expected));
+    return InvalidArgument(
+        fmt::format("network '{}': its tensors hold {} values, its architecture has {} parameters",
+                    network.name(), total, expected));
   return Status::Ok();
 }
 
@@ -148,12 +149,14 @@ Status ImportTensors(const model::Network& network, const std::vector<TensorSlot
   std::unordered_map<std::string, const model::Tensor*> by_name;
   for (const model::Tensor& t : network.tensors()) {
     if (!by_name.emplace(t.name(), &t).second)
-      return InvalidArgument(fmt::format("network '{}': tensor '{}' appears twice", network.name(), t.name()));
+      return InvalidArgument(
+          fmt::format("network '{}': tensor '{}' appears twice", network.name(), t.name()));
   }
   for (const TensorSlot& slot : slots) {
     auto it = by_name.find(slot.name);
     if (it == by_name.end())
-      return InvalidArgument(fmt::format("network '{}': tensor '{}' is missing", network.name(), slot.name));
+      return InvalidArgument(
+          fmt::format("network '{}': tensor '{}' is missing", network.name(), slot.name));
     const model::Tensor& t = *it->second;
     const std::vector<int64_t> shape(t.shape().begin(), t.shape().end());
     if (shape != slot.shape)
@@ -161,8 +164,9 @@ Status ImportTensors(const model::Network& network, const std::vector<TensorSlot
                                          network.name(), slot.name, fmt::join(shape, ", "),
                                          fmt::join(slot.shape, ", ")));
     if (t.data_size() != slot.size())
-      return InvalidArgument(fmt::format("network '{}': tensor '{}' has {} values, its shape needs {}",
-                                         network.name(), slot.name, t.data_size(), slot.size()));
+      return InvalidArgument(
+          fmt::format("network '{}': tensor '{}' has {} values, its shape needs {}", network.name(),
+                      slot.name, t.data_size(), slot.size()));
     for (int i = 0; i < t.data_size(); ++i) {
       if (!std::isfinite(t.data(i)))
         return InvalidArgument(fmt::format("network '{}': tensor '{}' value {} is not finite",
@@ -223,28 +227,35 @@ std::string SerializeModelFile(const model::ModelFile& file) {
 
 StatusOr<model::ModelFile> ParseModelFile(std::string_view bytes, std::string_view source) {
   if (bytes.size() < kModelHeaderSize)
-    return DataLoss(fmt::format("{}: truncated: {} bytes, a model file starts with a {}-byte header",
-                                source, bytes.size(), kModelHeaderSize));
+    return DataLoss(
+        fmt::format("{}: truncated: {} bytes, a model file starts with a {}-byte header", source,
+                    bytes.size(), kModelHeaderSize));
   if (std::memcmp(bytes.data(), kMagic, sizeof(kMagic)) != 0)
     return DataLoss(fmt::format("{}: not a locus model file (bad magic)", source));
   const uint64_t version = GetLe(bytes, 8, 4);
   if (version != kModelFormatVersion)
-    return DataLoss(fmt::format("{}: model format version {} is not supported (this build reads {})",
-                                source, version, kModelFormatVersion));
+    return DataLoss(
+        fmt::format("{}: model format version {} is not supported (this build reads {})", source,
+                    version, kModelFormatVersion));
   const uint32_t crc = static_cast<uint32_t>(GetLe(bytes, 12, 4));
   const uint64_t size = GetLe(bytes, 16, 8);
   if (size > static_cast<uint64_t>(std::numeric_limits<int>::max()))
-    return DataLoss(fmt::format("{}: the header announces {} payload bytes, more than a model file "
-                                "may hold (2 GiB)", source, size));
+    return DataLoss(
+        fmt::format("{}: the header announces {} payload bytes, more than a model file "
+                    "may hold (2 GiB)",
+                    source, size));
   const std::string_view payload = bytes.substr(kModelHeaderSize);
   if (payload.size() != size)
-    return DataLoss(fmt::format("{}: truncated or padded: the header announces {} payload bytes, "
-                                "the file holds {}", source, size, payload.size()));
+    return DataLoss(
+        fmt::format("{}: truncated or padded: the header announces {} payload bytes, "
+                    "the file holds {}",
+                    source, size, payload.size()));
   if (crc32(0L, reinterpret_cast<const Bytef*>(payload.data()), payload.size()) != crc)
     return DataLoss(fmt::format("{}: corrupt: payload checksum mismatch", source));
   model::ModelFile file;
   if (!file.ParseFromArray(payload.data(), static_cast<int>(payload.size())))
-    return DataLoss(fmt::format("{}: corrupt: the payload is not a valid ModelFile message", source));
+    return DataLoss(
+        fmt::format("{}: corrupt: the payload is not a valid ModelFile message", source));
   return file;
 }
 

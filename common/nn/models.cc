@@ -26,10 +26,10 @@ Status WalkConvs(const std::vector<ConvSpec>& convs, int& channels, int& height,
     const ConvSpec& c = convs[i];
     if (c.out_channels < 1 || c.out_channels > 1024 || c.kernel < 1 || c.kernel > 7 ||
         c.stride < 1 || c.stride > 4 || c.padding < 0 || c.padding > 3)
-      return InvalidArgument(fmt::format(
-          "{}[{}] = {{out_channels {} kernel {} stride {} padding {}}} is out of range "
-          "(out_channels 1..1024, kernel 1..7, stride 1..4, padding 0..3)",
-          field, i, c.out_channels, c.kernel, c.stride, c.padding));
+      return InvalidArgument(
+          fmt::format("{}[{}] = {{out_channels {} kernel {} stride {} padding {}}} is out of range "
+                      "(out_channels 1..1024, kernel 1..7, stride 1..4, padding 0..3)",
+                      field, i, c.out_channels, c.kernel, c.stride, c.padding));
     if (height + 2 * c.padding < c.kernel || width + 2 * c.padding < c.kernel)
       return InvalidArgument(fmt::format("{}[{}]: kernel {} is larger than the padded {} x {} map",
                                          field, i, c.kernel, height, width));
@@ -73,14 +73,15 @@ Status PolicyNetSpec::Validate() const {
   if (window < 1 || window > 101)
     return InvalidArgument(fmt::format("window = {} is out of range [1, 101]", window));
   if (embedding_dim < 0 || embedding_dim > 4096)
-    return InvalidArgument(fmt::format("embedding_dim = {} is out of range [0, 4096]", embedding_dim));
+    return InvalidArgument(
+        fmt::format("embedding_dim = {} is out of range [0, 4096]", embedding_dim));
   if (conv.empty()) return InvalidArgument("model.net.conv: at least one convolution is needed");
   int64_t conv_params = 0;
   int c = in_channels, h = window, w = window;
   LOCUS_RETURN_IF_ERROR(WalkConvs(conv, c, h, w, "model.net.conv", &conv_params));
   if (pool < 1 || pool > h || pool > w)
-    return InvalidArgument(
-        fmt::format("model.net.pool = {} must be in [1, {}] for a {} x {} map", pool, std::min(h, w), h, w));
+    return InvalidArgument(fmt::format("model.net.pool = {} must be in [1, {}] for a {} x {} map",
+                                       pool, std::min(h, w), h, w));
   if (hidden.empty()) return InvalidArgument("model.net.hidden: at least one layer is needed");
   if (hidden.size() > 16)
     return InvalidArgument(fmt::format("model.net.hidden: {} layers, at most 16", hidden.size()));
@@ -117,7 +118,8 @@ int64_t PolicyNetSpec::ParamCount() const {
 
 template <typename T>
 PolicyNet<T>::PolicyNet(const PolicyNetSpec& spec)
-    : spec_(spec), conv_(Shape::NCHW(spec.in_channels, spec.window, spec.window)),
+    : spec_(spec),
+      conv_(Shape::NCHW(spec.in_channels, spec.window, spec.window)),
       mlp_(Shape::Flat(1)) {
   LOCUS_CHECK_MSG(spec_.Validate().ok(), spec_.Validate().message().c_str());
   for (size_t i = 0; i < spec_.conv.size(); ++i) {
@@ -260,7 +262,8 @@ AutoencoderSpec AutoencoderSpec::FromConfig(const config::AutoencoderConfig& con
 
 Status AutoencoderSpec::Validate() const {
   if (height < 1 || height > 256 || width < 1 || width > 256)
-    return InvalidArgument(fmt::format("autoencoder: layout {} x {} is out of range [1, 256]", height, width));
+    return InvalidArgument(
+        fmt::format("autoencoder: layout {} x {} is out of range [1, 256]", height, width));
   if (embedding_dim < 1 || embedding_dim > 4096)
     return InvalidArgument(fmt::format(
         "model.autoencoder.embedding_dim = {} is out of range [1, 4096]", embedding_dim));
@@ -278,11 +281,12 @@ Status AutoencoderSpec::Validate() const {
     return InvalidArgument(fmt::format(
         "model.autoencoder.decoder_channels = {} is out of range [1, 64]", decoder_channels));
   if (decoder_outputs < 1 || decoder_outputs > 2)
-    return InvalidArgument(fmt::format(
-        "autoencoder: decoder_outputs = {} is out of range [1, 2]", decoder_outputs));
+    return InvalidArgument(
+        fmt::format("autoencoder: decoder_outputs = {} is out of range [1, 2]", decoder_outputs));
   int64_t params = 0;
   int c = 1, h = height, w = width;
-  LOCUS_RETURN_IF_ERROR(WalkConvs(encoder_conv, c, h, w, "model.autoencoder.encoder_conv", &params));
+  LOCUS_RETURN_IF_ERROR(
+      WalkConvs(encoder_conv, c, h, w, "model.autoencoder.encoder_conv", &params));
   LOCUS_RETURN_IF_ERROR(CheckParams(ParamCount(true), "the layout encoder"));
   return CheckParams(ParamCount(false), "the layout decoder");
 }
@@ -335,8 +339,8 @@ LayoutCoder<T>::LayoutCoder(const AutoencoderSpec& spec, Part part)
                                                      Shape::NCHW(c, spec_.height, spec_.width)));
     net_.Add("conv1", std::make_unique<Conv2d<T>>(net_.out_shape(), c, 3, 1, 1), kReluGain);
     net_.Add("relu_conv1", std::make_unique<ReLU<T>>(net_.out_shape()));
-    net_.Add("conv2",
-             std::make_unique<Conv2d<T>>(net_.out_shape(), spec_.decoder_outputs, 3, 1, 1), 1.0);
+    net_.Add("conv2", std::make_unique<Conv2d<T>>(net_.out_shape(), spec_.decoder_outputs, 3, 1, 1),
+             1.0);
   }
   net_.AppendSlots(part == Part::kEncoder ? "encoder" : "decoder", 0, &slots_);
   params_.assign(net_.num_params(), T(0));

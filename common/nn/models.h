@@ -86,7 +86,7 @@ class PolicyNet {
   // obs [batch, in_channels n n] (NCHW per sample), embedding [batch, embedding_dim].
   // The pointers must stay valid until Backward.
   void Forward(const T* obs, const T* embedding, int batch);
-  const T* features() const { return features_; }             // [batch, hidden.back()]
+  const T* features() const { return features_; }                          // [batch, hidden.back()]
   const T* head_output(int head) const { return head_out_[head].data(); }  // [batch, outputs]
   // Forward of the trunk only, then of one head (for the estimate head of a deployed model).
   void ForwardHead(int head, int batch);
@@ -120,8 +120,7 @@ struct AutoencoderSpec {
   // env::PocketMap). The encoder is the same either way.
   int decoder_outputs = 1;
 
-  static AutoencoderSpec FromConfig(const config::AutoencoderConfig& config, int height,
-                                    int width);
+  static AutoencoderSpec FromConfig(const config::AutoencoderConfig& config, int height, int width);
   Status Validate() const;  // bounded sizes, as PolicyNetSpec::Validate
   // Parameters of the encoder or decoder. Precondition: Validate().ok().
   int64_t ParamCount(bool encoder) const;

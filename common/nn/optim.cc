@@ -26,7 +26,8 @@ void Adam<T>::Step(std::span<T> params, std::span<const T> grads) {
   m = static_cast<T>(b1) * m + static_cast<T>(1.0 - b1) * g;
   v = static_cast<T>(b2) * v + static_cast<T>(1.0 - b2) * g.cwiseProduct(g);
   // Bias-corrected: lr * (m / c1) / (sqrt(v / c2) + eps).
-  p.array() -= step * m.array() / (v.array().sqrt() * inv_sqrt_c2 + static_cast<T>(options_.epsilon));
+  p.array() -=
+      step * m.array() / (v.array().sqrt() * inv_sqrt_c2 + static_cast<T>(options_.epsilon));
 }
 
 template <typename T>

@@ -12,6 +12,7 @@
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 
 #include "actor/agent.h"
+#include "actor/model_factory.h"
 #include "common/config.h"
 #include "common/nn/model_io.h"
 #include "common/rng.h"
@@ -20,7 +21,6 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
-#include "actor/model_factory.h"
 
 extern char** environ;
 
@@ -116,7 +116,8 @@ json BenchAgent(const std::string& config_path, int decisions, int domain) {
   auto ar = (*p)->Reader(*at, dds::kAgentReaderProfile);
   if (!ww.ok() || !ow.ok() || !ar.ok()) return {{"error", "cannot create the endpoints"}};
   (*ww)->write(&w);
-  dds::WaitUntil([&] { return dds::MatchedReaders(*ow) > 0 && dds::MatchedWriters(*ar) > 0; }, std::chrono::seconds(30));
+  dds::WaitUntil([&] { return dds::MatchedReaders(*ow) > 0 && dds::MatchedWriters(*ar) > 0; },
+                 std::chrono::seconds(30));
   std::vector<double> rtt_ms;
   int refused = 0, lost = 0;
   idl::AgentAction a;
@@ -136,7 +137,8 @@ json BenchAgent(const std::string& config_path, int decisions, int domain) {
       continue;
     }
     if (a.action() < 0) ++refused;  // e.g. no weights yet during the warm-up
-    if (i >= 20) rtt_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+    if (i >= 20)
+      rtt_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
   }
   kill(pid, SIGTERM);
   waitpid(pid, nullptr, 0);

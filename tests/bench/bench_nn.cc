@@ -84,11 +84,12 @@ json Measure(int threads, double seconds) {
     }
     const int64_t allocated = AllocationCount() - allocs;
     std::sort(us.begin(), us.end());
-    out["decision_latency_us"] = {{"median", us[us.size() / 2]},
-                                  {"p99", us[us.size() * 99 / 100]},
-                                  {"samples", us.size()},
-                                  {"allocations_per_call", static_cast<double>(allocated) / us.size()},
-                                  {"checksum", sink}};
+    out["decision_latency_us"] = {
+        {"median", us[us.size() / 2]},
+        {"p99", us[us.size() * 99 / 100]},
+        {"samples", us.size()},
+        {"allocations_per_call", static_cast<double>(allocated) / us.size()},
+        {"checksum", sink}};
   }
 
   // Batched actor + critic inference.
@@ -142,8 +143,8 @@ json Measure(int threads, double seconds) {
             critic.ZeroGrad();
             critic.Forward(d.critic_obs.data(), d.embedding.data(), batch);
           });
-      nn::PpoLoss(mb, actor.head_output(0), critic.head_output(0), {}, logp.data(),
-                  d_logits.data(), d_values.data());
+      nn::PpoLoss(mb, actor.head_output(0), critic.head_output(0), {}, logp.data(), d_logits.data(),
+                  d_values.data());
       nn::RunConcurrently(
           [&] {
             actor.Backward(da, batch);
@@ -166,9 +167,8 @@ json Measure(int threads, double seconds) {
     }
     const double elapsed = Since(start);
     const int64_t allocated = AllocationCount() - allocs;  // before the JSON below allocates
-    out["ppo_minibatch512"] = {
-        {"samples_per_sec", calls * batch / elapsed},
-        {"allocations_per_call", static_cast<double>(allocated) / calls}};
+    out["ppo_minibatch512"] = {{"samples_per_sec", calls * batch / elapsed},
+                               {"allocations_per_call", static_cast<double>(allocated) / calls}};
   }
   return out;
 }
@@ -181,11 +181,11 @@ json BenchNn(double seconds, const std::vector<int>& thread_counts) {
   critic_spec.in_channels = 11;
   critic_spec.heads = {nn::ValueHead()};
   nn::PolicyNet<float> actor(actor_spec), critic(critic_spec);
-  json out = {{"benchmark", "nn"},
-              {"actor", {{"params", actor.num_params()}, {"macs_per_sample", actor.MacsPerSample()}}},
-              {"critic",
-               {{"params", critic.num_params()}, {"macs_per_sample", critic.MacsPerSample()}}},
-              {"eigen_simd", Eigen::SimdInstructionSetsInUse()}};
+  json out = {
+      {"benchmark", "nn"},
+      {"actor", {{"params", actor.num_params()}, {"macs_per_sample", actor.MacsPerSample()}}},
+      {"critic", {{"params", critic.num_params()}, {"macs_per_sample", critic.MacsPerSample()}}},
+      {"eigen_simd", Eigen::SimdInstructionSetsInUse()}};
   json runs = json::array();
   for (int threads : thread_counts) runs.push_back(Measure(threads, seconds));
   out["runs"] = runs;

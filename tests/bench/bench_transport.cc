@@ -16,6 +16,8 @@
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fmt/format.h>
 
+#include "actor/chunk_writer.h"
+#include "actor/model_factory.h"
 #include "common/config.h"
 #include "common/file_util.h"
 #include "common/nn/model_io.h"
@@ -24,10 +26,8 @@
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
 #include "learner/cae_pretrain.h"
-#include "actor/chunk_writer.h"
 #include "learner/chunk.h"
 #include "learner/distributed.h"
-#include "actor/model_factory.h"
 #include "learner/trainer.h"
 
 extern char** environ;
@@ -40,7 +40,8 @@ using Clock = std::chrono::steady_clock;
 using nlohmann::json;
 
 int64_t NowNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()).count();
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch())
+      .count();
 }
 
 config::LocusConfig LoadOrDie(const std::string& path) {
@@ -52,13 +53,15 @@ config::LocusConfig LoadOrDie(const std::string& path) {
   return *c;
 }
 
-// A chunk of the config's real shapes: one actor with ppo.num_envs / 2 envs (the --spawn-actors 2 split).
+// A chunk of the config's real shapes: one actor with ppo.num_envs / 2 envs (the --spawn-actors 2
+// split).
 idl::TrajectoryChunk RealChunk(const config::LocusConfig& config) {
   auto game = env::Game::Create(config.env());
   actor::RolloutBuffer b;
   const int envs = std::max(1, config.ppo().num_envs() / 2);
   b.Resize(ChunkSteps(config), envs * config.env().num_agents(), (*game)->actor_obs_size(),
-           (*game)->critic_obs_size(), config.model().autoencoder().embedding_dim(), env::kNumActions);
+           (*game)->critic_obs_size(), config.model().autoencoder().embedding_dim(),
+           env::kNumActions);
   std::fill(b.masks.begin(), b.masks.end(), 1);
   std::fill(b.log_probs.begin(), b.log_probs.end(), -2.0f);
   idl::TrajectoryChunk c;
@@ -77,7 +80,8 @@ pid_t SpawnSelf(const std::vector<std::string>& args, const std::string& log) {
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);
   posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
-  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, log.c_str(),
+                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
   std::vector<char*> argv;
   for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
@@ -94,7 +98,8 @@ double Percentile(std::vector<double> v, double q) {
 }
 
 // The learner's side of ingest: one reader, a writer process sends `chunks` chunks.
-json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& config, const fs::path& dir) {
+json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& config,
+                 const fs::path& dir) {
   dds::TransportOptions t;
   t.domain = o.domain;
   auto p = dds::Participant::Create(t);
@@ -105,9 +110,10 @@ json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& conf
   const idl::TrajectoryChunk sample = RealChunk(config);
   idl::TrajectoryChunkPubSubType type;
   const double bytes = type.getSerializedSizeProvider(const_cast<idl::TrajectoryChunk*>(&sample))();
-  const pid_t writer = SpawnSelf({o.self, "transport-peer", "--role", "chunk-writer", "--config", o.config_path,
-                                  "--count", std::to_string(o.chunks), "--domain", std::to_string(o.domain)},
-                                 (dir / "writer.log").string());
+  const pid_t writer =
+      SpawnSelf({o.self, "transport-peer", "--role", "chunk-writer", "--config", o.config_path,
+                 "--count", std::to_string(o.chunks), "--domain", std::to_string(o.domain)},
+                (dir / "writer.log").string());
   int got = 0;
   Clock::time_point first{}, last{};
   idl::TrajectoryChunk c;
@@ -137,7 +143,8 @@ json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& conf
 
 // Weights to `readers` processes: one-way latency (write to received, CLOCK_MONOTONIC shared by
 // the processes) of each version, waiting for every reader before the next.
-json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& config, int readers, const fs::path& dir) {
+json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& config, int readers,
+                  const fs::path& dir) {
   dds::TransportOptions t;
   t.domain = o.domain + readers;  // apart from the other cases
   auto p = dds::Participant::Create(t);
@@ -151,9 +158,9 @@ json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& con
   for (int r = 0; r < readers; ++r) {
     outs.push_back(dir / fmt::format("reader{}_{}.txt", readers, r));
     fs::remove(outs.back());
-    pids.push_back(SpawnSelf({o.self, "transport-peer", "--role", "weights-reader", "--config", o.config_path,
-                              "--count", std::to_string(o.weight_versions + 1), "--domain", std::to_string(t.domain),
-                              "--out", outs.back().string()},
+    pids.push_back(SpawnSelf({o.self, "transport-peer", "--role", "weights-reader", "--config",
+                              o.config_path, "--count", std::to_string(o.weight_versions + 1),
+                              "--domain", std::to_string(t.domain), "--out", outs.back().string()},
                              (dir / fmt::format("reader{}_{}.log", readers, r)).string()));
   }
   dds::WaitUntil([&] { return dds::MatchedReaders(*writer) >= readers; }, std::chrono::seconds(30));
@@ -181,10 +188,12 @@ json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& con
     const int64_t sent = NowNs();
     (*writer)->write(&w);
     std::vector<int64_t> times;
-    dds::WaitUntil([&] {
-      times = received(v);
-      return !times.empty();
-    }, std::chrono::seconds(10));
+    dds::WaitUntil(
+        [&] {
+          times = received(v);
+          return !times.empty();
+        },
+        std::chrono::seconds(10));
     if (v == 0 || times.empty()) continue;  // version 0 warms the segment
     int64_t latest = 0;
     for (int64_t t_ns : times) {
@@ -208,7 +217,8 @@ json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& con
 
 // Training env steps per second (collection + updates, from train.csv's elapsed training time),
 // serial and distributed with K spawned actors, the same config and updates.
-json BenchEndToEnd(const TransportBenchOptions& o, config::LocusConfig config, const fs::path& dir) {
+json BenchEndToEnd(const TransportBenchOptions& o, config::LocusConfig config,
+                   const fs::path& dir) {
   auto game = env::Game::Create(config.env());
   auto cae = learner::PretrainAutoencoder(config, *game, nullptr);
   if (!cae.ok()) return {{"error", cae.status().message()}};
@@ -257,7 +267,8 @@ json BenchEndToEnd(const TransportBenchOptions& o, config::LocusConfig config, c
     if (!r.ok()) return {{"error", r.status().message()}};
     const double sps = sps_of(t.run_dir);
     out[fmt::format("distributed_{}_actors_env_steps_per_s", k)] = sps;
-    out[fmt::format("distributed_{}_actors_vs_serial", k)] = sps / out["serial_env_steps_per_s"].get<double>();
+    out[fmt::format("distributed_{}_actors_vs_serial", k)] =
+        sps / out["serial_env_steps_per_s"].get<double>();
   }
   return out;
 }
@@ -274,7 +285,8 @@ int TransportPeer(const std::string& role, const std::string& config_path, int c
   if (role == "chunk-writer") {
     auto topic = (*p)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
     auto writer = (*p)->Writer(*topic, dds::kTrajectoryWriterProfile);
-    if (!writer.ok() || !dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, std::chrono::seconds(30)))
+    if (!writer.ok() ||
+        !dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, std::chrono::seconds(30)))
       return 3;
     idl::TrajectoryChunk c = RealChunk(config);
     // As an actor writes: one chunk in flight (ActorTransport::WriteChunk).
@@ -309,14 +321,16 @@ int TransportPeer(const std::string& role, const std::string& config_path, int c
 
 json BenchTransport(const TransportBenchOptions& o) {
   const config::LocusConfig config = LoadOrDie(o.config_path);
-  const fs::path dir = fs::temp_directory_path() / fmt::format("locus_bench_transport_{}", ::getpid());
+  const fs::path dir =
+      fs::temp_directory_path() / fmt::format("locus_bench_transport_{}", ::getpid());
   fs::remove_all(dir);
   fs::create_directories(dir);
-  json out = {{"benchmark", "transport"},
-              {"config", o.config_path},
-              {"profile", "locus_shm (one host, shared memory, 64 MiB segment)"},
-              {"ingest", BenchIngest(o, config, dir)},
-              {"weights", json::array({BenchWeights(o, config, 1, dir), BenchWeights(o, config, 4, dir)})}};
+  json out = {
+      {"benchmark", "transport"},
+      {"config", o.config_path},
+      {"profile", "locus_shm (one host, shared memory, 64 MiB segment)"},
+      {"ingest", BenchIngest(o, config, dir)},
+      {"weights", json::array({BenchWeights(o, config, 1, dir), BenchWeights(o, config, 4, dir)})}};
   if (o.updates > 0) out["end_to_end"] = BenchEndToEnd(o, config, dir);
   fs::remove_all(dir);
   return out;

@@ -12,11 +12,11 @@
 namespace locus::bench {
 
 struct TransportBenchOptions {
-  std::string config_path;     // default: deploy/configs/quick.textproto
-  std::string self;            // this program (re-run as the peer processes)
-  int chunks = 40;             // trajectory chunks to send
-  int weight_versions = 30;    // weights samples per reader count
-  int updates = 30;            // updates per end-to-end run (0: skip)
+  std::string config_path;   // default: deploy/configs/quick.textproto
+  std::string self;          // this program (re-run as the peer processes)
+  int chunks = 40;           // trajectory chunks to send
+  int weight_versions = 30;  // weights samples per reader count
+  int updates = 30;          // updates per end-to-end run (0: skip)
   std::vector<int> actors = {2};
   int domain = 210;
 };

@@ -1,5 +1,6 @@
 // locus-bench: performance figures as JSON.
-//   locus-bench transport [--config FILE] [--chunks N] [--versions N] [--updates N] [--actors K...] [--json]
+//   locus-bench transport [--config FILE] [--chunks N] [--versions N] [--updates N] [--actors K...]
+//   [--json]
 //     Trajectory ingest and weight broadcast latency over shared-memory DDS at the config's real
 //     sample sizes, and distributed vs serial training env steps/s (bench_transport.h).
 //   locus-bench agent [--config FILE] [--decisions N] [--json]
@@ -24,8 +25,8 @@
 #include "env/state.h"
 #include "env/vector_env.h"
 #include "tests/bench/alloc_counter.h"
-#include "tests/bench/bench_nn.h"
 #include "tests/bench/bench_agent.h"
+#include "tests/bench/bench_nn.h"
 #include "tests/bench/bench_transport.h"
 
 namespace {
@@ -62,12 +63,12 @@ json BenchState(std::shared_ptr<const locus::env::Game> game, double min_seconds
   int64_t episodes = 0;
   auto write_obs = [&] {
     for (int a = 0; a < n; ++a) {
-      state.ObservationTensor(a, std::span<float>(actor).subspan(a * game->actor_obs_size(),
-                                                                 game->actor_obs_size()));
-      state.CriticObservationTensor(
-          a, std::span<float>(critic).subspan(a * game->critic_obs_size(), game->critic_obs_size()));
+      state.ObservationTensor(
+          a, std::span<float>(actor).subspan(a * game->actor_obs_size(), game->actor_obs_size()));
+      state.CriticObservationTensor(a, std::span<float>(critic).subspan(a * game->critic_obs_size(),
+                                                                        game->critic_obs_size()));
       state.LegalActionMask(a, std::span<uint8_t>(masks).subspan(a * locus::env::kNumActions,
-                                                                  locus::env::kNumActions));
+                                                                 locus::env::kNumActions));
     }
   };
   auto run = [&](int64_t steps) {
@@ -164,22 +165,32 @@ int main(int argc, char** argv) {
   std::vector<int> nn_threads = {1, 2};
   nn_cmd->add_option("--threads", nn_threads, "Thread counts to measure")->check(CLI::Range(1, 64));
   nn_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
-  auto* tr_cmd = app.add_subcommand("transport", "DDS trajectory ingest, weight latency, distributed vs serial");
+  auto* tr_cmd = app.add_subcommand("transport",
+                                    "DDS trajectory ingest, weight latency, distributed vs serial");
   locus::bench::TransportBenchOptions tr;
   tr.config_path = std::string(LOCUS_SOURCE_DIR) + "/deploy/configs/quick.textproto";
-  tr_cmd->add_option("--config", tr.config_path, "Config whose sample sizes are used")->check(CLI::ExistingFile);
-  tr_cmd->add_option("--chunks", tr.chunks, "Trajectory chunks to send")->check(CLI::Range(2, 100000));
-  tr_cmd->add_option("--versions", tr.weight_versions, "Weights versions per reader count")->check(CLI::Range(1, 10000));
-  tr_cmd->add_option("--updates", tr.updates, "Updates per end-to-end run (0: skip it)")->check(CLI::Range(0, 100000));
-  tr_cmd->add_option("--actors", tr.actors, "Actor counts of the end-to-end runs")->check(CLI::Range(1, 64));
-  tr_cmd->add_option("--domain", tr.domain, "First DDS domain id to use")->check(CLI::Range(0, 200));
+  tr_cmd->add_option("--config", tr.config_path, "Config whose sample sizes are used")
+      ->check(CLI::ExistingFile);
+  tr_cmd->add_option("--chunks", tr.chunks, "Trajectory chunks to send")
+      ->check(CLI::Range(2, 100000));
+  tr_cmd->add_option("--versions", tr.weight_versions, "Weights versions per reader count")
+      ->check(CLI::Range(1, 10000));
+  tr_cmd->add_option("--updates", tr.updates, "Updates per end-to-end run (0: skip it)")
+      ->check(CLI::Range(0, 100000));
+  tr_cmd->add_option("--actors", tr.actors, "Actor counts of the end-to-end runs")
+      ->check(CLI::Range(1, 64));
+  tr_cmd->add_option("--domain", tr.domain, "First DDS domain id to use")
+      ->check(CLI::Range(0, 200));
   tr_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
-  auto* agent_cmd = app.add_subcommand("agent", "live agent decision latency over DDS (and in process)");
+  auto* agent_cmd =
+      app.add_subcommand("agent", "live agent decision latency over DDS (and in process)");
   std::string agent_config;
   int agent_decisions = 1000, agent_domain = 230;
-  agent_cmd->add_option("--config", agent_config, "Config of the model (default: the SPEC defaults)")
+  agent_cmd
+      ->add_option("--config", agent_config, "Config of the model (default: the SPEC defaults)")
       ->check(CLI::ExistingFile);
-  agent_cmd->add_option("--decisions", agent_decisions, "Decisions to time")->check(CLI::Range(10, 1000000));
+  agent_cmd->add_option("--decisions", agent_decisions, "Decisions to time")
+      ->check(CLI::Range(10, 1000000));
   agent_cmd->add_option("--domain", agent_domain, "DDS domain id")->check(CLI::Range(0, 232));
   agent_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* peer_cmd = app.add_subcommand("transport-peer", "(internal) a peer process of `transport`");
@@ -193,10 +204,12 @@ int main(int argc, char** argv) {
   peer_cmd->add_option("--out", peer_out);
   CLI11_PARSE(app, argc, argv);
   if (agent_cmd->parsed()) {
-    std::cout << locus::bench::BenchAgent(agent_config, agent_decisions, agent_domain).dump(2) << std::endl;
+    std::cout << locus::bench::BenchAgent(agent_config, agent_decisions, agent_domain).dump(2)
+              << std::endl;
     return 0;
   }
-  if (peer_cmd->parsed()) return locus::bench::TransportPeer(peer_role, config_path, peer_count, peer_domain, peer_out);
+  if (peer_cmd->parsed())
+    return locus::bench::TransportPeer(peer_role, config_path, peer_count, peer_domain, peer_out);
   if (tr_cmd->parsed()) {
     tr.self = "/proc/self/exe";
     char buf[4096];

@@ -285,11 +285,12 @@ TEST(ConfigTest, ModelFieldsAreRangeChecked) {
     const char* text;
     const char* names;
   };
-  for (const Case& c : {Case{"model { threads: 0 }", "model.threads"},
-                        Case{"model { autoencoder { batch_size: 0 } }", "model.autoencoder.batch_size"},
-                        Case{"model { autoencoder { learning_rate: -1 } }", "model.autoencoder.learning_rate"},
-                        Case{"model { autoencoder { train_layouts: 0 } }", "model.autoencoder.train_layouts"},
-                        Case{"model { net { hidden: [512, 0] } }", "model.net.hidden[1]"}}) {
+  for (const Case& c :
+       {Case{"model { threads: 0 }", "model.threads"},
+        Case{"model { autoencoder { batch_size: 0 } }", "model.autoencoder.batch_size"},
+        Case{"model { autoencoder { learning_rate: -1 } }", "model.autoencoder.learning_rate"},
+        Case{"model { autoencoder { train_layouts: 0 } }", "model.autoencoder.train_layouts"},
+        Case{"model { net { hidden: [512, 0] } }", "model.net.hidden[1]"}}) {
     const Status s = Validate(c.text);
     EXPECT_FALSE(s.ok()) << c.text;
     EXPECT_THAT(s.message(), HasSubstr(c.names)) << c.text;

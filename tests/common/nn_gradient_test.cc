@@ -125,7 +125,8 @@ TEST(GradientTest, MseLoss) {
   Rng rng(9);
   std::vector<double> p = Random(12, rng), t = Random(12, rng), d(12), scratch(12);
   MseLoss(p.data(), t.data(), 12, d.data());
-  ExpectGradient(p, d, [&] { return MseLoss(p.data(), t.data(), 12, scratch.data()); }, "mse");
+  ExpectGradient(
+      p, d, [&] { return MseLoss(p.data(), t.data(), 12, scratch.data()); }, "mse");
 }
 
 TEST(GradientTest, BceWithLogits) {
@@ -133,8 +134,8 @@ TEST(GradientTest, BceWithLogits) {
   std::vector<double> z = Random(12, rng, 3.0), t(12), d(12), scratch(12);
   for (size_t i = 0; i < t.size(); ++i) t[i] = rng.Uniform();
   BceWithLogitsLoss(z.data(), t.data(), 12, d.data());
-  ExpectGradient(z, d, [&] { return BceWithLogitsLoss(z.data(), t.data(), 12, scratch.data()); },
-                 "bce");
+  ExpectGradient(
+      z, d, [&] { return BceWithLogitsLoss(z.data(), t.data(), 12, scratch.data()); }, "bce");
 }
 
 TEST(GradientTest, PpoLossAllTerms) {
@@ -145,7 +146,7 @@ TEST(GradientTest, PpoLossAllTerms) {
     std::vector<uint8_t> masks(n * k, 1);
     std::vector<int32_t> taken(n);
     std::vector<double> old_logp(n), adv = Random(n, rng), ret = Random(n, rng),
-                        old_v = Random(n, rng);
+                                     old_v = Random(n, rng);
     std::vector<double> logp(n * k);
     for (int i = 0; i < n; ++i) {
       masks[i * k + (i % 8)] = 0;
@@ -154,8 +155,8 @@ TEST(GradientTest, PpoLossAllTerms) {
     MaskedLogSoftmax(logits.data(), masks.data(), n, k, logp.data());
     // Behaviour log-probs near the current ones so that some ratios clip and some do not.
     for (int i = 0; i < n; ++i) old_logp[i] = logp[i * k + taken[i]] + 0.4 * rng.Normal();
-    PpoMinibatch<double> mb{n, k, masks.data(), taken.data(), old_logp.data(), adv.data(),
-                            ret.data(), old_v.data()};
+    PpoMinibatch<double> mb{n,          k,          masks.data(), taken.data(), old_logp.data(),
+                            adv.data(), ret.data(), old_v.data()};
     PpoLossOptions o;
     o.clip_value = clip_value;
     o.entropy_coef = 0.05;
@@ -201,10 +202,13 @@ TEST(GradientTest, PolicyNetEndToEnd) {
   net.Backward(d, batch);
   const std::vector<double> analytic(net.grads().begin(), net.grads().end());
   std::vector<double> params(net.params().begin(), net.params().end());
-  ExpectGradient(params, analytic, [&] {
-    std::copy(params.begin(), params.end(), net.params().begin());
-    return loss();
-  }, "policy net params");
+  ExpectGradient(
+      params, analytic,
+      [&] {
+        std::copy(params.begin(), params.end(), net.params().begin());
+        return loss();
+      },
+      "policy net params");
 }
 
 TEST(GradientTest, FrozenTrunkLeavesTrunkGradientsZero) {
@@ -271,14 +275,20 @@ TEST(GradientTest, LayoutAutoencoderEndToEnd) {
   const std::vector<double> g_dec(dec.grads().begin(), dec.grads().end());
   std::vector<double> pe(enc.params().begin(), enc.params().end());
   std::vector<double> pd(dec.params().begin(), dec.params().end());
-  ExpectGradient(pe, g_enc, [&] {
-    std::copy(pe.begin(), pe.end(), enc.params().begin());
-    return loss();
-  }, "encoder params");
-  ExpectGradient(pd, g_dec, [&] {
-    std::copy(pd.begin(), pd.end(), dec.params().begin());
-    return loss();
-  }, "decoder params");
+  ExpectGradient(
+      pe, g_enc,
+      [&] {
+        std::copy(pe.begin(), pe.end(), enc.params().begin());
+        return loss();
+      },
+      "encoder params");
+  ExpectGradient(
+      pd, g_dec,
+      [&] {
+        std::copy(pd.begin(), pd.end(), dec.params().begin());
+        return loss();
+      },
+      "decoder params");
 }
 
 TEST(NetworkTest, SpecActorAndCriticSizes) {

@@ -159,14 +159,14 @@ TEST(PpoLossTest, ReferenceValuesOnTwoSamples) {
   const std::vector<double> old_logp = {std::log(0.25), std::log(0.5)};
   const std::vector<double> adv = {1.0, -1.0}, ret = {1.0, 0.0}, old_v = {0.0, 0.0},
                             values = {0.0, 0.5};
-  PpoMinibatch<double> mb{2, 2, mask.data(), taken.data(), old_logp.data(), adv.data(), ret.data(),
-                          old_v.data()};
+  PpoMinibatch<double> mb{2,          2,          mask.data(), taken.data(), old_logp.data(),
+                          adv.data(), ret.data(), old_v.data()};
   PpoLossOptions o;
   o.normalize_advantages = false;
   o.entropy_coef = 0.0;
   std::vector<double> scratch(4), d_logits(4), d_values(2);
-  const PpoLossStats s =
-      PpoLoss(mb, logits.data(), values.data(), o, scratch.data(), d_logits.data(), d_values.data());
+  const PpoLossStats s = PpoLoss(mb, logits.data(), values.data(), o, scratch.data(),
+                                 d_logits.data(), d_values.data());
   // policy: -(min(2*1, 1.2*1) + min(1*-1, 1*-1)) / 2 = -(1.2 - 1) / 2 = -0.1
   EXPECT_NEAR(s.policy_loss, -0.1, 1e-12);
   // value: 0.5 * ((0 - 1)^2 + (0.5 - 0)^2) / 2 = 0.3125
@@ -191,10 +191,12 @@ TEST(PpoLossTest, AdvantagesAreNormalisedPerMinibatch) {
   // Advantages 10, 20, 30 normalise to -1, 0, 1 (unbiased std 10): the policy loss is then
   // -mean(A_norm) = 0 at ratio 1, whatever the scale of the raw advantages.
   const std::vector<double> adv = {10, 20, 30};
-  PpoMinibatch<double> mb{3, 2, mask.data(), taken.data(), old_logp.data(), adv.data(), ret.data(), v.data()};
+  PpoMinibatch<double> mb{3,          2,          mask.data(), taken.data(), old_logp.data(),
+                          adv.data(), ret.data(), v.data()};
   std::vector<double> scratch(6), d_logits(6), d_values(3);
   PpoLossOptions o;
-  const PpoLossStats s = PpoLoss(mb, logits.data(), v.data(), o, scratch.data(), d_logits.data(), d_values.data());
+  const PpoLossStats s =
+      PpoLoss(mb, logits.data(), v.data(), o, scratch.data(), d_logits.data(), d_values.data());
   EXPECT_NEAR(s.policy_loss, 0.0, 1e-9);
   // d/dz_0 of sample 2 (A_norm = 1): -(1)(1 - 0.5)/3, plus the entropy term (0 at uniform).
   EXPECT_NEAR(d_logits[4], -0.5 / 3, 1e-6);
@@ -288,7 +290,8 @@ ModelBundle SmallBundle() {
   critic.in_channels = 11;
   critic.heads = {ValueHead()};
   b.critic = std::make_unique<PolicyNet<float>>(critic);
-  b.encoder = std::make_unique<LayoutCoder<float>>(SmallCoder(), LayoutCoder<float>::Part::kEncoder);
+  b.encoder =
+      std::make_unique<LayoutCoder<float>>(SmallCoder(), LayoutCoder<float>::Part::kEncoder);
   b.actor->Init(rng);
   b.critic->Init(rng);
   b.encoder->Init(rng);

@@ -336,7 +336,8 @@ TEST_P(PoissonShapeTest, HistogramMatchesPmf) {
       << "lambda = " << lambda << ", bins = " << expected.size();
 }
 
-INSTANTIATE_TEST_SUITE_P(Lambdas, PoissonShapeTest, ::testing::Values(0.5, 3.0, 9.9, 10.0, 50.0, 1000.0));
+INSTANTIATE_TEST_SUITE_P(Lambdas, PoissonShapeTest,
+                         ::testing::Values(0.5, 3.0, 9.9, 10.0, 50.0, 1000.0));
 
 }  // namespace
 }  // namespace locus

@@ -2,6 +2,8 @@
 // malformed observations, and a simulated deployment: two locus-agent processes drive a team
 // through full episodes, the test process playing the environment and talking to them only
 // over DDS, with a weight update mid-run.
+#include "actor/agent.h"
+
 #include <signal.h>
 #include <unistd.h>
 
@@ -13,7 +15,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include "actor/agent.h"
+#include "actor/model_factory.h"
 #include "common/nn/model_io.h"
 #include "common/rng.h"
 #include "env/game.h"
@@ -21,7 +23,6 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
-#include "actor/model_factory.h"
 #include "learner/model_policy.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
@@ -44,7 +45,8 @@ model::ModelFile TwoHeadModel(uint64_t seed, float flag_bias, int64_t version) {
   Rng rng(seed);
   actor->Init(rng);
   for (const auto& s : actor->slots())
-    if (s.name == "head.action.bias") actor->params()[s.offset + env::kActionFlagUnreachable] += flag_bias;
+    if (s.name == "head.action.bias")
+      actor->params()[s.offset + env::kActionFlagUnreachable] += flag_bias;
   bundle.actor = std::move(actor);
   bundle.policy_version = version;
   model::ModelFile file = bundle.ToFile();
@@ -165,7 +167,8 @@ TEST(AgentPolicyTest, RefusesMalformedObservationsWithTheReason) {
 
 // The deployment: the test is the environment (and the weight source); the agents are processes.
 TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDecisions) {
-  const fs::path dir = fs::path(::testing::TempDir()) / ("locus_agent_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::path(::testing::TempDir()) / ("locus_agent_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   const std::string domain = std::to_string(TestDomain());
@@ -173,8 +176,8 @@ TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDec
   const int n = config.env().num_agents();
   std::vector<Child> agents;
   for (int a = 0; a < n; ++a)
-    agents.push_back(Spawn({LOCUS_AGENT_BIN, "--agent-id", std::to_string(a), "--domain", domain}, dir,
-                           "agent" + std::to_string(a)));
+    agents.push_back(Spawn({LOCUS_AGENT_BIN, "--agent-id", std::to_string(a), "--domain", domain},
+                           dir, "agent" + std::to_string(a)));
   dds::TransportOptions opt;
   opt.domain = TestDomain();
   auto p = dds::Participant::Create(opt);
@@ -187,15 +190,24 @@ TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDec
   auto areader = (*p)->Reader(*at, dds::kAgentReaderProfile);
   ASSERT_TRUE(wwriter.ok() && owriter.ok() && areader.ok());
   // Version 1 moves around; version 2 always flags "unreachable" (so estimates are produced).
-  std::map<int64_t, model::ModelFile> files = {{1, TwoHeadModel(11, 0.0f, 1)}, {2, TwoHeadModel(12, 100.0f, 2)}};
+  std::map<int64_t, model::ModelFile> files = {{1, TwoHeadModel(11, 0.0f, 1)},
+                                               {2, TwoHeadModel(12, 100.0f, 2)}};
   std::map<int64_t, nn::ModelBundle> bundles;
-  for (auto& [v, f] : files) bundles.emplace(v, std::move(nn::ModelBundle::FromFile(f, "test")).value());
+  for (auto& [v, f] : files)
+    bundles.emplace(v, std::move(nn::ModelBundle::FromFile(f, "test")).value());
   idl::Weights w1 = WeightsOf(files[1]);
   ASSERT_TRUE((*wwriter)->write(&w1));
-  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*owriter) >= n && dds::MatchedWriters(*areader) >= n; }, 30s));
+  ASSERT_TRUE(dds::WaitUntil(
+      [&] { return dds::MatchedReaders(*owriter) >= n && dds::MatchedWriters(*areader) >= n; },
+      30s));
   for (int a = 0; a < n; ++a)
-    ASSERT_TRUE(WaitFor([&] { return Slurp(dir / ("agent" + std::to_string(a) + ".err")).find("policy v1") != std::string::npos; },
-                        30s)) << "agent " << a << " never got the weights";
+    ASSERT_TRUE(WaitFor(
+        [&] {
+          return Slurp(dir / ("agent" + std::to_string(a) + ".err")).find("policy v1") !=
+                 std::string::npos;
+        },
+        30s))
+        << "agent " << a << " never got the weights";
 
   auto game = env::Game::Create(config.env());
   env::State s(*game);
@@ -220,11 +232,14 @@ TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDec
         ASSERT_TRUE((*owriter)->write(&o));
       }
       std::map<uint32_t, idl::AgentAction> got;
-      ASSERT_TRUE(WaitFor([&] {
-        while ((*areader)->take_next_sample(&act, &info) == ReturnCode_t::RETCODE_OK)
-          if (info.valid_data && act.decision_id() == decision) got[act.agent_id()] = act;
-        return static_cast<int>(got.size()) == n;
-      }, 10s)) << "decision " << decision << ": " << got.size() << " of " << n << " answers";
+      ASSERT_TRUE(WaitFor(
+          [&] {
+            while ((*areader)->take_next_sample(&act, &info) == ReturnCode_t::RETCODE_OK)
+              if (info.valid_data && act.decision_id() == decision) got[act.agent_id()] = act;
+            return static_cast<int>(got.size()) == n;
+          },
+          10s))
+          << "decision " << decision << ": " << got.size() << " of " << n << " answers";
       std::vector<int> actions(n);
       for (auto& [id, a] : got) {
         ASSERT_EQ(a.error(), "");
@@ -254,15 +269,18 @@ TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDec
 }
 
 TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
-  const fs::path dir = fs::path(::testing::TempDir()) / ("locus_serve_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::path(::testing::TempDir()) / ("locus_serve_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   const model::ModelFile file = TwoHeadModel(21, 0.0f, 17);
   ASSERT_TRUE(nn::WriteModelFile((dir / "deployed.pb").string(), file).ok());
   const std::string domain = std::to_string(TestDomain());
-  Child server = Spawn({LOCUS_LEARNER_BIN, "serve-weights", "--model", (dir / "deployed.pb").string(), "--domain", domain},
+  Child server = Spawn({LOCUS_LEARNER_BIN, "serve-weights", "--model",
+                        (dir / "deployed.pb").string(), "--domain", domain},
                        dir, "serve");
-  ASSERT_TRUE(WaitFor([&] { return Slurp(server.err).find("on locus/weights") != std::string::npos; }, 30s))
+  ASSERT_TRUE(
+      WaitFor([&] { return Slurp(server.err).find("on locus/weights") != std::string::npos; }, 30s))
       << Slurp(server.err);
   // A reader that joins afterwards gets the model at once.
   dds::TransportOptions opt;
@@ -274,7 +292,12 @@ TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
   ASSERT_TRUE(reader.ok());
   idl::Weights w;
   dds::fdds::SampleInfo info;
-  ASSERT_TRUE(WaitFor([&] { return (*reader)->take_next_sample(&w, &info) == ReturnCode_t::RETCODE_OK && info.valid_data; }, 30s));
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        return (*reader)->take_next_sample(&w, &info) == ReturnCode_t::RETCODE_OK &&
+               info.valid_data;
+      },
+      30s));
   EXPECT_EQ(w.run_id(), "serve:deployed.pb");
   EXPECT_EQ(w.policy_version(), 17);
   AgentPolicy policy;
@@ -286,7 +309,8 @@ TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
   std::string bytes = Slurp(dir / "deployed.pb");
   bytes[bytes.size() / 2] ^= 0x55;
   ASSERT_TRUE(WriteFileAtomic((dir / "corrupt.pb").string(), bytes).ok());
-  Child bad = Spawn({LOCUS_LEARNER_BIN, "serve-weights", "--model", (dir / "corrupt.pb").string(), "--domain", domain},
+  Child bad = Spawn({LOCUS_LEARNER_BIN, "serve-weights", "--model", (dir / "corrupt.pb").string(),
+                     "--domain", domain},
                     dir, "bad");
   EXPECT_EQ(Wait(bad, 30s), 2);
   EXPECT_THAT(Slurp(bad.err), HasSubstr("corrupt.pb"));

@@ -1,6 +1,8 @@
 // The learner's rules for the chunks and heartbeats it receives (ChunkIngest), without DDS: every
 // reject reason, sequence numbers, policy lag in both modes, readiness with an injected clock,
 // the choice of chunks and the per-update stats.
+#include "learner/chunk_ingest.h"
+
 #include <chrono>
 #include <limits>
 #include <memory>
@@ -13,7 +15,6 @@
 #include "actor/chunk_writer.h"
 #include "common/rng.h"
 #include "idl/topics.h"
-#include "learner/chunk_ingest.h"
 
 namespace locus::learner {
 namespace {

@@ -1,14 +1,15 @@
 // Trajectory chunks: an actor's rollout survives the trip through a chunk and the learner's
 // concatenation, and every kind of malformed chunk is rejected with its reason.
+#include "learner/chunk.h"
+
 #include <cmath>
 #include <limits>
 
 #include <gtest/gtest.h>
 
+#include "actor/chunk_writer.h"
 #include "common/rng.h"
 #include "idl/topics.h"
-#include "actor/chunk_writer.h"
-#include "learner/chunk.h"
 
 namespace locus::learner {
 namespace {
@@ -21,7 +22,8 @@ actor::RolloutBuffer MakeBuffer(int steps, int streams, uint64_t seed) {
   for (auto& x : b.critic_obs) x = static_cast<float>(rng.Uniform());
   for (auto& x : b.embedding) x = static_cast<float>(rng.Uniform());
   for (size_t i = 0; i < b.taken.size(); ++i) {
-    for (int a = 0; a < env::kNumActions; ++a) b.masks[i * env::kNumActions + a] = (a % 2 == 0) ? 1 : 0;
+    for (int a = 0; a < env::kNumActions; ++a)
+      b.masks[i * env::kNumActions + a] = (a % 2 == 0) ? 1 : 0;
     b.taken[i] = 2 * static_cast<int32_t>(i % 5);
     b.log_probs[i] = -1.5f - static_cast<float>(i) * 0.01f;
     b.values[i] = static_cast<float>(i);
@@ -77,7 +79,8 @@ TEST(ChunkTest, ConvertsAndCombinesSideBySide) {
     for (int s = 0; s < 6; ++s) {
       const actor::RolloutBuffer& src = s < 2 ? a : b;
       const int ss = s < 2 ? s : s - 2;
-      const size_t i = static_cast<size_t>(t) * 6 + s, j = static_cast<size_t>(t) * src.streams + ss;
+      const size_t i = static_cast<size_t>(t) * 6 + s,
+                   j = static_cast<size_t>(t) * src.streams + ss;
       EXPECT_EQ(out.taken[i], src.taken[j]);
       EXPECT_EQ(out.log_probs[i], src.log_probs[j]);
       EXPECT_EQ(out.next_values[i], src.next_values[j]);
@@ -105,7 +108,8 @@ TEST(ChunkTest, RejectsEveryKindOfDefectWithItsReason) {
   };
   const float nan = std::numeric_limits<float>::quiet_NaN();
   const std::vector<Case> cases = {
-      {"unknown schema", [](auto& c) { c.schema_version(idl::kSchemaVersion + 1); }, ChunkReject::kSchema},
+      {"unknown schema", [](auto& c) { c.schema_version(idl::kSchemaVersion + 1); },
+       ChunkReject::kSchema},
       {"another run", [](auto& c) { c.run_id("run-b"); }, ChunkReject::kRunId},
       {"wrong steps", [](auto& c) { c.steps(5); }, ChunkReject::kShape},
       {"wrong obs size", [](auto& c) { c.actor_obs_size(5); }, ChunkReject::kShape},
@@ -113,20 +117,28 @@ TEST(ChunkTest, RejectsEveryKindOfDefectWithItsReason) {
       {"short array", [](auto& c) { c.rewards().pop_back(); }, ChunkReject::kShape},
       {"huge streams", [](auto& c) { c.streams(1 << 20); }, ChunkReject::kShape},
       {"NaN reward", [nan](auto& c) { c.rewards()[3] = nan; }, ChunkReject::kNonFinite},
-      {"Inf observation", [](auto& c) { c.critic_obs()[0] = std::numeric_limits<float>::infinity(); },
+      {"Inf observation",
+       [](auto& c) { c.critic_obs()[0] = std::numeric_limits<float>::infinity(); },
        ChunkReject::kNonFinite},
       {"positive log-prob", [](auto& c) { c.log_probs()[1] = 0.5f; }, ChunkReject::kNonFinite},
       {"masked action", [](auto& c) { c.taken()[2] = 1; }, ChunkReject::kInvalidAction},
       {"action out of range", [](auto& c) { c.taken()[2] = 11; }, ChunkReject::kInvalidAction},
       {"negative action", [](auto& c) { c.taken()[0] = -1; }, ChunkReject::kInvalidAction},
       {"mask not 0/1", [](auto& c) { c.masks()[0] = 7; }, ChunkReject::kInvalidAction},
-      {"empty mask", [](auto& c) {
+      {"empty mask",
+       [](auto& c) {
          for (int a = 0; a < env::kNumActions; ++a) c.masks()[a] = 0;
-       }, ChunkReject::kInvalidAction},
-      {"terminal without episode end", [](auto& c) { c.terminal()[1] = 1; c.episode_end()[1] = 0; },
+       },
+       ChunkReject::kInvalidAction},
+      {"terminal without episode end",
+       [](auto& c) {
+         c.terminal()[1] = 1;
+         c.episode_end()[1] = 0;
+       },
        ChunkReject::kBadFlags},
       {"flag not 0/1", [](auto& c) { c.episode_end()[0] = 2; }, ChunkReject::kBadFlags},
-      {"ragged episode records", [](auto& c) { c.episode_lengths().push_back(3); }, ChunkReject::kBadFlags},
+      {"ragged episode records", [](auto& c) { c.episode_lengths().push_back(3); },
+       ChunkReject::kBadFlags},
       {"impossible scenario", [](auto& c) { c.episode_scenario()[0] = 9; }, ChunkReject::kBadFlags},
   };
   for (const Case& k : cases) {

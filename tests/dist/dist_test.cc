@@ -9,22 +9,21 @@
 #include <string>
 #include <vector>
 
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "actor/chunk_writer.h"
+#include "actor/model_factory.h"
 #include "common/config.h"
 #include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "env/game.h"
-#include <fastdds/dds/subscriber/SampleInfo.hpp>
-
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
-#include "actor/chunk_writer.h"
 #include "learner/chunk.h"
 #include "learner/distributed.h"
-#include "actor/model_factory.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 #include "tests/test_domain.h"
@@ -51,7 +50,8 @@ std::vector<double> Column(const fs::path& path, const std::string& name) {
   while (std::getline(in, line)) {
     std::stringstream ls(line);
     std::string cell;
-    for (long i = 0; i <= col && std::getline(ls, cell, ','); ++i) {}
+    for (long i = 0; i <= col && std::getline(ls, cell, ','); ++i) {
+    }
     out.push_back(std::stod(cell));
   }
   return out;
@@ -99,7 +99,8 @@ class DistTest : public ::testing::Test {
     return children_.back();
   }
   std::vector<std::string> Learner(const fs::path& run, std::vector<std::string> more) {
-    std::vector<std::string> a = {learner_, "--config", config_, "--out", run.string(), "--domain", domain_};
+    std::vector<std::string> a = {learner_,     "--config", config_, "--out",
+                                  run.string(), "--domain", domain_};
     a.insert(a.end(), more.begin(), more.end());
     return a;
   }
@@ -139,7 +140,8 @@ TEST_F(DistTest, AsyncRunKeepsThePolicyLagWithinTheBound) {
   for (double v : Column(run / "train.csv", "env_steps_per_s")) EXPECT_GT(v, 0);
   std::vector<double> steps = Column(run / "train.csv", "env_steps");
   for (size_t i = 0; i < steps.size(); ++i)
-    EXPECT_GE(steps[i] - (i ? steps[i - 1] : 0.0), 48) << "update " << i + 1 << " used less than a rollout";
+    EXPECT_GE(steps[i] - (i ? steps[i - 1] : 0.0), 48)
+        << "update " << i + 1 << " used less than a rollout";
   EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("distributed PPO (async, policy lag <= 1)"));
 }
 
@@ -151,11 +153,14 @@ TEST_F(DistTest, KilledActorIsRestartedGetsTheLatestWeightsAndTrainingGoesOn) {
   ASSERT_GT(victim, 0);
   ASSERT_EQ(kill(victim, SIGKILL), 0);
   const int64_t rows_at_kill = CsvRows(run / "train.csv");
-  ASSERT_TRUE(WaitFor([&] { return ActorPid(run / "learner.log", 1) != victim; }, 30s)) << Slurp(run / "learner.log");
-  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("actor 1 (pid " + std::to_string(victim) + ") died: signal 9"));
+  ASSERT_TRUE(WaitFor([&] { return ActorPid(run / "learner.log", 1) != victim; }, 30s))
+      << Slurp(run / "learner.log");
+  EXPECT_THAT(Slurp(run / "learner.log"),
+              HasSubstr("actor 1 (pid " + std::to_string(victim) + ") died: signal 9"));
   // The restarted actor's first weights: "got weights vN of run R X s after start".
   const fs::path actor_log = run / "actors" / "actor-1.log";
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor_log), "got weights") >= 2; }, 30s)) << Slurp(actor_log);
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor_log), "got weights") >= 2; }, 30s))
+      << Slurp(actor_log);
   const std::string text = Slurp(actor_log);
   // "got weights vN of run R X s after start"
   std::istringstream last(text.substr(text.rfind("got weights")));
@@ -170,7 +175,8 @@ TEST_F(DistTest, KilledActorIsRestartedGetsTheLatestWeightsAndTrainingGoesOn) {
   // hence the - 1). How fast it comes is a benchmark figure, not asserted here: a 2 s bound
   // flaked on the 2-core CI machine.
   EXPECT_GE(std::stoi(version.substr(1)), rows_at_kill - 1)
-      << "the restarted actor got old weights, not the latest:\n" << text;
+      << "the restarted actor got old weights, not the latest:\n"
+      << text;
   // Training goes on, with both actors again.
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_at_kill + 20; }, 60s));
   ASSERT_TRUE(WaitFor([&] { return Column(run / "train.csv", "chunks").back() == 2; }, 30s));
@@ -213,11 +219,18 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   const int64_t rows_before = CsvRows(run / "train.csv");
   for (auto* chunk : {&shape, &nan, &version}) ASSERT_TRUE((*writer)->write(chunk));
   const fs::path log = run / "learner.log";
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(log), "rejected chunk from actor 50") >= 3; }, 30s)) << Slurp(log);
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(log), "rejected chunk from actor 50") >= 3; }, 30s))
+      << Slurp(log);
   const std::string text = Slurp(log);
-  EXPECT_THAT(text, HasSubstr("rejected chunk from actor 500 (seq 0, policy v0): shape: actor_obs has"));
-  EXPECT_THAT(text, HasSubstr("rejected chunk from actor 501 (seq 0, policy v0): non_finite: values[1] = nan"));
-  EXPECT_THAT(text, HasSubstr("rejected chunk from actor 502 (seq 0, policy v0): schema_version: schema_version 42"));
+  EXPECT_THAT(text,
+              HasSubstr("rejected chunk from actor 500 (seq 0, policy v0): shape: actor_obs has"));
+  EXPECT_THAT(
+      text,
+      HasSubstr("rejected chunk from actor 501 (seq 0, policy v0): non_finite: values[1] = nan"));
+  EXPECT_THAT(
+      text,
+      HasSubstr(
+          "rejected chunk from actor 502 (seq 0, policy v0): schema_version: schema_version 42"));
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_before + 5; }, 60s));
   // The learner status topic reports them too.
   auto status_topic = (*participant)->Topic<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
@@ -225,11 +238,15 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   auto status_reader = (*participant)->Reader(*status_topic, dds::kStatusReaderProfile);
   ASSERT_TRUE(status_reader.ok());
   idl::LearnerStatus status;
-  ASSERT_TRUE(WaitFor([&] {
-    eprosima::fastdds::dds::SampleInfo info;
-    while ((*status_reader)->take_next_sample(&status, &info) == ReturnCode_t::RETCODE_OK) {}
-    return status.chunks_rejected() == 3;
-  }, 30s)) << status.chunks_rejected();
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        eprosima::fastdds::dds::SampleInfo info;
+        while ((*status_reader)->take_next_sample(&status, &info) == ReturnCode_t::RETCODE_OK) {
+        }
+        return status.chunks_rejected() == 3;
+      },
+      30s))
+      << status.chunks_rejected();
   EXPECT_EQ(status.run_id(), run_id);
   EXPECT_GT(status.update(), 0);
   EXPECT_EQ(status.live_actors(), 1u);
@@ -251,8 +268,9 @@ TEST_F(DistTest, ActorsOfAnotherRunOnTheDomainDoNotCountAsLive) {
   opt.domain = TestDomain();
   auto participant = dds::Participant::Create(opt);
   ASSERT_TRUE(participant.ok()) << participant.status().ToString();
-  auto writer = (*participant)->WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
-                                                                          dds::kHeartbeatWriterProfile);
+  auto writer = (*participant)
+                    ->WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                              dds::kHeartbeatWriterProfile);
   ASSERT_TRUE(writer.ok()) << writer.status().ToString();
   ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
   idl::ActorHeartbeat hb;
@@ -264,10 +282,13 @@ TEST_F(DistTest, ActorsOfAnotherRunOnTheDomainDoNotCountAsLive) {
   hb.pid(1);
   const int64_t rows_before = CsvRows(run / "train.csv");
   // Heartbeats every 20 ms (the waits' poll period) while the run makes 4 more updates.
-  ASSERT_TRUE(WaitFor([&] {
-    EXPECT_TRUE((*writer)->write(&hb));
-    return CsvRows(run / "train.csv") >= rows_before + 4;
-  }, 30s)) << Slurp(run / "learner.log");
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        EXPECT_TRUE((*writer)->write(&hb));
+        return CsvRows(run / "train.csv") >= rows_before + 4;
+      },
+      30s))
+      << Slurp(run / "learner.log");
   EXPECT_THAT(Slurp(run / "learner.log"),
               HasSubstr("ignoring actor 900 (pid 1): it follows run 'another-learners-run'"));
   for (double v : Column(run / "train.csv", "actors")) EXPECT_EQ(v, 1);
@@ -282,9 +303,12 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   opt.domain = TestDomain();
   auto participant = dds::Participant::Create(opt);
   ASSERT_TRUE(participant.ok());
-  auto writer = (*participant)->WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
-  auto beats = (*participant)->ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
-                                                                        dds::kHeartbeatReaderProfile);
+  auto writer =
+      (*participant)
+          ->WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
+  auto beats = (*participant)
+                   ->ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                             dds::kHeartbeatReaderProfile);
   ASSERT_TRUE(writer.ok() && beats.ok());
   ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
   auto weights = [&](int64_t version) {
@@ -303,14 +327,16 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   };
   // The actor's policy version, from its heartbeats.
   auto version_is = [&](int64_t v) {
-    return WaitFor([&] {
-      idl::ActorHeartbeat hb;
-      eprosima::fastdds::dds::SampleInfo info;
-      bool seen = false;
-      while ((*beats)->take_next_sample(&hb, &info) == ReturnCode_t::RETCODE_OK)
-        if (info.valid_data && hb.actor_id() == 7) seen = hb.policy_version() == v;
-      return seen;
-    }, 30s);
+    return WaitFor(
+        [&] {
+          idl::ActorHeartbeat hb;
+          eprosima::fastdds::dds::SampleInfo info;
+          bool seen = false;
+          while ((*beats)->take_next_sample(&hb, &info) == ReturnCode_t::RETCODE_OK)
+            if (info.valid_data && hb.actor_id() == 7) seen = hb.policy_version() == v;
+          return seen;
+        },
+        30s);
   };
   idl::Weights v1 = weights(1);
   ASSERT_TRUE((*writer)->write(&v1));
@@ -321,13 +347,15 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   garbage.policy_version(1 << 30);
   garbage.model().assign(5000, 0x5A);
   ASSERT_TRUE((*writer)->write(&garbage));
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 1; }, 30s)) << Slurp(actor.err);
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 1; }, 30s))
+      << Slurp(actor.err);
   EXPECT_THAT(Slurp(actor.err), HasSubstr("of run 'evil'"));
   idl::Weights future = v1;
   future.schema_version(idl::kSchemaVersion + 9);
   future.policy_version(5);
   ASSERT_TRUE((*writer)->write(&future));
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 2; }, 30s)) << Slurp(actor.err);
+  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 2; }, 30s))
+      << Slurp(actor.err);
   EXPECT_THAT(Slurp(actor.err), HasSubstr("schema_version 10"));
   EXPECT_TRUE(version_is(1)) << "the actor dropped its policy";
   // Valid weights are still taken.
@@ -341,12 +369,14 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
 TEST_F(DistTest, RestartedLearnerResumesAndItsActorsCarryOn) {
   const fs::path run = dir_ / "run";
   for (int i = 0; i < 2; ++i)
-    Start({actor_, "--domain", domain_, "--actor-id", std::to_string(i), "--envs", "2"}, "actor" + std::to_string(i));
-  Child& first = Start(Learner(run, {"--stop-after-updates", "3", "--min-actors", "2"}), "learner1");
+    Start({actor_, "--domain", domain_, "--actor-id", std::to_string(i), "--envs", "2"},
+          "actor" + std::to_string(i));
+  Child& first =
+      Start(Learner(run, {"--stop-after-updates", "3", "--min-actors", "2"}), "learner1");
   ASSERT_EQ(Wait(first), 0) << Slurp(first.err);
   ASSERT_EQ(CsvRows(run / "train.csv"), 3);
-  Child& second = Start({learner_, "--resume", run.string(), "--domain", domain_, "--stop-after-updates", "6",
-                         "--min-actors", "2"},
+  Child& second = Start({learner_, "--resume", run.string(), "--domain", domain_,
+                         "--stop-after-updates", "6", "--min-actors", "2"},
                         "learner2");
   ASSERT_EQ(Wait(second), 0) << Slurp(second.err);
   EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("resuming"));

@@ -43,7 +43,8 @@ TEST(LayeringTest, EvalLoadsNoFastDdsAndTheLearnerDoes) {
 TEST(LayeringTest, ActorAndAgentCarryNoLearnerCode) {
   if (!Have("nm")) GTEST_SKIP() << "nm (binutils) is not installed";
   const std::string learner = Output(std::string("nm -C ") + LOCUS_LEARNER_BIN);
-  ASSERT_THAT(learner, HasSubstr("locus::learner::")) << "nm shows no symbols: is the binary stripped?";
+  ASSERT_THAT(learner, HasSubstr("locus::learner::"))
+      << "nm shows no symbols: is the binary stripped?";
   for (const char* bin : {LOCUS_ACTOR_BIN, LOCUS_AGENT_BIN}) {
     const std::string symbols = Output(std::string("nm -C ") + bin);
     ASSERT_THAT(symbols, HasSubstr("locus::actor::")) << bin;

@@ -73,7 +73,8 @@ class NetnsTest : public ::testing::Test {
   bool MakeNamespaces() {
     if (ip_.empty()) return skip_ = "iproute2's `ip` is not installed", false;
     if (::geteuid() != 0) return skip_ = "network namespaces need root", false;
-    if (Run({ip_, "netns", "add", learner_ns_}) != 0) return skip_ = "ip netns add failed: " + last_err_, false;
+    if (Run({ip_, "netns", "add", learner_ns_}) != 0)
+      return skip_ = "ip netns add failed: " + last_err_, false;
     made_ = true;
     const std::string veth_l = "lvl" + suffix_, veth_a = "lva" + suffix_;
     const std::vector<std::vector<std::string>> steps = {
@@ -125,16 +126,19 @@ TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverUdpWithADiscovery
   ASSERT_TRUE(WriteFileAtomic(config, text).ok());
   const std::string server = learner_ip_ + ":11811";
   const std::string domain = std::to_string(TestDomain());
-  Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}), "server");
+  Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}),
+        "server");
   for (int i = 0; i < 2; ++i)
-    Start(In(actor_ns_, {LOCUS_ACTOR_BIN, "--domain", domain, "--profile", "locus_udp", "--discovery-server", server,
-                         "--actor-id", std::to_string(i), "--envs", "2"}),
+    Start(In(actor_ns_,
+             {LOCUS_ACTOR_BIN, "--domain", domain, "--profile", "locus_udp", "--discovery-server",
+              server, "--actor-id", std::to_string(i), "--envs", "2"}),
           "actor" + std::to_string(i));
   const fs::path run = dir_ / "run";
-  Child& learner = Start(In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run.string(), "--domain",
-                                          domain, "--profile", "locus_udp", "--discovery-server", server,
-                                          "--min-actors", "2", "--stop-after-updates", "4"}),
-                         "learner");
+  Child& learner =
+      Start(In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run.string(),
+                             "--domain", domain, "--profile", "locus_udp", "--discovery-server",
+                             server, "--min-actors", "2", "--stop-after-updates", "4"}),
+            "learner");
   ASSERT_EQ(Wait(learner, 120s), 0) << Slurp(learner.err) << Slurp(dir_ / "actor0.err");
   EXPECT_EQ(CsvRows(run / "train.csv"), 4);
   const std::string log = Slurp(run / "learner.log");

@@ -219,8 +219,7 @@ void CheckBoard(const Game& game, const Board& b) {
   EXPECT_TRUE(game.ValidateBoard(b).ok()) << game.ValidateBoard(b).ToString();
 
   const double weights[3] = {cfg.scenario_weights().reachable(),
-                             cfg.scenario_weights().unreachable(),
-                             cfg.scenario_weights().absent()};
+                             cfg.scenario_weights().unreachable(), cfg.scenario_weights().absent()};
   EXPECT_GT(weights[static_cast<int>(b.scenario)], 0.0)
       << "drew " << ScenarioName(b.scenario) << " with weight 0";
 
@@ -374,7 +373,8 @@ std::vector<int> RandomLegalActions(const State& s, Rng& rng) {
     s.LegalActionMask(a, mask);
     std::vector<int> legal;
     for (int i = 0; i < kNumActions; ++i)
-      if (mask[i] && s.IsLegal(a, i)) legal.push_back(i);  // disagreements: see CheckObservationsAndMasks
+      if (mask[i] && s.IsLegal(a, i))
+        legal.push_back(i);  // disagreements: see CheckObservationsAndMasks
     actions[a] = legal[rng.UniformInt(legal.size())];
   }
   return actions;
@@ -629,8 +629,8 @@ TEST_P(ConformanceTest, DifferentSeedsGiveDifferentBoards) {
       agents.push_back(a.x);
       agents.push_back(a.y);
     }
-    boards.insert({b.obstacle, agents, b.has_source() ? Idx(b, b.source) : -1,
-                   static_cast<int>(b.scenario)});
+    boards.insert(
+        {b.obstacle, agents, b.has_source() ? Idx(b, b.source) : -1, static_cast<int>(b.scenario)});
   }
   EXPECT_GE(boards.size(), 19u);
 }

@@ -80,9 +80,7 @@ TEST(CanMoveTest, OneByOneGridHasNoMoves) {
 }
 
 TEST(CanMoveTest, IntoObstacleIsIllegal) {
-  const Drawn d = Draw({"...",
-                        "..#",
-                        "..."});
+  const Drawn d = Draw({"...", "..#", "..."});
   const GridView g = d.view();
   EXPECT_FALSE(g.CanMove(1, 1, MoveOf(1, 0)));
   EXPECT_FALSE(g.CanMove(2, 0, MoveOf(0, 1)));
@@ -94,9 +92,7 @@ TEST(CanMoveTest, IntoObstacleIsIllegal) {
 
 TEST(CanMoveTest, DiagonalBetweenTwoObstaclesIsACornerCut) {
   // From (1, 1) to (2, 2): both cells passed between, (2, 1) and (1, 2), are obstacles.
-  const Drawn d = Draw({"...",
-                        "..#",
-                        ".#."});
+  const Drawn d = Draw({"...", "..#", ".#."});
   const GridView g = d.view();
   EXPECT_FALSE(g.CanMove(1, 1, MoveOf(1, 1)));
   EXPECT_FALSE(g.CanMove(2, 2, MoveOf(-1, -1)));  // and back
@@ -116,9 +112,7 @@ TEST(CanMoveTest, DiagonalPastOneObstacleIsLegal) {
 TEST(CanMoveTest, CornerCutRuleInAllFourDiagonals) {
   // Centre (1, 1) of a plus of obstacles: every orthogonal neighbour is blocked, so every
   // diagonal passes between two obstacles, and no move at all is legal.
-  const Drawn plus = Draw({".#.",
-                           "#.#",
-                           ".#."});
+  const Drawn plus = Draw({".#.", "#.#", ".#."});
   for (int m = 0; m < kNumMoves; ++m) EXPECT_FALSE(plus.view().CanMove(1, 1, m)) << m;
   // From each corner of the plus, the diagonal to the centre is a corner cut too.
   EXPECT_FALSE(plus.view().CanMove(0, 0, MoveOf(1, 1)));
@@ -138,37 +132,27 @@ TEST(BfsTest, OpenGridIsChebyshevDistance) {
 }
 
 TEST(BfsTest, WallForcesDetour) {
-  const Drawn d = Draw({".....",
-                        "####.",
-                        "....."});
+  const Drawn d = Draw({".....", "####.", "....."});
   std::vector<int> dist, queue;
   BfsDistances(d.view(), {0, 0}, dist, queue);
   const int U = kUnreachable;
   // (3,0) -> (4,1) passes the single obstacle (3,1): legal; (4,1) -> (3,2) likewise.
-  const std::vector<int> expected = {0, 1, 2, 3, 4,
-                                     U, U, U, U, 4,
-                                     8, 7, 6, 5, 5};
+  const std::vector<int> expected = {0, 1, 2, 3, 4, U, U, U, U, 4, 8, 7, 6, 5, 5};
   EXPECT_EQ(dist, expected);
 }
 
 TEST(BfsTest, CornerCuttingIsForbidden) {
-  const Drawn d = Draw({"..#",
-                        ".#.",
-                        "..."});
+  const Drawn d = Draw({"..#", ".#.", "..."});
   std::vector<int> dist, queue;
   BfsDistances(d.view(), {1, 0}, dist, queue);
   const int U = kUnreachable;
   // (1,0) -> (2,1) directly would cut the corner between (2,0) and (1,1): the path goes round.
-  const std::vector<int> expected = {1, 0, U,
-                                     1, U, 3,
-                                     2, 2, 3};
+  const std::vector<int> expected = {1, 0, U, 1, U, 3, 2, 2, 3};
   EXPECT_EQ(dist, expected);
 }
 
 TEST(BfsTest, CellSealedByDiagonalObstaclesIsUnreachable) {
-  const Drawn d = Draw({".#..",
-                        "#...",
-                        "...."});
+  const Drawn d = Draw({".#..", "#...", "...."});
   std::vector<int> dist, queue;
   BfsDistances(d.view(), {3, 2}, dist, queue);
   EXPECT_EQ(dist[0], kUnreachable);  // (0,0): its only exit is a corner cut
@@ -184,11 +168,7 @@ TEST(BfsTest, CellSealedByDiagonalObstaclesIsUnreachable) {
 }
 
 TEST(BfsTest, EnclosedRegionIsUnreachable) {
-  const Drawn d = Draw({"......",
-                        ".###..",
-                        ".#.#..",
-                        ".###..",
-                        "......"});
+  const Drawn d = Draw({"......", ".###..", ".#.#..", ".###..", "......"});
   std::vector<int> dist, queue;
   BfsDistances(d.view(), {0, 0}, dist, queue);
   EXPECT_EQ(dist[2 * 6 + 2], kUnreachable);
@@ -231,16 +211,11 @@ TEST(BfsTest, SymmetricOnRandomGrids) {
 }
 
 TEST(ComponentsTest, LabelsInScanOrderWithSizes) {
-  const Drawn d = Draw({"..#..",
-                        "..#..",
-                        "#####",
-                        ".#..."});
+  const Drawn d = Draw({"..#..", "..#..", "#####", ".#..."});
   std::vector<int> label, sizes, stack;
   ConnectedComponents(d.view(), label, sizes, stack);
-  const std::vector<int> expected_labels = {0, 0, -1, 1, 1,
-                                            0, 0, -1, 1, 1,
-                                            -1, -1, -1, -1, -1,
-                                            2, -1, 3, 3, 3};
+  const std::vector<int> expected_labels = {0,  0,  -1, 1,  1,  0, 0,  -1, 1, 1,
+                                            -1, -1, -1, -1, -1, 2, -1, 3,  3, 3};
   EXPECT_EQ(label, expected_labels);
   EXPECT_EQ(sizes, (std::vector<int>{4, 4, 1, 3}));
 }
@@ -288,11 +263,7 @@ TEST(ComponentsTest, AgreesWithBfsReachability) {
 
 TEST(PocketMapTest, MarksWhatAClosedRingShutsInAndNothingForAnOpenOne) {
   std::vector<int> label, sizes, stack;
-  const Drawn closed = Draw({"#######",
-                             "#..#...",
-                             "#..#...",
-                             "####...",
-                             "......."});
+  const Drawn closed = Draw({"#######", "#..#...", "#..#...", "####...", "......."});
   std::vector<float> map(closed.height * closed.width, -1.0f);
   EXPECT_EQ(PocketMap(closed.view(), map, label, sizes, stack), 4);
   for (int y = 0; y < closed.height; ++y)
@@ -301,11 +272,7 @@ TEST(PocketMapTest, MarksWhatAClosedRingShutsInAndNothingForAnOpenOne) {
       EXPECT_EQ(map[y * closed.width + x], inside ? 1.0f : 0.0f) << x << "," << y;
     }
   // The same room with a one-cell door, and a solid block: no pocket at all.
-  const Drawn door = Draw({"#######",
-                           "#..#...",
-                           "#......",
-                           "####...",
-                           "......."});
+  const Drawn door = Draw({"#######", "#..#...", "#......", "####...", "......."});
   EXPECT_EQ(PocketMap(door.view(), map, label, sizes, stack), 0);
   for (float v : map) EXPECT_EQ(v, 0.0f);
   const Drawn block = Draw({".....", ".###.", ".###.", "....."});
@@ -316,9 +283,7 @@ TEST(PocketMapTest, MarksWhatAClosedRingShutsInAndNothingForAnOpenOne) {
 
 TEST(PocketMapTest, ACellSealedByDiagonalObstaclesIsAPocket) {
   std::vector<int> label, sizes, stack;
-  const Drawn d = Draw({".#...",
-                        "#....",
-                        "....."});
+  const Drawn d = Draw({".#...", "#....", "....."});
   std::vector<float> map(d.height * d.width);
   EXPECT_EQ(PocketMap(d.view(), map, label, sizes, stack), 1);
   EXPECT_EQ(map[0], 1.0f);  // (0, 0): both ways out cut a corner
@@ -331,9 +296,7 @@ TEST(SegmentTest, SameCellCountsItself) {
 }
 
 TEST(SegmentTest, Horizontal) {
-  const Drawn d = Draw({"......",
-                        "..##.#",
-                        "..#..."});
+  const Drawn d = Draw({"......", "..##.#", "..#..."});
   const GridView g = d.view();
   EXPECT_EQ(ObstaclesOnSegment(g, {0, 1}, {4, 1}), 2);
   EXPECT_EQ(ObstaclesOnSegment(g, {4, 1}, {0, 1}), 2);
@@ -343,11 +306,7 @@ TEST(SegmentTest, Horizontal) {
 }
 
 TEST(SegmentTest, Vertical) {
-  const Drawn d = Draw({"...",
-                        ".#.",
-                        "##.",
-                        ".#.",
-                        "..."});
+  const Drawn d = Draw({"...", ".#.", "##.", ".#.", "..."});
   const GridView g = d.view();
   EXPECT_EQ(ObstaclesOnSegment(g, {1, 0}, {1, 4}), 3);
   EXPECT_EQ(ObstaclesOnSegment(g, {1, 4}, {1, 0}), 3);
@@ -357,26 +316,17 @@ TEST(SegmentTest, Vertical) {
 
 TEST(SegmentTest, DiagonalThroughVerticesSkipsSideCells) {
   // Every cell beside the main diagonal is an obstacle; the diagonal itself is free.
-  const Drawn sides = Draw({".#..",
-                            "#.#.",
-                            ".#.#",
-                            "..#."});
+  const Drawn sides = Draw({".#..", "#.#.", ".#.#", "..#."});
   EXPECT_EQ(ObstaclesOnSegment(sides.view(), {0, 0}, {3, 3}), 0);
   EXPECT_EQ(ObstaclesOnSegment(sides.view(), {3, 3}, {0, 0}), 0);
   // Cells on the diagonal count.
-  const Drawn on = Draw({"....",
-                         ".#..",
-                         "..#.",
-                         "...."});
+  const Drawn on = Draw({"....", ".#..", "..#.", "...."});
   EXPECT_EQ(ObstaclesOnSegment(on.view(), {0, 0}, {3, 3}), 2);
   EXPECT_EQ(ObstaclesOnSegment(on.view(), {3, 3}, {0, 0}), 2);
   // The anti-diagonal (3,0)-(0,3) passes (2,1) and (1,2), which are free here, but...
   EXPECT_EQ(ObstaclesOnSegment(on.view(), {3, 0}, {0, 3}), 0);
   // ...crosses both of them in this one.
-  const Drawn anti = Draw({"....",
-                           "..#.",
-                           ".#..",
-                           "...."});
+  const Drawn anti = Draw({"....", "..#.", ".#..", "...."});
   EXPECT_EQ(ObstaclesOnSegment(anti.view(), {3, 0}, {0, 3}), 2);
   EXPECT_EQ(ObstaclesOnSegment(anti.view(), {0, 3}, {3, 0}), 2);
   EXPECT_EQ(ObstaclesOnSegment(anti.view(), {0, 0}, {3, 3}), 0);
@@ -408,16 +358,10 @@ TEST(SegmentTest, TwoToOneSlope) {
 TEST(SegmentTest, SteepLineThroughOneVertex) {
   // Centres (0.5, 0.5) -> (1.5, 3.5) pass the vertex (1, 2) at mid-way: the cells are
   // (0,0) (0,1) (1,2) (1,3), and the two side cells (1,1) and (0,2) are skipped.
-  const Drawn sides = Draw({"..",
-                            ".#",
-                            "#.",
-                            ".."});
+  const Drawn sides = Draw({"..", ".#", "#.", ".."});
   EXPECT_EQ(ObstaclesOnSegment(sides.view(), {0, 0}, {1, 3}), 0);
   EXPECT_EQ(ObstaclesOnSegment(sides.view(), {1, 3}, {0, 0}), 0);
-  const Drawn on = Draw({"..",
-                         "#.",
-                         ".#",
-                         ".."});
+  const Drawn on = Draw({"..", "#.", ".#", ".."});
   EXPECT_EQ(ObstaclesOnSegment(on.view(), {0, 0}, {1, 3}), 2);
   EXPECT_EQ(ObstaclesOnSegment(on.view(), {1, 3}, {0, 0}), 2);
 }

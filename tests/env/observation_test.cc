@@ -88,8 +88,8 @@ std::vector<double> Resample(const Game& game, const float* map) {
     for (int j = 0; j < n; ++j)
       for (int y = 0; y < h; ++y)
         for (int x = 0; x < w; ++x)
-          out[i * n + j] += static_cast<double>(game.row_weight(i, y)) * game.col_weight(j, x) *
-                            map[y * w + x];
+          out[i * n + j] +=
+              static_cast<double>(game.row_weight(i, y)) * game.col_weight(j, x) * map[y * w + x];
   return out;
 }
 
@@ -338,10 +338,10 @@ TEST(LocalWindowTest, FarCornerWithWindowFive) {
   // Agent 0 at (9, 9): window x, y in 7..11.
   const V a0 = Actor(*state, 0);
   EXPECT_EQ(Plane(a0, kLayoutLocal, 5), (V{0, 1, 0, 1, 1,  //
-                                             0, 0, 0, 1, 1,  //
-                                             1, 0, 0, 1, 1,  //
-                                             1, 1, 1, 1, 1,  //
-                                             1, 1, 1, 1, 1}));
+                                           0, 0, 0, 1, 1,  //
+                                           1, 0, 0, 1, 1,  //
+                                           1, 1, 1, 1, 1,  //
+                                           1, 1, 1, 1, 1}));
   V loc(25, 0.0f);
   loc[12] = 1.0f;
   EXPECT_EQ(Plane(a0, kLocLocal, 5), loc);
@@ -350,10 +350,10 @@ TEST(LocalWindowTest, FarCornerWithWindowFive) {
   // Agent 1's window x 4..8, y 6..10 holds the source row, agent 0 is outside (x = 9).
   const V a1 = Actor(*state, 1);
   EXPECT_EQ(Plane(a1, kLayoutLocal, 5), (V{0, 0, 0, 0, 0,  //
-                                             0, 0, 0, 0, 1,  //
-                                             0, 0, 0, 0, 0,  //
-                                             0, 0, 0, 1, 0,  //
-                                             1, 1, 1, 1, 1}));
+                                           0, 0, 0, 0, 1,  //
+                                           0, 0, 0, 0, 0,  //
+                                           0, 0, 0, 1, 0,  //
+                                           1, 1, 1, 1, 1}));
   EXPECT_EQ(Plane(a1, kTeamLocal, 5), V(25, 0.0f));
   // Critic: the source (4, 6) is at window row 0, column 0 of agent 1, outside agent 0's.
   const V c1 = Critic(*state, 1);
@@ -461,9 +461,9 @@ TEST(ReadingsMapTest, LogNormalisedLatestReadingClampedToOne) {
       const std::vector<float> full = Full(*state, 1);
       for (int i = 0; i < 100; ++i) {
         const float expected =
-            latest[i] < 0 ? 0.0f
-                          : static_cast<float>(std::log1p(static_cast<double>(latest[i])) /
-                                               std::log1p(ref));
+            latest[i] < 0
+                ? 0.0f
+                : static_cast<float>(std::log1p(static_cast<double>(latest[i])) / std::log1p(ref));
         ASSERT_NEAR(full[kMapReadings * 100 + i], expected, 1e-6) << "t " << t << " cell " << i;
       }
       // Agent 0 walks the diagonal, agent 1 walks up the right edge.
@@ -598,10 +598,9 @@ void CheckObservations(const State& state) {
         ASSERT_NEAR(obs[kTeamLocal * nn + k], outside ? 0.0f : full[kMapTeam * cells + i], 1e-6);
         ASSERT_NEAR(obs[kVisitsLocal * nn + k], outside ? 0.0f : full[kMapVisits * cells + i],
                     1e-6);
-        ASSERT_NEAR(obs[kReadingsLocal * nn + k],
-                    outside ? 0.0f : full[kMapReadings * cells + i], 1e-6);
-        const bool is_source =
-            board.has_source() && !outside && board.source == Cell{x, y};
+        ASSERT_NEAR(obs[kReadingsLocal * nn + k], outside ? 0.0f : full[kMapReadings * cells + i],
+                    1e-6);
+        const bool is_source = board.has_source() && !outside && board.source == Cell{x, y};
         ASSERT_EQ(critic[kSourceLocal * nn + k], is_source ? 1.0f : 0.0f);
       }
     }
@@ -675,20 +674,19 @@ TEST_P(ObservationRolloutTest, TensorsMatchFullMapsThroughEpisodes) {
   EXPECT_TRUE(saw_source);
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Shapes, ObservationRolloutTest,
-    ::testing::Values(RolloutCase{20, 20, 7, 4, config::BILINEAR_ANTIALIAS},
-                      RolloutCase{20, 20, 7, 4, config::BILINEAR},
-                      RolloutCase{10, 10, 3, 2, config::BILINEAR_ANTIALIAS},
-                      RolloutCase{10, 10, 5, 2, config::BILINEAR},
-                      RolloutCase{12, 17, 5, 3, config::BILINEAR_ANTIALIAS},
-                      RolloutCase{30, 30, 9, 5, config::BILINEAR_ANTIALIAS}),
-    [](const ::testing::TestParamInfo<RolloutCase>& param_info) {
-      const RolloutCase& c = param_info.param;
-      return std::to_string(c.height) + "x" + std::to_string(c.width) + "_n" +
-             std::to_string(c.window) + "_N" + std::to_string(c.agents) +
-             (c.filter == config::BILINEAR ? "_bilinear" : "_antialias");
-    });
+INSTANTIATE_TEST_SUITE_P(Shapes, ObservationRolloutTest,
+                         ::testing::Values(RolloutCase{20, 20, 7, 4, config::BILINEAR_ANTIALIAS},
+                                           RolloutCase{20, 20, 7, 4, config::BILINEAR},
+                                           RolloutCase{10, 10, 3, 2, config::BILINEAR_ANTIALIAS},
+                                           RolloutCase{10, 10, 5, 2, config::BILINEAR},
+                                           RolloutCase{12, 17, 5, 3, config::BILINEAR_ANTIALIAS},
+                                           RolloutCase{30, 30, 9, 5, config::BILINEAR_ANTIALIAS}),
+                         [](const ::testing::TestParamInfo<RolloutCase>& param_info) {
+                           const RolloutCase& c = param_info.param;
+                           return std::to_string(c.height) + "x" + std::to_string(c.width) + "_n" +
+                                  std::to_string(c.window) + "_N" + std::to_string(c.agents) +
+                                  (c.filter == config::BILINEAR ? "_bilinear" : "_antialias");
+                         });
 
 TEST(CriticTest, AbsentHasZeroSourceChannels) {
   //    x 0123456789

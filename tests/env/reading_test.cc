@@ -190,8 +190,8 @@ TEST(MeanReadingTest, EnclosedSourceIsAttenuatedByItsRing) {
   };
   // Straight out through one ring cell; the diagonal through the ring corner (2,2) skips the
   // side cells (2,1) and (1,2); the 1:2 slope to (3,2) crosses (2,1) and (2,2).
-  for (const Case& c : {Case{{1, 5}, 1}, Case{{5, 1}, 1}, Case{{4, 4}, 1}, Case{{3, 2}, 2},
-                        Case{{9, 9}, 1}}) {
+  for (const Case& c :
+       {Case{{1, 5}, 1}, Case{{5, 1}, 1}, Case{{4, 4}, 1}, Case{{3, 2}, 2}, Case{{9, 9}, 1}}) {
     const double expected = Lambda(cfg, 1e9, s, c.cell, c.k);
     EXPECT_NEAR(state->MeanReading(c.cell), expected, 1e-9 * expected)
         << c.cell.x << "," << c.cell.y;
@@ -211,10 +211,9 @@ TEST(MeanReadingTest, NewBoardReplacesCachedValues) {
     const GridView grid(b.height, b.width, b.obstacle);
     for (int y = 0; y < 10; ++y) {
       for (int x = 0; x < 10; ++x) {
-        const double expected =
-            b.has_source()
-                ? Lambda(cfg, b.strength, b.source, {x, y}, ObstaclesOnSegment(grid, {x, y}, b.source))
-                : cfg.background_cpm();
+        const double expected = b.has_source() ? Lambda(cfg, b.strength, b.source, {x, y},
+                                                        ObstaclesOnSegment(grid, {x, y}, b.source))
+                                               : cfg.background_cpm();
         ASSERT_NEAR(state->MeanReading({x, y}), expected, 1e-9 * expected)
             << "seed " << seed << " cell " << x << "," << y;
       }

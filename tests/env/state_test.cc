@@ -633,7 +633,8 @@ TEST(StateMaskTest, ClosedDiagonalCornersMaskEveryMove) {
     ..........
     ..........
     .........1
-  )", Scenario::kAbsent);
+  )",
+                  Scenario::kAbsent);
   EXPECT_EQ(Mask(s, 0), (MaskArray{0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1}));
 }
 
@@ -753,17 +754,19 @@ TEST_F(StateBoardTest, RejectsBadBoardsAndKeepsTheState) {
     ...........
     ...........
     ...........
-  )", Scenario::kAbsent), "10 x 11 board");
+  )",
+                        Scenario::kAbsent),
+                  "10 x 11 board");
   // Non-positive strength.
   expect_rejected(Parse(kOpenReachable, Scenario::kReachable, 0.0), "zero strength");
 }
 
 TEST_F(StateBoardTest, ResetFromBoardRoundTripsTheDrawing) {
   State s(game_);
-  for (auto [drawing, scenario] : {std::pair{kOpenReachable, Scenario::kReachable},
-                                   std::pair{kRingUnreachable, Scenario::kUnreachable},
-                                   std::pair{kDiamond, Scenario::kUnreachable},
-                                   std::pair{kOpenRing, Scenario::kReachable}}) {
+  for (auto [drawing, scenario] :
+       {std::pair{kOpenReachable, Scenario::kReachable},
+        std::pair{kRingUnreachable, Scenario::kUnreachable},
+        std::pair{kDiamond, Scenario::kUnreachable}, std::pair{kOpenRing, Scenario::kReachable}}) {
     ASSERT_TRUE(s.ResetFromBoard(Parse(drawing, scenario), 1).ok());
     EXPECT_EQ(s.ToAscii(), Canonical(drawing));
     // And back: the printed board parses to the same board.
@@ -788,7 +791,8 @@ TEST_F(StateBoardTest, AsciiShowsSharedCells) {
     ..........
     ..........
     ..........
-  )", Scenario::kAbsent);
+  )",
+                  Scenario::kAbsent);
   Step(s, {E, W});
   EXPECT_EQ(s.agent_cell(0), s.agent_cell(1));
   EXPECT_EQ(s.ToAscii().substr(0, 11), ".+........\n");

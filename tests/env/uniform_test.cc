@@ -1,7 +1,5 @@
 // UniformSweep, the paper's "Uniform" baseline: legal, never flags, sweeps the agents' strips,
 // finds reachable sources and cannot succeed otherwise.
-#include "env/uniform_policy.h"
-
 #include <set>
 #include <string_view>
 #include <utility>
@@ -16,6 +14,7 @@
 #include "env/grid.h"
 #include "env/state.h"
 #include "env/types.h"
+#include "env/uniform_policy.h"
 
 namespace locus::env {
 namespace {
@@ -108,7 +107,8 @@ TEST(UniformSweepTest, EachAgentSweepsItsOwnStripInBoustrophedonOrder) {
     ..........
     ..........
     ..........
-  )", Scenario::kAbsent, /*max_steps=*/60);
+  )",
+                       Scenario::kAbsent, /*max_steps=*/60);
   UniformSweep policy;
   policy.Reset(s);
   std::vector<std::set<std::pair<int, int>>> visited(2);
@@ -154,7 +154,8 @@ TEST(UniformSweepTest, CoversAConnectedBoardWithWalls) {
     ..###..#..
     ....#....1
     ....#.....
-  )", Scenario::kAbsent, /*max_steps=*/400);
+  )",
+                       Scenario::kAbsent, /*max_steps=*/400);
   UniformSweep policy;
   Play(s, policy);
   ASSERT_FALSE(HasFailure());
@@ -173,7 +174,8 @@ TEST(UniformSweepTest, FindsTheSourceOnAnEmptyReachableBoard) {
     ........S.
     .......1..
     ..........
-  )", Scenario::kReachable, /*max_steps=*/200);
+  )",
+                       Scenario::kReachable, /*max_steps=*/200);
   UniformSweep policy;
   Play(s, policy);
   ASSERT_FALSE(HasFailure());
@@ -205,8 +207,8 @@ TEST(UniformSweepTest, LegalAndFlagFreeOnRandomBoards) {
   struct Shape {
     int h, w, n, max_obstacles;
   };
-  for (const Shape& shape : {Shape{20, 20, 4, 6}, Shape{12, 30, 3, 8}, Shape{10, 10, 2, 20},
-                             Shape{30, 15, 5, 10}}) {
+  for (const Shape& shape :
+       {Shape{20, 20, 4, 6}, Shape{12, 30, 3, 8}, Shape{10, 10, 2, 20}, Shape{30, 15, 5, 10}}) {
     config::EnvConfig cfg = MakeConfig(shape.h, shape.w, shape.n, /*max_steps=*/120);
     cfg.set_max_obstacles(shape.max_obstacles);
     auto game = Game::Create(cfg).value();
@@ -250,8 +252,7 @@ TEST(UniformSweepTest, NeverSucceedsOnAbsentOrUnreachable) {
       int unvisited = 0;
       for (int c = 0; c < 15 * 15; ++c)
         if (dist[c] != kUnreachable && s.visits({c % 15, c / 15}) == 0) ++unvisited;
-      EXPECT_EQ(unvisited, 0) << ScenarioName(scenario) << " episode " << i << "\n"
-                              << s.ToAscii();
+      EXPECT_EQ(unvisited, 0) << ScenarioName(scenario) << " episode " << i << "\n" << s.ToAscii();
       if (scenario == Scenario::kUnreachable) {
         EXPECT_EQ(s.visits(s.board().source), 0);
       }

@@ -222,16 +222,15 @@ Trace RunTrace(VectorEnv& venv, int steps, uint64_t action_seed) {
     for (auto span : {venv_const.actor_obs(), venv_const.critic_obs(), venv_const.layouts(),
                       venv_const.rewards()})
       trace.floats.insert(trace.floats.end(), span.begin(), span.end());
-    for (auto span : {venv_const.masks(), venv_const.terminals(), venv_const.timeouts(),
-                      venv_const.resets()})
+    for (auto span :
+         {venv_const.masks(), venv_const.terminals(), venv_const.timeouts(), venv_const.resets()})
       trace.bytes.insert(trace.bytes.end(), span.begin(), span.end());
     const int n = venv_const.num_agents();
-    const size_t critic = venv_const.game().critic_obs_size(),
-                 hw = venv_const.game().layout_size();
+    const size_t critic = venv_const.game().critic_obs_size(), hw = venv_const.game().layout_size();
     for (int e = 0; e < venv_const.num_envs(); ++e) {
       if (!venv_const.resets()[e]) continue;
-      auto fc = venv_const.final_critic_obs().subspan(static_cast<size_t>(e) * n * critic,
-                                                      n * critic);
+      auto fc =
+          venv_const.final_critic_obs().subspan(static_cast<size_t>(e) * n * critic, n * critic);
       auto fl = venv_const.final_layouts().subspan(e * hw, hw);
       trace.floats.insert(trace.floats.end(), fc.begin(), fc.end());
       trace.floats.insert(trace.floats.end(), fl.begin(), fl.end());
@@ -302,14 +301,14 @@ TEST(VectorEnvTest, ResetAgainStartsTheNextEpisodes) {
   ExpectRowsMatch(venv, 1, venv.env(1));
 }
 
-
 TEST(VectorEnvTest, SnapshotRestoreContinuesBitForBit) {
   auto game = Game::Create(SmallConfig()).value();
   const int E = 3;
   VectorEnv a(game, E, 9, 4);
   a.Reset();
   Rng rng(3);
-  for (int t = 0; t < 17; ++t) a.Step(RandomActions(a.masks(), a.rows(), rng));  // past episode ends
+  for (int t = 0; t < 17; ++t)
+    a.Step(RandomActions(a.masks(), a.rows(), rng));  // past episode ends
   const std::vector<EnvSnapshot> snap = a.Snapshot();
   VectorEnv b(game, E, 123, 77);  // other seed and stream: everything comes from the snapshot
   b.Reset();
@@ -326,7 +325,8 @@ TEST(VectorEnvTest, SnapshotRestoreContinuesBitForBit) {
     ASSERT_TRUE(BitEqual<float>(a.critic_obs(), b.critic_obs())) << "step " << t;
     ASSERT_TRUE(BitEqual<float>(a.rewards(), b.rewards())) << "step " << t;
     ASSERT_EQ(a.finished().size(), b.finished().size());
-    for (size_t i = 0; i < a.finished().size(); ++i) ExpectStatsEqual(a.finished()[i], b.finished()[i]);
+    for (size_t i = 0; i < a.finished().size(); ++i)
+      ExpectStatsEqual(a.finished()[i], b.finished()[i]);
   }
 }
 

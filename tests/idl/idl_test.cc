@@ -125,7 +125,8 @@ TEST(IdlTest, TestDomainIsHeldForTheProcess) {
 TEST(IdlTest, LateJoinerGetsTheLatestWeightsAtOnce) {
   auto learner = ShmParticipant(), agent = ShmParticipant();
   ASSERT_TRUE(learner && agent);
-  auto writer = learner->WriterOn<WeightsPubSubType>(kWeightsTopic, locus::dds::kWeightsWriterProfile);
+  auto writer =
+      learner->WriterOn<WeightsPubSubType>(kWeightsTopic, locus::dds::kWeightsWriterProfile);
   ASSERT_TRUE(writer.ok()) << writer.status().ToString();
   for (int64_t version : {1, 2, 3}) {
     Weights w;
@@ -135,7 +136,8 @@ TEST(IdlTest, LateJoinerGetsTheLatestWeightsAtOnce) {
     ASSERT_TRUE((*writer)->write(&w));
   }
   // The reader joins after every write.
-  auto reader = agent->ReaderOn<WeightsPubSubType>(kWeightsTopic, locus::dds::kWeightsReaderProfile);
+  auto reader =
+      agent->ReaderOn<WeightsPubSubType>(kWeightsTopic, locus::dds::kWeightsReaderProfile);
   ASSERT_TRUE(reader.ok()) << reader.status().ToString();
   ASSERT_TRUE((*reader)->wait_for_unread_message(Duration_t(20, 0))) << "no weights within 20 s";
   Weights got;

@@ -52,7 +52,8 @@ class CliTest : public ::testing::Test {
 
 TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   const fs::path run = dir_ / "run";
-  Child c = Spawn({learner_, "--serial", "--config", config_, "--out", run.string()}, dir_, "train");
+  Child c =
+      Spawn({learner_, "--serial", "--config", config_, "--out", run.string()}, dir_, "train");
   // Interrupt once three updates are logged.
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
   while (CsvRows(run / "train.csv") < 3 && std::chrono::steady_clock::now() < deadline)
@@ -79,7 +80,8 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   EXPECT_EQ(CsvRows(run / "train.csv"), updates + 2);
 
   // The policy evaluates with locus-eval --model and the config saved in it.
-  Child e = Spawn({eval_, "--model", (run / "policy.pb").string(), "--episodes", "5", "--json"}, dir_, "eval");
+  Child e = Spawn({eval_, "--model", (run / "policy.pb").string(), "--episodes", "5", "--json"},
+                  dir_, "eval");
   ASSERT_EQ(Wait(e), 0) << Slurp(e.err);
   const auto eval = nlohmann::json::parse(Slurp(e.out));
   EXPECT_EQ(eval["episodes"].get<int>(), 5);
@@ -96,9 +98,11 @@ TEST_F(CliTest, BadArgumentsNameTheProblem) {
       {{learner_, "--serial", "--out", (dir_ / "x").string()}, "training needs --config"},
       {{learner_, "--serial", "--config", config_}, "training needs --out"},
       {{learner_, "--serial", "--resume", missing}, "nope"},
-      {{learner_, "--serial", "--spawn-actors", "2", "--config", config_, "--out", (dir_ / "x").string()},
+      {{learner_, "--serial", "--spawn-actors", "2", "--config", config_, "--out",
+        (dir_ / "x").string()},
        "--spawn-actors is for the distributed learner"},
-      {{learner_, "--config", config_, "--out", (dir_ / "y").string(), "--discovery-server", "nohost"},
+      {{learner_, "--config", config_, "--out", (dir_ / "y").string(), "--discovery-server",
+        "nohost"},
        "discovery server 'nohost' is not IP:PORT"},
       {{learner_, "--serial", "--resume", dir_.string()}, "no checkpoint to resume"},
       {{eval_, "--model", config_, "--episodes", "1"}, "tiny.textproto"},

@@ -1,12 +1,13 @@
 // The transfer-learned estimator: data at the flag step, the frozen trunk and action head, the
 // head's training, the deployed two-head model, and the error for a policy that never flags.
+#include "learner/estimator.h"
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "actor/model_factory.h"
 #include "common/nn/model_bundle.h"
 #include "common/rng.h"
-#include "learner/estimator.h"
-#include "actor/model_factory.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -61,7 +62,8 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
   EXPECT_EQ(result->variants[3].trained_params, 0);
   EXPECT_EQ(result->variants[0].variant, "transfer");
   EXPECT_EQ(result->variants[0].trained_params, 16 * 2 + 2);  // the 16 -> 2 head only
-  EXPECT_GT(result->variants[2].trained_params, result->variants[0].trained_params);  // scratch trains the trunk
+  EXPECT_GT(result->variants[2].trained_params,
+            result->variants[0].trained_params);  // scratch trains the trunk
   EXPECT_GT(result->validation_rows, 0);
   // Training lowers the loss of every variant.
   for (const std::string v : {"transfer", "random_frozen_trunk", "scratch"}) {
@@ -88,20 +90,24 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
   ASSERT_GE(two.head_index("action"), 0);
   EXPECT_FALSE(result->deployed.has_training());
   Rng rng(3);
-  std::vector<float> obs(static_cast<size_t>(4) * one.obs_size()), emb(4 * one.spec().embedding_dim);
+  std::vector<float> obs(static_cast<size_t>(4) * one.obs_size()),
+      emb(4 * one.spec().embedding_dim);
   for (auto& x : obs) x = static_cast<float>(rng.Uniform());
   for (auto& x : emb) x = static_cast<float>(rng.Uniform());
   one.Forward(obs.data(), emb.data(), 4);
-  std::vector<float> a(one.head_output(one.head_index("action")), one.head_output(one.head_index("action")) + 44);
+  std::vector<float> a(one.head_output(one.head_index("action")),
+                       one.head_output(one.head_index("action")) + 44);
   two.Forward(obs.data(), emb.data(), 4);
-  std::vector<float> b(two.head_output(two.head_index("action")), two.head_output(two.head_index("action")) + 44);
+  std::vector<float> b(two.head_output(two.head_index("action")),
+                       two.head_output(two.head_index("action")) + 44);
   EXPECT_EQ(a, b);
 }
 
 TEST(EstimatorTest, APolicyThatNeverFlagsIsAClearError) {
   auto result = FitEstimator(PolicyThatAlways(8), TinyConfig(), Small());
   ASSERT_FALSE(result.ok());
-  EXPECT_THAT(result.status().message(), ::testing::HasSubstr("flagged 'unreachable' in only 0 of 120"));
+  EXPECT_THAT(result.status().message(),
+              ::testing::HasSubstr("flagged 'unreachable' in only 0 of 120"));
 }
 
 }  // namespace

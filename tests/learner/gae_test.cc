@@ -20,8 +20,8 @@ void RunGae(const Sequence& q, int streams, std::vector<float>& adv, std::vector
   const int steps = static_cast<int>(q.rewards.size()) / streams;
   adv.assign(q.rewards.size(), -99.0f);
   ret.assign(q.rewards.size(), -99.0f);
-  ComputeGae(steps, streams, q.rewards, q.values, q.next_values, q.terminal, q.end, kGamma,
-             kLambda, adv, ret);
+  ComputeGae(steps, streams, q.rewards, q.values, q.next_values, q.terminal, q.end, kGamma, kLambda,
+             adv, ret);
 }
 
 TEST(GaeTest, UninterruptedRolloutBootstrapsTheLastStep) {
@@ -29,9 +29,9 @@ TEST(GaeTest, UninterruptedRolloutBootstrapsTheLastStep) {
   Sequence q{{1, 2, 3}, {0.5f, 1, 1.5f}, {1, 1.5f, 2}, {0, 0, 0}, {0, 0, 0}};
   std::vector<float> adv, ret;
   RunGae(q, 1, adv, ret);
-  const double d2 = 3 + 0.9 * 2 - 1.5;    // 3.3
-  const double d1 = 2 + 0.9 * 1.5 - 1;    // 2.35
-  const double d0 = 1 + 0.9 * 1 - 0.5;    // 1.4
+  const double d2 = 3 + 0.9 * 2 - 1.5;  // 3.3
+  const double d1 = 2 + 0.9 * 1.5 - 1;  // 2.35
+  const double d0 = 1 + 0.9 * 1 - 0.5;  // 1.4
   const double a2 = d2, a1 = d1 + 0.45 * a2, a0 = d0 + 0.45 * a1;
   EXPECT_NEAR(adv[2], a2, 1e-6);
   EXPECT_NEAR(adv[1], a1, 1e-6);
@@ -44,8 +44,8 @@ TEST(GaeTest, TerminalStateHasNoBootstrapAndCutsTheTrace) {
   Sequence q{{1, -5, 2}, {0.5f, 1, 3}, {1, 123, 4}, {0, 1, 0}, {0, 1, 0}};
   std::vector<float> adv, ret;
   RunGae(q, 1, adv, ret);
-  const double a2 = 2 + 0.9 * 4 - 3;             // 2.6: its own episode
-  const double a1 = -5 - 1;                      // terminal: no bootstrap (123 ignored), no carry
+  const double a2 = 2 + 0.9 * 4 - 3;  // 2.6: its own episode
+  const double a1 = -5 - 1;           // terminal: no bootstrap (123 ignored), no carry
   const double a0 = (1 + 0.9 * 1 - 0.5) + 0.45 * a1;
   EXPECT_NEAR(adv[2], a2, 1e-6);
   EXPECT_NEAR(adv[1], a1, 1e-6);
@@ -70,11 +70,11 @@ TEST(GaeTest, StreamsAreIndependent) {
   Sequence q{{1, 10, 2, 20}, {0, 0, 0, 0}, {5, 0, 5, 1}, {1, 0, 0, 0}, {1, 0, 0, 0}};
   std::vector<float> adv, ret;
   RunGae(q, 2, adv, ret);
-  EXPECT_NEAR(adv[0], 1.0, 1e-6);                   // terminal, nothing after it
-  EXPECT_NEAR(adv[2], 2 + 0.9 * 5, 1e-6);           // stream 0, t = 1
+  EXPECT_NEAR(adv[0], 1.0, 1e-6);          // terminal, nothing after it
+  EXPECT_NEAR(adv[2], 2 + 0.9 * 5, 1e-6);  // stream 0, t = 1
   const double s1_t1 = 20 + 0.9 * 1;
   EXPECT_NEAR(adv[3], s1_t1, 1e-6);
-  EXPECT_NEAR(adv[1], 10 + 0.45 * s1_t1, 1e-6);     // stream 1, t = 0 (next value 0)
+  EXPECT_NEAR(adv[1], 10 + 0.45 * s1_t1, 1e-6);  // stream 1, t = 0 (next value 0)
 }
 
 }  // namespace

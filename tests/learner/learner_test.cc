@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "actor/model_factory.h"
 #include "common/config.h"
 #include "common/rng.h"
 #include "env/game.h"
@@ -17,14 +18,13 @@
 #include "env/types.h"
 #include "learner/cae_pretrain.h"
 #include "learner/evaluate.h"
-#include "actor/model_factory.h"
 #include "learner/model_forward.h"
 
 namespace locus::learner {
 namespace {
 
-using ::testing::HasSubstr;
 using nlohmann::json;
+using ::testing::HasSubstr;
 
 config::LocusConfig SmallConfig() {
   auto config = ParseConfigText(R"(
@@ -210,11 +210,13 @@ TEST(ModelForwardTest, BadInputNamesTheField) {
   const int obs = model.actor->obs_size();
   expect(json::object(), "observations");
   expect({{"observations", {{{"actor", {1, 2, 3}}}}}}, "observations[0].actor has 3 values");
-  expect({{"observations", {{{"actor", std::vector<double>(obs, 2.0)}, {"layout", std::vector<double>(100, 0)}}}}},
+  expect({{"observations",
+           {{{"actor", std::vector<double>(obs, 2.0)}, {"layout", std::vector<double>(100, 0)}}}}},
          "[0, 1]");
   expect({{"observations", {{{"actor", std::vector<double>(obs, 0.5)}}}}}, "layout");
   expect({{"observations",
-           {{{"actor", std::vector<double>(obs, 0.5)}, {"layout", std::vector<double>(100, 0)},
+           {{{"actor", std::vector<double>(obs, 0.5)},
+             {"layout", std::vector<double>(100, 0)},
              {"mask", std::vector<int>(11, 0)}}}}},
          "no legal action");
 }
@@ -288,7 +290,8 @@ TEST(CaePretrainTest, ReconstructionImprovesOverTheUntrainedModel) {
   enc.Init(rng);
   dec.Init(rng);
   const CaeMetrics untrained = EvaluateAutoencoder(enc, dec, *game, 77, 300);
-  const CaeMetrics trained = EvaluateAutoencoder(*result->encoder, *result->decoder, *game, 77, 300);
+  const CaeMetrics trained =
+      EvaluateAutoencoder(*result->encoder, *result->decoder, *game, 77, 300);
   EXPECT_LT(trained.bce, 0.6 * untrained.bce);
   // Better than the best constant guess ("every cell is free") on the same layouts.
   Rng layouts(77);
@@ -327,7 +330,8 @@ TEST(CaePretrainTest, PocketDecoderLearnsWhichLayoutsShutCellsIn) {
   }
   // Every unreachable episode (a third) has its enclosure; up to 6 pieces shut in more.
   ASSERT_GT(with_pockets, 30);
-  const CaeMetrics trained = EvaluateAutoencoder(*result->encoder, *result->decoder, *game, 77, 300);
+  const CaeMetrics trained =
+      EvaluateAutoencoder(*result->encoder, *result->decoder, *game, 77, 300);
   EXPECT_EQ(trained.pocket_layouts, with_pockets);
   // Better than the best constant guess (every layout has a pocket, or none has); 0.79 against
   // 0.62 when this was written.

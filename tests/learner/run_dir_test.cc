@@ -3,8 +3,6 @@
 // on resume, and the guard rails of a new and a resumed run.
 #include "learner/run_dir.h"
 
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -13,6 +11,9 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
 
 #include "common/file_util.h"
 #include "common/proto/model.pb.h"

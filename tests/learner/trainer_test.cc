@@ -1,6 +1,8 @@
 // Tests of rollouts, the PPO update and the serial trainer: rollout bookkeeping (values,
 // bootstraps, log-probs), the value normaliser, the direction of a PPO step, checkpoints that
 // resume to the same result as an uninterrupted run, and the run directory's guard rails.
+#include "learner/trainer.h"
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -15,6 +17,8 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "actor/model_factory.h"
+#include "actor/rollout.h"
 #include "common/config.h"
 #include "common/file_util.h"
 #include "common/nn/losses.h"
@@ -23,11 +27,8 @@
 #include "env/game.h"
 #include "env/types.h"
 #include "env/vector_env.h"
-#include "actor/model_factory.h"
 #include "learner/model_policy.h"
 #include "learner/ppo.h"
-#include "actor/rollout.h"
-#include "learner/trainer.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -37,7 +38,8 @@ namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
 std::string TempRunDir(const std::string& name) {
-  const fs::path dir = fs::path(::testing::TempDir()) / ("locus_trainer_" + name + "_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::path(::testing::TempDir()) / ("locus_trainer_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   return dir.string();
 }
@@ -127,11 +129,13 @@ TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
       const uint8_t* mask = ro.masks.data() + i * env::kNumActions;
       ASSERT_TRUE(mask[ro.taken[i]]) << "a masked action was sampled";
       // The behaviour log-prob is the actor's, under the mask.
-      bundle_.actor->Forward(ro.actor_obs.data() + i * ro.actor_obs_size, ro.embedding.data() + i * ro.embedding_dim, 1);
+      bundle_.actor->Forward(ro.actor_obs.data() + i * ro.actor_obs_size,
+                             ro.embedding.data() + i * ro.embedding_dim, 1);
       nn::MaskedLogSoftmax(bundle_.actor->head_output(0), mask, 1, env::kNumActions, logp.data());
       EXPECT_NEAR(ro.log_probs[i], logp[ro.taken[i]], 1e-4);
       // The value is the critic's of the privileged input, de-normalised.
-      critic.Forward(ro.critic_obs.data() + i * ro.critic_obs_size, ro.embedding.data() + i * ro.embedding_dim, 1);
+      critic.Forward(ro.critic_obs.data() + i * ro.critic_obs_size,
+                     ro.embedding.data() + i * ro.embedding_dim, 1);
       EXPECT_NEAR(ro.values[i], scale(critic.head_output(0)[0]), 1e-4);
       // Both agents of an env share the reward and the flags.
       const size_t mate = i ^ 1;
@@ -196,7 +200,8 @@ TEST_F(RolloutTest, UpdateMovesThePolicyTowardPositiveAdvantages) {
     std::vector<float> logp(env::kNumActions);
     for (int64_t i = 0; i < ro.size(); ++i) {
       if ((ro.rewards[i] > 0) != positive) continue;
-      bundle_.actor->Forward(ro.actor_obs.data() + i * ro.actor_obs_size, ro.embedding.data() + i * ro.embedding_dim, 1);
+      bundle_.actor->Forward(ro.actor_obs.data() + i * ro.actor_obs_size,
+                             ro.embedding.data() + i * ro.embedding_dim, 1);
       nn::MaskedLogSoftmax(bundle_.actor->head_output(0), ro.masks.data() + i * env::kNumActions, 1,
                            env::kNumActions, logp.data());
       sum += logp[ro.taken[i]] - ro.log_probs[i];
@@ -237,7 +242,8 @@ TEST_F(RolloutTest, GreedyPolicyIsTheMaskedArgmaxAndEvaluationIsRepeatable) {
     state.ObservationTensor(a, obs);
     state.LegalActionMask(a, mask);
     bundle_.actor->Forward(obs.data(), emb.data(), 1);
-    EXPECT_EQ(actions[a], nn::MaskedArgmax(bundle_.actor->head_output(0), mask.data(), env::kNumActions));
+    EXPECT_EQ(actions[a],
+              nn::MaskedArgmax(bundle_.actor->head_output(0), mask.data(), env::kNumActions));
   }
   const EvalSummary a = EvaluateGreedy(bundle_, game_, 200, 3, 4);
   const EvalSummary b = EvaluateGreedy(bundle_, game_, 200, 3, 4);
@@ -292,9 +298,11 @@ TEST(TrainerTest, ResumedRunEqualsUninterruptedRun) {
   EXPECT_EQ(pb->policy_version, 4);
   const auto xa = pa->actor->params(), xb = pb->actor->params();
   ASSERT_EQ(xa.size(), xb.size());
-  EXPECT_EQ(std::memcmp(xa.data(), xb.data(), xa.size() * sizeof(float)), 0) << "actor weights differ";
+  EXPECT_EQ(std::memcmp(xa.data(), xb.data(), xa.size() * sizeof(float)), 0)
+      << "actor weights differ";
   const auto ca = pa->critic->params(), cb = pb->critic->params();
-  EXPECT_EQ(std::memcmp(ca.data(), cb.data(), ca.size() * sizeof(float)), 0) << "critic weights differ";
+  EXPECT_EQ(std::memcmp(ca.data(), cb.data(), ca.size() * sizeof(float)), 0)
+      << "critic weights differ";
   // Same metrics row for row (wall-clock columns aside), and the same evaluations.
   const auto ta = TrainRowsWithoutTimes(fs::path(full) / "train.csv");
   EXPECT_EQ(ta.size(), 5u);  // header + 4 updates
@@ -484,15 +492,16 @@ class FailingSource : public ExperienceSource {
     venv_->Reset();
     return Status::Ok();
   }
-  StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out, ScenarioSummary& episodes,
-                         CollectStats& stats) override {
+  StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out,
+                         ScenarioSummary& episodes, CollectStats& stats) override {
     if (collects_++ >= good_) return Status(StatusCode::kUnavailable, "the transport is gone");
     auto bundle = nn::ModelBundle::FromFile(weights, "weights");
     if (!bundle.ok()) return bundle.status();
     bundle_ = std::move(*bundle);
     actor::RolloutWorker worker(&bundle_, venv_.get());
     const int steps = config_.ppo().horizon_env_steps() / config_.ppo().num_envs();
-    if (!worker.Collect(steps, rng_, actor::ValueScale{0.0, 1.0}, out, [&](const env::EpisodeStats& e) { episodes.Add(e); }))
+    if (!worker.Collect(steps, rng_, actor::ValueScale{0.0, 1.0}, out,
+                        [&](const env::EpisodeStats& e) { episodes.Add(e); }))
       return false;
     stats.env_steps = int64_t{steps} * config_.ppo().num_envs();
     stats.actors = stats.chunks = 1;
@@ -555,7 +564,8 @@ TEST(TrainerTest, GuardRailsNameTheProblem) {
   opts.stop_after_updates = 1;
   ASSERT_TRUE(TrainSerial(&config, opts).ok());
   // A new run must not overwrite an existing one.
-  EXPECT_THAT(TrainSerial(&config, opts).status().message(), HasSubstr("already holds a training run"));
+  EXPECT_THAT(TrainSerial(&config, opts).status().message(),
+              HasSubstr("already holds a training run"));
   // Resuming with a config that changes more than `train` is refused, naming the field.
   config::LocusConfig other = config;
   other.mutable_ppo()->set_epochs(3);
