@@ -1,5 +1,7 @@
 #include "learner/metrics.h"
 
+#include <algorithm>
+
 #include <fmt/format.h>
 
 #include "env/types.h"
@@ -79,11 +81,23 @@ CsvRow TrainRow(const UpdateRecord& r) {
       .Int("stale_chunks", cs.stale)
       .Int("rejected_chunks", cs.rejected)
       .Sig("lag_mean", cs.lag_mean, 4)
-      .Int("lag_max", cs.lag_max);
+      .Int("lag_max", cs.lag_max)
+      .Fixed("gae_s", st.gae_s, 3)
+      .Fixed("epochs_s", st.epochs_s, 3)
+      .Fixed("publish_s", r.publish_s, 3)
+      .Fixed("eval_s", r.eval_s, 3)
+      .Sig("update_gflops", r.update_gflops, 4);
   return row;
 }
 
 std::string TrainHeader() { return TrainRow(UpdateRecord{}).header(); }
+
+std::string FormatDuration(double seconds) {
+  const int64_t s = static_cast<int64_t>(std::max(0.0, seconds) + 0.5);
+  if (s >= 3600) return fmt::format("{}h{:02d}m", s / 3600, (s % 3600) / 60);
+  if (s >= 60) return fmt::format("{}m{:02d}s", s / 60, s % 60);
+  return fmt::format("{}s", s);
+}
 
 std::string UpdateLogLine(const UpdateRecord& r, bool distributed, double last_eval_success) {
   const PpoUpdateStats& st = r.ppo;
@@ -97,12 +111,13 @@ std::string UpdateLogLine(const UpdateRecord& r, bool distributed, double last_e
     if (last_eval_success >= 0)
       sources += fmt::format(" | last eval {:.0f}%", 100 * last_eval_success);
   }
+  const std::string eta = r.eta_s >= 0 ? " ETA " + FormatDuration(r.eta_s) : std::string();
   return fmt::format(
-      "update {} | {} env steps | {:.0f} env steps/s | policy v{} | train return {:.1f} success "
-      "{:.0f}% | kl {:.4f} clip {:.3f} ev {:.2f} entropy {:.2f} | vloss {:.4f}{}{}",
-      r.update, r.env_steps, r.env_steps_per_s, r.policy_version, r.episodes.mean_return(),
-      100 * r.episodes.success_rate(), st.approx_kl, st.clip_fraction, st.explained_variance,
-      st.entropy, st.value_loss, skipped, sources);
+      "update {} | {} env steps {:.1f}%{} | {:.0f} env steps/s | policy v{} | train return {:.1f} "
+      "success {:.0f}% | kl {:.4f} clip {:.3f} ev {:.2f} entropy {:.2f} | vloss {:.4f}{}{}",
+      r.update, r.env_steps, 100 * r.done, eta, r.env_steps_per_s, r.policy_version,
+      r.episodes.mean_return(), 100 * r.episodes.success_rate(), st.approx_kl, st.clip_fraction,
+      st.explained_variance, st.entropy, st.value_loss, skipped, sources);
 }
 
 CsvRow EvalRow(int64_t update, int64_t env_steps, const EvalSummary& e) {

@@ -37,6 +37,11 @@ struct UpdateRecord {
   int64_t update = 0, env_steps = 0, policy_version = 0;
   double seconds = 0;  // the run's training time so far (a resumed run's includes the earlier)
   double env_steps_per_s = 0, rollout_s = 0, update_s = 0;  // of this update
+  double publish_s = 0;      // the part of update_s spent publishing weights (distributed)
+  double eval_s = 0;         // the evaluation that followed the update (0: none)
+  double update_gflops = 0;  // of the PPO epochs (forward + backward FLOPs / epochs_s)
+  double done = 0;           // fraction of train.total_env_steps done
+  double eta_s = -1;         // time left at the recent whole-loop rate (< 0: not known yet)
   PpoUpdateStats ppo;
   actor::ValueScale value_scale;  // after the update
   ScenarioSummary episodes;       // the training episodes that ended in the update's rollout
@@ -46,8 +51,11 @@ struct UpdateRecord {
 // train.csv: one row per update (its header is a row's).
 CsvRow TrainRow(const UpdateRecord& r);
 std::string TrainHeader();
-// The update's log line; `distributed` adds where the experience came from and the success of
-// the latest evaluation (`last_eval_success` < 0: none yet).
+// "1h02m", "3m05s" or "42s".
+std::string FormatDuration(double seconds);
+// The update's log line (with the run's progress and time left); `distributed` adds where the
+// experience came from and the success of the latest evaluation (`last_eval_success` < 0: none
+// yet).
 std::string UpdateLogLine(const UpdateRecord& r, bool distributed, double last_eval_success);
 
 // eval.csv: one row per evaluation, after update `update` at `env_steps` env steps.

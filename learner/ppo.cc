@@ -1,6 +1,7 @@
 #include "learner/ppo.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 
@@ -53,6 +54,11 @@ actor::ValueScale PpoUpdater::value_scale() const {
 PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng& shuffle) {
   const int64_t n = ro.size();
   LOCUS_CHECK(n > 0);
+  using Clock = std::chrono::steady_clock;
+  const auto since = [](Clock::time_point t) {
+    return std::chrono::duration<double>(Clock::now() - t).count();
+  };
+  const auto update_start = Clock::now();
   PpoUpdateStats st;
   st.samples = n;
   st.learning_rate = lr;
@@ -83,6 +89,8 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
     }
   }
 
+  st.gae_s = since(update_start);
+  const auto epochs_start = Clock::now();
   nn::PolicyNet<float>& actor = *model_->actor;
   nn::PolicyNet<float>& critic = *model_->critic;
   const int action_head = actor.head_index("action");
@@ -133,6 +141,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
     for (int64_t start = 0; start < n; start += mb_max) {
       if (stop_ && stop_->load(std::memory_order_relaxed)) {
         st.cancelled = true;
+        st.epochs_s = since(epochs_start);
         return st;
       }
       const int b = static_cast<int>(std::min<int64_t>(mb_max, n - start));
@@ -152,6 +161,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
       }
       nn::PpoMinibatch<float> mb;
       mb.size = b;
+      st.sample_passes += b;
       mb.actions = A;
       mb.masks = mb_masks_.data();
       mb.taken = mb_taken_.data();
@@ -208,6 +218,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
         epoch_kl / epoch_batches > config_.target_kl())
       break;
   }
+  st.epochs_s = since(epochs_start);
   if (counted > 0) {
     st.approx_kl = sum_kl_all / counted;
     st.policy_loss = sum_policy / counted;

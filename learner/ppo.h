@@ -6,6 +6,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <vector>
 
@@ -31,7 +32,10 @@ struct PpoUpdateStats {
   int minibatches = 0;  // Adam steps taken
   int skipped = 0;      // minibatches skipped for a non-finite loss or gradient
   int64_t samples = 0;
-  bool cancelled = false;  // the stop flag was raised: the networks are part-updated
+  int64_t sample_passes = 0;  // samples through forward and backward, over all epochs
+  double gae_s = 0;           // GAE, returns and the value normaliser
+  double epochs_s = 0;        // the epochs of minibatch steps
+  bool cancelled = false;     // the stop flag was raised: the networks are part-updated
 };
 
 class PpoUpdater {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <deque>
 #include <filesystem>
 #include <optional>
 
@@ -173,10 +174,15 @@ class Trainer {
   Status Publish();
   // Counts the update into the session and completes its record; `wall` is its time.
   void Account(UpdateRecord& r, double wall);
-  void Evaluate();
+  // Runs an evaluation and writes its eval.csv row; returns its log line.
+  std::string Evaluate();
   // Evaluates at each eval.interval_env_steps boundary the update crossed (once when it
-  // crossed several).
-  void MaybeEvaluate();
+  // crossed several), timed into r.eval_s; returns the log line, if it evaluated.
+  std::optional<std::string> MaybeEvaluate(UpdateRecord& r);
+  // The update's GFLOP/s, the run's progress and the time left at the recent whole-loop rate.
+  void Progress(UpdateRecord& r, double loop_s);
+  // The end-of-run line: where the loop's time went.
+  std::string TimeLine() const;
   void Report(const UpdateRecord& r);
   Status MaybeCheckpoint();
   // Checkpoints the last complete update (an update a stop interrupted is dropped) and saves its
@@ -196,7 +202,10 @@ class Trainer {
   const uint64_t eval_seed_;
   LearnerProgress progress_;
   std::optional<model::ModelFile> weights_;  // the latest published (distributed learner)
-  model::ModelFile boundary_;                // the checkpoint of the last complete update
+  TimeSplit time_;                           // this process's updates
+  // (env steps, whole-loop seconds) of the last updates, for the time left.
+  std::deque<std::pair<int64_t, double>> recent_;
+  model::ModelFile boundary_;  // the checkpoint of the last complete update
 };
 
 Status Trainer::Start() {
@@ -225,7 +234,7 @@ Status Trainer::Start() {
 
 StatusOr<TrainResult> Trainer::Run() {
   if (s_.update_ == 0 && s_.next_eval_ == 0) {
-    Evaluate();
+    log_.info("{}", Evaluate());
     s_.next_eval_ = config_.eval().interval_env_steps();
   }
   boundary_ = s_.Checkpoint();
@@ -240,14 +249,31 @@ StatusOr<TrainResult> Trainer::Run() {
       interrupted = true;
       break;
     }
+    const auto publish_start = Clock::now();
     if (Status published = Publish(); !published.ok()) return Fail(published);
+    r.publish_s = Since(publish_start);
     r.update_s = Since(start) - r.rollout_s;
     Account(r, Since(start));
+    const double last_eval_success = progress_.eval_success;
+    const std::optional<std::string> eval_line = MaybeEvaluate(r);
+    Progress(r, Since(start));
     run_.AppendTrain(TrainRow(r).row());
-    log_.info("{}", UpdateLogLine(r, options_.source != nullptr, progress_.eval_success));
-    MaybeEvaluate();
+    log_.info("{}", UpdateLogLine(r, options_.source != nullptr, last_eval_success));
+    if (eval_line) log_.info("{}", *eval_line);
     Report(r);
     LOCUS_RETURN_IF_ERROR(MaybeCheckpoint());
+    const double loop_s = Since(start);
+    recent_.emplace_back(r.collect.env_steps, loop_s);
+    if (recent_.size() > 20) recent_.pop_front();
+    time_.collect_s += r.rollout_s;
+    time_.gae_s += r.ppo.gae_s;
+    time_.epochs_s += r.ppo.epochs_s;
+    time_.publish_s += r.publish_s;
+    time_.eval_s += r.eval_s;
+    time_.wall_s += loop_s;
+    time_.update_flops += r.update_gflops * 1e9 * r.ppo.epochs_s;
+    time_.env_steps += r.collect.env_steps;
+    ++time_.updates;
   }
   // The end, a stop request or --stop-after-updates.
   LOCUS_RETURN_IF_ERROR(SaveLast());
@@ -305,22 +331,62 @@ void Trainer::Account(UpdateRecord& r, double wall) {
   r.value_scale = s_.updater_.value_scale();
 }
 
-void Trainer::Evaluate() {
+std::string Trainer::Evaluate() {
   const auto start = Clock::now();
   const EvalSummary e =
       EvaluateGreedy(s_.bundle_, s_.game_, config_.eval().test_env_steps(), eval_seed_);
   run_.AppendEval(EvalRow(s_.update_, s_.env_steps_, e).row());
   progress_.eval_success = e.overall.success_rate();
   progress_.eval_return = e.overall.mean_return();
-  log_.info("{}", EvalLogLine(s_.env_steps_, e, Since(start)));
+  return EvalLogLine(s_.env_steps_, e, Since(start));
 }
 
-void Trainer::MaybeEvaluate() {
+std::optional<std::string> Trainer::MaybeEvaluate(UpdateRecord& r) {
   const int64_t interval = config_.eval().interval_env_steps();
+  std::optional<std::string> line;
   while (s_.env_steps_ >= s_.next_eval_) {
-    if (s_.next_eval_ + interval > s_.env_steps_) Evaluate();
+    if (s_.next_eval_ + interval > s_.env_steps_) {
+      const auto start = Clock::now();
+      line = Evaluate();
+      r.eval_s += Since(start);
+    }
     s_.next_eval_ += interval;
   }
+  return line;
+}
+
+void Trainer::Progress(UpdateRecord& r, double loop_s) {
+  // Forward and backward of the actor and the critic: about 3 x the forward multiply-adds,
+  // 2 FLOPs each.
+  const double macs =
+      static_cast<double>(s_.bundle_.actor->MacsPerSample() + s_.bundle_.critic->MacsPerSample());
+  const double flops = 6.0 * macs * static_cast<double>(r.ppo.sample_passes);
+  r.update_gflops = r.ppo.epochs_s > 0 ? flops / r.ppo.epochs_s / 1e9 : 0.0;
+  r.done = std::min(1.0, static_cast<double>(s_.env_steps_) / static_cast<double>(total_));
+  int64_t steps = r.collect.env_steps;
+  double seconds = loop_s;
+  for (const auto& [n, t] : recent_) {
+    steps += n;
+    seconds += t;
+  }
+  if (steps > 0 && seconds > 0)
+    r.eta_s = static_cast<double>(std::max<int64_t>(0, total_ - s_.env_steps_)) * seconds /
+              static_cast<double>(steps);
+}
+
+std::string Trainer::TimeLine() const {
+  const TimeSplit& t = time_;
+  const double wall = std::max(1e-9, t.wall_s);
+  const double other =
+      std::max(0.0, t.wall_s - t.collect_s - t.gae_s - t.epochs_s - t.publish_s - t.eval_s);
+  return fmt::format(
+      "this process: {} updates, {} env steps in {:.0f} s ({:.0f} env steps/s including "
+      "evaluations and checkpoints): collect {:.1f}%, GAE {:.1f}%, PPO epochs {:.1f}% ({:.1f} "
+      "GFLOP/s), publish {:.1f}%, evaluation {:.1f}%, other {:.1f}%",
+      t.updates, t.env_steps, t.wall_s, static_cast<double>(t.env_steps) / wall,
+      100 * t.collect_s / wall, 100 * t.gae_s / wall, 100 * t.epochs_s / wall,
+      t.epochs_s > 0 ? t.update_flops / t.epochs_s / 1e9 : 0.0, 100 * t.publish_s / wall,
+      100 * t.eval_s / wall, 100 * other / wall);
 }
 
 void Trainer::Report(const UpdateRecord& r) {
@@ -361,6 +427,7 @@ TrainResult Trainer::Finish(bool interrupted) {
   result.policy_path = run_.PolicyPath();
   result.updates = t.update();
   result.env_steps = t.env_steps();
+  result.time = time_;
   log_.info(
       "{} after update {} ({} env steps, {:.0f} s of training, {:.0f} env steps/s overall): "
       "checkpoint {}, policy {}",
@@ -370,6 +437,7 @@ TrainResult Trainer::Finish(bool interrupted) {
   if (const int64_t n = t.averaged_updates(); n > 0)
     log_.info("policy {} is the mean of the actor's weights over the last {} updates",
               result.policy_path, n);
+  if (time_.updates > 0) log_.info("{}", TimeLine());
   if (options_.source) log_.info("{}", options_.source->Summary());
   return result;
 }

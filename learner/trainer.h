@@ -75,11 +75,25 @@ struct TrainerOptions {
   ExperienceSource* source = nullptr;  // null: serial mode
 };
 
+// Where this process's training loop spent its wall time (a resumed run's earlier time is not
+// in it), for `locus-bench train` and the end of the log.
+struct TimeSplit {
+  double collect_s = 0;     // rollouts (serial), or waiting for the actors' chunks
+  double gae_s = 0;         // GAE, returns and the value normaliser
+  double epochs_s = 0;      // the PPO epochs
+  double publish_s = 0;     // publishing weights (distributed)
+  double eval_s = 0;        // in-training evaluations
+  double wall_s = 0;        // the whole loop: the above, checkpoints, CSV rows and logs
+  double update_flops = 0;  // floating-point operations of the epochs (forward + backward)
+  int64_t env_steps = 0, updates = 0;
+};
+
 struct TrainResult {
   int64_t updates = 0;
   int64_t env_steps = 0;
   bool interrupted = false;  // stopped by `stop`
   std::string policy_path;
+  TimeSplit time;
 };
 
 // Runs (or resumes) a serial training run. For a new run `config` is the run's config; for a

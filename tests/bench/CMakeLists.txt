@@ -1,5 +1,6 @@
 # locus-bench: measurement programs that print JSON (numbers never come from timed tests).
-add_executable(locus-bench locus_bench.cc bench_nn.cc bench_transport.cc bench_agent.cc alloc_counter.cc)
+add_executable(locus-bench locus_bench.cc bench_nn.cc bench_train.cc bench_transport.cc bench_agent.cc
+                           alloc_counter.cc)
 locus_warnings(locus-bench)
 target_link_libraries(locus-bench PRIVATE locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
   nlohmann_json::nlohmann_json)

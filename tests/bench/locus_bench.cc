@@ -5,6 +5,9 @@
 //     sample sizes, and distributed vs serial training env steps/s (bench_transport.h).
 //   locus-bench agent [--config FILE] [--decisions N] [--json]
 //     A live agent's decision latency: observation published to action received (bench_agent.h).
+//   locus-bench train --config FILE [--config FILE ...] [--seconds S] [--threads T] [--json]
+//     The serial training loop's env steps per second, where its time goes and the PPO epochs'
+//     GFLOP/s, for each config in turn (bench_train.h).
 //   locus-bench env [--config FILE] [--seconds S] [--json]
 //     Single-thread env steps per second with every agent's actor and critic observations and
 //     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
@@ -27,6 +30,7 @@
 #include "tests/bench/alloc_counter.h"
 #include "tests/bench/bench_agent.h"
 #include "tests/bench/bench_nn.h"
+#include "tests/bench/bench_train.h"
 #include "tests/bench/bench_transport.h"
 
 namespace {
@@ -193,6 +197,17 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(10, 1000000));
   agent_cmd->add_option("--domain", agent_domain, "DDS domain id")->check(CLI::Range(0, 232));
   agent_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* train_cmd =
+      app.add_subcommand("train", "serial training loop env steps/s and its time split");
+  locus::bench::TrainBenchOptions train;
+  train_cmd->add_option("--config", train.configs, "Run configs, measured in this order")
+      ->required()
+      ->check(CLI::ExistingFile);
+  train_cmd->add_option("--seconds", train.seconds, "Training time per config")
+      ->check(CLI::Range(1.0, 36000.0));
+  train_cmd->add_option("--threads", train.threads, "Overrides model.threads (0: the config's)")
+      ->check(CLI::Range(0, 64));
+  train_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* peer_cmd = app.add_subcommand("transport-peer", "(internal) a peer process of `transport`");
   peer_cmd->group("");
   std::string peer_role, peer_out;
@@ -216,6 +231,12 @@ int main(int argc, char** argv) {
     const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
     if (n > 0) tr.self.assign(buf, static_cast<size_t>(n));
     std::cout << locus::bench::BenchTransport(tr).dump(2) << std::endl;
+    return 0;
+  }
+  if (train_cmd->parsed()) {
+    auto out = locus::bench::BenchTrain(train);
+    if (!out.ok()) return Fail(out.status().message());
+    std::cout << out->dump(2) << std::endl;
     return 0;
   }
   if (nn_cmd->parsed()) {

@@ -69,6 +69,11 @@ UpdateRecord SomeUpdate() {
   r.env_steps_per_s = 1460.04;
   r.rollout_s = 0.1774;
   r.update_s = 1.2251;
+  r.ppo.gae_s = 0.0042;
+  r.ppo.epochs_s = 1.1;
+  r.publish_s = 0.0213;
+  r.eval_s = 0.35;
+  r.update_gflops = 42.1271;
   r.ppo.learning_rate = 5e-4;
   r.ppo.policy_loss = -0.00545974123;
   r.ppo.explained_variance = -8.6576712e-05;
@@ -92,7 +97,7 @@ UpdateRecord SomeUpdate() {
 
 TEST(RunDirTest, TrainHeaderIsTheColumnsOfARow) {
   const CsvRow row = TrainRow(SomeUpdate());
-  EXPECT_EQ(Split(row.header()).size(), 32u);
+  EXPECT_EQ(Split(row.header()).size(), 37u);
   EXPECT_EQ(Split(row.row()).size(), Split(row.header()).size());
   EXPECT_EQ(TrainHeader(), row.header());
   // The column names and order of docs/TRAINING.md (what scripts that read train.csv expect).
@@ -101,7 +106,8 @@ TEST(RunDirTest, TrainHeaderIsTheColumnsOfARow) {
             "learning_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,"
             "explained_variance,actor_grad_norm,critic_grad_norm,epochs,minibatches,skipped,"
             "value_norm_mean,value_norm_std,train_episodes,train_return,train_length,"
-            "train_success,actors,chunks,stale_chunks,rejected_chunks,lag_mean,lag_max");
+            "train_success,actors,chunks,stale_chunks,rejected_chunks,lag_mean,lag_max,gae_s,"
+            "epochs_s,publish_s,eval_s,update_gflops");
 }
 
 TEST(RunDirTest, TrainRowFieldsReadBackAsGiven) {
@@ -130,6 +136,29 @@ TEST(RunDirTest, TrainRowFieldsReadBackAsGiven) {
   EXPECT_EQ(f["rejected_chunks"], "1");
   EXPECT_EQ(f["lag_mean"], "0.8333");  // {:.4g}
   EXPECT_EQ(f["lag_max"], "2");
+  EXPECT_EQ(f["gae_s"], "0.004");  // {:.3f}
+  EXPECT_EQ(f["epochs_s"], "1.100");
+  EXPECT_EQ(f["publish_s"], "0.021");
+  EXPECT_EQ(f["eval_s"], "0.350");
+  EXPECT_EQ(f["update_gflops"], "42.13");  // {:.4g}
+}
+
+TEST(RunDirTest, DurationsReadAsAPersonWritesThem) {
+  EXPECT_EQ(FormatDuration(0), "0s");
+  EXPECT_EQ(FormatDuration(42.4), "42s");
+  EXPECT_EQ(FormatDuration(185), "3m05s");
+  EXPECT_EQ(FormatDuration(3725), "1h02m");
+  EXPECT_EQ(FormatDuration(40 * 3600 + 59), "40h00m");
+  EXPECT_EQ(FormatDuration(-5), "0s");
+}
+
+TEST(RunDirTest, UpdateLogLineShowsProgressAndTimeLeft) {
+  UpdateRecord r = SomeUpdate();
+  r.done = 0.1234;
+  r.eta_s = 3725;
+  EXPECT_THAT(UpdateLogLine(r, false, -1), HasSubstr("24576 env steps 12.3% ETA 1h02m |"));
+  r.eta_s = -1;  // no rate yet
+  EXPECT_THAT(UpdateLogLine(r, false, -1), HasSubstr("24576 env steps 12.3% |"));
 }
 
 TEST(RunDirTest, EvalRowHasAColumnPerHeaderName) {

@@ -58,11 +58,21 @@ std::vector<std::vector<std::string>> ReadCsv(const fs::path& path) {
   return rows;
 }
 
-// train.csv without its wall-clock columns (seconds, env_steps_per_s, rollout_s, update_s).
+// train.csv without its wall-clock columns (seconds, env_steps_per_s, the time split and the
+// update's GFLOP/s), found by name in the header.
 std::vector<std::vector<std::string>> TrainRowsWithoutTimes(const fs::path& path) {
   auto rows = ReadCsv(path);
+  if (rows.empty()) return rows;
+  const std::vector<std::string> wall = {"seconds",   "env_steps_per_s", "rollout_s",
+                                         "update_s",  "gae_s",           "epochs_s",
+                                         "publish_s", "eval_s",          "update_gflops"};
+  std::vector<size_t> drop;
+  for (size_t c = 0; c < rows[0].size(); ++c)
+    if (std::find(wall.begin(), wall.end(), rows[0][c]) != wall.end()) drop.push_back(c);
+  EXPECT_EQ(drop.size(), wall.size()) << "train.csv lacks a wall-clock column";
   for (auto& r : rows)
-    if (r.size() > 8) r.erase(r.begin() + 4, r.begin() + 8);
+    for (auto c = drop.rbegin(); c != drop.rend(); ++c)
+      if (*c < r.size()) r.erase(r.begin() + static_cast<std::ptrdiff_t>(*c));
   return rows;
 }
 
@@ -267,6 +277,44 @@ TEST_F(RolloutTest, GreedyEvaluationRunsEveryEpisodeStartedWithinTheBudgetToItsE
   const EvalSummary s = EvaluateGreedy(bundle_, *game, 200, 3, 4);
   EXPECT_EQ(s.overall.episodes, 20);
   EXPECT_EQ(s.env_steps, 240);
+}
+
+TEST(TrainerTest, TimeSplitAccountsForTheLoopAndTheLogShowsProgress) {
+  const config::LocusConfig config = TinyConfig();
+  const std::string dir = TempRunDir("time");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  auto r = TrainSerial(&config, opts);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const TimeSplit& t = r->time;
+  EXPECT_EQ(t.updates, 4);
+  EXPECT_EQ(t.env_steps, 192);
+  EXPECT_GT(t.collect_s, 0);
+  EXPECT_GT(t.epochs_s, 0);
+  EXPECT_GT(t.update_flops, 0);
+  EXPECT_GT(t.eval_s, 0);  // evaluations at 96 and 192 env steps
+  EXPECT_GE(t.publish_s, 0);
+  EXPECT_LE(t.collect_s + t.gae_s + t.epochs_s + t.publish_s + t.eval_s, t.wall_s);
+  // The FLOPs are 6 x (actor + critic multiply-adds) per sample through the epochs.
+  auto bundle = nn::ModelBundle::Load(r->policy_path);
+  ASSERT_TRUE(bundle.ok());
+  const double macs =
+      static_cast<double>(bundle->actor->MacsPerSample() + bundle->critic->MacsPerSample());
+  // Every minibatch is a full 40 samples here: 96 samples per update are 40 + 40, and the
+  // 16-sample tail is folded away.
+  const auto rows = ReadCsv(fs::path(dir) / "train.csv");
+  ASSERT_EQ(rows.size(), 5u);
+  const auto col = std::find(rows[0].begin(), rows[0].end(), "minibatches") - rows[0].begin();
+  double passes = 0;
+  for (size_t i = 1; i < rows.size(); ++i) passes += 40 * std::stod(rows[i][col]);
+  EXPECT_EQ(passes, 40 * 2 * 2 * 4);
+  EXPECT_NEAR(t.update_flops, 6 * macs * passes, 1e-6 * t.update_flops);
+  // The log names the progress and, once a rate is known, the time left.
+  const std::string log = ReadFile((fs::path(dir) / "learner.log").string()).value();
+  EXPECT_THAT(log, HasSubstr("update 2 | 96 env steps 50.0% ETA "));
+  EXPECT_THAT(log, HasSubstr("update 4 | 192 env steps 100.0% ETA 0s"));
+  EXPECT_THAT(log, HasSubstr("this process: 4 updates, 192 env steps in"));
 }
 
 TEST(TrainerTest, ResumedRunEqualsUninterruptedRun) {
