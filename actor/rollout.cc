@@ -33,6 +33,7 @@ void RolloutBuffer::Resize(int steps_in, int streams_in, int actor_size, int cri
   rewards.resize(s);
   next_values.resize(s);
   terminal.resize(s);
+  scenario.assign(s, kUnknownScenario);
   episode_end.resize(s);
 }
 
@@ -110,6 +111,9 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
       if (t > 0 && !out.episode_end[base - rows_ + r])
         out.next_values[base - rows_ + r] = out.values[base + r];
     }
+    for (int e = 0; e < env_->num_envs(); ++e)
+      std::fill_n(out.scenario.begin() + base + static_cast<size_t>(e) * n_, n_,
+                  static_cast<uint8_t>(env_->env(e).scenario()));
     env_->Step(actions_);
 
     bootstrap_rows_.clear();

@@ -29,6 +29,11 @@ struct RolloutBuffer {
   std::vector<int32_t> taken;
   std::vector<float> log_probs, values, rewards, next_values;
   std::vector<uint8_t> terminal, episode_end;
+  // The scenario of each sample's episode (env::Scenario), or kUnknownScenario where the
+  // buffer was not collected here (chunks do not carry it). For the update's statistics and
+  // ppo.normalize_advantages_by_scenario; never an input of the networks.
+  static constexpr uint8_t kUnknownScenario = 255;
+  std::vector<uint8_t> scenario;
 
   int64_t size() const { return int64_t{steps} * streams; }
   void Resize(int steps, int streams, int actor_obs_size, int critic_obs_size, int embedding_dim,

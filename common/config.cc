@@ -176,6 +176,7 @@ Status ValidatePpoConfig(const config::PpoConfig& ppo) {
   LOCUS_RETURN_IF_ERROR(CheckRange(p, "num_envs", ppo.num_envs(), 1, 4096));
   LOCUS_RETURN_IF_ERROR(CheckRange(p, "horizon_env_steps", ppo.horizon_env_steps(), 1, 10'000'000));
   LOCUS_RETURN_IF_ERROR(CheckRange(p, "epochs", ppo.epochs(), 1, 1000));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "advantage_clip", ppo.advantage_clip(), 0.0, 1000.0));
   LOCUS_RETURN_IF_ERROR(CheckRange(p, "minibatch_size", ppo.minibatch_size(), 1, 1'000'000));
   LOCUS_RETURN_IF_ERROR(CheckPositive(p, "learning_rate", ppo.learning_rate()));
   LOCUS_RETURN_IF_ERROR(CheckRange(p, "gamma", ppo.gamma(), 0.0, 1.0));

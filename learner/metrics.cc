@@ -86,7 +86,23 @@ CsvRow TrainRow(const UpdateRecord& r) {
       .Fixed("epochs_s", st.epochs_s, 3)
       .Fixed("publish_s", r.publish_s, 3)
       .Fixed("eval_s", r.eval_s, 3)
-      .Sig("update_gflops", r.update_gflops, 4);
+      .Sig("update_gflops", r.update_gflops, 4)
+      .Int("train_wrong_flags", r.episodes.wrong_absent_flags + r.episodes.wrong_unreachable_flags)
+      .Int("train_timeouts", r.episodes.timeouts);
+  const auto first = [](const std::vector<double>& v) { return v.empty() ? 0.0 : v.front(); };
+  const auto last = [](const std::vector<double>& v) { return v.empty() ? 0.0 : v.back(); };
+  row.Sig("kl_first_epoch", first(st.epoch_kl))
+      .Sig("kl_last_epoch", last(st.epoch_kl))
+      .Sig("clip_first_epoch", first(st.epoch_clip))
+      .Sig("clip_last_epoch", last(st.epoch_clip));
+  for (int k = 0; k < env::kNumScenarios; ++k) {
+    const std::string name(env::ScenarioName(static_cast<env::Scenario>(k)));
+    const ScenarioSignal& sig = st.scenarios[k];
+    row.Int(name + "_samples", sig.samples)
+        .Sig(name + "_adv_mean", sig.advantage_mean)
+        .Sig(name + "_adv_std", sig.advantage_std)
+        .Sig(name + "_return_mean", sig.return_mean);
+  }
   return row;
 }
 

@@ -51,6 +51,56 @@ actor::ValueScale PpoUpdater::value_scale() const {
   return actor::ValueScaleOf(config_, value_norm_);
 }
 
+void PpoUpdater::ScenarioStatistics(const actor::RolloutBuffer& ro, PpoUpdateStats* st) const {
+  if (ro.scenario.size() != advantages_.size()) return;
+  std::array<double, env::kNumScenarios> sum{}, sq{}, ret{};
+  for (size_t i = 0; i < advantages_.size(); ++i) {
+    const uint8_t k = ro.scenario[i];
+    if (k >= env::kNumScenarios) continue;
+    ++st->scenarios[k].samples;
+    sum[k] += advantages_[i];
+    sq[k] += static_cast<double>(advantages_[i]) * advantages_[i];
+    ret[k] += returns_[i];
+  }
+  for (int k = 0; k < env::kNumScenarios; ++k) {
+    ScenarioSignal& s = st->scenarios[k];
+    if (s.samples == 0) continue;
+    const double m = sum[k] / s.samples;
+    s.advantage_mean = m;
+    s.advantage_std = std::sqrt(std::max(0.0, sq[k] / s.samples - m * m));
+    s.return_mean = ret[k] / s.samples;
+  }
+}
+
+void NormalizeAdvantagesByScenario(std::span<const uint8_t> scenario, std::span<float> advantages) {
+  // Groups: the scenarios, and one for samples whose scenario the buffer does not know.
+  constexpr int kGroups = env::kNumScenarios + 1;
+  const auto group = [&](size_t i) {
+    const uint8_t k = i < scenario.size() ? scenario[i] : actor::RolloutBuffer::kUnknownScenario;
+    return k < env::kNumScenarios ? static_cast<int>(k) : env::kNumScenarios;
+  };
+  std::array<double, kGroups> count{}, sum{}, sq{};
+  for (size_t i = 0; i < advantages.size(); ++i) {
+    const int g = group(i);
+    count[g] += 1;
+    sum[g] += advantages[i];
+    sq[g] += static_cast<double>(advantages[i]) * advantages[i];
+  }
+  std::array<double, kGroups> mean{}, inv_std{};
+  for (int g = 0; g < kGroups; ++g) {
+    if (count[g] == 0) continue;
+    mean[g] = sum[g] / count[g];
+    // Unbiased, as the per-minibatch normalisation (torch.std), plus its 1e-8.
+    const double var =
+        count[g] > 1 ? std::max(0.0, sq[g] - count[g] * mean[g] * mean[g]) / (count[g] - 1) : 0.0;
+    inv_std[g] = 1.0 / (std::sqrt(var) + 1e-8);
+  }
+  for (size_t i = 0; i < advantages.size(); ++i) {
+    const int g = group(i);
+    advantages[i] = static_cast<float>((advantages[i] - mean[g]) * inv_std[g]);
+  }
+}
+
 PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng& shuffle) {
   const int64_t n = ro.size();
   LOCUS_CHECK(n > 0);
@@ -76,6 +126,9 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
   st.mean_advantage = sa / n;
   st.mean_return = sr / n;
   st.mean_value = sv / n;
+  ScenarioStatistics(ro, &st);
+  if (config_.normalize_advantages_by_scenario())
+    NormalizeAdvantagesByScenario(ro.scenario, advantages_);
 
   // Value targets (and old values, for clipping) in the critic's output space.
   targets_.assign(returns_.begin(), returns_.end());
@@ -103,7 +156,10 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
   loss_opts.entropy_coef = config_.entropy_coef();
   loss_opts.clip_value = config_.clip_value_loss();
   loss_opts.value_clip = config_.value_clip();
-  loss_opts.normalize_advantages = config_.normalize_advantages();
+  // Advantages standardised per scenario over the rollout are not re-standardised per minibatch.
+  loss_opts.normalize_advantages =
+      config_.normalize_advantages() && !config_.normalize_advantages_by_scenario();
+  loss_opts.advantage_clip = config_.advantage_clip();
 
   const int A = ro.actions, as = ro.actor_obs_size, cs = ro.critic_obs_size, d = ro.embedding_dim;
   const int mb_max = static_cast<int>(std::min<int64_t>(config_.minibatch_size(), n));
@@ -136,7 +192,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
       const int64_t j = static_cast<int64_t>(shuffle.UniformInt(static_cast<uint64_t>(i) + 1));
       std::swap(order_[i], order_[j]);
     }
-    double epoch_kl = 0;
+    double epoch_kl = 0, epoch_clip = 0;
     int epoch_batches = 0;
     for (int64_t start = 0; start < n; start += mb_max) {
       if (stop_ && stop_->load(std::memory_order_relaxed)) {
@@ -205,6 +261,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
       ++counted;
       ++epoch_batches;
       epoch_kl += ls.approx_kl;
+      epoch_clip += ls.clip_fraction;
       sum_kl_all += ls.approx_kl;
       sum_policy += ls.policy_loss;
       sum_value += ls.value_loss;
@@ -214,6 +271,10 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
       sum_gn_c += gn_c;
     }
     st.epochs = epoch + 1;
+    if (epoch_batches > 0) {
+      st.epoch_kl.push_back(epoch_kl / epoch_batches);
+      st.epoch_clip.push_back(epoch_clip / epoch_batches);
+    }
     if (config_.target_kl() > 0 && epoch_batches > 0 &&
         epoch_kl / epoch_batches > config_.target_kl())
       break;

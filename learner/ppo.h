@@ -5,9 +5,11 @@
 // concurrently. Used unchanged by the serial and the distributed learner.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <span>
 #include <vector>
 
 #include "actor/rollout.h"
@@ -19,8 +21,16 @@
 #include "common/rng.h"
 #include "common/running_stats.h"
 #include "common/status.h"
+#include "env/types.h"
 
 namespace locus::learner {
+
+// The update's signal in one scenario (samples of the rollout whose episode had it), before any
+// normalisation.
+struct ScenarioSignal {
+  int64_t samples = 0;
+  double advantage_mean = 0, advantage_std = 0, return_mean = 0;
+};
 
 struct PpoUpdateStats {
   double policy_loss = 0, value_loss = 0, entropy = 0, approx_kl = 0, clip_fraction = 0;
@@ -33,9 +43,13 @@ struct PpoUpdateStats {
   int skipped = 0;      // minibatches skipped for a non-finite loss or gradient
   int64_t samples = 0;
   int64_t sample_passes = 0;  // samples through forward and backward, over all epochs
-  double gae_s = 0;           // GAE, returns and the value normaliser
-  double epochs_s = 0;        // the epochs of minibatch steps
-  bool cancelled = false;     // the stop flag was raised: the networks are part-updated
+  // Per env::Scenario (all zero where the rollout does not say: chunks from actors).
+  std::array<ScenarioSignal, env::kNumScenarios> scenarios{};
+  // Mean approx-KL and clip fraction of each epoch run, in order.
+  std::vector<double> epoch_kl, epoch_clip;
+  double gae_s = 0;        // GAE, returns and the value normaliser
+  double epochs_s = 0;     // the epochs of minibatch steps
+  bool cancelled = false;  // the stop flag was raised: the networks are part-updated
 };
 
 class PpoUpdater {
@@ -59,6 +73,9 @@ class PpoUpdater {
   nn::ModelBundle* model_;
   nn::Adam<float> actor_opt_, critic_opt_;
   RunningMeanStd value_norm_;
+  // Fills st->scenarios from the rollout's scenario tags (after GAE).
+  void ScenarioStatistics(const actor::RolloutBuffer& ro, PpoUpdateStats* st) const;
+
   const std::atomic<bool>* stop_ = nullptr;
   std::vector<float> advantages_, returns_, targets_, old_values_;
   std::vector<int64_t> order_;
@@ -68,6 +85,11 @@ class PpoUpdater {
   std::vector<int32_t> mb_taken_;
   std::vector<float> scratch_, d_logits_, d_values_;
 };
+
+// ppo.normalize_advantages_by_scenario: standardises the advantages of each scenario (mean 0,
+// unbiased standard deviation 1); samples of an unknown scenario (or beyond `scenario`) form one
+// group.
+void NormalizeAdvantagesByScenario(std::span<const uint8_t> scenario, std::span<float> advantages);
 
 // Fraction of the variance of `targets` that `predictions` explain (nan when targets are constant).
 double ExplainedVariance(const float* predictions, const float* targets, int64_t n);

@@ -111,7 +111,8 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
     T* dz = d_logits + i * k;
     const int a = mb.taken[i];
     LOCUS_CHECK_MSG(a >= 0 && a < k && m[a], "PPO sample's action is out of range or masked");
-    const double adv = (mb.advantages[i] - adv_mean) / adv_std;
+    double adv = (mb.advantages[i] - adv_mean) / adv_std;
+    if (o.advantage_clip > 0) adv = std::clamp(adv, -o.advantage_clip, o.advantage_clip);
     const double log_ratio = static_cast<double>(lp[a]) - mb.old_log_probs[i];
     const double ratio = std::exp(log_ratio);
     const double clipped = std::clamp(ratio, 1.0 - o.clip, 1.0 + o.clip);

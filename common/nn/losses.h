@@ -42,6 +42,7 @@ struct PpoLossOptions {
   bool clip_value = false;     // PPO2-style value clipping around old values
   double value_clip = 0.2;
   bool normalize_advantages = true;  // per minibatch: (A - mean) / (std + 1e-8)
+  double advantage_clip = 0.0;       // > 0: the (normalised) advantages clipped to [-c, c]
 };
 
 template <typename T>

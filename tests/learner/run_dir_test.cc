@@ -97,7 +97,7 @@ UpdateRecord SomeUpdate() {
 
 TEST(RunDirTest, TrainHeaderIsTheColumnsOfARow) {
   const CsvRow row = TrainRow(SomeUpdate());
-  EXPECT_EQ(Split(row.header()).size(), 37u);
+  EXPECT_EQ(Split(row.header()).size(), 55u);
   EXPECT_EQ(Split(row.row()).size(), Split(row.header()).size());
   EXPECT_EQ(TrainHeader(), row.header());
   // The column names and order of docs/TRAINING.md (what scripts that read train.csv expect).
@@ -107,7 +107,11 @@ TEST(RunDirTest, TrainHeaderIsTheColumnsOfARow) {
             "explained_variance,actor_grad_norm,critic_grad_norm,epochs,minibatches,skipped,"
             "value_norm_mean,value_norm_std,train_episodes,train_return,train_length,"
             "train_success,actors,chunks,stale_chunks,rejected_chunks,lag_mean,lag_max,gae_s,"
-            "epochs_s,publish_s,eval_s,update_gflops");
+            "epochs_s,publish_s,eval_s,update_gflops,train_wrong_flags,train_timeouts,"
+            "kl_first_epoch,kl_last_epoch,clip_first_epoch,clip_last_epoch,reachable_samples,"
+            "reachable_adv_mean,reachable_adv_std,reachable_return_mean,unreachable_samples,"
+            "unreachable_adv_mean,unreachable_adv_std,unreachable_return_mean,absent_samples,"
+            "absent_adv_mean,absent_adv_std,absent_return_mean");
 }
 
 TEST(RunDirTest, TrainRowFieldsReadBackAsGiven) {

@@ -4,6 +4,7 @@
 #include "learner/trainer.h"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstring>
@@ -234,6 +235,159 @@ TEST_F(RolloutTest, UpdateMovesThePolicyTowardPositiveAdvantages) {
   EXPECT_GT(st.approx_kl, 0.0);
   EXPECT_EQ(st.samples, ro.size());
   EXPECT_EQ(updater.actor_optimizer().steps(), st.minibatches);
+}
+
+TEST_F(RolloutTest, SamplesCarryTheirEpisodesScenario) {
+  env::VectorEnv venv(game_, 6, 11, 1);
+  venv.Reset();
+  std::vector<uint8_t> first(6);
+  for (int e = 0; e < 6; ++e) first[e] = static_cast<uint8_t>(venv.env(e).scenario());
+  actor::RolloutWorker worker(&bundle_, &venv);
+  Rng rng(5);
+  actor::RolloutBuffer ro;
+  ASSERT_TRUE(worker.Collect(40, rng, {}, ro, {}));
+  const int n = config_.env().num_agents();
+  std::array<int, env::kNumScenarios> seen{};
+  for (int t = 0; t < ro.steps; ++t)
+    for (int e = 0; e < 6; ++e)
+      for (int a = 0; a < n; ++a) {
+        const size_t i = static_cast<size_t>(t) * ro.streams + e * n + a;
+        ASSERT_LT(ro.scenario[i], env::kNumScenarios);
+        ++seen[ro.scenario[i]];
+        if (t == 0) {
+          EXPECT_EQ(ro.scenario[i], first[e]);
+        }
+        // Within an episode the scenario stays; it may change only after an episode end.
+        if (t > 0 && !ro.episode_end[i - ro.streams]) {
+          EXPECT_EQ(ro.scenario[i], ro.scenario[i - ro.streams]);
+        }
+      }
+  EXPECT_GT(seen[0], 0);
+  // A buffer that was not collected here (chunks) knows no scenario.
+  actor::RolloutBuffer other;
+  other.Resize(2, 4, 6, 7, 3, env::kNumActions);
+  for (uint8_t k : other.scenario) EXPECT_EQ(k, actor::RolloutBuffer::kUnknownScenario);
+}
+
+TEST(AdvantageNormalisationTest, EachScenarioIsStandardisedOnItsOwn) {
+  // Reachable advantages of scale 0.01, unreachable ones of scale 100 around 300, two samples
+  // of an unknown scenario (chunks), and an absent one alone.
+  const uint8_t unknown = actor::RolloutBuffer::kUnknownScenario;
+  std::vector<uint8_t> scenario = {0, 1, 0, 1, 0, 1, unknown, unknown, 2};
+  std::vector<float> adv = {0.01f, 400, -0.01f, 200, 0.02f, 300, 5, 7, 42};
+  NormalizeAdvantagesByScenario(scenario, adv);
+  auto stats = [&](uint8_t k) {
+    double m = 0, n = 0, v = 0;
+    for (size_t i = 0; i < adv.size(); ++i)
+      if (scenario[i] == k) m += adv[i], ++n;
+    m /= n;
+    for (size_t i = 0; i < adv.size(); ++i)
+      if (scenario[i] == k) v += (adv[i] - m) * (adv[i] - m);
+    return std::pair{m, std::sqrt(v / (n - 1))};
+  };
+  for (uint8_t k : {uint8_t{0}, uint8_t{1}, unknown}) {
+    EXPECT_NEAR(stats(k).first, 0.0, 1e-5) << int{k};
+    EXPECT_NEAR(stats(k).second, 1.0, 1e-4) << int{k};
+  }
+  // Within a scenario the order is kept: the largest advantage stays the largest.
+  EXPECT_GT(adv[4], adv[0]);
+  EXPECT_GT(adv[0], adv[2]);
+  EXPECT_NEAR(adv[1], 1.0, 1e-4);
+  EXPECT_NEAR(adv[3], -1.0, 1e-4);
+  EXPECT_NEAR(adv[8], 0.0, 1e-6);  // a group of one: centred, no scale
+}
+
+TEST(AdvantageNormalisationTest, AdvantageClipBoundsTheSurrogate) {
+  // Two samples at ratio 1 (log-probs equal the behaviour's), raw advantages +10 and -6.
+  const int k = env::kNumActions;
+  std::vector<float> logits(2 * k, 0.0f), values = {0, 0};
+  std::vector<uint8_t> masks(2 * k, 1);
+  const std::vector<int32_t> taken = {3, 4};
+  const float lp = -std::log(static_cast<float>(k));
+  const std::vector<float> old_logp = {lp, lp}, adv = {10, -6}, ret = {0, 0}, oldv = {0, 0};
+  nn::PpoMinibatch<float> mb;
+  mb.size = 2;
+  mb.actions = k;
+  mb.masks = masks.data();
+  mb.taken = taken.data();
+  mb.old_log_probs = old_logp.data();
+  mb.advantages = adv.data();
+  mb.returns = ret.data();
+  mb.old_values = oldv.data();
+  std::vector<float> logp(2 * k), d_logits(2 * k), d_values(2);
+  nn::PpoLossOptions o;
+  o.normalize_advantages = false;
+  o.entropy_coef = 0;
+  auto loss = [&] {
+    return nn::PpoLoss(mb, logits.data(), values.data(), o, logp.data(), d_logits.data(),
+                       d_values.data())
+        .policy_loss;
+  };
+  EXPECT_NEAR(loss(), -(10 - 6) / 2.0, 1e-5);
+  o.advantage_clip = 2.0;
+  EXPECT_NEAR(loss(), -(2 - 2) / 2.0, 1e-5);
+  o.advantage_clip = 8.0;
+  EXPECT_NEAR(loss(), -(8 - 6) / 2.0, 1e-5);
+  // A negative clip is refused by name.
+  config::LocusConfig config;
+  config.mutable_ppo()->set_advantage_clip(-1);
+  EXPECT_THAT(ValidateConfig(config).message(), HasSubstr("ppo.advantage_clip"));
+}
+
+// With ppo.normalize_advantages_by_scenario the update still moves the policy toward the
+// actions with a positive advantage, and the statistics report each scenario's raw signal.
+TEST_F(RolloutTest, UpdateWithScenarioNormalisationReportsEachScenariosSignal) {
+  env::VectorEnv venv(game_, 16, 11, 1);
+  venv.Reset();
+  actor::RolloutWorker worker(&bundle_, &venv);
+  Rng rng(5);
+  actor::RolloutBuffer ro;
+  ASSERT_TRUE(worker.Collect(8, rng, {}, ro, {}));
+  for (int64_t i = 0; i < ro.size(); ++i) {
+    ro.scenario[i] = static_cast<uint8_t>(i % 2);  // reachable / unreachable, interleaved
+    const float sign = ro.taken[i] == env::kActionIdle ? 1.0f : -1.0f;
+    ro.rewards[i] = i % 2 == 0 ? 0.01f * sign : 100.0f * sign - 300.0f;
+    ro.terminal[i] = ro.episode_end[i] = 1;
+    ro.next_values[i] = 0.0f;
+    ro.values[i] = 0.0f;
+  }
+  config::PpoConfig ppo = config_.ppo();
+  ppo.set_epochs(4);
+  ppo.set_entropy_coef(0.0);
+  ppo.set_normalize_advantages_by_scenario(true);
+  ppo.set_advantage_clip(3.0);
+  PpoUpdater updater(ppo, &bundle_);
+  Rng shuffle(1);
+  const PpoUpdateStats st = updater.Update(ro, 1e-3, shuffle);
+  double idle = 0, other = 0;
+  int n_idle = 0, n_other = 0;
+  std::vector<float> logp(env::kNumActions);
+  for (int64_t i = 0; i < ro.size(); ++i) {
+    bundle_.actor->Forward(ro.actor_obs.data() + i * ro.actor_obs_size,
+                           ro.embedding.data() + i * ro.embedding_dim, 1);
+    nn::MaskedLogSoftmax(bundle_.actor->head_output(0), ro.masks.data() + i * env::kNumActions, 1,
+                         env::kNumActions, logp.data());
+    const double r = logp[ro.taken[i]] - ro.log_probs[i];
+    if (ro.taken[i] == env::kActionIdle) {
+      idle += r;
+      ++n_idle;
+    } else {
+      other += r;
+      ++n_other;
+    }
+  }
+  ASSERT_GT(n_idle, 5);
+  EXPECT_GT(idle / n_idle, 0.01);
+  EXPECT_LT(other / n_other, -0.001);
+  EXPECT_EQ(st.scenarios[0].samples + st.scenarios[1].samples, ro.size());
+  EXPECT_EQ(st.scenarios[2].samples, 0);
+  EXPECT_LT(st.scenarios[0].advantage_std, 0.011);
+  EXPECT_GT(st.scenarios[1].advantage_std, 50);
+  EXPECT_NEAR(st.scenarios[1].advantage_mean, st.scenarios[1].return_mean, 1e-3);
+  EXPECT_LT(st.scenarios[1].advantage_mean, -200);
+  ASSERT_EQ(st.epoch_kl.size(), 4u);
+  EXPECT_EQ(st.epoch_clip.size(), 4u);
+  EXPECT_GT(st.epoch_kl.back(), 0.0);
 }
 
 TEST_F(RolloutTest, GreedyPolicyIsTheMaskedArgmaxAndEvaluationIsRepeatable) {
