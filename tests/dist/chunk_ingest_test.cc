@@ -15,6 +15,7 @@
 #include "actor/chunk_writer.h"
 #include "common/rng.h"
 #include "idl/topics.h"
+#include "tests/dist/test_buffers.h"
 
 namespace locus::learner {
 namespace {
@@ -25,32 +26,11 @@ using Clock = ChunkIngest::Clock;
 // rollout's worth is 8 env steps, two chunks.
 constexpr int kSteps = 4, kStreams = 2;
 
-actor::RolloutBuffer MakeBuffer(uint64_t seed) {
-  actor::RolloutBuffer b;
-  b.Resize(kSteps, kStreams, 6, 7, 3, env::kNumActions);
-  Rng rng(seed);
-  for (auto& x : b.actor_obs) x = static_cast<float>(rng.Uniform());
-  for (auto& x : b.critic_obs) x = static_cast<float>(rng.Uniform());
-  for (auto& x : b.embedding) x = static_cast<float>(rng.Uniform());
-  for (size_t i = 0; i < b.taken.size(); ++i) {
-    for (int a = 0; a < env::kNumActions; ++a)
-      b.masks[i * env::kNumActions + a] = (a % 2 == 0) ? 1 : 0;
-    b.taken[i] = 2 * static_cast<int32_t>(i % 5);
-    b.log_probs[i] = -1.5f;
-    b.values[i] = static_cast<float>(i);
-    b.rewards[i] = -1.0f;
-    b.next_values[i] = static_cast<float>(i) + 0.5f;
-    b.terminal[i] = 0;
-    b.episode_end[i] = 0;
-  }
-  return b;
-}
-
 idl::TrajectoryChunk MakeChunk(uint32_t actor, uint64_t seq, int64_t version,
                                const std::string& run_id = "run-a") {
   idl::TrajectoryChunk c;
-  actor::ToChunk(MakeBuffer(actor * 1000 + seq), {}, actor::ChunkMeta{actor, run_id, seq, version},
-                 &c);
+  actor::ToChunk(locus::testing::MakeBuffer(kSteps, kStreams, actor * 1000 + seq), {},
+                 actor::ChunkMeta{actor, run_id, seq, version}, &c);
   return c;
 }
 
@@ -351,7 +331,8 @@ TEST_F(ChunkIngestTest, AsyncTakesTheOldestVersionsFirstUpToARolloutsWorth) {
   EXPECT_EQ(ingest.Summary(),
             "chunks used per actor: actor 2: 1, actor 3: 1; stale 0; lost 0; rejected: none");
   // The v3 chunk came first, then v4: their streams, side by side.
-  const actor::RolloutBuffer v3 = MakeBuffer(2 * 1000), v4 = MakeBuffer(3 * 1000);
+  const actor::RolloutBuffer v3 = locus::testing::MakeBuffer(kSteps, kStreams, 2 * 1000),
+                             v4 = locus::testing::MakeBuffer(kSteps, kStreams, 3 * 1000);
   ASSERT_EQ(out_.streams, 2 * kStreams);
   EXPECT_EQ(out_.actor_obs[0], v3.actor_obs[0]);
   EXPECT_EQ(out_.actor_obs[kStreams * 6], v4.actor_obs[0]);
