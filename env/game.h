@@ -23,6 +23,8 @@
 //   flag_actions           bool    true     false masks actions 9 and 10 (ODMTL)
 //   max_enclosure_interior int     3        enclosure interior side, unreachable scenario
 //   observe_pockets        bool    false    two more actor channels: the layout's pocket map
+//   readings_above_background bool false   readings map relative to B (0 = background)
+//   count_idle_visits      bool    true     false: only moves add visits
 #pragma once
 
 #include <memory>

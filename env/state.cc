@@ -29,7 +29,13 @@ State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
     pockets_global_.resize(nn);
   }
   scratch_.resize(static_cast<size_t>(game_->window()) * game_->width());
-  inv_log_ref_ = 1.0 / std::log1p(game_->cpm_ref());
+  if (game_->config().readings_above_background()) {
+    log_background_ = std::log1p(game_->config().background_cpm());
+    inv_log_ref_ = 1.0 / (std::log1p(game_->cpm_ref()) - log_background_);
+  } else {
+    inv_log_ref_ = 1.0 / std::log1p(game_->cpm_ref());
+  }
+  moved_.resize(game_->num_agents());
   Reset(0);
 }
 
@@ -110,15 +116,16 @@ double State::MeanReading(Cell cell) const {
   return lambda;
 }
 
-void State::TakeReadings() {
+void State::TakeReadings(const uint8_t* moved) {
+  const bool idle_visits = moved == nullptr || game_->config().count_idle_visits();
   for (int a = 0; a < num_agents(); ++a) {
     const Cell c = agents_[a];
     const int64_t cpm = rng_.Poisson(MeanReading(c));
     last_reading_[a] = cpm;
     const int i = Index(c);
-    readings_[i] =
-        static_cast<float>(std::min(1.0, std::log1p(static_cast<double>(cpm)) * inv_log_ref_));
-    max_visits_ = std::max(max_visits_, ++visits_[i]);
+    const double level = (std::log1p(static_cast<double>(cpm)) - log_background_) * inv_log_ref_;
+    readings_[i] = static_cast<float>(std::clamp(level, 0.0, 1.0));
+    if (idle_visits || moved[a]) max_visits_ = std::max(max_visits_, ++visits_[i]);
   }
 }
 
@@ -207,6 +214,7 @@ void State::ApplyActions(std::span<const int> actions) {
   for (int a = 0; a < n_agents; ++a) {
     const int action = actions[a];
     LOCUS_CHECK_MSG(IsLegal(a, action), "illegal (masked) action");
+    moved_[a] = action < kNumMoves ? 1 : 0;
     if (action < kNumMoves) {
       --agent_count_[Index(agents_[a])];
       agents_[a].x += kMoveDx[action];
@@ -221,7 +229,7 @@ void State::ApplyActions(std::span<const int> actions) {
   }
   ++step_;
   cost_ += moved;
-  TakeReadings();
+  TakeReadings(moved_.data());
 
   bool wrong_flag = false;
   if (2 * votes_absent > n_agents) {

@@ -89,7 +89,9 @@ class State {
   int Index(Cell c) const { return c.y * game_->width() + c.x; }
   void StartEpisode();
   double MinDistance() const;
-  void TakeReadings();
+  // `moved[a]` false: agent a stayed; with env.count_idle_visits off its cell gets no visit.
+  // nullptr: every agent counts (the start of an episode).
+  void TakeReadings(const uint8_t* moved = nullptr);
   void UpdateGlobalMaps();
   // out (n x n) = resample of map (h x w), scaled by `scale`.
   void Downsample(std::span<const float> map, float scale, float* out);
@@ -119,6 +121,8 @@ class State {
   std::vector<float> pockets_, pockets_global_;
   std::vector<float> scratch_;  // n x w, resampling intermediate
   double inv_log_ref_ = 0.0;
+  double log_background_ = 0.0;  // log(1+B) with env.readings_above_background, else 0
+  std::vector<uint8_t> moved_;   // per agent, this step
 
   int step_ = 0;
   int64_t cost_ = 0;

@@ -433,6 +433,99 @@ TEST(VisitsMapTest, NormalisedByTheMaximum) {
   }
 }
 
+TEST(VisitsMapTest, IdleAndFlagStepsAddNoVisitWhenCountIdleVisitsIsOff) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      1........S
+  )";
+  config::EnvConfig cfg = SmallConfig(3, 2);
+  cfg.set_count_idle_visits(false);
+  auto state = MustState(cfg, MustBoard(drawing, Scenario::kReachable, 1e8));
+  // Agent 0 idles, then raises a flag (no majority of 2 with one vote); agent 1 walks +x.
+  state->ApplyActions(std::vector<int>{kActionIdle, 0});
+  state->ApplyActions(std::vector<int>{kActionFlagUnreachable, 0});
+  state->ApplyActions(std::vector<int>{kActionIdle, 0});
+  ASSERT_FALSE(state->done());
+  ASSERT_EQ(state->agent_cell(1), (Cell{3, 9}));
+  EXPECT_EQ(state->visits({0, 0}), 1);  // the start cell's visit only
+  // Readings are still taken where the agent stays.
+  EXPECT_GE(state->last_reading(0), 0);
+  const std::vector<float> full = Full(*state, 0);
+  for (int y = 0; y < 10; ++y) {
+    for (int x = 0; x < 10; ++x) {
+      const bool visited = (x == 0 && y == 0) || (y == 9 && x <= 3);
+      EXPECT_FLOAT_EQ(full[kMapVisits * 100 + y * 10 + x], visited ? 1.0f : 0.0f) << x << "," << y;
+    }
+  }
+  // A move back onto a visited cell counts: agent 1 steps -x to (2, 9), its second visit.
+  state->ApplyActions(std::vector<int>{kActionIdle, 4});
+  ASSERT_EQ(state->agent_cell(1), (Cell{2, 9}));
+  EXPECT_EQ(state->visits({2, 9}), 2);
+  EXPECT_EQ(state->visits({0, 0}), 1);
+}
+
+TEST(ReadingsMapTest, AboveBackgroundMapsTheBackgroundToZero) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0........S
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      ..........
+      .........1
+  )";
+  config::EnvConfig cfg = SmallConfig(3, 2);
+  cfg.set_readings_above_background(true);
+  const Board board = MustBoard(drawing, Scenario::kReachable, 1e9);
+  auto state = MustState(cfg, board, 7);
+  const double ref = state->game().cpm_ref();
+  const double log_b = std::log1p(50.0);
+  for (int t = 0; t < 6; ++t) {
+    const std::vector<float> full = Full(*state, 0);
+    for (int a = 0; a < 2; ++a) {
+      const Cell c = state->agent_cell(a);
+      const double level = (std::log1p(static_cast<double>(state->last_reading(a))) - log_b) /
+                           (std::log1p(ref) - log_b);
+      ASSERT_NEAR(full[kMapReadings * 100 + c.y * 10 + c.x], std::clamp(level, 0.0, 1.0), 1e-6)
+          << "t " << t << " agent " << a;
+    }
+    state->ApplyActions(std::vector<int>{0, 6});  // agent 0 along row 0, agent 1 up column 9
+  }
+  // Agent 1 stands at (9, 3), 150 m below the 1e9 source (mean 717 CPM): well above 0.
+  const std::vector<float> full = Full(*state, 1);
+  const Cell c1 = state->agent_cell(1);
+  EXPECT_GT(full[kMapReadings * 100 + c1.y * 10 + c1.x], 0.1f);
+  // With no source a reading is the background: at most a little above 0, often 0.
+  std::string no_source = drawing;
+  no_source[no_source.find('S')] = '.';
+  auto bg = MustState(cfg, MustBoard(no_source, Scenario::kAbsent, 0.0), 8);
+  int zeros = 0;
+  for (int t = 0; t < 20; ++t) {
+    const std::vector<float> f = Full(*bg, 0);
+    for (int a = 0; a < 2; ++a) {
+      const Cell c = bg->agent_cell(a);
+      const float v = f[kMapReadings * 100 + c.y * 10 + c.x];
+      EXPECT_LT(v, 0.07f) << "background reading " << bg->last_reading(a);
+      zeros += v == 0.0f;
+    }
+    bg->ApplyActions(std::vector<int>{kActionIdle, kActionIdle});
+  }
+  EXPECT_GT(zeros, 10);  // Poisson(50) falls at or below 50 about half the time
+}
+
 TEST(ReadingsMapTest, LogNormalisedLatestReadingClampedToOne) {
   //    x 0123456789
   const std::string drawing = R"(
