@@ -20,7 +20,7 @@ nn::PolicyNetSpec ActorSpec(const config::LocusConfig& config) {
 
 nn::PolicyNetSpec CriticSpec(const config::LocusConfig& config) {
   return nn::PolicyNetSpec::FromConfig(
-      config.model().net(), env::Game::ActorChannels(config.env()) + 2, config.env().window(),
+      config.model().net(), env::Game::CriticChannels(config.env()), config.env().window(),
       config.model().autoencoder().embedding_dim(), {nn::ValueHead()});
 }
 

@@ -25,6 +25,7 @@
 //   observe_pockets        bool    false    two more actor channels: the layout's pocket map
 //   readings_above_background bool false   readings map relative to B (0 = background)
 //   count_idle_visits      bool    true     false: only moves add visits
+//   critic_state_channels  bool    false    four more critic planes: distance, time, scenario
 #pragma once
 
 #include <memory>
@@ -54,11 +55,15 @@ class Game {
   const std::vector<double>& strengths() const { return strengths_; }
 
   // Channels of ObservationTensor (9, or 11 with env.observe_pockets) and
-  // CriticObservationTensor (2 more: source_local, source_global).
+  // CriticObservationTensor (2 more: source_local, source_global; 4 more after those with
+  // env.critic_state_channels).
   int actor_channels() const { return ActorChannels(config_); }
-  int critic_channels() const { return actor_channels() + 2; }
+  int critic_channels() const { return CriticChannels(config_); }
   static int ActorChannels(const config::EnvConfig& config) {
     return kActorChannels + (config.observe_pockets() ? kPocketChannels : 0);
+  }
+  static int CriticChannels(const config::EnvConfig& config) {
+    return ActorChannels(config) + 2 + (config.critic_state_channels() ? kCriticStateChannels : 0);
   }
   // Floats per agent in ObservationTensor, CriticObservationTensor and LayoutTensor (h w).
   int actor_obs_size() const { return actor_channels() * window() * window(); }

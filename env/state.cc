@@ -342,6 +342,16 @@ void State::CriticObservationTensor(int agent, std::span<float> out) const {
     if (a >= 0 && a < n && b >= 0 && b < n) source_local[a * n + b] = 1.0f;
   }
   std::copy(source_global_.begin(), source_global_.end(), source_global);
+  if (!game_->config().critic_state_channels()) return;
+  float* plane = source_global + nn;
+  const auto fill = [&](float value) {
+    std::fill(plane, plane + nn, value);
+    plane += nn;
+  };
+  fill(static_cast<float>(min_dist_ / (game_->height() + game_->width())));
+  fill(static_cast<float>(step_) / static_cast<float>(game_->max_steps()));
+  fill(board_.scenario == Scenario::kReachable ? 1.0f : 0.0f);
+  fill(board_.scenario == Scenario::kUnreachable ? 1.0f : 0.0f);
 }
 
 void State::LayoutTensor(std::span<float> out) const {

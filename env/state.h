@@ -71,6 +71,8 @@ class State {
   int visits(Cell cell) const { return visits_[Index(cell)]; }
 
   int step() const { return step_; }
+  // min(D) over the team, as the reward uses it (0 in absent).
+  double min_distance() const { return min_dist_; }
   double reward() const { return reward_; }  // team reward of the last step
   bool terminal() const { return terminal_; }
   bool timeout() const { return timeout_; }

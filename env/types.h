@@ -48,6 +48,12 @@ inline constexpr int kCriticChannels = 11;
 inline constexpr int kPocketsLocal = 9;
 inline constexpr int kPocketsGlobal = 10;
 inline constexpr int kPocketChannels = 2;
+// With env.critic_state_channels the critic has four constant planes after its source channels,
+// in this order: the team's distance to the source, min(D) / (h + w) (BFS cells in reachable,
+// Euclidean cells in unreachable, 0 in absent: what the reward's proximity term follows); the
+// time, step / max_steps; and the scenario, 1 in the plane of reachable or of unreachable (both 0
+// in absent).
+inline constexpr int kCriticStateChannels = 4;
 
 enum class Scenario : uint8_t { kReachable = 0, kUnreachable = 1, kAbsent = 2 };
 inline constexpr int kNumScenarios = 3;

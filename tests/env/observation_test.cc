@@ -931,5 +931,77 @@ TEST(PocketChannelsTest, ShowWhatTheRingShutsInAndMoveTheSourceChannels) {
   }
 }
 
+TEST(CriticTest, StateChannelsGiveDistanceTimeAndScenario) {
+  //    x 0123456789
+  const std::string drawing = R"(
+      0.........
+      ..........
+      ..###.....
+      ..#S#.....
+      ..###.....
+      ..........
+      ..........
+      ..........
+      ..........
+      .........1
+  )";
+  config::EnvConfig cfg = SmallConfig(5, 2);
+  cfg.set_max_steps(40);
+  auto plain = MustState(cfg, MustBoard(drawing, Scenario::kUnreachable, 1e9));
+  cfg.set_critic_state_channels(true);
+  const int nn = 25;
+  const auto constant = [&](const std::vector<float>& critic, int c) {
+    const std::vector<float> plane = Plane(critic, c, 5);
+    if (plane.empty()) return -1.0f;
+    const float first = plane.front();
+    for (float v : plane) EXPECT_EQ(v, first) << "channel " << c;
+    return first;
+  };
+  {
+    // Unreachable: the Euclidean distance in cells from the nearer agent, (0, 0) to (3, 3).
+    auto state = MustState(cfg, MustBoard(drawing, Scenario::kUnreachable, 1e9));
+    ASSERT_EQ(state->game().critic_channels(), kCriticChannels + kCriticStateChannels);
+    ASSERT_EQ(state->game().actor_channels(), kActorChannels);
+    for (int t = 0; t < 3; ++t) {
+      const std::vector<float> critic = Critic(*state, 1), before = Critic(*plain, 1);
+      ASSERT_EQ(critic.size(), 15u * nn);
+      // The first eleven channels are the SPEC's.
+      EXPECT_TRUE(std::equal(before.begin(), before.end(), critic.begin()));
+      const Cell a0 = state->agent_cell(0), a1 = state->agent_cell(1);
+      const double d = std::min(std::hypot(a0.x - 3, a0.y - 3), std::hypot(a1.x - 3, a1.y - 3));
+      EXPECT_FLOAT_EQ(constant(critic, 11), static_cast<float>(d / 20.0));
+      EXPECT_FLOAT_EQ(constant(critic, 12), static_cast<float>(t) / 40.0f);
+      EXPECT_EQ(constant(critic, 13), 0.0f);
+      EXPECT_EQ(constant(critic, 14), 1.0f);
+      state->ApplyActions(std::vector<int>{0, kActionIdle});  // agent 0 steps along row 0
+      plain->ApplyActions(std::vector<int>{0, kActionIdle});
+    }
+  }
+  {
+    // Reachable (a door in the ring): the BFS distance in cells.
+    Board board = MustBoard(drawing, Scenario::kUnreachable, 1e9);
+    board.obstacle[4 * 10 + 3] = 0;
+    board.scenario = Scenario::kReachable;
+    auto state = MustState(cfg, board);
+    const std::vector<float> critic = Critic(*state, 0);
+    // The path must go round the ring to its door, so it is longer than the straight line.
+    EXPECT_FLOAT_EQ(constant(critic, 11), static_cast<float>(state->min_distance() / 20.0));
+    EXPECT_GT(state->min_distance(), std::hypot(3.0, 3.0));
+    EXPECT_EQ(constant(critic, 13), 1.0f);
+    EXPECT_EQ(constant(critic, 14), 0.0f);
+    // The actor never sees them.
+    EXPECT_EQ(Actor(*state, 0).size(), static_cast<size_t>(kActorChannels * nn));
+  }
+  {
+    std::string no_source = drawing;
+    no_source[no_source.find('S')] = '.';
+    auto state = MustState(cfg, MustBoard(no_source, Scenario::kAbsent, 0.0));
+    const std::vector<float> critic = Critic(*state, 0);
+    EXPECT_EQ(constant(critic, 11), 0.0f);
+    EXPECT_EQ(constant(critic, 13), 0.0f);
+    EXPECT_EQ(constant(critic, 14), 0.0f);
+  }
+}
+
 }  // namespace
 }  // namespace locus::env
