@@ -39,7 +39,8 @@ struct UpdateRecord {
   double env_steps_per_s = 0, rollout_s = 0, update_s = 0;  // of this update
   double publish_s = 0;      // the part of update_s spent publishing weights (distributed)
   double eval_s = 0;         // the evaluation that followed the update (0: none)
-  double update_gflops = 0;  // of the PPO epochs (forward + backward FLOPs / epochs_s)
+  double update_flops = 0;   // of the PPO epochs: forward + backward, actor + critic
+  double update_gflops = 0;  // update_flops / epochs_s / 1e9
   double done = 0;           // fraction of train.total_env_steps done
   double eta_s = -1;         // time left at the recent whole-loop rate (< 0: not known yet)
   PpoUpdateStats ppo;

@@ -51,24 +51,46 @@ actor::ValueScale PpoUpdater::value_scale() const {
   return actor::ValueScaleOf(config_, value_norm_);
 }
 
+namespace {
+// Per-group count, sum and sum of squares of `values` (double), groups 0..kGroups-1.
+template <int kGroups, typename GroupOf>
+struct GroupMoments {
+  std::array<double, kGroups> count{}, sum{}, sq{};
+  GroupMoments(std::span<const float> values, GroupOf group_of) {
+    for (size_t i = 0; i < values.size(); ++i) {
+      const int g = group_of(i);
+      if (g < 0) continue;
+      count[g] += 1;
+      sum[g] += values[i];
+      sq[g] += static_cast<double>(values[i]) * values[i];
+    }
+  }
+  double mean(int g) const { return count[g] > 0 ? sum[g] / count[g] : 0.0; }
+  // Population (biased) and unbiased variances, >= 0.
+  double variance(int g) const {
+    return count[g] > 0 ? std::max(0.0, sq[g] / count[g] - mean(g) * mean(g)) : 0.0;
+  }
+  double unbiased_variance(int g) const {
+    return count[g] > 1 ? std::max(0.0, sq[g] - count[g] * mean(g) * mean(g)) / (count[g] - 1)
+                        : 0.0;
+  }
+};
+}  // namespace
+
 void PpoUpdater::ScenarioStatistics(const actor::RolloutBuffer& ro, PpoUpdateStats* st) const {
   if (ro.scenario.size() != advantages_.size()) return;
-  std::array<double, env::kNumScenarios> sum{}, sq{}, ret{};
-  for (size_t i = 0; i < advantages_.size(); ++i) {
-    const uint8_t k = ro.scenario[i];
-    if (k >= env::kNumScenarios) continue;
-    ++st->scenarios[k].samples;
-    sum[k] += advantages_[i];
-    sq[k] += static_cast<double>(advantages_[i]) * advantages_[i];
-    ret[k] += returns_[i];
-  }
+  const auto scenario_of = [&](size_t i) {
+    return ro.scenario[i] < env::kNumScenarios ? static_cast<int>(ro.scenario[i]) : -1;
+  };
+  const GroupMoments<env::kNumScenarios, decltype(scenario_of)> adv(advantages_, scenario_of);
+  const GroupMoments<env::kNumScenarios, decltype(scenario_of)> ret(returns_, scenario_of);
   for (int k = 0; k < env::kNumScenarios; ++k) {
     ScenarioSignal& s = st->scenarios[k];
+    s.samples = static_cast<int64_t>(adv.count[k]);
     if (s.samples == 0) continue;
-    const double m = sum[k] / s.samples;
-    s.advantage_mean = m;
-    s.advantage_std = std::sqrt(std::max(0.0, sq[k] / s.samples - m * m));
-    s.return_mean = ret[k] / s.samples;
+    s.advantage_mean = adv.mean(k);
+    s.advantage_std = std::sqrt(adv.variance(k));
+    s.return_mean = ret.mean(k);
   }
 }
 
@@ -79,25 +101,13 @@ void NormalizeAdvantagesByScenario(std::span<const uint8_t> scenario, std::span<
     const uint8_t k = i < scenario.size() ? scenario[i] : actor::RolloutBuffer::kUnknownScenario;
     return k < env::kNumScenarios ? static_cast<int>(k) : env::kNumScenarios;
   };
-  std::array<double, kGroups> count{}, sum{}, sq{};
+  const GroupMoments<kGroups, decltype(group)> m(advantages, group);
+  std::array<double, kGroups> inv_std{};
+  // Unbiased, as the per-minibatch normalisation (torch.std), plus its 1e-8.
+  for (int g = 0; g < kGroups; ++g) inv_std[g] = 1.0 / (std::sqrt(m.unbiased_variance(g)) + 1e-8);
   for (size_t i = 0; i < advantages.size(); ++i) {
     const int g = group(i);
-    count[g] += 1;
-    sum[g] += advantages[i];
-    sq[g] += static_cast<double>(advantages[i]) * advantages[i];
-  }
-  std::array<double, kGroups> mean{}, inv_std{};
-  for (int g = 0; g < kGroups; ++g) {
-    if (count[g] == 0) continue;
-    mean[g] = sum[g] / count[g];
-    // Unbiased, as the per-minibatch normalisation (torch.std), plus its 1e-8.
-    const double var =
-        count[g] > 1 ? std::max(0.0, sq[g] - count[g] * mean[g] * mean[g]) / (count[g] - 1) : 0.0;
-    inv_std[g] = 1.0 / (std::sqrt(var) + 1e-8);
-  }
-  for (size_t i = 0; i < advantages.size(); ++i) {
-    const int g = group(i);
-    advantages[i] = static_cast<float>((advantages[i] - mean[g]) * inv_std[g]);
+    advantages[i] = static_cast<float>((advantages[i] - m.mean(g)) * inv_std[g]);
   }
 }
 

@@ -271,7 +271,7 @@ StatusOr<TrainResult> Trainer::Run() {
     time_.publish_s += r.publish_s;
     time_.eval_s += r.eval_s;
     time_.wall_s += loop_s;
-    time_.update_flops += r.update_gflops * 1e9 * r.ppo.epochs_s;
+    time_.update_flops += r.update_flops;
     time_.env_steps += r.collect.env_steps;
     ++time_.updates;
   }
@@ -360,8 +360,8 @@ void Trainer::Progress(UpdateRecord& r, double loop_s) {
   // 2 FLOPs each.
   const double macs =
       static_cast<double>(s_.bundle_.actor->MacsPerSample() + s_.bundle_.critic->MacsPerSample());
-  const double flops = 6.0 * macs * static_cast<double>(r.ppo.sample_passes);
-  r.update_gflops = r.ppo.epochs_s > 0 ? flops / r.ppo.epochs_s / 1e9 : 0.0;
+  r.update_flops = 6.0 * macs * static_cast<double>(r.ppo.sample_passes);
+  r.update_gflops = r.ppo.epochs_s > 0 ? r.update_flops / r.ppo.epochs_s / 1e9 : 0.0;
   r.done = std::min(1.0, static_cast<double>(s_.env_steps_) / static_cast<double>(total_));
   int64_t steps = r.collect.env_steps;
   double seconds = loop_s;
@@ -377,16 +377,13 @@ void Trainer::Progress(UpdateRecord& r, double loop_s) {
 std::string Trainer::TimeLine() const {
   const TimeSplit& t = time_;
   const double wall = std::max(1e-9, t.wall_s);
-  const double other =
-      std::max(0.0, t.wall_s - t.collect_s - t.gae_s - t.epochs_s - t.publish_s - t.eval_s);
   return fmt::format(
       "this process: {} updates, {} env steps in {:.0f} s ({:.0f} env steps/s including "
       "evaluations and checkpoints): collect {:.1f}%, GAE {:.1f}%, PPO epochs {:.1f}% ({:.1f} "
       "GFLOP/s), publish {:.1f}%, evaluation {:.1f}%, other {:.1f}%",
       t.updates, t.env_steps, t.wall_s, static_cast<double>(t.env_steps) / wall,
-      100 * t.collect_s / wall, 100 * t.gae_s / wall, 100 * t.epochs_s / wall,
-      t.epochs_s > 0 ? t.update_flops / t.epochs_s / 1e9 : 0.0, 100 * t.publish_s / wall,
-      100 * t.eval_s / wall, 100 * other / wall);
+      100 * t.collect_s / wall, 100 * t.gae_s / wall, 100 * t.epochs_s / wall, t.update_gflops(),
+      100 * t.publish_s / wall, 100 * t.eval_s / wall, 100 * t.other_s() / wall);
 }
 
 void Trainer::Report(const UpdateRecord& r) {

@@ -10,6 +10,7 @@
 // uninterrupted run of the same seed.
 #pragma once
 
+#include <algorithm>
 #include <atomic>
 #include <cstdint>
 #include <memory>
@@ -86,6 +87,12 @@ struct TimeSplit {
   double wall_s = 0;        // the whole loop: the above, checkpoints, CSV rows and logs
   double update_flops = 0;  // floating-point operations of the epochs (forward + backward)
   int64_t env_steps = 0, updates = 0;
+
+  // The loop's time outside the named parts (checkpoints, CSV rows, logs), >= 0.
+  double other_s() const {
+    return std::max(0.0, wall_s - collect_s - gae_s - epochs_s - publish_s - eval_s);
+  }
+  double update_gflops() const { return epochs_s > 0 ? update_flops / epochs_s / 1e9 : 0.0; }
 };
 
 struct TrainResult {

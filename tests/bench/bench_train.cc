@@ -80,11 +80,9 @@ StatusOr<json> BenchOne(const std::string& path, const TrainBenchOptions& option
   if (t.updates == 0)
     return InvalidArgument(
         fmt::format("{}: no update finished in {} s; give --seconds more", path, options.seconds));
-  const double other =
-      std::max(0.0, t.wall_s - t.collect_s - t.gae_s - t.epochs_s - t.publish_s - t.eval_s);
   const json split = {{"collect", t.collect_s},   {"gae", t.gae_s},
                       {"ppo_epochs", t.epochs_s}, {"transport", t.publish_s},
-                      {"evaluation", t.eval_s},   {"other", other}};
+                      {"evaluation", t.eval_s},   {"other", t.other_s()}};
   json fraction;
   for (const auto& [name, value] : split.items()) fraction[name] = value.get<double>() / t.wall_s;
   const auto& ppo = config.ppo();
@@ -102,7 +100,7 @@ StatusOr<json> BenchOne(const std::string& path, const TrainBenchOptions& option
               {"env_steps_per_s", static_cast<double>(t.env_steps) / t.wall_s},
               {"split_s", split},
               {"split_fraction", fraction},
-              {"update_gflops", t.epochs_s > 0 ? t.update_flops / t.epochs_s / 1e9 : 0.0}};
+              {"update_gflops", t.update_gflops()}};
 }
 
 }  // namespace
