@@ -13,6 +13,8 @@ endif()
 option(LOCUS_BUILD_TESTS "Build the GoogleTest suites and benchmarks" ON)
 option(LOCUS_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(LOCUS_NATIVE "Tune for the build machine (-march=native); off for portable binaries" ON)
+option(LOCUS_ONEDNN "Run the float32 Conv2d and Linear kernels on oneDNN (libdnnl-dev); off: Eigen"
+       ON)
 
 # Warnings for our own targets only (generated code is compiled without them).
 set(LOCUS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
@@ -39,6 +41,23 @@ find_package(nlohmann_json 3.11 REQUIRED)
 find_package(fastcdr REQUIRED)
 find_package(fastrtps 2.9 REQUIRED)
 find_program(FASTDDSGEN fastddsgen REQUIRED)
+# oneDNN 2.x as packaged (libdnnl-dev, OpenMP runtime). Found by header and library rather than
+# its CMake package, which also requires the OpenCL headers (only recommended by libdnnl-dev,
+# and its GPU engine is not used here).
+if(LOCUS_ONEDNN)
+  find_path(DNNL_INCLUDE_DIR oneapi/dnnl/dnnl.hpp)
+  find_library(DNNL_LIBRARY dnnl)
+  if(NOT DNNL_INCLUDE_DIR OR NOT DNNL_LIBRARY)
+    message(FATAL_ERROR "LOCUS_ONEDNN is ON but oneDNN (oneapi/dnnl/dnnl.hpp, libdnnl) was not "
+                        "found: install it with `sudo apt-get install libdnnl-dev` (or run "
+                        "deploy/install-deps.sh), or configure with -DLOCUS_ONEDNN=OFF to use the "
+                        "Eigen kernels only")
+  endif()
+  add_library(locus::dnnl UNKNOWN IMPORTED)
+  set_target_properties(locus::dnnl PROPERTIES IMPORTED_LOCATION ${DNNL_LIBRARY}
+                                               INTERFACE_INCLUDE_DIRECTORIES ${DNNL_INCLUDE_DIR})
+  message(STATUS "oneDNN: ${DNNL_LIBRARY}")
+endif()
 
 # locus_warnings(TARGET): the project's warnings on one of its own targets.
 function(locus_warnings target)

@@ -36,6 +36,7 @@ add_library(locus_common STATIC
   nn/losses.cc
   nn/optim.cc
   nn/threads.cc
+  nn/onednn.cc
   nn/model_io.cc
   nn/model_bundle.cc
   ${LOCUS_COMMON_PROTO_SRCS})
@@ -47,3 +48,9 @@ target_compile_definitions(locus_common PUBLIC EIGEN_STACK_ALLOCATION_LIMIT=1048
 target_include_directories(locus_common PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 target_link_libraries(locus_common PUBLIC protobuf::libprotobuf spdlog::spdlog fmt::fmt
   Eigen3::Eigen OpenMP::OpenMP_CXX ZLIB::ZLIB Threads::Threads)
+# The float32 Conv2d / Linear kernels on oneDNN (common/nn/onednn.h); without it onednn.cc
+# builds a stub and every layer runs on Eigen.
+if(LOCUS_ONEDNN)
+  set_source_files_properties(nn/onednn.cc PROPERTIES COMPILE_DEFINITIONS LOCUS_ONEDNN=1)
+  target_link_libraries(locus_common PRIVATE locus::dnnl)
+endif()

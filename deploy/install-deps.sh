@@ -8,8 +8,9 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config
   # DDS: Fast DDS 2.9, the IDL code generator, and the `fastdds` CLI (discovery server)
   libfastrtps-dev fastddsgen fastdds-tools
-  # numerics, serialization, logging
-  libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev
+  # numerics (oneDNN: the float32 conv and linear kernels; its runtime libdnnl2 comes with it),
+  # serialization, logging
+  libeigen3-dev libdnnl-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev
   # CRC-32 of model files and checkpoints
   zlib1g-dev
   # command lines and JSON output

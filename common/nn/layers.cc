@@ -3,16 +3,51 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 
 #include <Eigen/QR>
 
 #include "common/check.h"
+#include "common/nn/onednn.h"
 #include "common/nn/threads.h"
 
 namespace locus::nn {
+
+namespace {
+
+std::atomic<Backend>& BackendSetting() {
+  static std::atomic<Backend> backend{onednn::Built() ? Backend::kOneDnn : Backend::kEigen};
+  return backend;
+}
+
+// Whether a float Forward of `batch` samples runs on oneDNN: the backend says so and oneDNN has
+// an optimised kernel for it. Creates the layer's kernel on first use.
+bool UseOneDnn(std::unique_ptr<onednn::Kernel>& kernel, const onednn::Geometry& g, int batch) {
+  if (GetBackend() != Backend::kOneDnn) return false;
+  if (!kernel) kernel = onednn::Kernel::Create(g);
+  return kernel != nullptr && kernel->Prepare(batch);
+}
+
+std::string KernelInfo(bool onednn_forward, const onednn::Kernel* kernel) {
+  return onednn_forward ? "onednn (" + kernel->Info() + ")" : "eigen";
+}
+
+}  // namespace
+
+void SetBackend(Backend backend) {
+  LOCUS_CHECK_MSG(backend != Backend::kOneDnn || onednn::Built(),
+                  "this build has no oneDNN (CMake option LOCUS_ONEDNN)");
+  BackendSetting().store(backend, std::memory_order_relaxed);
+}
+Backend GetBackend() { return BackendSetting().load(std::memory_order_relaxed); }
+const char* BackendName(Backend backend) {
+  return backend == Backend::kOneDnn ? "onednn" : "eigen";
+}
+bool OneDnnBuilt() { return onednn::Built(); }
 
 // Runs f(b) for every sample, on the NN threads when the batch is large enough to pay for it.
 // The serial branch avoids OpenMP entirely: even an `if(false)` parallel region costs ~2 us.
@@ -68,6 +103,14 @@ Conv2d<T>::Conv2d(Shape in, int out_channels, int kernel, int stride, int paddin
       channels_last_(in.layout == Shape::Layout::kNHWC) {
   LOCUS_CHECK(kernel > 0 && stride > 0 && padding >= 0);
   LOCUS_CHECK(this->out_.height > 0 && this->out_.width > 0);
+}
+
+template <typename T>
+Conv2d<T>::~Conv2d() = default;
+
+template <typename T>
+std::string Conv2d<T>::KernelInfo() const {
+  return nn::KernelInfo(onednn_forward_, onednn_.get());
 }
 
 template <typename T>
@@ -220,6 +263,18 @@ void Conv2d<T>::Forward(const T* in, T* out, int batch) {
     ToChannelsLast(in, batch, c_in, hw, nhwc_.data());
   }
   const T* in_nhwc = channels_last_ ? in : nhwc_.data();
+  if constexpr (std::is_same_v<T, float>) {
+    const Shape& i = this->in_;
+    const Shape& o = this->out_;
+    onednn_forward_ = UseOneDnn(
+        onednn_,
+        {i.channels, i.height, i.width, o.channels, o.height, o.width, kernel_, stride_, padding_},
+        batch);
+    if (onednn_forward_) {
+      onednn_->Forward(in_nhwc, this->params_, out);
+      return;
+    }
+  }
   const int64_t out_c = this->out_.channels,
                 positions = int64_t{this->out_.height} * this->out_.width;
   w_perm_.resize(static_cast<size_t>(out_c * patch_));
@@ -261,6 +316,7 @@ void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in,
   const int64_t out_c = this->out_.channels,
                 positions = int64_t{this->out_.height} * this->out_.width;
   const int c_in = this->in_.channels, kk = kernel_ * kernel_;
+  const int64_t hw = int64_t{this->in_.height} * this->in_.width;
   const bool weights_grad = !this->frozen_;
   if (!weights_grad && d_in == nullptr) return;
   const T* in_nhwc = channels_last_ ? in : nhwc_.data();  // nhwc_ is still the Forward input
@@ -268,6 +324,17 @@ void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in,
   if (d_in != nullptr && !channels_last_) {
     d_in_nhwc_.resize(static_cast<size_t>(batch * this->in_.size()));  // transposed at the end
     d_in_nhwc = d_in_nhwc_.data();
+  }
+  if constexpr (std::is_same_v<T, float>) {
+    if (onednn_forward_) {
+      LOCUS_CHECK(onednn_->batch() == batch);
+      if (weights_grad) onednn_->BackwardWeights(in_nhwc, d_out, this->grads_);
+      if (d_in != nullptr) {
+        onednn_->BackwardData(d_out, d_in_nhwc);
+        if (!channels_last_) ToChannelsFirst(d_in_nhwc, batch, c_in, hw, d_in);
+      }
+      return;
+    }
   }
   ConstMatMap<T> weight(w_perm_.data(), out_c, patch_);  // left by Forward
   const int chunk = ChunkSamples();
@@ -299,8 +366,7 @@ void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in,
     Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>> d_b(this->grads_ + out_c * patch_, out_c);
     d_b += d_o_all.colwise().sum();
   }
-  if (d_in != nullptr && !channels_last_)
-    ToChannelsFirst(d_in_nhwc, batch, c_in, int64_t{this->in_.height} * this->in_.width, d_in);
+  if (d_in != nullptr && !channels_last_) ToChannelsFirst(d_in_nhwc, batch, c_in, hw, d_in);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -309,6 +375,14 @@ void Conv2d<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in,
 template <typename T>
 Linear<T>::Linear(int in_features, int out_features)
     : Layer<T>(Shape::Flat(in_features), Shape::Flat(out_features)) {}
+
+template <typename T>
+Linear<T>::~Linear() = default;
+
+template <typename T>
+std::string Linear<T>::KernelInfo() const {
+  return nn::KernelInfo(onednn_forward_, onednn_.get());
+}
 
 template <typename T>
 std::vector<ParamSpec> Linear<T>::Params() const {
@@ -326,6 +400,16 @@ void Linear<T>::Init(Rng& rng, double gain) {
 template <typename T>
 void Linear<T>::Forward(const T* in, T* out, int batch) {
   const int64_t in_f = this->in_.size(), out_f = this->out_.size();
+  if constexpr (std::is_same_v<T, float>) {
+    onednn::Geometry g;
+    g.in_c = static_cast<int>(in_f);
+    g.out_c = static_cast<int>(out_f);
+    onednn_forward_ = UseOneDnn(onednn_, g, batch);
+    if (onednn_forward_) {
+      onednn_->Forward(in, this->params_, out);
+      return;
+    }
+  }
   ConstMatMap<T> x(in, batch, in_f);
   ConstMatMap<T> weight(this->params_, out_f, in_f);
   Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>> bias(this->params_ + out_f * in_f, out_f);
@@ -336,6 +420,14 @@ void Linear<T>::Forward(const T* in, T* out, int batch) {
 
 template <typename T>
 void Linear<T>::Backward(const T* in, const T* /*out*/, const T* d_out, T* d_in, int batch) {
+  if constexpr (std::is_same_v<T, float>) {
+    if (onednn_forward_) {
+      LOCUS_CHECK(onednn_->batch() == batch);
+      if (!this->frozen_) onednn_->BackwardWeights(in, d_out, this->grads_);
+      if (d_in != nullptr) onednn_->BackwardData(d_out, d_in);
+      return;
+    }
+  }
   const int64_t in_f = this->in_.size(), out_f = this->out_.size();
   ConstMatMap<T> d_y(d_out, batch, out_f);
   ConstMatMap<T> weight(this->params_, out_f, in_f);

@@ -5,9 +5,15 @@
 // buffers have grown to the largest batch seen. Parameters and gradients are views into buffers
 // owned by the network (Bind), so a network's weights are one flat array.
 //
-// Backward contract: called after Forward with the same `in`/`out` buffers still valid; ADDS
-// the parameter gradients into the bound gradient view (callers zero it per step) unless the
-// layer is frozen, and writes d_in unless it is null.
+// Backward contract: called after Forward with the same `in`/`out` buffers still valid (and the
+// parameters unchanged); ADDS the parameter gradients into the bound gradient view (callers zero
+// it per step) unless the layer is frozen, and writes d_in unless it is null.
+//
+// Backends: float32 Conv2d and Linear run on oneDNN (common/nn/onednn.h) in a build with it (CMake
+// option LOCUS_ONEDNN, on by default), else on the Eigen code below, which double precision (the
+// finite-difference tests) always uses. The choice is process-wide (SetBackend); a layer reads it
+// at each Forward and runs the following Backward on the same backend. A batch size for which
+// oneDNN has only its reference implementation runs on Eigen.
 #pragma once
 
 #include <memory>
@@ -18,6 +24,23 @@
 #include "common/rng.h"
 
 namespace locus::nn {
+
+namespace onednn {
+class Kernel;
+}
+
+enum class Backend {
+  kEigen,   // im2col + Eigen GEMM (the portable code)
+  kOneDnn,  // oneDNN primitives (float32 Conv2d and Linear only)
+};
+// The backend of the float32 Conv2d and Linear layers; default kOneDnn when OneDnnBuilt(). Meant
+// for tests and benchmarks that compare the two (nn_onednn_test.cc, `locus-bench nn --backend`);
+// set it while no layer is running. kOneDnn in a build without oneDNN is a check failure.
+void SetBackend(Backend backend);
+Backend GetBackend();
+const char* BackendName(Backend backend);  // "eigen", "onednn"
+// Whether this build has oneDNN (LOCUS_ONEDNN).
+bool OneDnnBuilt();
 
 template <typename T>
 class Layer {
@@ -58,20 +81,24 @@ class Layer {
 
 // 2-D convolution, square kernel, zero padding. Input in any layout; output NHWC.
 //
-// Internally the input is taken channels-last (an NCHW input is transposed first) and im2col
-// builds patches in (ky, kx, c) order, so each patch is k*k copies of C contiguous values; the
-// GEMM uses the weights permuted to [out, ky, kx, c]. Parameters and gradients stay in the
+// Internally the input is taken channels-last (an NCHW input is transposed first). The Eigen
+// backend's im2col builds patches in (ky, kx, c) order, so each patch is k*k copies of C
+// contiguous values, and its GEMM uses the weights permuted to [out, ky, kx, c]; the oneDNN
+// backend runs a direct convolution on the NHWC data. Parameters and gradients stay in the
 // PyTorch order [out, c, ky, kx].
 template <typename T>
 class Conv2d : public Layer<T> {
  public:
   Conv2d(Shape in, int out_channels, int kernel, int stride, int padding);
+  ~Conv2d() override;
   std::string kind() const override { return "conv2d"; }
   std::vector<ParamSpec> Params() const override;
   int64_t MacsPerSample() const override;
   void Init(Rng& rng, double gain) override;
   void Forward(const T* in, T* out, int batch) override;
   void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+  // The kernels the last Forward ran on: "eigen", or "onednn (fwd: jit:avx2, ...)".
+  std::string KernelInfo() const;
 
  private:
   // Patches of samples [b0, b0 + count) of the NHWC input into `col` ([count Ho Wo, patch]);
@@ -89,6 +116,8 @@ class Conv2d : public Layer<T> {
   AlignedVector<T> col_;                // per thread: [chunk * Ho * Wo, patch]
   AlignedVector<T> d_in_nhwc_;          // the NHWC input gradient, when the input is channel-major
   AlignedVector<T> w_perm_, d_w_perm_;  // [out, ky, kx, c] weights and their gradient
+  std::unique_ptr<onednn::Kernel> onednn_;  // float on oneDNN: made by the first such Forward
+  bool onednn_forward_ = false;             // the last Forward ran on oneDNN
 };
 
 // y = x W^T + b with W [out, in].
@@ -96,12 +125,19 @@ template <typename T>
 class Linear : public Layer<T> {
  public:
   Linear(int in_features, int out_features);
+  ~Linear() override;
   std::string kind() const override { return "linear"; }
   std::vector<ParamSpec> Params() const override;
   int64_t MacsPerSample() const override { return this->in_.size() * this->out_.size(); }
   void Init(Rng& rng, double gain) override;
   void Forward(const T* in, T* out, int batch) override;
   void Backward(const T* in, const T* out, const T* d_out, T* d_in, int batch) override;
+  // As Conv2d::KernelInfo.
+  std::string KernelInfo() const;
+
+ private:
+  std::unique_ptr<onednn::Kernel> onednn_;
+  bool onednn_forward_ = false;
 };
 
 template <typename T>
