@@ -175,7 +175,13 @@ json Measure(int threads, double seconds) {
 
 }  // namespace
 
-json BenchNn(double seconds, const std::vector<int>& thread_counts) {
+StatusOr<json> BenchNn(double seconds, const std::vector<int>& thread_counts,
+                       const std::string& backend) {
+  if (backend == "onednn" && !nn::OneDnnBuilt())
+    return InvalidArgument(
+        "--backend onednn: this build has no oneDNN (CMake option LOCUS_ONEDNN)");
+  if (!backend.empty())
+    nn::SetBackend(backend == "onednn" ? nn::Backend::kOneDnn : nn::Backend::kEigen);
   const nn::PolicyNetSpec actor_spec;
   nn::PolicyNetSpec critic_spec;
   critic_spec.in_channels = 11;
@@ -185,6 +191,7 @@ json BenchNn(double seconds, const std::vector<int>& thread_counts) {
       {"benchmark", "nn"},
       {"actor", {{"params", actor.num_params()}, {"macs_per_sample", actor.MacsPerSample()}}},
       {"critic", {{"params", critic.num_params()}, {"macs_per_sample", critic.MacsPerSample()}}},
+      {"backend", nn::BackendName(nn::GetBackend())},
       {"eigen_simd", Eigen::SimdInstructionSetsInUse()}};
   json runs = json::array();
   for (int threads : thread_counts) runs.push_back(Measure(threads, seconds));

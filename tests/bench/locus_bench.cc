@@ -8,6 +8,9 @@
 //   locus-bench train --config FILE [--config FILE ...] [--seconds S] [--threads T] [--json]
 //     The serial training loop's env steps per second, where its time goes and the PPO epochs'
 //     GFLOP/s, for each config in turn (bench_train.h).
+//   locus-bench nn [--seconds S] [--threads T...] [--backend eigen|onednn] [--json]
+//     The SPEC actor's and critic's decision latency, batched inference and PPO minibatch speed,
+//     on the build's default backend or the one named (bench_nn.h).
 //   locus-bench env [--config FILE] [--seconds S] [--json]
 //     Single-thread env steps per second with every agent's actor and critic observations and
 //     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
@@ -168,6 +171,11 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0.1, 600.0));
   std::vector<int> nn_threads = {1, 2};
   nn_cmd->add_option("--threads", nn_threads, "Thread counts to measure")->check(CLI::Range(1, 64));
+  std::string nn_backend;
+  nn_cmd
+      ->add_option("--backend", nn_backend,
+                   "Kernels of the float conv and linear layers (default: onednn where built)")
+      ->check(CLI::IsMember({"eigen", "onednn"}));
   nn_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* tr_cmd = app.add_subcommand("transport",
                                     "DDS trajectory ingest, weight latency, distributed vs serial");
@@ -240,7 +248,9 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (nn_cmd->parsed()) {
-    std::cout << locus::bench::BenchNn(nn_seconds, nn_threads).dump(2) << std::endl;
+    auto out = locus::bench::BenchNn(nn_seconds, nn_threads, nn_backend);
+    if (!out.ok()) return Fail(out.status().message());
+    std::cout << out->dump(2) << std::endl;
     return 0;
   }
 
