@@ -23,10 +23,11 @@ using Args = std::unordered_map<int, memory>;
 
 // The weight layouts the primitives are created with. `any` lets oneDNN choose (its blocked
 // layouts: each Forward then reorders the parameters, each BackwardWeights reorders the gradient
-// back); the plain tag runs on the parameter buffer as it is. The conv weights are small (a
-// reorder costs ~1 us) and the direct jit:avx2 convolution needs its blocked layout; the linear
-// weights are large (416 x 512 for the SPEC fc1: a reorder would cost more than a batch-1 forward)
-// and oneDNN's gemm inner product reads the plain [out, in] layout directly.
+// back); the plain tag runs on the parameter buffer as it is. The conv weights are small (at
+// most 32 x 16 x 3 x 3 in the SPEC networks) and with plain oihw weights oneDNN 2.6 offers only
+// its reference convolution for NHWC data (checked); the linear weights are large (512 x 416 for
+// the SPEC fc1, which a reorder would copy on every forward, batch 1 included) and oneDNN's gemm
+// inner product reads the plain [out, in] layout directly.
 constexpr Tag kConvWeights = Tag::any;
 constexpr Tag kLinearWeights = Tag::oi;
 
