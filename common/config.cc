@@ -1,8 +1,10 @@
 #include "common/config.h"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <sstream>
+#include <string>
 
 #include <fmt/format.h>
 #include <google/protobuf/io/tokenizer.h>
@@ -122,7 +124,34 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view p) {
     return InvalidArgument(
         fmt::format("{}.max_enclosure_interior = {} does not fit a closed ring in a {} x {} grid",
                     p, env.max_enclosure_interior(), env.height(), env.width()));
+  if (env.playable_size() != 0) {
+    // Room for a closed ring and the team outside it.
+    const int smallest = w.unreachable() > 0 ? std::max(5, env.max_enclosure_interior() + 4) : 5;
+    if (env.playable_size() < smallest || env.playable_size() > max_window)
+      return InvalidArgument(fmt::format("{}.playable_size = {} is out of range: 0 or [{}, {}]", p,
+                                         env.playable_size(), smallest, max_window));
+  }
   return Status::Ok();
+}
+
+int CurriculumStageAt(const config::TrainConfig& train, int64_t env_steps) {
+  int stage = 0;
+  while (stage < train.curriculum_size() && env_steps >= train.curriculum(stage).until_env_steps())
+    ++stage;
+  return stage;
+}
+
+config::EnvConfig CurriculumEnv(const config::LocusConfig& config, int stage) {
+  config::EnvConfig env = config.env();
+  if (stage < 0 || stage >= config.train().curriculum_size()) return env;
+  const config::CurriculumStage& c = config.train().curriculum(stage);
+  env.set_playable_size(c.playable_size());
+  if (c.max_obstacles() >= 0) env.set_max_obstacles(c.max_obstacles());
+  if (c.strength_values_size() > 0) {
+    env.clear_strength_range();
+    *env.mutable_strength_values() = c.strength_values();
+  }
+  return env;
 }
 
 Status ValidateConfig(const config::LocusConfig& config) {
@@ -159,6 +188,21 @@ Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(CheckRange("train", "keep_checkpoints", train.keep_checkpoints(), 1, 1000));
   LOCUS_RETURN_IF_ERROR(
       CheckRange("train", "average_policy_fraction", train.average_policy_fraction(), 0.0, 1.0));
+  int64_t stage_start = 0;
+  for (int i = 0; i < train.curriculum_size(); ++i) {
+    const auto& c = train.curriculum(i);
+    const std::string p = fmt::format("train.curriculum[{}]", i);
+    LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>(p, "until_env_steps", c.until_env_steps(),
+                                              stage_start + 1, train.total_env_steps()));
+    stage_start = c.until_env_steps();
+    LOCUS_RETURN_IF_ERROR(
+        CheckRange(p, "max_obstacles", c.max_obstacles(), -1, config.env().max_obstacles()));
+    for (int k = 0; k < c.strength_values_size(); ++k)
+      LOCUS_RETURN_IF_ERROR(
+          CheckPositive(p, fmt::format("strength_values[{}]", k), c.strength_values(k)));
+    // playable_size and the rest, as the stage's env.
+    LOCUS_RETURN_IF_ERROR(ValidateEnvConfig(CurriculumEnv(config, i), p));
+  }
   const auto& dist = config.dist();
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "max_policy_lag", dist.max_policy_lag(), 0, 100));
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "chunk_steps", dist.chunk_steps(), 0, 100000));

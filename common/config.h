@@ -27,6 +27,13 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view prefix =
 // The `ppo` section alone (part of ValidateConfig).
 Status ValidatePpoConfig(const config::PpoConfig& ppo);
 
+// train.curriculum: the stage a run with `env_steps` env steps trains in (0-based), or
+// curriculum_size() once past every stage (env itself).
+int CurriculumStageAt(const config::TrainConfig& train, int64_t env_steps);
+// The env of curriculum stage `stage`: env with the stage's fields set; env itself for a stage
+// past the last one. The caller pins reading_ref_cpm to the full problem's.
+config::EnvConfig CurriculumEnv(const config::LocusConfig& config, int stage);
+
 // Env steps per env in one trajectory chunk: dist.chunk_steps, or
 // ceil(ppo.horizon_env_steps / ppo.num_envs).
 int ChunkSteps(const config::LocusConfig& config);

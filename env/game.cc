@@ -96,10 +96,11 @@ StatusOr<std::shared_ptr<const Game>> Game::Create(const config::EnvConfig& conf
   return std::shared_ptr<const Game>(new Game(config));
 }
 
-void Game::AddObstaclePiece(Rng& rng, std::vector<uint8_t>& obstacle) const {
-  const int h = height(), w = width();
+void Game::AddObstaclePiece(Rng& rng, const Area& area, std::vector<uint8_t>& obstacle) const {
+  // Drawn in the area's own coordinates.
+  const int h = area.height, w = area.width;
   auto set = [&](int x, int y) {
-    if (x >= 0 && y >= 0 && x < w && y < h) obstacle[y * w + x] = 1;
+    if (x >= 0 && y >= 0 && x < w && y < h) obstacle[(area.y0 + y) * width() + area.x0 + x] = 1;
   };
   const double kind = rng.Uniform();
   if (kind < 0.5) {
@@ -161,21 +162,27 @@ void Game::GenerateBoard(Rng& rng, Board* out, Scratch* scratch) const {
   std::vector<int>& sizes = scratch->sizes;
   std::vector<int>& candidates = scratch->candidates;
   candidates.reserve(n);
+  const Area area = PlayableArea();
   for (int attempt = 0;; ++attempt) {
     LOCUS_CHECK_MSG(attempt < 1000, "board generator failed to find a valid layout");
     board.obstacle.assign(n, 0);
+    if (area.width < w || area.height < h) {
+      for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+          if (!area.contains(x, y)) board.obstacle[y * w + x] = 1;
+    }
     // Fewer pieces on retries so that a crowded draw cannot loop forever.
     const int max_pieces = attempt < 50 ? config_.max_obstacles() : 0;
     const int pieces = static_cast<int>(rng.UniformInt(0, max_pieces));
-    for (int i = 0; i < pieces; ++i) AddObstaclePiece(rng, board.obstacle);
+    for (int i = 0; i < pieces; ++i) AddObstaclePiece(rng, area, board.obstacle);
 
     int enclosure_x0 = -1, enclosure_y0 = -1, inner_w = 0, inner_h = 0;
     if (board.scenario == Scenario::kUnreachable) {
       const int max_inner = config_.max_enclosure_interior();
       inner_w = static_cast<int>(rng.UniformInt(1, max_inner));
       inner_h = static_cast<int>(rng.UniformInt(1, max_inner));
-      enclosure_x0 = static_cast<int>(rng.UniformInt(0, w - inner_w - 2));
-      enclosure_y0 = static_cast<int>(rng.UniformInt(0, h - inner_h - 2));
+      enclosure_x0 = area.x0 + static_cast<int>(rng.UniformInt(0, area.width - inner_w - 2));
+      enclosure_y0 = area.y0 + static_cast<int>(rng.UniformInt(0, area.height - inner_h - 2));
       for (int y = enclosure_y0; y < enclosure_y0 + inner_h + 2; ++y) {
         for (int x = enclosure_x0; x < enclosure_x0 + inner_w + 2; ++x) {
           const bool ring = y == enclosure_y0 || y == enclosure_y0 + inner_h + 1 ||
@@ -197,8 +204,8 @@ void Game::GenerateBoard(Rng& rng, Board* out, Scratch* scratch) const {
         continue;
       if (best < 0 || sizes[c] > sizes[best]) best = c;
     }
-    // Keep the play area a real area: at least a quarter of the grid and room for the team.
-    if (best < 0 || sizes[best] < std::max(n / 4, 2)) continue;
+    // Keep the play area a real area: at least a quarter of it and room for the team.
+    if (best < 0 || sizes[best] < std::max(area.width * area.height / 4, 2)) continue;
     candidates.clear();
     for (int i = 0; i < n; ++i)
       if (label[i] == best) candidates.push_back(i);
@@ -220,6 +227,12 @@ void Game::GenerateBoard(Rng& rng, Board* out, Scratch* scratch) const {
     }
     return;
   }
+}
+
+Game::Area Game::PlayableArea() const {
+  const int side = config_.playable_size();
+  if (side <= 0) return {0, 0, width(), height()};
+  return {(width() - side) / 2, (height() - side) / 2, side, side};
 }
 
 Status Game::ValidateBoard(const Board& board) const {

@@ -26,6 +26,7 @@
 //   readings_above_background bool false   readings map relative to B (0 = background)
 //   count_idle_visits      bool    true     false: only moves add visits
 //   critic_state_channels  bool    false    four more critic planes: distance, time, scenario
+//   playable_size          int     0        side of a centred playable square (0: whole grid)
 #pragma once
 
 #include <memory>
@@ -94,13 +95,23 @@ class Game {
     return board;
   }
 
+  // The cells episodes play in: the whole grid, or the centred playable_size square (every
+  // cell outside it an obstacle).
+  struct Area {
+    int x0 = 0, y0 = 0, width = 0, height = 0;
+    bool contains(int x, int y) const {
+      return x >= x0 && y >= y0 && x < x0 + width && y < y0 + height;
+    }
+  };
+  Area PlayableArea() const;
+
   // Checks that `board` fits this game: size, agent count, cells on the grid and free, source
   // free; reachable sources reachable from every agent and unreachable ones from none.
   Status ValidateBoard(const Board& board) const;
 
  private:
   explicit Game(const config::EnvConfig& config);
-  void AddObstaclePiece(Rng& rng, std::vector<uint8_t>& obstacle) const;
+  void AddObstaclePiece(Rng& rng, const Area& area, std::vector<uint8_t>& obstacle) const;
 
   config::EnvConfig config_;
   double cpm_ref_ = 0.0;

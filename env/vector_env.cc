@@ -63,6 +63,18 @@ void VectorEnv::Reset() {
   }
 }
 
+void VectorEnv::SetGame(std::shared_ptr<const Game> game) {
+  LOCUS_CHECK(game != nullptr);
+  LOCUS_CHECK_MSG(game->height() == game_->height() && game->width() == game_->width() &&
+                      game->num_agents() == game_->num_agents() &&
+                      game->actor_obs_size() == game_->actor_obs_size() &&
+                      game->critic_obs_size() == game_->critic_obs_size() &&
+                      game->max_steps() == game_->max_steps(),
+                  "VectorEnv::SetGame: the new game's shapes differ");
+  game_ = std::move(game);
+  for (State& s : envs_) s = State(game_);
+}
+
 void VectorEnv::Step(std::span<const int> actions) {
   LOCUS_CHECK(actions.size() == static_cast<size_t>(rows()));
   finished_.clear();

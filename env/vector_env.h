@@ -45,6 +45,11 @@ class VectorEnv {
 
   // Resets every environment and writes the first observations.
   void Reset();
+  // Plays the next episodes on `game` (a training curriculum's stage), which must have this
+  // game's shapes: grid, agents, window, channels and max_steps (checked). Episodes under way
+  // are dropped: call Reset (a fresh episode in every env, from the same seed streams) or
+  // Restore (episodes played on `game`) next.
+  void SetGame(std::shared_ptr<const Game> game);
   // Applies actions[e * N + a] (legal under mask()) to every environment, then writes rewards,
   // flags and observations; finished episodes are reported in finished() and reset.
   void Step(std::span<const int> actions);

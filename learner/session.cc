@@ -1,5 +1,11 @@
 #include "learner/session.h"
 
+#include <string>
+
+#include <fmt/format.h>
+
+#include "common/check.h"
+#include "common/config.h"
 #include "learner/checkpoint.h"
 
 namespace locus::learner {
@@ -21,8 +27,9 @@ Session::Session(const config::LocusConfig& config, std::shared_ptr<const env::G
       action_rng_(DeriveSeed(config.seed(), {kActionStream})),
       shuffle_rng_(DeriveSeed(config.seed(), {kShuffleStream})) {
   if (serial) {
-    venv_ = std::make_unique<env::VectorEnv>(game_, config.ppo().num_envs(), config.seed(),
-                                             kTrainEnvStream);
+    stage_ = CurriculumStageAt(config_.train(), 0);
+    venv_ = std::make_unique<env::VectorEnv>(StageGame(stage_), config.ppo().num_envs(),
+                                             config.seed(), kTrainEnvStream);
     worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
     venv_->Reset();
   }
@@ -41,7 +48,20 @@ Status Session::Restore(const model::ModelFile& file) {
   // A checkpoint of the distributed learner has no environments: a serial resume of it
   // starts its environments fresh.
   if (venv_ && !snaps.empty()) {
-    LOCUS_RETURN_IF_ERROR(venv_->Restore(snaps));
+    const int stages = config_.train().curriculum_size();
+    if (t.curriculum_stage() < 0 || t.curriculum_stage() > stages)
+      return InvalidArgument(fmt::format("curriculum_stage = {} is out of range [0, {}]",
+                                         t.curriculum_stage(), stages));
+    // The envs' episodes were drawn in the checkpoint's stage (a checkpoint from before
+    // train.curriculum existed has none: stage 0, env itself).
+    const int stage = stages == 0 ? 0 : t.curriculum_stage();
+    if (stage != stage_) venv_->SetGame(StageGame(stage));
+    Status restored = venv_->Restore(snaps);
+    if (!restored.ok()) {
+      if (stage != stage_) venv_->SetGame(StageGame(stage_));
+      return restored;
+    }
+    stage_ = stage;
     worker_->InvalidateEmbeddings();
   }
   update_ = t.update();
@@ -56,6 +76,27 @@ Status Session::Restore(const model::ModelFile& file) {
   if (averaged_ > 0)
     LOCUS_RETURN_IF_ERROR(ReadAverageNetwork(file, averaged_, *bundle_.actor, average_));
   return Status::Ok();
+}
+
+std::shared_ptr<const env::Game> Session::StageGame(int stage) const {
+  if (stage >= config_.train().curriculum_size()) return game_;
+  config::EnvConfig env = CurriculumEnv(config_, stage);
+  env.set_reading_ref_cpm(game_->cpm_ref());  // the full problem's readings normalisation
+  auto game = env::Game::Create(env);
+  // ValidateConfig checked every stage's env.
+  LOCUS_CHECK_MSG(game.ok(), std::string(game.status().message()).c_str());
+  return *game;
+}
+
+bool Session::AdvanceCurriculum() {
+  if (!venv_ || config_.train().curriculum_size() == 0) return false;
+  const int stage = CurriculumStageAt(config_.train(), env_steps_);
+  if (stage == stage_) return false;
+  venv_->SetGame(StageGame(stage));
+  venv_->Reset();
+  worker_->InvalidateEmbeddings();
+  stage_ = stage;
+  return true;
 }
 
 bool Session::Accumulate(int64_t total) {
@@ -84,7 +125,10 @@ model::ModelFile Session::Checkpoint() {
   t->set_next_eval_env_steps(next_eval_);
   *t->mutable_action_rng() = RngToProto(action_rng_);
   *t->mutable_shuffle_rng() = RngToProto(shuffle_rng_);
-  if (venv_) EnvsToProto(venv_->Snapshot(), *t);
+  if (venv_) {
+    EnvsToProto(venv_->Snapshot(), *t);
+    if (stage_ > 0) t->set_curriculum_stage(stage_);
+  }
   *t->mutable_value_norm() = updater_.value_norm().ToProto();
   t->set_elapsed_seconds(elapsed_);
   t->set_skipped_steps(skipped_);

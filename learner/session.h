@@ -32,12 +32,18 @@ class Session {
   // it folds in.
   bool Accumulate(int64_t total);
 
+  // train.curriculum (serial mode): moves the environments to the stage of the run's env steps
+  // when it differs from theirs, with a fresh episode in every env. Returns true when it did.
+  bool AdvanceCurriculum();
+  // The curriculum stage the environments play (curriculum_size(): env itself).
+  int curriculum_stage() const { return stage_; }
+
   model::ModelFile Checkpoint();
   // The weights the actors get: the networks, the config and the value normaliser.
   model::ModelFile Weights() const;
 
   config::LocusConfig config_;
-  std::shared_ptr<const env::Game> game_;
+  std::shared_ptr<const env::Game> game_;  // env itself: evaluations, encoder, shapes
   nn::ModelBundle bundle_;
   std::unique_ptr<env::VectorEnv> venv_;  // serial mode only
   std::unique_ptr<actor::RolloutWorker> worker_;
@@ -48,6 +54,11 @@ class Session {
   double elapsed_ = 0.0;
   std::vector<float> average_;  // the running mean of the actor's weights (its params' layout)
   int64_t averaged_ = 0;        // updates in it
+  int stage_ = 0;               // train.curriculum stage of venv_'s game
+
+ private:
+  // The game of curriculum stage `stage` (game_ itself past the last stage).
+  std::shared_ptr<const env::Game> StageGame(int stage) const;
 };
 
 }  // namespace locus::learner

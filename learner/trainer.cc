@@ -100,7 +100,17 @@ StatusOr<config::LocusConfig> ResumeConfig(const config::LocusConfig* given,
                                            config::LocusConfig saved, spdlog::logger& log) {
   if (given == nullptr) return saved;
   LOCUS_RETURN_IF_ERROR(CheckResumeConfig(*given, saved));
+  // The curriculum is the run's own: its stages are where the checkpoint's episodes come from.
+  const auto curriculum = saved.train().curriculum();
+  const auto& asked = given->train().curriculum();
+  bool same = asked.size() == curriculum.size();
+  for (int i = 0; same && i < asked.size(); ++i)
+    same = asked[i].SerializeAsString() == curriculum[i].SerializeAsString();
+  if (!asked.empty() && !same)
+    log.warn("train.curriculum of --config is ignored: a resumed run keeps its own ({} stages)",
+             curriculum.size());
   *saved.mutable_train() = given->train();
+  *saved.mutable_train()->mutable_curriculum() = curriculum;
   *saved.mutable_dist() = given->dist();
   if (given->model().threads() != saved.model().threads()) {
     log.info(
@@ -181,6 +191,8 @@ class Trainer {
   std::optional<std::string> MaybeEvaluate(UpdateRecord& r);
   // The update's GFLOP/s, the run's progress and the time left at the recent whole-loop rate.
   void Progress(UpdateRecord& r, double loop_s);
+  // Which curriculum stage the training episodes come from, and what it plays.
+  std::string CurriculumLine() const;
   // The end-of-run line: where the loop's time went.
   std::string TimeLine() const;
   void Report(const UpdateRecord& r);
@@ -228,6 +240,7 @@ Status Trainer::Start() {
         ppo.num_envs(), steps_per_env_, env_steps_per_update_,
         env_steps_per_update_ * config_.env().num_agents(), ppo.epochs(), ppo.minibatch_size(),
         total_, nn::NumThreads());
+    if (config_.train().curriculum_size() > 0) log_.info("{}", CurriculumLine());
   }
   return Status::Ok();
 }
@@ -290,6 +303,7 @@ double Trainer::LearningRate() const {
 
 StatusOr<bool> Trainer::Collect(UpdateRecord& r) {
   if (options_.source == nullptr) {
+    if (s_.AdvanceCurriculum()) log_.info("{}", CurriculumLine());
     r.collect.env_steps = env_steps_per_update_;
     return s_.worker_->Collect(steps_per_env_, s_.action_rng_, s_.updater_.value_scale(),
                                s_.rollout_,
@@ -374,6 +388,27 @@ void Trainer::Progress(UpdateRecord& r, double loop_s) {
               static_cast<double>(steps);
 }
 
+std::string Trainer::CurriculumLine() const {
+  const auto& stages = config_.train().curriculum();
+  const int k = s_.curriculum_stage();
+  if (k >= stages.size())
+    return fmt::format("curriculum: past its {} stages at {} env steps, training on env itself",
+                       stages.size(), s_.env_steps_);
+  const config::EnvConfig env = CurriculumEnv(config_, k);
+  const int side = env.playable_size();
+  return fmt::format(
+      "curriculum stage {} of {} (until {} env steps): {}, up to {} obstacle pieces, S in "
+      "{{{}}}",
+      k + 1, stages.size(), stages[k].until_env_steps(),
+      side > 0 ? fmt::format("a {} x {} playable area", side, side) : std::string("the whole grid"),
+      env.max_obstacles(),
+      !env.strength_values().empty()
+          ? fmt::format("{:g}", fmt::join(env.strength_values(), ", "))
+          : (env.has_strength_range()
+                 ? fmt::format("[{}, {}]", env.strength_range().min(), env.strength_range().max())
+                 : std::string("1e+08, 5e+08, 1e+09")));
+}
+
 std::string Trainer::TimeLine() const {
   const TimeSplit& t = time_;
   const double wall = std::max(1e-9, t.wall_s);
@@ -454,6 +489,10 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     return stopped;
   }
   Session& s = **session;
+  if (options.source && s.config_.train().curriculum_size() > 0)
+    return InvalidArgument(
+        "train.curriculum: only the serial learner (--serial) runs a curriculum so far; its "
+        "actors would need the stage");
   nn::SetNumThreads(s.config_.model().threads());
   LOCUS_RETURN_IF_ERROR(run->Begin(s.config_, s.update_));
   Trainer trainer(*run, s, options);

@@ -131,7 +131,56 @@ INSTANTIATE_TEST_SUITE_P(
         BadCase{"eval { interval_env_steps: 0 }", {"eval.interval_env_steps"}},
         BadCase{"eval { test_env_steps: 0 }", {"eval.test_env_steps"}},
         BadCase{"train { average_policy_fraction: 1.5 }", {"train.average_policy_fraction", "1.5"}},
-        BadCase{"train { average_policy_fraction: -0.1 }", {"train.average_policy_fraction"}}));
+        BadCase{"train { average_policy_fraction: -0.1 }", {"train.average_policy_fraction"}},
+        BadCase{"env { playable_size: 4 }", {"env.playable_size", "4", "[7, 20]"}},
+        BadCase{"env { playable_size: 21 }", {"env.playable_size", "21"}},
+        BadCase{"env { scenario_weights { unreachable: 0 } playable_size: 4 }",
+                {"env.playable_size", "[5, 20]"}},
+        BadCase{"train { curriculum { until_env_steps: 0 } }",
+                {"train.curriculum[0].until_env_steps", "0"}},
+        BadCase{"train { total_env_steps: 100 curriculum { until_env_steps: 101 } }",
+                {"train.curriculum[0].until_env_steps", "101", "100"}},
+        BadCase{"train { curriculum { until_env_steps: 50 } curriculum { until_env_steps: 50 } }",
+                {"train.curriculum[1].until_env_steps", "50"}},
+        BadCase{"train { curriculum { until_env_steps: 50 playable_size: 3 } }",
+                {"train.curriculum[0].playable_size", "3"}},
+        BadCase{"train { curriculum { until_env_steps: 50 max_obstacles: 7 } }",
+                {"train.curriculum[0].max_obstacles", "7", "[-1, 6]"}},
+        BadCase{"train { curriculum { until_env_steps: 50 strength_values: [1e9, 0] } }",
+                {"train.curriculum[0].strength_values[1]"}}));
+
+TEST(ConfigTest, CurriculumStagesFollowTheRunsEnvSteps) {
+  auto config = ParseConfigText(R"(
+      env { strength_range { min: 1e8 max: 1e9 } max_obstacles: 5 }
+      train { total_env_steps: 1000
+              curriculum { until_env_steps: 100 playable_size: 10 max_obstacles: 1
+                           strength_values: [1e9] }
+              curriculum { until_env_steps: 300 playable_size: 14 } })",
+                                "c");
+  ASSERT_TRUE(config.ok()) << config.status().ToString();
+  ASSERT_TRUE(ValidateConfig(*config).ok()) << ValidateConfig(*config).ToString();
+  const auto& train = config->train();
+  EXPECT_EQ(CurriculumStageAt(train, 0), 0);
+  EXPECT_EQ(CurriculumStageAt(train, 99), 0);
+  EXPECT_EQ(CurriculumStageAt(train, 100), 1);
+  EXPECT_EQ(CurriculumStageAt(train, 299), 1);
+  EXPECT_EQ(CurriculumStageAt(train, 300), 2);
+  EXPECT_EQ(CurriculumStageAt(train, 5000), 2);
+  EXPECT_EQ(CurriculumStageAt(config::TrainConfig(), 0), 0);  // no curriculum: env itself
+
+  const config::EnvConfig first = CurriculumEnv(*config, 0);
+  EXPECT_EQ(first.playable_size(), 10);
+  EXPECT_EQ(first.max_obstacles(), 1);
+  EXPECT_FALSE(first.has_strength_range());  // the stage's set replaces the env's range
+  ASSERT_EQ(first.strength_values_size(), 1);
+  EXPECT_EQ(first.strength_values(0), 1e9);
+  const config::EnvConfig second = CurriculumEnv(*config, 1);
+  EXPECT_EQ(second.playable_size(), 14);
+  EXPECT_EQ(second.max_obstacles(), 5);  // -1: the env's
+  EXPECT_TRUE(second.has_strength_range());
+  const config::EnvConfig past = CurriculumEnv(*config, 2);
+  EXPECT_EQ(past.SerializeAsString(), config->env().SerializeAsString());
+}
 
 TEST(ConfigTest, BoundaryValuesAreValid) {
   for (const char* text : {

@@ -34,6 +34,7 @@ struct ConformanceCase {
   int max_obstacles = 6;
   int max_steps = 60;
   int max_enclosure_interior = 3;
+  int playable_size = 0;  // 0: the whole grid
   int episodes = 20;
   uint64_t seed = 1;
 };
@@ -53,6 +54,7 @@ config::EnvConfig ToConfig(const ConformanceCase& c) {
   cfg.set_max_obstacles(c.max_obstacles);
   cfg.set_max_steps(c.max_steps);
   cfg.set_max_enclosure_interior(c.max_enclosure_interior);
+  cfg.set_playable_size(c.playable_size);
   return cfg;
 }
 
@@ -103,6 +105,22 @@ std::vector<ConformanceCase> Cases() {
     c.width = 12;
     c.num_agents = 2;
     c.window = 3;
+    add(c);
+  }
+  {
+    // A curriculum stage: a 10 x 10 playable square in the SPEC grid, the rest obstacles.
+    ConformanceCase c;
+    c.name = "Grid20Playable10N4W7";
+    c.playable_size = 10;
+    c.max_obstacles = 2;
+    add(c);
+  }
+  {
+    ConformanceCase c;
+    c.name = "Grid20Playable7N3W5";
+    c.num_agents = 3;
+    c.window = 5;
+    c.playable_size = 7;
     add(c);
   }
   {
@@ -234,7 +252,27 @@ void CheckBoard(const Game& game, const Board& b) {
   for (const Cell& c : b.agents) EXPECT_NE(from_agent0[Idx(b, c)], kUnreachable);
   const int region = static_cast<int>(
       std::count_if(from_agent0.begin(), from_agent0.end(), [](int d) { return d >= 0; }));
-  EXPECT_GE(region, std::max(h * w / 4, 2));
+  // The playable area: the whole grid, or a centred square with obstacles all around it in
+  // which the agents, the source and every free cell lie.
+  const Game::Area area = game.PlayableArea();
+  const int side = cfg.playable_size();
+  if (side == 0) {
+    EXPECT_EQ(area.width, w);
+    EXPECT_EQ(area.height, h);
+  } else {
+    EXPECT_EQ(area.width, side);
+    EXPECT_EQ(area.height, side);
+    EXPECT_EQ(area.x0, (w - side) / 2);
+    EXPECT_EQ(area.y0, (h - side) / 2);
+  }
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      if (!area.contains(x, y)) {
+        ASSERT_FALSE(FreeCell(b, x, y)) << "(" << x << "," << y << ")";
+      }
+    }
+  }
+  EXPECT_GE(region, std::max(area.width * area.height / 4, 2));
 
   if (b.scenario == Scenario::kAbsent) {
     EXPECT_FALSE(b.has_source());

@@ -522,6 +522,90 @@ TEST(TrainerTest, ResumedRunEqualsUninterruptedRun) {
   fs::remove_all(split);
 }
 
+// The tiny run, 5 updates long, with a two-stage curriculum: updates 1-2 on a 7 x 7 playable
+// square with no obstacle pieces, updates 3-4 on an 8 x 8 one with S = 5e8, update 5 on env
+// itself.
+config::LocusConfig TinyCurriculumConfig() {
+  config::LocusConfig config = TinyConfig();
+  config.mutable_train()->set_total_env_steps(240);
+  auto* first = config.mutable_train()->add_curriculum();
+  first->set_until_env_steps(96);
+  first->set_playable_size(7);
+  first->set_max_obstacles(0);
+  auto* second = config.mutable_train()->add_curriculum();
+  second->set_until_env_steps(192);
+  second->set_playable_size(8);
+  second->add_strength_values(5e8);
+  EXPECT_TRUE(ValidateConfig(config).ok()) << ValidateConfig(config).ToString();
+  return config;
+}
+
+TEST(TrainerTest, CurriculumIsDeterministicAndSurvivesResumeBitForBit) {
+  const config::LocusConfig config = TinyCurriculumConfig();
+  const std::string full = TempRunDir("cur_full");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = full;
+  auto a = TrainSerial(&config, opts);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  ASSERT_EQ(a->updates, 5);
+  const std::string log = ReadFile((fs::path(full) / "learner.log").string()).value();
+  EXPECT_THAT(log, HasSubstr("curriculum stage 1 of 2 (until 96 env steps): a 7 x 7 playable "
+                             "area, up to 0 obstacle pieces"));
+  EXPECT_THAT(log, HasSubstr("curriculum stage 2 of 2 (until 192 env steps): a 8 x 8 playable "
+                             "area, up to 6 obstacle pieces, S in {5e+08}"));
+  EXPECT_THAT(log, HasSubstr("curriculum: past its 2 stages at 192 env steps"));
+  // Each checkpoint names the stage its environments play.
+  for (const auto& [update, stage] : {std::pair{3, 1}, {4, 1}, {5, 2}}) {
+    auto ckpt = nn::ReadModelFile(
+        (fs::path(full) / "checkpoints" / fmt::format("ckpt-{:08d}.pb", update)).string());
+    if (update == 3) {  // keep_checkpoints 2: only 4 and 5 are left
+      EXPECT_FALSE(ckpt.ok());
+      continue;
+    }
+    ASSERT_TRUE(ckpt.ok()) << ckpt.status().ToString();
+    EXPECT_EQ(ckpt->training().curriculum_stage(), stage) << "update " << update;
+  }
+
+  // The same run without the curriculum ends elsewhere: the stages change the episodes.
+  config::LocusConfig plain = config;
+  plain.mutable_train()->clear_curriculum();
+  const std::string other = TempRunDir("cur_plain");
+  opts.run_dir = other;
+  auto p = TrainSerial(&plain, opts);
+  ASSERT_TRUE(p.ok()) << p.status().ToString();
+  auto pa = nn::ModelBundle::Load(a->policy_path), pp = nn::ModelBundle::Load(p->policy_path);
+  ASSERT_TRUE(pa.ok() && pp.ok());
+  const auto xa = pa->actor->params();
+  EXPECT_NE(std::memcmp(xa.data(), pp->actor->params().data(), xa.size() * sizeof(float)), 0);
+
+  // Stopped at a stage boundary (update 2: its checkpoint's envs are stage 1's, the next update
+  // starts stage 2) and inside a stage (update 3: update 4 goes on with the episodes of stage 2
+  // under way), then resumed: the same run, bit for bit.
+  for (const int stop : {2, 3}) {
+    const std::string split = TempRunDir(fmt::format("cur_split{}", stop));
+    opts.run_dir = split;
+    opts.resume = false;
+    opts.stop_after_updates = stop;
+    ASSERT_TRUE(TrainSerial(&config, opts).ok());
+    opts.stop_after_updates = 0;
+    opts.resume = true;
+    auto b = TrainSerial(nullptr, opts);
+    ASSERT_TRUE(b.ok()) << b.status().ToString();
+    EXPECT_EQ(b->updates, 5);
+    auto pb = nn::ModelBundle::Load(b->policy_path);
+    ASSERT_TRUE(pb.ok());
+    EXPECT_EQ(std::memcmp(xa.data(), pb->actor->params().data(), xa.size() * sizeof(float)), 0)
+        << "actor weights differ after a resume at update " << stop;
+    EXPECT_EQ(TrainRowsWithoutTimes(fs::path(full) / "train.csv"),
+              TrainRowsWithoutTimes(fs::path(split) / "train.csv"))
+        << "resumed at update " << stop;
+    fs::remove_all(split);
+  }
+  fs::remove_all(full);
+  fs::remove_all(other);
+}
+
 // The actor's weights in a checkpoint of `dir`.
 std::vector<float> ActorOf(const std::string& dir, int update) {
   const fs::path path = fs::path(dir) / "checkpoints" / fmt::format("ckpt-{:08d}.pb", update);
@@ -725,6 +809,23 @@ class FailingSource : public ExperienceSource {
   nn::ModelBundle bundle_;
   Rng rng_{9};
 };
+
+TEST(TrainerTest, DistributedLearnerRefusesACurriculumByName) {
+  const config::LocusConfig config = TinyCurriculumConfig();
+  const std::string dir = TempRunDir("cur_dist");
+  FailingSource source(10);
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  opts.source = &source;
+  auto r = TrainSerial(&config, opts);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_THAT(r.status().message(), HasSubstr("train.curriculum"));
+  EXPECT_THAT(r.status().message(), HasSubstr("--serial"));
+  EXPECT_EQ(source.published_, 0);
+  fs::remove_all(dir);
+}
 
 TEST(TrainerTest, SourceFailureEndsTheRunWithACheckpointOfTheLastCompleteUpdate) {
   config::LocusConfig config = TinyConfig();
