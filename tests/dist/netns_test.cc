@@ -57,10 +57,31 @@ class NetnsTest : public ::testing::Test {
         Wait(c, 10s);
       }
     if (made_) {
-      Run({ip_, "netns", "del", learner_ns_});
-      Run({ip_, "netns", "del", actor_ns_});
+      // What the children left behind in the namespaces goes too: `fastdds discovery` is a
+      // wrapper whose fast-discovery-server outlives it, and would keep the namespace alive.
+      for (const std::string& ns : {learner_ns_, actor_ns_}) {
+        KillEverythingIn(ns);
+        Run({ip_, "netns", "del", ns});
+      }
     }
     fs::remove_all(dir_);
+  }
+  // The pids `ip netns pids` lists for `ns` (none if it does not exist).
+  std::vector<pid_t> PidsIn(const std::string& ns) {
+    Child c = Spawn({ip_, "netns", "pids", ns}, dir_, "pids" + std::to_string(commands_++));
+    Wait(c, 30s);
+    std::vector<pid_t> pids;
+    std::stringstream in(Slurp(c.out));
+    for (long pid = 0; in >> pid;)
+      if (pid > 0) pids.push_back(static_cast<pid_t>(pid));
+    return pids;
+  }
+  void KillEverythingIn(const std::string& ns) {
+    const std::vector<pid_t> pids = PidsIn(ns);
+    for (pid_t pid : pids) kill(pid, SIGKILL);
+    // Not our children (reparented): wait until they are gone, with a deadline.
+    const bool gone = WaitFor([&] { return PidsIn(ns).empty(); }, 10s);
+    EXPECT_TRUE(gone) << "processes left in network namespace " << ns;
   }
   // Runs a command to completion; returns its exit status.
   int Run(const std::vector<std::string>& args) {
