@@ -101,18 +101,21 @@ struct Kernel::Plan {
   Op fwd, bwd_data, bwd_weights;
   memory db;  // the bias gradient of the last BackwardWeights
 
-  void SetUpForward() {
+  // A buffer in `w_md`, and `op`'s reorder that copies the layer's weights into it.
+  memory ReorderedWeights(Op& op, const memory::desc& w_md) {
     const dnnl::engine& eng = Engine();
+    memory w(w_md, eng);
+    const dnnl::reorder::primitive_desc r(eng, user_w_md, eng, w_md, attr);
+    op.reorder = dnnl::reorder(r);
+    op.reorder_args = {{DNNL_ARG_FROM, user_w},
+                       {DNNL_ARG_TO, w},
+                       {DNNL_ARG_SCRATCHPAD, Op::Scratchpad(r.scratchpad_desc())}};
+    return w;
+  }
+
+  void SetUpForward() {
     const memory::desc w_md = fwd.pd.weights_desc(0);
-    fwd_w = user_w;
-    if (!(w_md == user_w_md)) {
-      fwd_w = memory(w_md, eng);
-      const dnnl::reorder::primitive_desc r(eng, user_w_md, eng, w_md, attr);
-      fwd.reorder = dnnl::reorder(r);
-      fwd.reorder_args = {{DNNL_ARG_FROM, user_w},
-                          {DNNL_ARG_TO, fwd_w},
-                          {DNNL_ARG_SCRATCHPAD, Op::Scratchpad(r.scratchpad_desc())}};
-    }
+    fwd_w = w_md == user_w_md ? user_w : ReorderedWeights(fwd, w_md);
     fwd.primitive = dnnl::primitive(fwd.pd);
     fwd.scratchpad = Op::Scratchpad(fwd.pd.scratchpad_desc());
     fwd.args = {{DNNL_ARG_SRC, src},
@@ -126,18 +129,12 @@ struct Kernel::Plan {
   // Backward-data reuses Forward's copy of the weights when it wants the same layout (the
   // parameters do not change between a Forward and its Backward).
   void SetUpBackwardData() {
-    const dnnl::engine& eng = Engine();
     const memory::desc w_md = bwd_data.pd.weights_desc(0);
     memory w = user_w;
     if (w_md == fwd_w.get_desc()) {
       w = fwd_w;
     } else if (!(w_md == user_w_md)) {
-      w = memory(w_md, eng);
-      const dnnl::reorder::primitive_desc r(eng, user_w_md, eng, w_md, attr);
-      bwd_data.reorder = dnnl::reorder(r);
-      bwd_data.reorder_args = {{DNNL_ARG_FROM, user_w},
-                               {DNNL_ARG_TO, w},
-                               {DNNL_ARG_SCRATCHPAD, Op::Scratchpad(r.scratchpad_desc())}};
+      w = ReorderedWeights(bwd_data, w_md);
     }
     bwd_data.primitive = dnnl::primitive(bwd_data.pd);
     bwd_data.scratchpad = Op::Scratchpad(bwd_data.pd.scratchpad_desc());
