@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
   int64_t episodes = 100;
   std::optional<uint64_t> seed;
   std::string scenario_name;
+  std::optional<double> strength;
   std::string episode_log_path;
   bool json_output = false;
   app.add_option("--policy", policy_name, "Policy to evaluate")->check(CLI::IsMember({"uniform"}));
@@ -48,6 +49,9 @@ int main(int argc, char** argv) {
   app.add_option("--seed", seed, "Evaluation seed (default: the config's seed)");
   app.add_option("--scenario", scenario_name, "Evaluate only this scenario")
       ->check(CLI::IsMember({"reachable", "unreachable", "absent"}));
+  app.add_option("--strength", strength,
+                 "Every source this strength S (the readings keep the config's normalisation)")
+      ->check(CLI::PositiveNumber);
   app.add_option("--episode-log", episode_log_path, "Write one JSON object per step (JSON Lines)");
   app.add_flag("--json", json_output, "Print the summary as JSON");
   auto* forward =
@@ -103,6 +107,16 @@ int main(int argc, char** argv) {
     weights->set_unreachable(scenario == locus::env::Scenario::kUnreachable ? 1.0 : 0.0);
     weights->set_absent(scenario == locus::env::Scenario::kAbsent ? 1.0 : 0.0);
   }
+  if (strength) {
+    // One strength; cpm_ref stays the config's, so that a reading means what it meant in
+    // training (the automatic one follows the largest strength).
+    auto full = locus::env::Game::Create(env_config);
+    if (!full.ok()) return Fail(full.status().message());
+    env_config.set_reading_ref_cpm((*full)->cpm_ref());
+    env_config.clear_strength_range();
+    env_config.clear_strength_values();
+    env_config.add_strength_values(*strength);
+  }
   auto game = locus::env::Game::Create(env_config);
   if (!game.ok()) return Fail(game.status().message());
 
@@ -148,6 +162,7 @@ int main(int argc, char** argv) {
   if (model) out["model"] = eval_model_path;
   out["seed"] = options.seed;
   out["config"] = config_path;
+  if (strength) out["strength"] = *strength;
   if (json_output) {
     std::cout << out.dump(2) << std::endl;
     return 0;

@@ -86,6 +86,19 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   const auto eval = nlohmann::json::parse(Slurp(e.out));
   EXPECT_EQ(eval["episodes"].get<int>(), 5);
   EXPECT_EQ(eval["policy"].get<std::string>(), "model v" + std::to_string(updates + 2));
+
+  // --strength: every episode's source has that strength (the episode log says so).
+  const fs::path log = dir_ / "steps.jsonl";
+  Child s = Spawn({eval_, "--model", (run / "policy.pb").string(), "--episodes", "3", "--scenario",
+                   "reachable", "--strength", "5e8", "--json", "--episode-log", log.string()},
+                  dir_, "eval_strength");
+  ASSERT_EQ(Wait(s), 0) << Slurp(s.err);
+  EXPECT_EQ(nlohmann::json::parse(Slurp(s.out))["strength"].get<double>(), 5e8);
+  std::ifstream steps(log);
+  int records = 0;
+  for (std::string line; std::getline(steps, line); ++records)
+    ASSERT_EQ(nlohmann::json::parse(line)["strength"].get<double>(), 5e8) << line;
+  EXPECT_GT(records, 0);
 }
 
 TEST_F(CliTest, BadArgumentsNameTheProblem) {
@@ -106,6 +119,7 @@ TEST_F(CliTest, BadArgumentsNameTheProblem) {
        "discovery server 'nohost' is not IP:PORT"},
       {{learner_, "--serial", "--resume", dir_.string()}, "no checkpoint to resume"},
       {{eval_, "--model", config_, "--episodes", "1"}, "tiny.textproto"},
+      {{eval_, "--config", config_, "--strength", "-1"}, "--strength"},
   };
   for (size_t i = 0; i < cases.size(); ++i) {
     Child c = Spawn(cases[i].args, dir_, "bad" + std::to_string(i));
