@@ -4,6 +4,7 @@
 //                                             the distributed learner: actors over DDS
 //   --serial --config FILE --out RUN_DIR      train in one process (rollouts + PPO, no DDS)
 //   [--serial] --resume RUN_DIR [--config FILE] continue a run from its newest valid checkpoint
+//   (--out RUN_DIR on a directory that holds a run resumes it too: start-or-resume)
 // Subcommands:
 //   pretrain-cae --config FILE --out FILE     train the layout autoencoder, save the encoder
 //   init-model --config FILE --out FILE [--encoder FILE]
@@ -36,6 +37,7 @@
 #include "learner/distributed.h"
 #include "learner/estimator.h"
 #include "learner/learner_transport.h"
+#include "learner/run_dir.h"
 #include "learner/trainer.h"
 
 namespace {
@@ -220,7 +222,12 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
   const std::atomic<bool>& stop = locus::InstallStopSignals();
   locus::learner::TrainerOptions options;
   options.run_dir = resume_dir.empty() ? out_dir : resume_dir;
-  options.resume = !resume_dir.empty();
+  // Start or resume: --out on a directory that holds a run continues it (with --config, which
+  // may change only train, dist and model.threads), so that a scheduler can requeue the same
+  // command line after a pre-emption or a crash.
+  options.resume = !resume_dir.empty() || !locus::learner::ListCheckpoints(out_dir).empty();
+  if (resume_dir.empty() && options.resume)
+    std::cerr << "locus-learner: " << out_dir << " holds a run: resuming it" << std::endl;
   options.stop_after_updates = stop_after_updates;
   options.stop = &stop;
   std::unique_ptr<locus::learner::DistributedSource> source;

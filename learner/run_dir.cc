@@ -1,7 +1,13 @@
 #include "learner/run_dir.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <random>
 
 #include <fmt/format.h>
@@ -83,6 +89,47 @@ Status TruncateCsv(const fs::path& path, const std::string& header, int64_t upda
   return WriteFileAtomic(path.string(), kept);
 }
 
+StatusOr<RunLock> RunLock::Acquire(const fs::path& dir) {
+  const fs::path path = dir / "lock";
+  RunLock lock;
+  lock.fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (lock.fd_ < 0)
+    return FailedPrecondition(
+        fmt::format("cannot open the run lock {}: {}", path.string(), std::strerror(errno)));
+  if (::flock(lock.fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    if (err != EWOULDBLOCK)
+      return FailedPrecondition(
+          fmt::format("cannot lock {}: {}", path.string(), std::strerror(err)));
+    auto holder = ReadFile(path.string());
+    std::string who = holder.ok() ? holder->substr(0, holder->find('\n')) : std::string();
+    return FailedPrecondition(fmt::format(
+        "{} is in use by another learner ({}; lock file {}): stop it first, or choose another "
+        "directory",
+        dir.string(), who.empty() ? std::string("holder unknown") : who, path.string()));
+  }
+  char host[256] = {};
+  ::gethostname(host, sizeof(host) - 1);
+  const std::string who = fmt::format("pid {} on host {}\n", ::getpid(), host);
+  if (::ftruncate(lock.fd_, 0) != 0 ||
+      ::pwrite(lock.fd_, who.data(), who.size(), 0) != static_cast<ssize_t>(who.size()))
+    return FailedPrecondition(
+        fmt::format("cannot write the run lock {}: {}", path.string(), std::strerror(errno)));
+  return lock;
+}
+
+RunLock& RunLock::operator=(RunLock&& other) noexcept {
+  if (this != &other) {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = std::exchange(other.fd_, -1);
+  }
+  return *this;
+}
+
+RunLock::~RunLock() {
+  if (fd_ >= 0) ::close(fd_);  // releases the flock
+}
+
 StatusOr<RunDirectory> RunDirectory::Open(const std::string& path, bool resume,
                                           bool log_to_stderr) {
   const fs::path dir(path);
@@ -94,6 +141,8 @@ StatusOr<RunDirectory> RunDirectory::Open(const std::string& path, bool resume,
   if (ec)
     return InvalidArgument(
         fmt::format("cannot create run directory {}: {}", dir.string(), ec.message()));
+  auto lock = RunLock::Acquire(dir);
+  if (!lock.ok()) return lock.status();
   if (!resume && !ListCheckpoints(path).empty())
     return InvalidArgument(fmt::format(
         "{} already holds a training run (checkpoints/): resume it with --resume {} or choose "
@@ -101,6 +150,7 @@ StatusOr<RunDirectory> RunDirectory::Open(const std::string& path, bool resume,
         dir.string(), dir.string()));
   RunDirectory run;
   run.path_ = dir;
+  run.lock_ = std::move(lock).value();
   run.log_ = MakeLogger(path, log_to_stderr);
   return run;
 }

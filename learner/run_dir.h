@@ -6,7 +6,9 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "common/proto/config.pb.h"
@@ -28,11 +30,29 @@ std::vector<std::filesystem::path> ListCheckpoints(const std::string& run_dir);
 // A row that does not start with a number, the torn last line of a killed run, is dropped.
 Status TruncateCsv(const std::filesystem::path& path, const std::string& header, int64_t update);
 
+// An exclusive lock on a run directory (flock on RUN_DIR/lock, which holds the holder's pid and
+// host), held for the RunDirectory's lifetime and released when its process ends, however it
+// ends.
+class RunLock {
+ public:
+  static StatusOr<RunLock> Acquire(const std::filesystem::path& dir);
+  RunLock(RunLock&& other) noexcept : fd_(std::exchange(other.fd_, -1)) {}
+  RunLock& operator=(RunLock&& other) noexcept;
+  RunLock(const RunLock&) = delete;
+  RunLock& operator=(const RunLock&) = delete;
+  ~RunLock();
+
+ private:
+  RunLock() = default;
+  int fd_ = -1;
+};
+
 class RunDirectory {
  public:
   // A new run creates `path` (and checkpoints/) and refuses one that holds checkpoints; a
-  // resumed run needs a checkpoint there. The log goes to learner.log (appended to) and, with
-  // `log_to_stderr`, to the terminal.
+  // resumed run needs a checkpoint there. Either way the directory is locked (RunLock): a second
+  // learner on it is refused, with the holder's pid and host. The log goes to learner.log
+  // (appended to) and, with `log_to_stderr`, to the terminal.
   static StatusOr<RunDirectory> Open(const std::string& path, bool resume, bool log_to_stderr);
 
   // Starts the run's files once its config and the update it starts from are known: writes
@@ -58,6 +78,7 @@ class RunDirectory {
 
  private:
   std::filesystem::path path_;
+  std::optional<RunLock> lock_;
   std::shared_ptr<spdlog::logger> log_;
   std::string run_id_;
   int64_t keep_checkpoints_ = 0;

@@ -14,6 +14,7 @@
 #include <thread>
 #include <vector>
 
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -59,6 +60,12 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   while (CsvRows(run / "train.csv") < 3 && std::chrono::steady_clock::now() < deadline)
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   ASSERT_GE(CsvRows(run / "train.csv"), 3) << Slurp(c.err);
+  // A second learner on the same directory is refused while the first holds it.
+  Child twin =
+      Spawn({learner_, "--serial", "--config", config_, "--out", run.string()}, dir_, "twin");
+  EXPECT_EQ(Wait(twin), 2);
+  EXPECT_THAT(Slurp(twin.err),
+              HasSubstr(fmt::format("in use by another learner (pid {} on host", c.pid)));
   ASSERT_EQ(kill(c.pid, SIGINT), 0);
   ASSERT_EQ(Wait(c), 130) << Slurp(c.err);
   const auto summary = nlohmann::json::parse(Slurp(c.out));
@@ -78,6 +85,14 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   const auto resumed = nlohmann::json::parse(Slurp(r.out));
   EXPECT_EQ(resumed["updates"].get<int64_t>(), updates + 2);
   EXPECT_EQ(CsvRows(run / "train.csv"), updates + 2);
+  // Start-or-resume: the first command line again, as a scheduler requeues it, continues the run.
+  Child again = Spawn({learner_, "--serial", "--config", config_, "--out", run.string(),
+                       "--stop-after-updates", std::to_string(updates + 3)},
+                      dir_, "again");
+  ASSERT_EQ(Wait(again), 0) << Slurp(again.err);
+  EXPECT_EQ(nlohmann::json::parse(Slurp(again.out))["updates"].get<int64_t>(), updates + 3);
+  EXPECT_THAT(Slurp(again.err), HasSubstr("holds a run: resuming it"));
+  EXPECT_EQ(CsvRows(run / "train.csv"), updates + 3);
 
   // The policy evaluates with locus-eval --model and the config saved in it.
   Child e = Spawn({eval_, "--model", (run / "policy.pb").string(), "--episodes", "5", "--json"},
@@ -85,7 +100,7 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   ASSERT_EQ(Wait(e), 0) << Slurp(e.err);
   const auto eval = nlohmann::json::parse(Slurp(e.out));
   EXPECT_EQ(eval["episodes"].get<int>(), 5);
-  EXPECT_EQ(eval["policy"].get<std::string>(), "model v" + std::to_string(updates + 2));
+  EXPECT_EQ(eval["policy"].get<std::string>(), "model v" + std::to_string(updates + 3));
 
   // --strength: every episode's source has that strength (the episode log says so).
   const fs::path log = dir_ / "steps.jsonl";

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -238,15 +239,23 @@ TEST(RunDirTest, ASecondNewRunIsRefusedNamingResume) {
   EXPECT_THAT(none.status().message(), HasSubstr("no checkpoint to resume"));
   EXPECT_FALSE(fs::exists(dir));
 
-  auto first = RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false);
-  ASSERT_TRUE(first.ok()) << first.status().ToString();
-  EXPECT_TRUE(fs::is_directory(fs::path(dir) / "checkpoints"));
+  {
+    auto first = RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false);
+    ASSERT_TRUE(first.ok()) << first.status().ToString();
+    EXPECT_TRUE(fs::is_directory(fs::path(dir) / "checkpoints"));
+    ASSERT_TRUE(first->Begin(TinyConfig(), 0).ok());
+    model::ModelFile file;
+    file.mutable_training()->set_update(1);
+    ASSERT_TRUE(first->WriteCheckpoint(file).ok());
+  }
   // Without a checkpoint the directory holds no run yet: a new run may still start there.
-  EXPECT_TRUE(RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false).ok());
-  ASSERT_TRUE(first->Begin(TinyConfig(), 0).ok());
-  model::ModelFile file;
-  file.mutable_training()->set_update(1);
-  ASSERT_TRUE(first->WriteCheckpoint(file).ok());
+  const std::string empty = TempRunDir("second_empty");
+  {
+    auto run = RunDirectory::Open(empty, /*resume=*/false, /*log_to_stderr=*/false);
+    ASSERT_TRUE(run.ok()) << run.status().ToString();
+  }
+  EXPECT_TRUE(RunDirectory::Open(empty, /*resume=*/false, /*log_to_stderr=*/false).ok());
+  fs::remove_all(empty);
 
   auto second = RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false);
   ASSERT_FALSE(second.ok());
@@ -254,6 +263,32 @@ TEST(RunDirTest, ASecondNewRunIsRefusedNamingResume) {
   EXPECT_THAT(second.status().message(), HasSubstr("already holds a training run"));
   EXPECT_THAT(second.status().message(), HasSubstr("--resume " + dir));
   EXPECT_TRUE(RunDirectory::Open(dir, /*resume=*/true, /*log_to_stderr=*/false).ok());
+  fs::remove_all(dir);
+}
+
+TEST(RunDirTest, ASecondLearnerOnTheDirectoryIsRefusedNamingTheHolder) {
+  const std::string dir = TempRunDir("lock");
+  {
+    auto first = RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false);
+    ASSERT_TRUE(first.ok()) << first.status().ToString();
+    for (const bool resume : {false, true}) {
+      auto second = RunDirectory::Open(dir, resume, /*log_to_stderr=*/false);
+      if (resume) {  // nothing to resume yet: that is said first
+        EXPECT_FALSE(second.ok());
+        continue;
+      }
+      ASSERT_FALSE(second.ok());
+      EXPECT_EQ(second.status().code(), StatusCode::kFailedPrecondition);
+      EXPECT_THAT(second.status().message(), HasSubstr("in use by another learner"));
+      EXPECT_THAT(second.status().message(), HasSubstr(fmt::format("pid {} on host", ::getpid())));
+      EXPECT_THAT(second.status().message(), HasSubstr((fs::path(dir) / "lock").string()));
+    }
+    // The moved-to directory holds the lock.
+    RunDirectory moved = std::move(first).value();
+    EXPECT_FALSE(RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false).ok());
+  }
+  // Released with the directory (and with the process, however it ends: it is an flock).
+  EXPECT_TRUE(RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false).ok());
   fs::remove_all(dir);
 }
 
