@@ -125,6 +125,10 @@ model::ModelFile PolicyFile(model::ModelFile checkpoint) {
     nets->DeleteSubrange(i, 1);
     break;
   }
+  // The critic's output scale stays with the policy (a reader of policy.pb gets values in
+  // return units, as from a weights sample).
+  if (checkpoint.training().has_value_norm())
+    *checkpoint.mutable_value_norm() = checkpoint.training().value_norm();
   checkpoint.clear_training();
   for (auto& net : *nets) net.clear_adam();
   return checkpoint;

@@ -256,6 +256,11 @@ StatusOr<model::ModelFile> ParseModelFile(std::string_view bytes, std::string_vi
   if (!file.ParseFromArray(payload.data(), static_cast<int>(payload.size())))
     return DataLoss(
         fmt::format("{}: corrupt: the payload is not a valid ModelFile message", source));
+  // The payload carries the version too (written since version 1); it must agree with the
+  // header's, or the file was stitched together from two.
+  if (file.has_format_version() && file.format_version() != version)
+    return DataLoss(fmt::format("{}: the payload says model format version {}, the header {}",
+                                source, file.format_version(), version));
   return file;
 }
 

@@ -1,5 +1,7 @@
 // Reference values for the NN library: convolution and pooling against naive loops, the masked
 // categorical, Adam, gradient clipping, initialisation, and the model file format.
+#include <zlib.h>
+
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -357,6 +359,21 @@ TEST(ModelFileTest, TruncatedCorruptAndForeignFilesGiveClearErrors) {
   expect_error(future, "version 99");
   auto missing = ReadModelFile(TempPath("does_not_exist.pb"));
   EXPECT_EQ(missing.status().code(), StatusCode::kNotFound);
+
+  // A payload whose own format_version disagrees with the header's (valid checksum and size).
+  model::ModelFile message;
+  ASSERT_TRUE(message.ParseFromString(bytes.substr(kModelHeaderSize)));
+  EXPECT_EQ(message.format_version(), 1u);
+  message.set_format_version(2);
+  const std::string payload = message.SerializeAsString();
+  std::string stitched = bytes.substr(0, kModelHeaderSize);
+  const uint32_t crc = static_cast<uint32_t>(
+      crc32(0L, reinterpret_cast<const Bytef*>(payload.data()), payload.size()));
+  const uint64_t size = payload.size();
+  for (int i = 0; i < 4; ++i) stitched[12 + i] = static_cast<char>((crc >> (8 * i)) & 0xFF);
+  for (int i = 0; i < 8; ++i) stitched[16 + i] = static_cast<char>((size >> (8 * i)) & 0xFF);
+  stitched += payload;
+  expect_error(stitched, "the payload says model format version 2, the header 1");
 }
 
 TEST(ModelFileTest, MismatchedTensorsAreRejectedByName) {

@@ -652,6 +652,11 @@ TEST(TrainerTest, AveragedPolicyIsTheMeanOfTheLastUpdatesActors) {
   EXPECT_EQ(c2->training().averaged_updates(), 0);
   EXPECT_EQ(nn::FindNetwork(*c2, "actor_average"), nullptr);
   EXPECT_EQ(c4->training().averaged_updates(), 2);
+  // policy.pb keeps the critic's value scale of the last update.
+  ASSERT_TRUE(policy->has_value_norm());
+  EXPECT_EQ(policy->value_norm().mean(), c4->training().value_norm().mean());
+  EXPECT_EQ(policy->value_norm().var(), c4->training().value_norm().var());
+  EXPECT_GT(policy->value_norm().count(), 0.0);
   auto b4 = nn::ModelBundle::FromFile(*c4, "ckpt 4");
   ASSERT_TRUE(b4.ok());
   const auto ca = pb->critic->params(), cb = b4->critic->params();
