@@ -32,15 +32,28 @@ int64_t ChunkIngest::rejected() const {
 
 void ChunkIngest::BeginCollect(int64_t version, Clock::time_point now) {
   version_ = version;
-  // Async: what was kept from the last update may have become too old.
-  if (dist_.mode() == config::ASYNC) {
-    const auto old = pending_.size();
-    std::erase_if(pending_, [&](const idl::TrajectoryChunk& c) {
-      return version - c.policy_version() > dist_.max_policy_lag();
-    });
-    stale_ += static_cast<int64_t>(old - pending_.size());
-  }
+  // What was kept from the last update may have become too old (sync: any older version, the
+  // chunks beyond the last update's rollout's worth).
+  const int64_t allowed = dist_.mode() == config::ASYNC ? dist_.max_policy_lag() : 0;
+  const auto old = pending_.size();
+  std::erase_if(pending_, [&](const idl::TrajectoryChunk& c) {
+    return version - c.policy_version() > allowed;
+  });
+  stale_ += static_cast<int64_t>(old - pending_.size());
   first_chunk_ = pending_.empty() ? Clock::time_point::max() : now;
+}
+
+int64_t ChunkIngest::PendingSteps(int64_t version) const {
+  int64_t steps = 0;
+  for (const auto& c : pending_)
+    if (c.policy_version() == version) steps += ChunkEnvSteps(c, expect_.agents);
+  return steps;
+}
+
+bool ChunkIngest::Delivered(uint32_t actor, int64_t version) const {
+  return std::any_of(pending_.begin(), pending_.end(), [&](const idl::TrajectoryChunk& c) {
+    return c.actor_id() == actor && c.policy_version() == version;
+  });
 }
 
 void ChunkIngest::Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk,
@@ -68,6 +81,10 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now) {
   }
   last_seq_[actor] = chunk.chunk_seq();
   live_[actor] = now;
+  Progress& p = progress_[actor];
+  p.advanced = now;  // a chunk is work done
+  p.hung = false;
+  p.delivered = std::max(p.delivered, chunk.policy_version());
   if (chunk.policy_version() > version_)
     return Reject(ChunkReject::kFutureVersion, chunk,
                   fmt::format("policy v{} is newer than the learner's v{}", chunk.policy_version(),
@@ -85,8 +102,10 @@ void ChunkIngest::Heartbeat(const idl::ActorHeartbeat& hb, Clock::time_point now
   if (hb.schema_version() != idl::kSchemaVersion) return;
   // An actor that follows another learner's run (one sharing the domain) is not ours: counting
   // it would make every sync update wait for its chunks until the patience runs out. An actor
-  // without weights yet (empty run id) is about to join this run.
-  if (!hb.run_id().empty() && hb.run_id() != expect_.run_id) {
+  // without weights yet (empty run id) is live once it reports this run (its first heartbeat
+  // with the weights, or its first chunk): an empty id proves nothing.
+  if (hb.run_id().empty()) return;
+  if (hb.run_id() != expect_.run_id) {
     if (foreign_.insert(hb.actor_id()).second)
       log_->warn("ignoring actor {} (pid {}): it follows run '{}', not this run {}", hb.actor_id(),
                  hb.pid(), hb.run_id().substr(0, 64), expect_.run_id);
@@ -94,6 +113,15 @@ void ChunkIngest::Heartbeat(const idl::ActorHeartbeat& hb, Clock::time_point now
     return;
   }
   foreign_.erase(hb.actor_id());
+  Progress& p = progress_[hb.actor_id()];
+  if (p.advanced == Clock::time_point() || hb.env_steps() != p.env_steps) {
+    if (p.hung) log_->info("actor {} advances again", hb.actor_id());
+    p.advanced = now;
+    p.hung = false;
+  }
+  p.env_steps = hb.env_steps();
+  p.holds = hb.policy_version();
+  if (p.hung) return;  // beats, but does no work: not live until its env steps advance
   const bool is_new = !live_.count(hb.actor_id());
   live_[hb.actor_id()] = now;
   if (is_new)
@@ -101,17 +129,34 @@ void ChunkIngest::Heartbeat(const idl::ActorHeartbeat& hb, Clock::time_point now
                hb.policy_version());
 }
 
-void ChunkIngest::ActorDied(uint32_t actor) { live_.erase(actor); }
+void ChunkIngest::ActorDied(uint32_t actor) {
+  live_.erase(actor);
+  progress_.erase(actor);
+}
 
 void ChunkIngest::ExpireActors(Clock::time_point now) {
   const auto timeout = std::chrono::duration<double>(dist_.actor_timeout_s());
+  const auto hung_after = std::chrono::duration<double>(dist_.hung_actor_s());
   for (auto it = live_.begin(); it != live_.end();) {
     if (now - it->second > timeout) {
       log_->warn("actor {} lost: no heartbeat for {:.1f} s", it->first, Seconds(now - it->second));
       it = live_.erase(it);
-    } else {
-      ++it;
+      continue;
     }
+    // Hung: it holds the current weights and owes this version's chunk, but its env steps
+    // stand still (its heartbeat thread beats on).
+    auto p = progress_.find(it->first);
+    if (dist_.hung_actor_s() > 0 && p != progress_.end() && p->second.holds == version_ &&
+        p->second.delivered < version_ && now - p->second.advanced > hung_after) {
+      log_->warn(
+          "actor {} hung: it holds policy v{} but its env steps have not advanced for "
+          "{:.1f} s; not waiting for it",
+          it->first, version_, Seconds(now - p->second.advanced));
+      p->second.hung = true;
+      it = live_.erase(it);
+      continue;
+    }
+    ++it;
   }
 }
 
@@ -131,14 +176,12 @@ bool ChunkIngest::Ready(Clock::time_point now) {
     for (const auto& c : pending_) steps += ChunkEnvSteps(c, expect_.agents);
     return steps >= env_steps_per_update_;
   }
-  // Sync: one chunk of this version from every live actor (or the patience ran out).
+  // Sync: a rollout's worth of this version, or one chunk of it from every live actor (or the
+  // patience ran out).
+  if (PendingSteps(version_) >= env_steps_per_update_) return true;
   if (Seconds(now - first_chunk_) > dist_.sync_patience_s()) return true;
-  for (const auto& [id, seen] : live_) {
-    const bool delivered =
-        std::any_of(pending_.begin(), pending_.end(),
-                    [&](const idl::TrajectoryChunk& c) { return c.actor_id() == id; });
-    if (!delivered) return false;
-  }
+  for (const auto& [id, seen] : live_)
+    if (!Delivered(id, version_)) return false;
   return true;
 }
 
@@ -150,9 +193,9 @@ void ChunkIngest::Take(actor::RolloutBuffer& out, ScenarioSummary& episodes, Col
     return a.policy_version() < b.policy_version();
   });
   for (const auto& c : pending_) {
+    if (steps >= env_steps_per_update_) break;
     use.push_back(&c);
     steps += ChunkEnvSteps(c, expect_.agents);
-    if (dist_.mode() == config::ASYNC && steps >= env_steps_per_update_) break;
   }
   CombineChunks(use, &out, &episodes);
   stats.env_steps = steps;

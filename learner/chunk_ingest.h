@@ -2,9 +2,14 @@
 // from any DDS participant: every trajectory chunk is validated (learner/chunk.h), checked
 // against its actor's sequence numbers and the learner's policy version, and then pending, stale
 // or rejected (rejects counted and logged by reason); heartbeats of this run keep actors live;
-// Ready says when an update may start and Take hands it the chunks its mode allows:
-//   sync   one chunk of the current version from every live actor (strictly on-policy);
+// Ready says when an update may start and Take hands it the chunks its mode allows, never more
+// than a rollout's worth of env steps (H), whatever the number of actors:
+//   sync   chunks of the current version only (strictly on-policy): a rollout's worth, or one
+//          from every live actor when together they deliver less;
 //   async  chunks at most dist.max_policy_lag versions old, until a rollout's worth of env steps.
+// An actor is live once it reports this run's id (in a heartbeat or a chunk) and while it is
+// heard of; one that holds the current version but whose env steps stop advancing is hung
+// (dist.hung_actor_s) and is not waited for.
 // Every decision that depends on time takes `now`, so that the patience and the heartbeat
 // time-out can be tested without waiting. DistributedSource (learner/distributed.h) feeds it
 // from the transport.
@@ -47,19 +52,23 @@ class ChunkIngest {
   // One chunk as it arrived: pending, stale or rejected. An accepted sequence number (even of a
   // chunk that turns out stale or from the future) keeps its actor live.
   void Accept(idl::TrajectoryChunk chunk, Clock::time_point now);
-  // One heartbeat: an actor of this run (or one without weights yet) is live as of `now`; one of
-  // another run is ignored and leaves the live set.
+  // One heartbeat: an actor of this run is live as of `now` (unless hung and still not
+  // advancing); one without weights yet (empty run id) is not live yet; one of another run is
+  // ignored and leaves the live set.
   void Heartbeat(const idl::ActorHeartbeat& heartbeat, Clock::time_point now);
   // The actor's process is gone (the spawner saw it die).
   void ActorDied(uint32_t actor);
-  // Drops the actors not heard of for dist.actor_timeout_s.
+  // Drops the actors not heard of for dist.actor_timeout_s, and the hung ones: those that hold
+  // the current version, have not delivered a chunk of it, and whose env steps have not
+  // advanced for dist.hung_actor_s.
   void ExpireActors(Clock::time_point now);
   // Whether the update may start. The patience counts from the first call that finds a chunk
   // in hand.
   bool Ready(Clock::time_point now);
-  // The chunks the update uses (sync: all; async: oldest versions first up to a rollout's
-  // worth), combined into `out`, with their finished episodes and the stats since the last
-  // Take; the rest stays pending. Only after Ready.
+  // The chunks the update uses, oldest versions first (sync: all of the current one) and in
+  // the order they arrived, up to a rollout's worth; combined into `out`, with their finished
+  // episodes and the stats since the last Take; the rest stays pending (sync: and goes stale
+  // with the next version). Only after Ready.
   void Take(actor::RolloutBuffer& out, ScenarioSummary& episodes, CollectStats& stats);
 
   int live_actors() const { return static_cast<int>(live_.size()); }
@@ -83,7 +92,20 @@ class ChunkIngest {
   int64_t version_ = 0;
   Clock::time_point first_chunk_ = Clock::time_point::max();
   bool all_spawned_live_ = false;
+  // What the learner knows of an actor's work: the env steps of its last heartbeat, when they
+  // last advanced (or a chunk came), the version it holds and the newest it delivered.
+  struct Progress {
+    uint64_t env_steps = 0;
+    Clock::time_point advanced;
+    int64_t holds = -1, delivered = -1;
+    bool hung = false;
+  };
+  // The steps of the pending chunks of `version`, and whether `actor` delivered one of them.
+  int64_t PendingSteps(int64_t version) const;
+  bool Delivered(uint32_t actor, int64_t version) const;
+
   std::map<uint32_t, Clock::time_point> live_;  // actor -> last heard of
+  std::map<uint32_t, Progress> progress_;
   std::set<uint32_t> foreign_;  // actors heard of that follow another run (logged once each)
   std::map<uint32_t, uint64_t> last_seq_;
   std::vector<idl::TrajectoryChunk> pending_;

@@ -132,6 +132,7 @@ INSTANTIATE_TEST_SUITE_P(
         BadCase{"eval { test_env_steps: 0 }", {"eval.test_env_steps"}},
         BadCase{"train { average_policy_fraction: 1.5 }", {"train.average_policy_fraction", "1.5"}},
         BadCase{"train { average_policy_fraction: -0.1 }", {"train.average_policy_fraction"}},
+        BadCase{"dist { hung_actor_s: 1 }", {"dist.hung_actor_s", "1"}},
         BadCase{"env { playable_size: 4 }", {"env.playable_size", "4", "[7, 20]"}},
         BadCase{"env { playable_size: 21 }", {"env.playable_size", "21"}},
         BadCase{"env { scenario_weights { unreachable: 0 } playable_size: 4 }",

@@ -56,9 +56,11 @@ int Count(const std::string& text, const std::string& what) {
 
 class ChunkIngestTest : public ::testing::Test {
  protected:
-  ChunkIngest Make(config::DistMode mode, int first_update_actors = 0, int max_lag = 1) {
+  // `num_envs` 2: a rollout's worth is two chunks; 4: four.
+  ChunkIngest Make(config::DistMode mode, int first_update_actors = 0, int max_lag = 1,
+                   int num_envs = 2) {
     config::LocusConfig config;
-    config.mutable_ppo()->set_num_envs(2);
+    config.mutable_ppo()->set_num_envs(num_envs);
     config.mutable_dist()->set_mode(mode);
     config.mutable_dist()->set_max_policy_lag(max_lag);
     config.mutable_dist()->set_actor_timeout_s(3.0);
@@ -244,7 +246,8 @@ TEST_F(ChunkIngestTest, AsyncDropsPendingChunksThatAgedPastTheLag) {
 }
 
 TEST_F(ChunkIngestTest, SyncWaitsForEveryLiveActorThenGivesUpAfterThePatience) {
-  ChunkIngest ingest = Make(config::SYNC);
+  // A rollout's worth is four chunks: three actors with one each deliver less.
+  ChunkIngest ingest = Make(config::SYNC, 0, 1, /*num_envs=*/4);
   for (uint32_t id : {1, 2, 3}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
   ingest.BeginCollect(0, t0_);
   EXPECT_FALSE(ingest.Ready(t0_));  // nothing in hand: the patience has not started
@@ -269,6 +272,65 @@ TEST_F(ChunkIngestTest, SyncWaitsForEveryLiveActorThenGivesUpAfterThePatience) {
   ingest.Take(out_, episodes_, stats);
   EXPECT_EQ(stats.chunks, 3);
   EXPECT_EQ(ingest.pending_chunks(), 0);
+}
+
+TEST_F(ChunkIngestTest, SyncStartsOnARolloutsWorthWithoutWaitingForEveryLiveActor) {
+  // A rollout's worth is two chunks; actor 3 only beats (a heartbeat-only fake, or a slow one).
+  ChunkIngest ingest = Make(config::SYNC);
+  for (uint32_t id : {1, 2, 3}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  EXPECT_FALSE(ingest.Ready(t0_));
+  ingest.Accept(MakeChunk(2, 0, 0), t0_ + Secs(1));
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(1)));  // not waiting for actor 3
+  // A third chunk before the update starts: still a rollout's worth is taken, the first two.
+  ingest.Accept(MakeChunk(1, 1, 0), t0_ + Secs(1));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 2);
+  EXPECT_EQ(stats.env_steps, 8);
+  EXPECT_EQ(ingest.used(), 2);
+  EXPECT_EQ(ingest.pending_chunks(), 1);
+  // Its version is past with the next update: stale, never used.
+  ingest.BeginCollect(1, t0_ + Secs(2));
+  EXPECT_EQ(ingest.pending_chunks(), 0);
+  EXPECT_EQ(ingest.stale(), 1);
+}
+
+TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {
+  ChunkIngest ingest = Make(config::SYNC, 0, 1, /*num_envs=*/4);
+  idl::ActorHeartbeat one = MakeHeartbeat(1), two = MakeHeartbeat(2);
+  one.policy_version(0);
+  two.policy_version(0);
+  two.env_steps(500);
+  ingest.Heartbeat(one, t0_);
+  ingest.Heartbeat(two, t0_);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_ + Secs(1));
+  // Actor 2 holds v0, owes its chunk, and its heartbeats show the same env steps.
+  for (double t = 1; t <= 59; t += 1) {
+    ingest.Heartbeat(one, t0_ + Secs(t));
+    ingest.Heartbeat(two, t0_ + Secs(t));
+    ingest.ExpireActors(t0_ + Secs(t));
+  }
+  EXPECT_EQ(ingest.live_actors(), 2);
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(59)));
+  ingest.Heartbeat(two, t0_ + Secs(60.5));
+  ingest.ExpireActors(t0_ + Secs(60.5));  // 60.5 s of standing still, dist.hung_actor_s = 60
+  EXPECT_EQ(ingest.live_actors(), 1);
+  EXPECT_EQ(Count(logged_.str(), "actor 2 hung: it holds policy v0"), 1);
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(60.5)));  // every live actor has delivered
+  // Its heartbeats alone do not make it live again; advancing env steps do.
+  ingest.Heartbeat(two, t0_ + Secs(61));
+  EXPECT_EQ(ingest.live_actors(), 1);
+  two.env_steps(600);
+  ingest.Heartbeat(two, t0_ + Secs(62));
+  EXPECT_EQ(ingest.live_actors(), 2);
+  EXPECT_EQ(Count(logged_.str(), "actor 2 advances again"), 1);
+  // Actor 1 delivered v0: standing still since then, it is not hung.
+  ingest.Heartbeat(one, t0_ + Secs(62));
+  ingest.ExpireActors(t0_ + Secs(62.1));
+  EXPECT_EQ(ingest.live_actors(), 2);
 }
 
 TEST_F(ChunkIngestTest, SyncDoesNotWaitForADeadActor) {
@@ -354,8 +416,11 @@ TEST_F(ChunkIngestTest, HeartbeatsOfAnotherRunAreIgnored) {
   ingest.Heartbeat(MakeHeartbeat(1, "run-b"), t0_);
   EXPECT_EQ(ingest.live_actors(), 0);
   EXPECT_EQ(Count(logged_.str(), "ignoring actor 1 (pid 101): it follows run 'run-b'"), 1);
-  // An actor without weights yet joins this run; one that moves to another run leaves it.
+  // An actor without weights yet (an empty run id proves nothing) is not live until it reports
+  // this run; one that moves to another run leaves it.
   ingest.Heartbeat(MakeHeartbeat(2, ""), t0_);
+  EXPECT_EQ(ingest.live_actors(), 0);
+  ingest.Heartbeat(MakeHeartbeat(2), t0_);
   EXPECT_EQ(ingest.live_actors(), 1);
   EXPECT_EQ(Count(logged_.str(), "actor 2 is live (pid 102, 2 envs, policy v0)"), 1);
   ingest.Heartbeat(MakeHeartbeat(2, "run-b"), t0_);
