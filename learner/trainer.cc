@@ -218,6 +218,8 @@ class Trainer {
   // (env steps, whole-loop seconds) of the last updates, for the time left.
   std::deque<std::pair<int64_t, double>> recent_;
   model::ModelFile boundary_;  // the checkpoint of the last complete update
+  static constexpr int kMaxFailedCheckpoints = 3;
+  int failed_checkpoints_ = 0;  // in a row
 };
 
 Status Trainer::Start() {
@@ -274,7 +276,7 @@ StatusOr<TrainResult> Trainer::Run() {
     log_.info("{}", UpdateLogLine(r, options_.source != nullptr, last_eval_success));
     if (eval_line) log_.info("{}", *eval_line);
     Report(r);
-    LOCUS_RETURN_IF_ERROR(MaybeCheckpoint());
+    if (Status saved = MaybeCheckpoint(); !saved.ok()) return Fail(saved);
     const double loop_s = Since(start);
     recent_.emplace_back(r.collect.env_steps, loop_s);
     if (recent_.size() > 20) recent_.pop_front();
@@ -437,7 +439,20 @@ void Trainer::Report(const UpdateRecord& r) {
 Status Trainer::MaybeCheckpoint() {
   boundary_ = s_.Checkpoint();
   if (s_.update_ % config_.train().checkpoint_every_updates() != 0) return Status::Ok();
-  return run_.WriteCheckpoint(boundary_);
+  Status written = run_.WriteCheckpoint(boundary_);
+  if (written.ok()) {
+    failed_checkpoints_ = 0;
+    return written;
+  }
+  // A full disk (or a quota) leaves the checkpoints already written as they were: the write is
+  // atomic. Training goes on and tries again at the next checkpoint; three failures in a row
+  // end the run with the error.
+  const auto newest = run_.Checkpoints();
+  log_.error("checkpoint of update {} not written: {}; the newest checkpoint is still {}",
+             s_.update_, written.message(),
+             newest.empty() ? std::string("none") : newest.front().string());
+  if (++failed_checkpoints_ >= kMaxFailedCheckpoints) return written;
+  return Status::Ok();
 }
 
 Status Trainer::SaveLast() {

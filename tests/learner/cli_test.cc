@@ -116,6 +116,43 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   EXPECT_GT(records, 0);
 }
 
+TEST_F(CliTest, ACheckpointThatCannotBeWrittenLosesNothingSaved) {
+  const fs::path run = dir_ / "run";
+  Child first = Spawn({learner_, "--serial", "--config", config_, "--out", run.string(),
+                       "--stop-after-updates", "2"},
+                      dir_, "first");
+  ASSERT_EQ(Wait(first), 0) << Slurp(first.err);
+  const fs::path ckpt2 = run / "checkpoints" / "ckpt-00000002.pb";
+  ASSERT_TRUE(fs::exists(ckpt2));
+  const std::string saved = Slurp(ckpt2), policy = Slurp(run / "policy.pb");
+  // The resumed run may write no file over 16 KiB (a checkpoint is about 48 KB): as a full disk
+  // or a quota would, every checkpoint write fails. SIGXFSZ is ignored, so writes fail with
+  // EFBIG instead of killing the process.
+  Child full = Spawn({"/bin/bash", "-c",
+                      "trap '' XFSZ; ulimit -f 16; exec \"$0\" --serial --resume \"$1\" "
+                      "--stop-after-updates 8",
+                      learner_, run.string()},
+                     dir_, "full");
+  EXPECT_EQ(Wait(full), 2);
+  const std::string log = Slurp(run / "learner.log");
+  for (int update : {3, 4, 5})
+    EXPECT_THAT(log, HasSubstr(fmt::format("checkpoint of update {} not written", update)));
+  EXPECT_THAT(log, HasSubstr("the newest checkpoint is still " + ckpt2.string()));
+  EXPECT_THAT(log, ::testing::Not(HasSubstr("checkpoint of update 6 not written")));  // stopped
+  EXPECT_THAT(Slurp(full.err), HasSubstr("File too large"));
+  // What was saved is as it was, and no temporary file is left behind.
+  EXPECT_EQ(Slurp(ckpt2), saved);
+  EXPECT_EQ(Slurp(run / "policy.pb"), policy);
+  for (const auto& entry : fs::directory_iterator(run / "checkpoints"))
+    EXPECT_EQ(entry.path().filename().string().rfind("ckpt-", 0), 0u) << entry.path();
+  // With room again, the run resumes from update 2.
+  Child again = Spawn({learner_, "--serial", "--resume", run.string(), "--stop-after-updates", "3"},
+                      dir_, "again");
+  ASSERT_EQ(Wait(again), 0) << Slurp(again.err);
+  EXPECT_EQ(nlohmann::json::parse(Slurp(again.out))["updates"].get<int64_t>(), 3);
+  EXPECT_EQ(CsvRows(run / "train.csv"), 3);
+}
+
 TEST_F(CliTest, BadArgumentsNameTheProblem) {
   struct Case {
     std::vector<std::string> args;
