@@ -3,6 +3,7 @@
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fmt/format.h>
 
+#include "common/check.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
 
@@ -11,7 +12,7 @@ namespace locus::learner {
 using dds::fdds::SampleInfo;
 
 StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(
-    const dds::TransportOptions& options) {
+    const dds::TransportOptions& options, bool experience) {
   std::unique_ptr<LearnerTransport> t(new LearnerTransport());
   auto p = dds::Participant::Create(options);
   if (!p.ok()) return p.status();
@@ -20,16 +21,17 @@ StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(
   auto w = part.WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
   auto s = part.WriterOn<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic,
                                                        dds::kStatusWriterProfile);
+  if (!w.ok()) return w.status();
+  if (!s.ok()) return s.status();
+  t->weights_ = *w;
+  t->status_ = *s;
+  if (!experience) return t;
   auto c = part.ReaderOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic,
                                                          dds::kTrajectoryReaderProfile);
   auto h = part.ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
                                                         dds::kHeartbeatReaderProfile);
-  if (!w.ok()) return w.status();
-  if (!s.ok()) return s.status();
   if (!c.ok()) return c.status();
   if (!h.ok()) return h.status();
-  t->weights_ = *w;
-  t->status_ = *s;
   t->chunks_ = *c;
   t->heartbeats_ = *h;
   return t;
@@ -50,6 +52,7 @@ Status LearnerTransport::PublishWeights(const std::string& run_id, int64_t versi
 
 void LearnerTransport::TakeChunks(std::chrono::milliseconds wait,
                                   std::vector<idl::TrajectoryChunk>* out) {
+  LOCUS_CHECK_MSG(chunks_ != nullptr, "TakeChunks on a transport without experience readers");
   if (chunks_->get_unread_count() == 0) {
     const double s = std::chrono::duration<double>(wait).count();
     chunks_->wait_for_unread_message(eprosima::fastrtps::Duration_t(s));
@@ -63,6 +66,8 @@ void LearnerTransport::TakeChunks(std::chrono::milliseconds wait,
 }
 
 void LearnerTransport::TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out) {
+  LOCUS_CHECK_MSG(heartbeats_ != nullptr,
+                  "TakeHeartbeats on a transport without experience readers");
   SampleInfo info;
   idl::ActorHeartbeat hb;
   while (heartbeats_->take_next_sample(&hb, &info) == ReturnCode_t::RETCODE_OK)

@@ -16,11 +16,16 @@ namespace locus::learner {
 
 class LearnerTransport {
  public:
-  static StatusOr<std::unique_ptr<LearnerTransport>> Create(const dds::TransportOptions& options);
+  // `experience`: the trajectory and heartbeat readers of a training learner. Without them
+  // (serve-weights) the process publishes weights and status only, and no writer of chunks or
+  // heartbeats matches it (a reader that nobody takes from would keep every sample).
+  static StatusOr<std::unique_ptr<LearnerTransport>> Create(const dds::TransportOptions& options,
+                                                            bool experience = true);
 
   // Publishes one policy version (the serialized model file); late joiners get the newest.
   Status PublishWeights(const std::string& run_id, int64_t version, std::string_view model_bytes);
   // Appends the chunks that have arrived (at most 64), waiting up to `wait` for one when none has.
+  // Both Take calls need the experience readers.
   void TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out);
   void TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out);
   void PublishStatus(const idl::LearnerStatus& status);

@@ -179,7 +179,8 @@ int ServeWeights(const std::string& model_path, const locus::dds::TransportOptio
     return Fail(model_path + " carries no config (agents take theirs from the weights)");
   file->clear_training();
   for (auto& net : *file->mutable_networks()) net.clear_adam();
-  auto t = locus::learner::LearnerTransport::Create(transport);
+  // Weights (and status) only: no reader of chunks or heartbeats that nobody would take from.
+  auto t = locus::learner::LearnerTransport::Create(transport, /*experience=*/false);
   if (!t.ok()) return Fail(t.status().message());
   const std::string run_id = "serve:" + std::filesystem::path(model_path).filename().string();
   locus::Status published =

@@ -303,6 +303,15 @@ TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
   AgentPolicy policy;
   ASSERT_TRUE(policy.Load(w).ok());
   EXPECT_TRUE(policy.has_estimate_head());
+  // The server holds no reader of chunks or heartbeats: writers of both, made after its
+  // weights arrived (so discovery with it is done), match nothing within 3 s.
+  auto tt = (*p)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
+  auto ht = (*p)->Topic<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic);
+  auto chunks = (*p)->Writer(*tt, dds::kTrajectoryWriterProfile);
+  auto beats = (*p)->Writer(*ht, dds::kHeartbeatWriterProfile);
+  ASSERT_TRUE(chunks.ok() && beats.ok());
+  EXPECT_FALSE(dds::WaitUntil(
+      [&] { return dds::MatchedReaders(*chunks) + dds::MatchedReaders(*beats) > 0; }, 3s));
   kill(server.pid, SIGTERM);
   EXPECT_EQ(Wait(server, 20s), 0) << Slurp(server.err);
   // A corrupt model is refused with the reason; nothing is served.
