@@ -121,12 +121,36 @@ void ChunkIngest::Heartbeat(const idl::ActorHeartbeat& hb, Clock::time_point now
   }
   p.env_steps = hb.env_steps();
   p.holds = hb.policy_version();
+  p.envs = hb.envs();
   if (p.hung) return;  // beats, but does no work: not live until its env steps advance
   const bool is_new = !live_.count(hb.actor_id());
   live_[hb.actor_id()] = now;
-  if (is_new)
+  if (is_new) {
     log_->info("actor {} is live (pid {}, {} envs, policy v{})", hb.actor_id(), hb.pid(), hb.envs(),
                hb.policy_version());
+    CheckFit();
+  }
+}
+
+void ChunkIngest::CheckFit() {
+  int64_t envs = 0;
+  for (const auto& [id, seen] : live_)
+    if (auto p = progress_.find(id); p != progress_.end()) envs += p->second.envs;
+  const int64_t steps = envs * expect_.steps;
+  if (steps == fitted_steps_ || envs == 0) return;
+  fitted_steps_ = steps;
+  if (steps > env_steps_per_update_ && dist_.mode() == config::SYNC)
+    log_->warn(
+        "the {} live actors run {} envs: {} env steps per version, more than a rollout's {} "
+        "(ppo.horizon_env_steps): each sync update uses {} and the rest goes stale; give the "
+        "actors fewer envs (about {} in all) or raise ppo.horizon_env_steps",
+        live_actors(), envs, steps, env_steps_per_update_, env_steps_per_update_,
+        env_steps_per_update_ / std::max(1, expect_.steps));
+  else if (steps < env_steps_per_update_)
+    log_->info(
+        "the {} live actors run {} envs: {} env steps per version, less than a rollout's {}: "
+        "updates are that much smaller until more actors join",
+        live_actors(), envs, steps, env_steps_per_update_);
 }
 
 void ChunkIngest::ActorDied(uint32_t actor) {

@@ -98,8 +98,13 @@ class ChunkIngest {
     uint64_t env_steps = 0;
     Clock::time_point advanced;
     int64_t holds = -1, delivered = -1;
+    uint32_t envs = 0;
     bool hung = false;
   };
+  // Logs, when the live actors' environments change, how their chunks per version compare with
+  // a rollout's worth (more: the rest goes stale in sync mode; fewer: updates are smaller).
+  void CheckFit();
+  int64_t fitted_steps_ = -1;  // the live actors' env steps per version when last logged
   // The steps of the pending chunks of `version`, and whether `actor` delivered one of them.
   int64_t PendingSteps(int64_t version) const;
   bool Delivered(uint32_t actor, int64_t version) const;

@@ -333,6 +333,32 @@ TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {
   EXPECT_EQ(ingest.live_actors(), 2);
 }
 
+TEST_F(ChunkIngestTest, ActorsWhoseEnvsDoNotFitARolloutAreReported) {
+  // A rollout's worth is 8 env steps: chunks of 4 steps per env, so 2 envs in all fit.
+  ChunkIngest ingest = Make(config::SYNC);
+  idl::ActorHeartbeat hb = MakeHeartbeat(1);
+  hb.envs(1);
+  ingest.Heartbeat(hb, t0_);  // 4 env steps per version
+  EXPECT_EQ(Count(logged_.str(),
+                  "the 1 live actors run 1 envs: 4 env steps per version, less "
+                  "than a rollout's 8"),
+            1);
+  hb = MakeHeartbeat(2);
+  hb.envs(1);
+  ingest.Heartbeat(hb, t0_);  // 8: fits, nothing said
+  hb = MakeHeartbeat(3);
+  hb.envs(2);
+  ingest.Heartbeat(hb, t0_);  // 16
+  EXPECT_EQ(Count(logged_.str(),
+                  "the 3 live actors run 4 envs: 16 env steps per version, more "
+                  "than a rollout's 8 (ppo.horizon_env_steps): each sync update "
+                  "uses 8 and the rest goes stale; give the actors fewer envs "
+                  "(about 2 in all)"),
+            1);
+  ingest.Heartbeat(hb, t0_);  // no change, no new line
+  EXPECT_EQ(Count(logged_.str(), "live actors run"), 2);
+}
+
 TEST_F(ChunkIngestTest, SyncDoesNotWaitForADeadActor) {
   ChunkIngest ingest = Make(config::SYNC);
   for (uint32_t id : {1, 2}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
