@@ -21,6 +21,8 @@ PACKAGES=(
   iproute2
   # training curves as PNG (deploy/plot_run.sh)
   gnuplot-nox
+  # DDS Security keys, certificates and signed documents (deploy/security/make-certs.sh)
+  openssl
 )
 
 missing=()
