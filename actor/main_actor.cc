@@ -37,8 +37,11 @@ int main(int argc, char** argv) {
   app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
   app.add_option("--max-chunks", options.max_chunks, "Exit after sending this many chunks")
       ->check(CLI::PositiveNumber);
+  app.add_option("--security", options.transport.security_dir,
+                 "DDS Security directory (deploy/security/make-certs.sh); role actor");
   CLI11_PARSE(app, argc, argv);
   options.transport.name = "locus-actor";
+  options.transport.security_role = "actor";
   options.stop = &locus::InstallStopSignals();
   spdlog::set_default_logger(
       spdlog::stderr_color_mt("actor"));  // the log on stderr, like the learner's

@@ -25,8 +25,11 @@ int main(int argc, char** argv) {
   app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
   app.add_option("--max-decisions", options.max_decisions, "Exit after this many decisions")
       ->check(CLI::PositiveNumber);
+  app.add_option("--security", options.transport.security_dir,
+                 "DDS Security directory (deploy/security/make-certs.sh); role agent");
   CLI11_PARSE(app, argc, argv);
   options.transport.name = "locus-agent";
+  options.transport.security_role = "agent";
   options.stop = &locus::InstallStopSignals();
   spdlog::set_default_logger(spdlog::stderr_color_mt("agent"));
   spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");

@@ -23,4 +23,5 @@ target_compile_definitions(locus_idl PRIVATE
   LOCUS_DDS_PROFILES_DEFAULT="${PROJECT_SOURCE_DIR}/deploy/dds/locus_profiles.xml")
 # Consumers include "idl/locus.h", "idl/locusPubSubTypes.h" and "idl/topics.h".
 target_include_directories(locus_idl PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(locus_idl PUBLIC fastrtps fastcdr locus_common)
+find_package(OpenSSL REQUIRED)  # the security files' checks (Fast DDS links it too)
+target_link_libraries(locus_idl PUBLIC fastrtps fastcdr locus_common PRIVATE OpenSSL::Crypto)

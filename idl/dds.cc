@@ -1,6 +1,9 @@
 #include "idl/dds.h"
 
+#include <cstdio>
 #include <cstdlib>
+#include <filesystem>
+#include <memory>
 #include <mutex>
 #include <set>
 #include <thread>
@@ -11,6 +14,8 @@
 #include <fastdds/rtps/attributes/ServerAttributes.h>
 #include <fastrtps/utils/IPLocator.h>
 #include <fmt/format.h>
+#include <openssl/pem.h>
+#include <openssl/x509.h>
 
 #ifndef LOCUS_DDS_PROFILES_DEFAULT
 #define LOCUS_DDS_PROFILES_DEFAULT ""
@@ -64,7 +69,81 @@ Status ParseServer(const std::string& address,
   return Status::Ok();
 }
 
+// The certificate or key in a PEM file; null when it cannot be read or parsed.
+using X509Ptr = std::unique_ptr<X509, decltype(&X509_free)>;
+using KeyPtr = std::unique_ptr<EVP_PKEY, decltype(&EVP_PKEY_free)>;
+
+X509Ptr ReadCert(const std::string& path) {
+  std::FILE* f = std::fopen(path.c_str(), "r");
+  if (f == nullptr) return X509Ptr(nullptr, X509_free);
+  X509* cert = PEM_read_X509(f, nullptr, nullptr, nullptr);
+  std::fclose(f);
+  return X509Ptr(cert, X509_free);
+}
+
+KeyPtr ReadKey(const std::string& path) {
+  std::FILE* f = std::fopen(path.c_str(), "r");
+  if (f == nullptr) return KeyPtr(nullptr, EVP_PKEY_free);
+  EVP_PKEY* key = PEM_read_PrivateKey(f, nullptr, nullptr, nullptr);
+  std::fclose(f);
+  return KeyPtr(key, EVP_PKEY_free);
+}
+
+std::string SecurityFile(const TransportOptions& o, const std::string& name) {
+  return (std::filesystem::path(o.security_dir) / name).string();
+}
+
+// A certificate that is there, parses and is valid now (and, with `issuer`, signed by it).
+StatusOr<X509Ptr> CheckCert(const std::string& path, X509* issuer, const std::string& issuer_path) {
+  const std::string hint = " (make it with deploy/security/make-certs.sh)";
+  if (!std::filesystem::exists(path))
+    return InvalidArgument(fmt::format("security: {} is missing{}", path, hint));
+  X509Ptr cert = ReadCert(path);
+  if (!cert) return InvalidArgument(fmt::format("security: {} is not a PEM certificate", path));
+  if (X509_cmp_current_time(X509_get0_notAfter(cert.get())) < 0)
+    return InvalidArgument(fmt::format("security: {} has expired{}", path, hint));
+  if (X509_cmp_current_time(X509_get0_notBefore(cert.get())) > 0)
+    return InvalidArgument(fmt::format("security: {} is not valid yet", path));
+  if (issuer != nullptr) {
+    EVP_PKEY* ca_key = X509_get0_pubkey(issuer);
+    if (ca_key == nullptr || X509_verify(cert.get(), ca_key) != 1)
+      return InvalidArgument(fmt::format("security: {} is not signed by {}", path, issuer_path));
+  }
+  return cert;
+}
+
 }  // namespace
+
+Status CheckSecurity(const TransportOptions& o) {
+  if (o.security_dir.empty()) return Status::Ok();
+  static const std::set<std::string> roles = {"learner",    "actor",         "agent",
+                                              "controller", "weight_server", "monitor"};
+  if (!roles.count(o.security_role))
+    return InvalidArgument(fmt::format("security: unknown role '{}'", o.security_role));
+  if (!std::filesystem::is_directory(o.security_dir))
+    return InvalidArgument(fmt::format(
+        "security: {} is not a directory (make it with deploy/security/make-certs.sh {})",
+        o.security_dir, o.security_dir));
+  const std::string ca_path = SecurityFile(o, "identity_ca.cert.pem");
+  auto ca = CheckCert(ca_path, nullptr, "");
+  if (!ca.ok()) return ca.status();
+  const std::string cert_path = SecurityFile(o, o.security_role + ".cert.pem");
+  auto cert = CheckCert(cert_path, ca->get(), ca_path);
+  if (!cert.ok()) return cert.status();
+  const std::string key_path = SecurityFile(o, o.security_role + ".key.pem");
+  if (!std::filesystem::exists(key_path))
+    return InvalidArgument(fmt::format("security: {} is missing", key_path));
+  KeyPtr key = ReadKey(key_path);
+  if (!key) return InvalidArgument(fmt::format("security: {} is not a PEM private key", key_path));
+  if (X509_check_private_key(cert->get(), key.get()) != 1)
+    return InvalidArgument(fmt::format("security: {} is not the key of {}", key_path, cert_path));
+  auto pca = CheckCert(SecurityFile(o, "permissions_ca.cert.pem"), nullptr, "");
+  if (!pca.ok()) return pca.status();
+  for (const char* doc : {"governance.p7s", "permissions.p7s"})
+    if (!std::filesystem::exists(SecurityFile(o, doc)))
+      return InvalidArgument(fmt::format("security: {} is missing", SecurityFile(o, doc)));
+  return Status::Ok();
+}
 
 std::string DefaultProfilesFile() {
   if (const char* env = std::getenv("LOCUS_DDS_PROFILES"); env != nullptr && *env != '\0')
@@ -91,6 +170,27 @@ StatusOr<fdds::DomainParticipantQos> ParticipantQos(const TransportOptions& opti
     discovery.discoveryProtocol = eprosima::fastrtps::rtps::DiscoveryProtocol_t::CLIENT;
     discovery.m_DiscoveryServers.push_back(server);
   }
+  if (!options.security_dir.empty()) {
+    LOCUS_RETURN_IF_ERROR(CheckSecurity(options));
+    auto uri = [&](const std::string& name) {
+      return "file://" + std::filesystem::absolute(SecurityFile(options, name)).string();
+    };
+    auto& props = qos.properties().properties();
+    props.emplace_back("dds.sec.auth.plugin", "builtin.PKI-DH");
+    props.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_ca", uri("identity_ca.cert.pem"));
+    props.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_certificate",
+                       uri(options.security_role + ".cert.pem"));
+    props.emplace_back("dds.sec.auth.builtin.PKI-DH.private_key",
+                       uri(options.security_role + ".key.pem"));
+    props.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
+    props.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions_ca",
+                       uri("permissions_ca.cert.pem"));
+    props.emplace_back("dds.sec.access.builtin.Access-Permissions.governance",
+                       uri("governance.p7s"));
+    props.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions",
+                       uri("permissions.p7s"));
+    props.emplace_back("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
+  }
   return qos;
 }
 
@@ -109,8 +209,14 @@ StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOption
   auto* factory = fdds::DomainParticipantFactory::get_instance();
   p->participant_ = factory->create_participant(options.domain, *qos);
   if (p->participant_ == nullptr)
-    return Internal(fmt::format("cannot create a DDS participant on domain {} with profile '{}'",
-                                options.domain, options.participant_profile));
+    return Internal(fmt::format(
+        "cannot create a DDS participant on domain {} with profile '{}'{}", options.domain,
+        options.participant_profile,
+        options.security_dir.empty()
+            ? std::string()
+            : fmt::format(" and the security of role {} in {} (the permissions or governance "
+                          "document was refused: is it signed by permissions_ca.cert.pem?)",
+                          options.security_role, options.security_dir)));
   p->publisher_ = p->participant_->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
   p->subscriber_ = p->participant_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
   if (p->publisher_ == nullptr || p->subscriber_ == nullptr)

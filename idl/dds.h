@@ -46,7 +46,18 @@ struct TransportOptions {
   // participant becomes its client (no multicast discovery). Use with the UDP profile.
   std::string discovery_server;
   std::string name = "locus";
+  // DDS Security (deploy/security/make-certs.sh DIR): the directory and this process's role
+  // (learner, actor, agent, controller, weight_server, monitor), whose ROLE.cert.pem and
+  // ROLE.key.pem it authenticates with. Empty: no security.
+  std::string security_dir;
+  std::string security_role;
 };
+
+// With options.security_dir: checks that every file the security plugins read is there and
+// fits, before any participant is made: the identity CA, the role's certificate (signed by that
+// CA, valid now) and its key (the certificate's), the permissions CA and the two signed
+// documents. The error names the file. OK without security.
+Status CheckSecurity(const TransportOptions& options);
 
 // $LOCUS_DDS_PROFILES when set, else the file in the source tree this binary was built from.
 std::string DefaultProfilesFile();

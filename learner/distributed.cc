@@ -88,6 +88,10 @@ Status DistributedSource::SpawnActors() {
     args.push_back("--discovery-server");
     args.push_back(options_.transport.discovery_server);
   }
+  if (!options_.transport.security_dir.empty()) {  // the actors authenticate as `actor`
+    args.push_back("--security");
+    args.push_back(options_.transport.security_dir);
+  }
   spawner_ = std::make_unique<ActorSpawner>(
       options_.actor_binary.empty() ? DefaultActorBinary() : options_.actor_binary, args,
       options_.spawn_actors, (std::filesystem::path(options_.run_dir) / "actors").string());

@@ -201,7 +201,7 @@ struct DistFlags {
   int spawn_actors = 0;
   int min_actors = 0;
   int domain = -1;  // < 0: the config's dist.domain_id
-  std::string profile = locus::dds::kShmProfile, discovery_server, dds_profiles;
+  std::string profile = locus::dds::kShmProfile, discovery_server, dds_profiles, security;
 };
 
 int Train(const std::string& config_path, const std::string& out_dir, const std::string& resume_dir,
@@ -239,6 +239,8 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     dopt.transport.discovery_server = dist.discovery_server;
     dopt.transport.profiles_file = dist.dds_profiles;
     dopt.transport.name = "locus-learner";
+    dopt.transport.security_dir = dist.security;
+    dopt.transport.security_role = "learner";
     dopt.spawn_actors = dist.spawn_actors;
     dopt.min_actors = dist.min_actors;
     dopt.run_dir = options.run_dir;
@@ -284,6 +286,9 @@ int main(int argc, char** argv) {
                  "DDS participant profile: locus_shm (one host) or locus_udp (several)");
   app.add_option("--discovery-server", dist.discovery_server,
                  "IP:PORT of a Fast DDS discovery server (use with --profile locus_udp)");
+  app.add_option("--security", dist.security,
+                 "DDS Security: the directory of deploy/security/make-certs.sh (this process is "
+                 "the learner; spawned actors are actors)");
   app.add_option(
          "--dds-profiles", dist.dds_profiles,
          "Fast DDS XML profiles (default: $LOCUS_DDS_PROFILES or deploy/dds/locus_profiles.xml)")
@@ -348,6 +353,8 @@ int main(int argc, char** argv) {
                     "IP:PORT of a discovery server");
   serve->add_option("--dds-profiles", serve_transport.profiles_file, "Fast DDS XML profiles")
       ->check(CLI::ExistingFile);
+  serve->add_option("--security", serve_transport.security_dir,
+                    "DDS Security directory (deploy/security/make-certs.sh); role weight_server");
   CLI11_PARSE(app, argc, argv);
   if (fit->parsed()) {
     fit_options.comparisons = !no_comparisons;
@@ -355,6 +362,7 @@ int main(int argc, char** argv) {
   }
   if (serve->parsed()) {
     serve_transport.name = "locus-weight-server";
+    serve_transport.security_role = "weight_server";
     return ServeWeights(serve_model, serve_transport);
   }
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);

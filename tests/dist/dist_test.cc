@@ -4,6 +4,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <sstream>
 #include <string>
@@ -128,6 +129,60 @@ TEST_F(DistTest, SyncRunUsesOneChunkOfTheCurrentVersionFromEveryActor) {
   EXPECT_THAT(log, HasSubstr("rejected: none"));
   // The actors were stopped with the learner.
   EXPECT_THAT(Slurp(run / "actors" / "actor-0.log"), HasSubstr("stopping after"));
+}
+
+TEST_F(DistTest, SecuredRunTrainsWithSpawnedActorsAndBadSecurityFilesAreNamed) {
+  if (std::system("command -v openssl >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "openssl is not installed";
+  const fs::path sec = dir_ / "sec";
+  ASSERT_EQ(std::system(("bash " + std::string(LOCUS_SOURCE_DIR) +
+                         "/deploy/security/make-certs.sh " + sec.string() + " >/dev/null 2>&1")
+                            .c_str()),
+            0);
+  // DDS Security end to end: the learner authenticates as `learner`, its spawned actors as
+  // `actor`; the permissions let each publish and read what the run needs.
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "2", "--stop-after-updates", "3", "--security",
+                                 sec.string()}),
+                   "learner");
+  ASSERT_EQ(Wait(c), 0) << Slurp(c.err) << Slurp(run / "actors" / "actor-0.log");
+  ASSERT_EQ(CsvRows(run / "train.csv"), 3);
+  for (double v : Column(run / "train.csv", "chunks")) EXPECT_EQ(v, 2);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: 3, actor 1: 3;"));
+  EXPECT_THAT(log, HasSubstr("rejected: none"));
+
+  // A missing directory, a key that is not the certificate's and a certificate of another CA
+  // are refused before any participant is made, naming the file.
+  const fs::path other = dir_ / "other";
+  ASSERT_EQ(std::system(("bash " + std::string(LOCUS_SOURCE_DIR) +
+                         "/deploy/security/make-certs.sh " + other.string() + " >/dev/null 2>&1")
+                            .c_str()),
+            0);
+  const fs::path bad_key = dir_ / "bad_key", bad_ca = dir_ / "bad_ca";
+  fs::copy(sec, bad_key, fs::copy_options::recursive);
+  fs::copy(sec, bad_ca, fs::copy_options::recursive);
+  fs::copy_file(sec / "actor.key.pem", bad_key / "learner.key.pem",
+                fs::copy_options::overwrite_existing);
+  fs::copy_file(other / "learner.cert.pem", bad_ca / "learner.cert.pem",
+                fs::copy_options::overwrite_existing);
+  const struct {
+    fs::path dir;
+    std::string message;
+  } cases[] = {
+      {dir_ / "nowhere", "is not a directory"},
+      {bad_key, (bad_key / "learner.key.pem").string() + " is not the key of " +
+                    (bad_key / "learner.cert.pem").string()},
+      {bad_ca, (bad_ca / "learner.cert.pem").string() + " is not signed by " +
+                   (bad_ca / "identity_ca.cert.pem").string()},
+  };
+  for (const auto& k : cases) {
+    Child b = Start(Learner(dir_ / ("run_" + k.dir.filename().string()),
+                            {"--spawn-actors", "1", "--security", k.dir.string()}),
+                    "bad_" + k.dir.filename().string());
+    EXPECT_EQ(Wait(b, 60s), 2) << k.dir;
+    EXPECT_THAT(Slurp(b.err), HasSubstr(k.message)) << k.dir;
+  }
 }
 
 TEST_F(DistTest, AsyncRunKeepsThePolicyLagWithinTheBound) {
