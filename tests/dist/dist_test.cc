@@ -11,6 +11,7 @@
 #include <vector>
 
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -142,14 +143,30 @@ TEST_F(DistTest, SecuredRunTrainsWithSpawnedActorsAndBadSecurityFilesAreNamed) {
   // DDS Security end to end: the learner authenticates as `learner`, its spawned actors as
   // `actor`; the permissions let each publish and read what the run needs.
   const fs::path run = dir_ / "run";
-  Child& c = Start(Learner(run, {"--spawn-actors", "2", "--stop-after-updates", "3", "--security",
-                                 sec.string()}),
-                   "learner");
-  ASSERT_EQ(Wait(c), 0) << Slurp(c.err) << Slurp(run / "actors" / "actor-0.log");
-  ASSERT_EQ(CsvRows(run / "train.csv"), 3);
+  Child& c = Start(Learner(run, {"--spawn-actors", "2", "--security", sec.string()}), "learner");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 3; }, 120s))
+      << Slurp(c.err) << Slurp(run / "actors" / "actor-0.log");
+  // An unsecured process on the same domain: its chunk writer matches no reader, so nothing it
+  // writes can reach the learner.
+  dds::TransportOptions plain;
+  plain.domain = std::stoi(domain_);
+  auto outsider = dds::Participant::Create(plain);
+  ASSERT_TRUE(outsider.ok()) << outsider.status().ToString();
+  auto writer = (*outsider)->WriterOn<idl::TrajectoryChunkPubSubType>(
+      idl::kTrajectoryTopic, dds::kTrajectoryWriterProfile);
+  ASSERT_TRUE(writer.ok());
+  EXPECT_FALSE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 3s));
+  ASSERT_EQ(kill(c.pid, SIGINT), 0);
+  ASSERT_EQ(Wait(c), 130) << Slurp(c.err);
+  const int64_t updates = CsvRows(run / "train.csv");
   for (double v : Column(run / "train.csv", "chunks")) EXPECT_EQ(v, 2);
   const std::string log = Slurp(run / "learner.log");
-  EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: 3, actor 1: 3;"));
+  // Every update used both actors' chunks (the update SIGINT interrupted may have taken its own).
+  const bool whole = log.find(fmt::format("chunks used per actor: actor 0: {}, actor 1: {};",
+                                          updates, updates)) != std::string::npos;
+  const bool plus_one = log.find(fmt::format("chunks used per actor: actor 0: {}, actor 1: {};",
+                                             updates + 1, updates + 1)) != std::string::npos;
+  EXPECT_TRUE(whole || plus_one) << log;
   EXPECT_THAT(log, HasSubstr("rejected: none"));
 
   // A missing directory, a key that is not the certificate's and a certificate of another CA
