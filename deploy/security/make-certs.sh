@@ -20,25 +20,30 @@
 # CAs); the documents are written and signed again. --force replaces every key and certificate.
 # Private keys are mode 0600 and never leave DIR; nothing here is committed.
 # Usage: deploy/security/make-certs.sh DIR [--force] [--days N (3650)] [--org NAME (locus)]
+#          [--protection ENCRYPT|SIGN|NONE (ENCRYPT): the data and metadata protection of the
+#          locus topics in the governance]
 set -euo pipefail
 
-usage="usage: make-certs.sh DIR [--force] [--days N] [--org NAME]"
+usage="usage: make-certs.sh DIR [--force] [--days N] [--org NAME] [--protection ENCRYPT|SIGN|NONE]"
 dir="${1:?$usage}"
 shift
 force=0
 days=3650
 org=locus
+protection=ENCRYPT
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --force) force=1 ;;
     --days) days="${2:?$usage}"; shift ;;
     --org) org="${2:?$usage}"; shift ;;
+    --protection) protection="${2:?$usage}"; shift ;;
     *) echo "make-certs.sh: unknown argument '$1' ($usage)" >&2; exit 2 ;;
   esac
   shift
 done
 [[ "$days" =~ ^[0-9]+$ && "$days" -gt 0 ]] || { echo "make-certs.sh: --days must be a positive integer, got '$days'" >&2; exit 2; }
 [[ "$org" =~ ^[A-Za-z0-9._-]+$ ]] || { echo "make-certs.sh: --org may hold letters, digits, . _ - only, got '$org'" >&2; exit 2; }
+[[ "$protection" =~ ^(ENCRYPT|SIGN|NONE)$ ]] || { echo "make-certs.sh: --protection is ENCRYPT, SIGN or NONE, got '$protection'" >&2; exit 2; }
 command -v openssl >/dev/null || { echo "make-certs.sh: openssl is not installed (Debian: openssl)" >&2; exit 2; }
 
 roles=(learner actor agent controller weight_server monitor)
@@ -81,8 +86,7 @@ for role in "${roles[@]}"; do
 done
 
 # Governance: join access control on, discovery and liveliness encrypted, and every locus topic's
-# data encrypted with its metadata (the default until locus-bench transport --security measures
-# SIGN against ENCRYPT per topic).
+# data and metadata protected by --protection (docs/DISTRIBUTED.md, "Security", for the cost).
 cat >"$dir/governance.xml" <<XML
 <?xml version="1.0" encoding="UTF-8"?>
 <dds xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance"
@@ -102,8 +106,8 @@ cat >"$dir/governance.xml" <<XML
           <enable_liveliness_protection>true</enable_liveliness_protection>
           <enable_read_access_control>true</enable_read_access_control>
           <enable_write_access_control>true</enable_write_access_control>
-          <metadata_protection_kind>ENCRYPT</metadata_protection_kind>
-          <data_protection_kind>ENCRYPT</data_protection_kind>
+          <metadata_protection_kind>$protection</metadata_protection_kind>
+          <data_protection_kind>$protection</data_protection_kind>
         </topic_rule>
       </topic_access_rules>
     </domain_rule>

@@ -98,10 +98,18 @@ double Percentile(std::vector<double> v, double q) {
 }
 
 // The learner's side of ingest: one reader, a writer process sends `chunks` chunks.
+// The peer's arguments for security (none without).
+std::vector<std::string> SecurityArgs(const std::string& security) {
+  if (security.empty()) return {};
+  return {"--security", security};
+}
+
 json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& config,
-                 const fs::path& dir) {
+                 const fs::path& dir, const std::string& security) {
   dds::TransportOptions t;
   t.domain = o.domain;
+  t.security_dir = security;
+  t.security_role = "learner";
   auto p = dds::Participant::Create(t);
   if (!p.ok()) return {{"error", p.status().message()}};
   auto topic = (*p)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
@@ -110,10 +118,12 @@ json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& conf
   const idl::TrajectoryChunk sample = RealChunk(config);
   idl::TrajectoryChunkPubSubType type;
   const double bytes = type.getSerializedSizeProvider(const_cast<idl::TrajectoryChunk*>(&sample))();
-  const pid_t writer =
-      SpawnSelf({o.self, "transport-peer", "--role", "chunk-writer", "--config", o.config_path,
-                 "--count", std::to_string(o.chunks), "--domain", std::to_string(o.domain)},
-                (dir / "writer.log").string());
+  std::vector<std::string> args = {
+      o.self,     "transport-peer",        "--role",  "chunk-writer",
+      "--config", o.config_path,           "--count", std::to_string(o.chunks),
+      "--domain", std::to_string(o.domain)};
+  for (const std::string& a : SecurityArgs(security)) args.push_back(a);
+  const pid_t writer = SpawnSelf(args, (dir / "writer.log").string());
   int got = 0;
   Clock::time_point first{}, last{};
   idl::TrajectoryChunk c;
@@ -144,9 +154,11 @@ json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& conf
 // Weights to `readers` processes: one-way latency (write to received, CLOCK_MONOTONIC shared by
 // the processes) of each version, waiting for every reader before the next.
 json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& config, int readers,
-                  const fs::path& dir) {
+                  const fs::path& dir, const std::string& security) {
   dds::TransportOptions t;
   t.domain = o.domain + readers;  // apart from the other cases
+  t.security_dir = security;
+  t.security_role = "learner";
   auto p = dds::Participant::Create(t);
   if (!p.ok()) return {{"error", p.status().message()}};
   auto topic = (*p)->Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
@@ -158,10 +170,14 @@ json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& con
   for (int r = 0; r < readers; ++r) {
     outs.push_back(dir / fmt::format("reader{}_{}.txt", readers, r));
     fs::remove(outs.back());
-    pids.push_back(SpawnSelf({o.self, "transport-peer", "--role", "weights-reader", "--config",
-                              o.config_path, "--count", std::to_string(o.weight_versions + 1),
-                              "--domain", std::to_string(t.domain), "--out", outs.back().string()},
-                             (dir / fmt::format("reader{}_{}.log", readers, r)).string()));
+    std::vector<std::string> args = {o.self,     "transport-peer",
+                                     "--role",   "weights-reader",
+                                     "--config", o.config_path,
+                                     "--count",  std::to_string(o.weight_versions + 1),
+                                     "--domain", std::to_string(t.domain),
+                                     "--out",    outs.back().string()};
+    for (const std::string& a : SecurityArgs(security)) args.push_back(a);
+    pids.push_back(SpawnSelf(args, (dir / fmt::format("reader{}_{}.log", readers, r)).string()));
   }
   dds::WaitUntil([&] { return dds::MatchedReaders(*writer) >= readers; }, std::chrono::seconds(30));
   auto received = [&](int version) {
@@ -276,10 +292,12 @@ json BenchEndToEnd(const TransportBenchOptions& o, config::LocusConfig config,
 }  // namespace
 
 int TransportPeer(const std::string& role, const std::string& config_path, int count, int domain,
-                  const std::string& out_path) {
+                  const std::string& out_path, const std::string& security_dir) {
   const config::LocusConfig config = LoadOrDie(config_path);
   dds::TransportOptions t;
   t.domain = domain;
+  t.security_dir = security_dir;
+  t.security_role = "actor";
   auto p = dds::Participant::Create(t);
   if (!p.ok()) return 2;
   if (role == "chunk-writer") {
@@ -325,12 +343,26 @@ json BenchTransport(const TransportBenchOptions& o) {
       fs::temp_directory_path() / fmt::format("locus_bench_transport_{}", ::getpid());
   fs::remove_all(dir);
   fs::create_directories(dir);
-  json out = {
-      {"benchmark", "transport"},
-      {"config", o.config_path},
-      {"profile", "locus_shm (one host, shared memory, 64 MiB segment)"},
-      {"ingest", BenchIngest(o, config, dir)},
-      {"weights", json::array({BenchWeights(o, config, 1, dir), BenchWeights(o, config, 4, dir)})}};
+  json out = {{"benchmark", "transport"},
+              {"config", o.config_path},
+              {"profile", "locus_shm (one host, shared memory, 64 MiB segment)"},
+              {"ingest", BenchIngest(o, config, dir, "")},
+              {"weights", json::array({BenchWeights(o, config, 1, dir, ""),
+                                       BenchWeights(o, config, 4, dir, "")})}};
+  if (!o.security_dir.empty()) {
+    // The same cases secured (the learner's side as `learner`, the peers as `actor`).
+    json secured = {{"security_dir", o.security_dir},
+                    {"ingest", BenchIngest(o, config, dir, o.security_dir)},
+                    {"weights", json::array({BenchWeights(o, config, 1, dir, o.security_dir),
+                                             BenchWeights(o, config, 4, dir, o.security_dir)})}};
+    const auto ratio = [](const json& a, const json& b, const char* key) {
+      return a.contains(key) && b.contains(key) && b[key].get<double>() > 0
+                 ? a[key].get<double>() / b[key].get<double>()
+                 : 0.0;
+    };
+    secured["ingest_mb_per_s_vs_unsecured"] = ratio(secured["ingest"], out["ingest"], "mb_per_s");
+    out["secured"] = secured;
+  }
   if (o.updates > 0) out["end_to_end"] = BenchEndToEnd(o, config, dir);
   fs::remove_all(dir);
   return out;

@@ -19,11 +19,14 @@ struct TransportBenchOptions {
   int updates = 30;          // updates per end-to-end run (0: skip)
   std::vector<int> actors = {2};
   int domain = 210;
+  // DDS Security directory (deploy/security/make-certs.sh): ingest and weights are measured
+  // unsecured and then secured (reader/writer roles learner and actor), in one run.
+  std::string security_dir;
 };
 
 nlohmann::json BenchTransport(const TransportBenchOptions& options);
 // The peer processes: "chunk-writer" (sends chunks) and "weights-reader" (prints receive times).
 int TransportPeer(const std::string& role, const std::string& config_path, int count, int domain,
-                  const std::string& out_path);
+                  const std::string& out_path, const std::string& security_dir = "");
 
 }  // namespace locus::bench

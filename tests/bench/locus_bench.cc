@@ -193,6 +193,10 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   tr_cmd->add_option("--domain", tr.domain, "First DDS domain id to use")
       ->check(CLI::Range(0, 200));
+  tr_cmd
+      ->add_option("--security", tr.security_dir,
+                   "Also measure secured (deploy/security/make-certs.sh DIR), in the same run")
+      ->check(CLI::ExistingDirectory);
   tr_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* agent_cmd =
       app.add_subcommand("agent", "live agent decision latency over DDS (and in process)");
@@ -225,6 +229,8 @@ int main(int argc, char** argv) {
   peer_cmd->add_option("--count", peer_count)->required();
   peer_cmd->add_option("--domain", peer_domain)->required();
   peer_cmd->add_option("--out", peer_out);
+  std::string peer_security;
+  peer_cmd->add_option("--security", peer_security);
   CLI11_PARSE(app, argc, argv);
   if (agent_cmd->parsed()) {
     std::cout << locus::bench::BenchAgent(agent_config, agent_decisions, agent_domain).dump(2)
@@ -232,7 +238,8 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (peer_cmd->parsed())
-    return locus::bench::TransportPeer(peer_role, config_path, peer_count, peer_domain, peer_out);
+    return locus::bench::TransportPeer(peer_role, config_path, peer_count, peer_domain, peer_out,
+                                       peer_security);
   if (tr_cmd->parsed()) {
     tr.self = "/proc/self/exe";
     char buf[4096];
