@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Evaluates a trained team the way models/*/eval.json reports it: greedy episodes of each
 # scenario (reachable, unreachable, absent) at each source strength S of the paper's grid
-# (1e8, 5e8, 1e9), and the `uniform` lawnmower on reachable at each S for comparison, all on
+# (1e8, 5e8, 1e9), the sampled (stochastic) policy at S = 1e9, and the `uniform` lawnmower on
+# reachable at each S for comparison, all on
 # the run's config and the same evaluation seed, so both play the same boards. Prints one JSON
 # object.
 # Usage: deploy/eval_team.sh MODEL.pb CONFIG.textproto [EPISODES (1000)] [SEED (20261217)] > eval.json
@@ -30,6 +31,15 @@ for s in 1e8 5e8 1e9; do
     printf '"S=%s %s": ' "$s" "$scenario"
     run --model "$model" --config "$config" --scenario "$scenario" --strength "$s"
   done
+done
+printf '},\n"sampled_S=1e9": {\n'
+# The stochastic policy (what training plays) at S = 1e9, for the gap to the greedy one.
+first=1
+for scenario in reachable unreachable absent; do
+  [[ $first == 1 ]] || printf ',\n'
+  first=0
+  printf '"%s": ' "$scenario"
+  run --model "$model" --config "$config" --scenario "$scenario" --strength 1e9 --sample
 done
 printf '},\n"uniform": {\n'
 first=1

@@ -35,6 +35,7 @@ int main(int argc, char** argv) {
   std::optional<uint64_t> seed;
   std::string scenario_name;
   std::optional<double> strength;
+  bool sample = false;
   std::string episode_log_path;
   bool json_output = false;
   app.add_option("--policy", policy_name, "Policy to evaluate")->check(CLI::IsMember({"uniform"}));
@@ -52,6 +53,9 @@ int main(int argc, char** argv) {
   app.add_option("--strength", strength,
                  "Every source this strength S (the readings keep the config's normalisation)")
       ->check(CLI::PositiveNumber);
+  app.add_flag("--sample", sample,
+               "With --model: sample each action from the masked softmax (the stochastic policy "
+               "training plays) instead of the greedy argmax; seeded by --seed");
   app.add_option("--episode-log", episode_log_path, "Write one JSON object per step (JSON Lines)");
   app.add_flag("--json", json_output, "Print the summary as JSON");
   auto* forward =
@@ -146,8 +150,11 @@ int main(int argc, char** argv) {
                       eval_model_path, model->encoder->spec().height, model->encoder->spec().width,
                       config->env().height(), config->env().width()));
     locus::nn::SetNumThreads(1);  // batch-N decisions: one thread is fastest
+    // --sample: the stochastic policy, from its own stream of the evaluation seed.
     policy = std::make_unique<locus::learner::GreedyModelPolicy>(
-        &*model, fmt::format("model v{}", model->policy_version));
+        &*model, fmt::format("model v{}{}", model->policy_version, sample ? " (sampled)" : ""),
+        sample ? std::optional<uint64_t>(locus::DeriveSeed(options.seed, {0x5A3B1E}))
+               : std::nullopt);
   } else {
     policy = std::make_unique<locus::learner::UniformPolicy>();
   }

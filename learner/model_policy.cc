@@ -9,8 +9,10 @@
 
 namespace locus::learner {
 
-GreedyModelPolicy::GreedyModelPolicy(nn::ModelBundle* model, std::string name)
+GreedyModelPolicy::GreedyModelPolicy(nn::ModelBundle* model, std::string name,
+                                     std::optional<uint64_t> sample_seed)
     : model_(model), name_(std::move(name)) {
+  if (sample_seed) sampler_.emplace(*sample_seed);
   LOCUS_CHECK(model_ && model_->actor);
   LOCUS_CHECK(model_->actor->spec().embedding_dim == 0 || model_->encoder);
 }
@@ -38,6 +40,14 @@ void GreedyModelPolicy::Act(const env::State& state, std::span<int> actions) {
   nn::PolicyNet<float>& actor = *model_->actor;
   actor.Forward(obs_.data(), embedding_.data(), n);
   const float* logits = actor.head_output(actor.head_index("action"));
+  if (sampler_) {
+    log_probs_.resize(static_cast<size_t>(n) * A);
+    nn::MaskedLogSoftmax(logits, masks_.data(), n, A, log_probs_.data());
+    for (int a = 0; a < n; ++a)
+      actions[a] =
+          nn::SampleCategorical(log_probs_.data() + static_cast<size_t>(a) * A, A, *sampler_);
+    return;
+  }
   for (int a = 0; a < n; ++a)
     actions[a] = nn::MaskedArgmax(logits + static_cast<size_t>(a) * A, masks_.data() + a * A, A);
 }

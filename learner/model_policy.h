@@ -6,17 +6,22 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "common/nn/model_bundle.h"
+#include "common/rng.h"
 #include "learner/evaluate.h"
 
 namespace locus::learner {
 
 class GreedyModelPolicy : public TeamPolicy {
  public:
-  // `model` needs an actor and (if the actor takes an embedding) an encoder; not owned.
-  explicit GreedyModelPolicy(nn::ModelBundle* model, std::string name = "model");
+  // `model` needs an actor and (if the actor takes an embedding) an encoder; not owned. With
+  // `sample_seed`, each agent samples its action from the masked softmax (the stochastic policy
+  // that training plays) instead of taking the argmax, from an RNG of that seed.
+  explicit GreedyModelPolicy(nn::ModelBundle* model, std::string name = "model",
+                             std::optional<uint64_t> sample_seed = std::nullopt);
   std::string name() const override { return name_; }
   void BeginEpisode(const env::State& state) override;
   void Act(const env::State& state, std::span<int> actions) override;
@@ -24,6 +29,8 @@ class GreedyModelPolicy : public TeamPolicy {
  private:
   nn::ModelBundle* model_;
   std::string name_;
+  std::optional<Rng> sampler_;
+  std::vector<float> log_probs_;
   std::vector<float> layout_, embedding_, obs_;
   std::vector<uint8_t> masks_;
 };

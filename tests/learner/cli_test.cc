@@ -109,6 +109,13 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
                   dir_, "eval_strength");
   ASSERT_EQ(Wait(s), 0) << Slurp(s.err);
   EXPECT_EQ(nlohmann::json::parse(Slurp(s.out))["strength"].get<double>(), 5e8);
+  // --sample names the policy so.
+  Child sampled = Spawn(
+      {eval_, "--model", (run / "policy.pb").string(), "--episodes", "2", "--sample", "--json"},
+      dir_, "eval_sampled");
+  ASSERT_EQ(Wait(sampled), 0) << Slurp(sampled.err);
+  EXPECT_EQ(nlohmann::json::parse(Slurp(sampled.out))["policy"].get<std::string>(),
+            "model v" + std::to_string(updates + 3) + " (sampled)");
   std::ifstream steps(log);
   int records = 0;
   for (std::string line; std::getline(steps, line); ++records)

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -413,6 +414,37 @@ TEST_F(RolloutTest, GreedyPolicyIsTheMaskedArgmaxAndEvaluationIsRepeatable) {
   const EvalSummary b = EvaluateGreedy(bundle_, game_, 200, 3, 4);
   EXPECT_GT(a.overall.episodes, 0);
   EXPECT_EQ(a.ToJson(), b.ToJson());
+}
+
+TEST_F(RolloutTest, SampledPolicyDrawsFromTheMaskedSoftmaxRepeatablyPerSeed) {
+  // The untrained actor is near uniform: sampled actions vary, greedy ones do not; every sampled
+  // action is legal, and the same seed gives the same actions.
+  env::State state(game_);
+  state.Reset(99);
+  GreedyModelPolicy greedy(&bundle_), one(&bundle_, "s", 5), two(&bundle_, "s", 5),
+      other(&bundle_, "s", 6);
+  for (auto* p : {&greedy, &one, &two, &other}) p->BeginEpisode(state);
+  std::vector<int> g(2), x(2), y(2), z(2);
+  std::set<int> seen;
+  int differs_from_greedy = 0, differs_by_seed = 0;
+  std::vector<uint8_t> mask(env::kNumActions);
+  for (int i = 0; i < 200; ++i) {
+    greedy.Act(state, g);
+    one.Act(state, x);
+    two.Act(state, y);
+    other.Act(state, z);
+    ASSERT_EQ(x, y) << "same seed, call " << i;
+    for (int a = 0; a < 2; ++a) {
+      state.LegalActionMask(a, mask);
+      ASSERT_TRUE(mask[x[a]]) << "sampled a masked action";
+      seen.insert(x[a]);
+      differs_from_greedy += x[a] != g[a];
+      differs_by_seed += x[a] != z[a];
+    }
+  }
+  EXPECT_GE(seen.size(), 4u);
+  EXPECT_GT(differs_from_greedy, 100);
+  EXPECT_GT(differs_by_seed, 100);
 }
 
 TEST_F(RolloutTest, GreedyEvaluationRunsEveryEpisodeStartedWithinTheBudgetToItsEnd) {
