@@ -116,3 +116,33 @@ if(LOCUS_BUILD_TESTS)
   find_package(benchmark REQUIRED)
   add_subdirectory(tests)
 endif()
+
+# Installation (`cmake --install build/release --prefix /usr/local`, or the .deb of
+# `cpack -G DEB` in the build directory): the four programs, the DDS profiles (an installed
+# binary finds PREFIX/share/locus/dds/locus_profiles.xml without the source tree), the configs,
+# the set-up-free scripts and the trained models.
+include(GNUInstallDirs)
+install(TARGETS locus-learner locus-actor locus-agent locus-eval
+        RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES deploy/dds/locus_profiles.xml DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/dds)
+install(DIRECTORY deploy/configs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/configs
+        FILES_MATCHING PATTERN "*.textproto")
+install(PROGRAMS deploy/security/make-certs.sh deploy/plot_run.sh deploy/locus_model.py
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/scripts)
+install(DIRECTORY common/proto/ DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/proto/common/proto
+        FILES_MATCHING PATTERN "*.proto")
+install(FILES idl/locus.idl DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/idl)
+install(DIRECTORY models/ DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/models
+        FILES_MATCHING PATTERN "policy.pb" PATTERN "eval.json" PATTERN "README.md"
+        PATTERN "wip" EXCLUDE)
+
+set(CPACK_GENERATOR DEB)
+set(CPACK_PACKAGE_NAME locus)
+set(CPACK_PACKAGE_CONTACT "locus developers <locus@localhost>")
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
+    "Distributed actor-learner MADRL for radioactive source localization (Fast DDS)")
+# The Debian 12 runtime packages of the build dependencies.
+set(CPACK_DEBIAN_PACKAGE_DEPENDS
+    "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libstdc++6, libc6")
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+include(CPack)

@@ -148,6 +148,15 @@ Status CheckSecurity(const TransportOptions& o) {
 std::string DefaultProfilesFile() {
   if (const char* env = std::getenv("LOCUS_DDS_PROFILES"); env != nullptr && *env != '\0')
     return env;
+  // An installed binary (PREFIX/bin) finds PREFIX/share/locus/dds/locus_profiles.xml; a binary in
+  // the build tree, the source tree's file.
+  std::error_code ec;
+  const auto self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const auto installed =
+        self.parent_path().parent_path() / "share" / "locus" / "dds" / "locus_profiles.xml";
+    if (std::filesystem::exists(installed, ec)) return installed.string();
+  }
   return LOCUS_DDS_PROFILES_DEFAULT;
 }
 

@@ -67,6 +67,9 @@ Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id,
   ingest_ = ChunkIngest(log, config, std::move(expect),
                         std::max({0, options_.spawn_actors, options_.min_actors}));
   options_.transport.domain = options_.domain >= 0 ? options_.domain : config.dist().domain_id();
+  log_->info("DDS profiles: {}", options_.transport.profiles_file.empty()
+                                     ? dds::DefaultProfilesFile()
+                                     : options_.transport.profiles_file);
   auto transport = LearnerTransport::Create(options_.transport);
   if (!transport.ok()) return transport.status();
   transport_ = std::move(transport).value();

@@ -38,7 +38,9 @@ target_compile_definitions(dist_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:lo
 add_dependencies(dist_test locus-learner locus-actor locus-agent locus-eval)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
-                                                LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")
-add_dependencies(learner_test locus-learner locus-eval)
+                                                LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>"
+                                                LOCUS_BINARY_DIR="${PROJECT_BINARY_DIR}"
+                                                LOCUS_CMAKE="${CMAKE_COMMAND}")
+add_dependencies(learner_test locus-learner locus-eval locus-actor locus-agent)
 
 add_subdirectory(bench)
