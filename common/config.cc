@@ -213,8 +213,8 @@ Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(
       CheckRange("dist", "sync_patience_s", dist.sync_patience_s(), 0.1, 86400.0));
   if (dist.hung_actor_s() != 0.0)
-    LOCUS_RETURN_IF_ERROR(CheckRange("dist", "hung_actor_s", dist.hung_actor_s(),
-                                     dist.actor_timeout_s(), 86400.0));
+    LOCUS_RETURN_IF_ERROR(
+        CheckRange("dist", "hung_actor_s", dist.hung_actor_s(), dist.actor_timeout_s(), 86400.0));
   return Status::Ok();
 }
 
