@@ -166,6 +166,10 @@ Status RunDirectory::Begin(const config::LocusConfig& config, int64_t update) {
   run_id_ = std::move(run_id).value();
   train_csv_.open(path_ / "train.csv", std::ios::app);
   eval_csv_.open(path_ / "eval.csv", std::ios::app);
+  for (const auto& [stream, name] : {std::pair{&train_csv_, "train.csv"}, {&eval_csv_, "eval.csv"}})
+    if (!*stream)
+      return Internal(
+          fmt::format("cannot append to {}: {}", (path_ / name).string(), std::strerror(errno)));
   return Status::Ok();
 }
 

@@ -56,8 +56,8 @@ class RunDirectory {
   static StatusOr<RunDirectory> Open(const std::string& path, bool resume, bool log_to_stderr);
 
   // Starts the run's files once its config and the update it starts from are known: writes
-  // config.textproto, cuts train.csv and eval.csv back to `update` (a new run's get their
-  // headers), and reads run_id or creates it.
+  // config.textproto, cuts train.csv and eval.csv back to `update` (-1 for a new run: just their
+  // headers, whatever an aborted start left), and reads run_id or creates it.
   Status Begin(const config::LocusConfig& config, int64_t update);
 
   const std::filesystem::path& path() const { return path_; }

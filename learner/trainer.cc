@@ -509,7 +509,8 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
         "train.curriculum: only the serial learner (--serial) runs a curriculum so far; its "
         "actors would need the stage");
   nn::SetNumThreads(s.config_.model().threads());
-  LOCUS_RETURN_IF_ERROR(run->Begin(s.config_, s.update_));
+  // A new run keeps no row of an earlier start that never checkpointed (its eval at 0 included).
+  LOCUS_RETURN_IF_ERROR(run->Begin(s.config_, options.resume ? s.update_ : -1));
   Trainer trainer(*run, s, options);
   LOCUS_RETURN_IF_ERROR(trainer.Start());
   return trainer.Run();

@@ -647,6 +647,26 @@ std::vector<float> ActorOf(const std::string& dir, int update) {
   return std::vector<float>(b->actor->params().begin(), b->actor->params().end());
 }
 
+TEST(TrainerTest, ANewRunDropsTheRowsOfAnAbortedStart) {
+  // A start that died before its first checkpoint left an evaluation and an update row.
+  const config::LocusConfig config = TinyConfig();
+  const std::string dir = TempRunDir("aborted");
+  fs::create_directories(dir);
+  ASSERT_TRUE(WriteFileAtomic((fs::path(dir) / "eval.csv").string(), "update,x\n0,stale\n").ok());
+  ASSERT_TRUE(WriteFileAtomic((fs::path(dir) / "train.csv").string(), "update,x\n1,stale\n").ok());
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = dir;
+  opts.stop_after_updates = 2;
+  ASSERT_TRUE(TrainSerial(&config, opts).ok());
+  const auto eval = ReadCsv(fs::path(dir) / "eval.csv");
+  ASSERT_EQ(eval.size(), 3u);  // header, the evaluations at 0 and 96 env steps
+  EXPECT_EQ(eval[1][0], "0");
+  EXPECT_NE(eval[1][1], "stale");
+  EXPECT_EQ(ReadCsv(fs::path(dir) / "train.csv").size(), 3u);
+  fs::remove_all(dir);
+}
+
 TEST(TrainerTest, AveragedPolicyIsTheMeanOfTheLastUpdatesActors) {
   config::LocusConfig config = TinyConfig();
   config.mutable_train()->set_keep_checkpoints(10);
