@@ -69,24 +69,18 @@ Status ParseServer(const std::string& address,
   return Status::Ok();
 }
 
-// The certificate or key in a PEM file; null when it cannot be read or parsed.
 using X509Ptr = std::unique_ptr<X509, decltype(&X509_free)>;
 using KeyPtr = std::unique_ptr<EVP_PKEY, decltype(&EVP_PKEY_free)>;
 
-X509Ptr ReadCert(const std::string& path) {
+// The first PEM object of `path`, read with `read` (PEM_read_X509, PEM_read_PrivateKey); null
+// when the file cannot be opened or parsed.
+template <typename T>
+T* ReadPem(const std::string& path, T* (*read)(std::FILE*, T**, pem_password_cb*, void*)) {
   std::FILE* f = std::fopen(path.c_str(), "r");
-  if (f == nullptr) return X509Ptr(nullptr, X509_free);
-  X509* cert = PEM_read_X509(f, nullptr, nullptr, nullptr);
+  if (f == nullptr) return nullptr;
+  T* object = read(f, nullptr, nullptr, nullptr);
   std::fclose(f);
-  return X509Ptr(cert, X509_free);
-}
-
-KeyPtr ReadKey(const std::string& path) {
-  std::FILE* f = std::fopen(path.c_str(), "r");
-  if (f == nullptr) return KeyPtr(nullptr, EVP_PKEY_free);
-  EVP_PKEY* key = PEM_read_PrivateKey(f, nullptr, nullptr, nullptr);
-  std::fclose(f);
-  return KeyPtr(key, EVP_PKEY_free);
+  return object;
 }
 
 std::string SecurityFile(const TransportOptions& o, const std::string& name) {
@@ -98,7 +92,7 @@ StatusOr<X509Ptr> CheckCert(const std::string& path, X509* issuer, const std::st
   const std::string hint = " (make it with deploy/security/make-certs.sh)";
   if (!std::filesystem::exists(path))
     return InvalidArgument(fmt::format("security: {} is missing{}", path, hint));
-  X509Ptr cert = ReadCert(path);
+  X509Ptr cert(ReadPem(path, PEM_read_X509), X509_free);
   if (!cert) return InvalidArgument(fmt::format("security: {} is not a PEM certificate", path));
   if (X509_cmp_current_time(X509_get0_notAfter(cert.get())) < 0)
     return InvalidArgument(fmt::format("security: {} has expired{}", path, hint));
@@ -133,7 +127,7 @@ Status CheckSecurity(const TransportOptions& o) {
   const std::string key_path = SecurityFile(o, o.security_role + ".key.pem");
   if (!std::filesystem::exists(key_path))
     return InvalidArgument(fmt::format("security: {} is missing", key_path));
-  KeyPtr key = ReadKey(key_path);
+  KeyPtr key(ReadPem(key_path, PEM_read_PrivateKey), EVP_PKEY_free);
   if (!key) return InvalidArgument(fmt::format("security: {} is not a PEM private key", key_path));
   if (X509_check_private_key(cert->get(), key.get()) != 1)
     return InvalidArgument(fmt::format("security: {} is not the key of {}", key_path, cert_path));

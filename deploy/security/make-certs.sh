@@ -118,6 +118,20 @@ XML
 not_before="$(date -u +%Y-%m-%dT%H:%M:%S)"
 not_after="$(date -u -d "+$days days" +%Y-%m-%dT%H:%M:%S)"
 topics() { for t in "$@"; do echo "              <topic>$t</topic>"; done; }
+# An allow rule: KIND (publish or subscribe) on the topics that follow (none: no rule).
+rule() {
+  local kind="$1"
+  shift
+  [[ $# -gt 0 ]] || return 0
+  cat <<XML
+      <allow_rule>
+        <domains><id_range><min>0</min><max>232</max></id_range></domains>
+        <$kind><topics>
+$(topics "$@")
+        </topics></$kind>
+      </allow_rule>
+XML
+}
 grant() {
   local role="$1" publish="$2" subscribe="$3"
   cat <<XML
@@ -125,26 +139,8 @@ grant() {
       <subject_name>$(subject_dn "$role")</subject_name>
       <validity><not_before>$not_before</not_before><not_after>$not_after</not_after></validity>
 XML
-  if [[ -n "$publish" ]]; then
-    cat <<XML
-      <allow_rule>
-        <domains><id_range><min>0</min><max>232</max></id_range></domains>
-        <publish><topics>
-$(topics $publish)
-        </topics></publish>
-      </allow_rule>
-XML
-  fi
-  if [[ -n "$subscribe" ]]; then
-    cat <<XML
-      <allow_rule>
-        <domains><id_range><min>0</min><max>232</max></id_range></domains>
-        <subscribe><topics>
-$(topics $subscribe)
-        </topics></subscribe>
-      </allow_rule>
-XML
-  fi
+  rule publish $publish
+  rule subscribe $subscribe
   cat <<XML
       <default>DENY</default>
     </grant>
