@@ -11,8 +11,12 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 option(LOCUS_BUILD_TESTS "Build the GoogleTest suites and benchmarks" ON)
+# No test runs locus-bench: the sanitizer preset leaves it out.
+option(LOCUS_BUILD_BENCHMARKS "Build locus-bench (with LOCUS_BUILD_TESTS)" ON)
 option(LOCUS_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(LOCUS_NATIVE "Tune for the build machine (-march=native); off for portable binaries" ON)
+option(LOCUS_MPI "Data-parallel learner ranks over MPI (libopenmpi-dev); off: one learner process"
+       ON)
 option(LOCUS_ONEDNN "Run the float32 Conv2d and Linear kernels on oneDNN (libdnnl-dev); off: Eigen"
        ON)
 
@@ -41,6 +45,15 @@ find_package(nlohmann_json 3.11 REQUIRED)
 find_package(fastcdr REQUIRED)
 find_package(fastrtps 2.9 REQUIRED)
 find_program(FASTDDSGEN fastddsgen REQUIRED)
+if(LOCUS_MPI)
+  set(MPI_CXX_SKIP_MPICXX ON)  # the C API only: no deprecated C++ bindings
+  find_package(MPI COMPONENTS CXX)
+  if(NOT MPI_CXX_FOUND)
+    message(FATAL_ERROR "LOCUS_MPI is ON but MPI was not found: install it with `sudo apt-get "
+                        "install libopenmpi-dev openmpi-bin` (or run deploy/install-deps.sh), or "
+                        "configure with -DLOCUS_MPI=OFF for a learner of one process")
+  endif()
+endif()
 # oneDNN 2.x as packaged (libdnnl-dev, OpenMP runtime). Found by header and library rather than
 # its CMake package, which also requires the OpenCL headers (only recommended by libdnnl-dev,
 # and its GPU engine is not used here).
@@ -62,6 +75,42 @@ endif()
 # locus_warnings(TARGET): the project's warnings on one of its own targets.
 function(locus_warnings target)
   target_compile_options(${target} PRIVATE ${LOCUS_WARNINGS})
+endfunction()
+
+# Precompiled headers: CLI11, nlohmann/json, Eigen, spdlog, fmt, the standard library and the
+# generated config schema cost 1-10 s each to parse. One precompiled header of them serves the
+# programs (the mains and locus-bench) and one, with GoogleTest, the learner and distributed test
+# binaries; measured on the release build, each saves 3-20 s per file that uses it. The other
+# targets read fewer of these headers and compile faster without (loading a precompiled header
+# costs seconds too). Each is made by a target of one empty source (locus_pch_programs,
+# locus_pch_tests) with the flags of its users; -Winvalid-pch says so should a user's flags ever
+# stop matching. -DLOCUS_PCH=OFF builds without.
+option(LOCUS_PCH "Precompile the heavy headers of the programs and the larger tests" ON)
+set(LOCUS_PCH_HEADERS <algorithm> <array> <atomic> <chrono> <cmath> <cstdint> <cstdio> <cstring>
+    <filesystem> <fstream> <functional> <map> <memory> <mutex> <optional> <set> <sstream>
+    <string> <thread> <unordered_map> <utility> <vector> <Eigen/Core> <spdlog/spdlog.h>
+    <fmt/format.h> <CLI/CLI.hpp> <nlohmann/json.hpp> [["common/proto/config.pb.h"]])
+# locus_pch(TARGET programs|tests): TARGET uses that precompiled header.
+function(locus_pch target kind)
+  if(NOT LOCUS_PCH)
+    return()
+  endif()
+  set(owner locus_pch_${kind})
+  if(NOT TARGET ${owner})
+    set(source ${PROJECT_BINARY_DIR}/${owner}.cc)
+    file(CONFIGURE OUTPUT ${source} CONTENT "// Empty: its target makes a precompiled header.\n")
+    add_library(${owner} OBJECT ${source})
+    locus_warnings(${owner})
+    target_link_libraries(${owner} PRIVATE locus_common CLI11::CLI11 nlohmann_json::nlohmann_json)
+    if(kind STREQUAL "tests")
+      target_link_libraries(${owner} PRIVATE GTest::gtest GTest::gmock)
+      target_precompile_headers(${owner} PRIVATE ${LOCUS_PCH_HEADERS} <gtest/gtest.h> <gmock/gmock.h>)
+    else()
+      target_precompile_headers(${owner} PRIVATE ${LOCUS_PCH_HEADERS})
+    endif()
+  endif()
+  target_precompile_headers(${target} REUSE_FROM ${owner})
+  target_compile_options(${target} PRIVATE -Winvalid-pch)
 endfunction()
 
 add_subdirectory(common)

@@ -25,8 +25,10 @@ target_link_libraries(locus_agent PUBLIC locus_weights locus_env locus_idl)
 
 add_executable(locus-actor main_actor.cc)
 locus_warnings(locus-actor)
+locus_pch(locus-actor programs)
 target_link_libraries(locus-actor PRIVATE locus_actor CLI11::CLI11)
 
 add_executable(locus-agent main_agent.cc)
 locus_warnings(locus-agent)
+locus_pch(locus-agent programs)
 target_link_libraries(locus-agent PRIVATE locus_agent CLI11::CLI11)

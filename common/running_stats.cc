@@ -14,11 +14,15 @@ void RunningMeanStd::Update(const float* x, int64_t n) {
   const double batch_mean = sum / n;
   double sq = 0.0;
   for (int64_t i = 0; i < n; ++i) sq += (x[i] - batch_mean) * (x[i] - batch_mean);
-  const double batch_var = sq / n;
+  UpdateMoments(static_cast<double>(n), batch_mean, sq / n);
+}
+
+void RunningMeanStd::UpdateMoments(double n, double batch_mean, double batch_var) {
+  if (n <= 0) return;
   if (count_ == 0.0) {
     mean_ = batch_mean;
     var_ = batch_var;
-    count_ = static_cast<double>(n);
+    count_ = n;
     return;
   }
   const double total = count_ + n;

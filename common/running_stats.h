@@ -13,6 +13,9 @@ namespace locus {
 class RunningMeanStd {
  public:
   void Update(const float* x, int64_t n);
+  // The same from a batch's size, mean and population variance (the data-parallel learner
+  // computes them over every rank's values).
+  void UpdateMoments(double n, double batch_mean, double batch_var);
   double mean() const { return mean_; }
   double var() const { return var_; }
   double stddev() const;  // sqrt(var), at least 1e-4 (so targets never blow up)

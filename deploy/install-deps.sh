@@ -23,6 +23,8 @@ PACKAGES=(
   gnuplot-nox
   # DDS Security keys, certificates and signed documents (deploy/security/make-certs.sh)
   openssl
+  # data-parallel learner ranks (`mpirun -np R locus-learner`; docs/DISTRIBUTED.md)
+  libopenmpi-dev openmpi-bin
 )
 
 missing=()

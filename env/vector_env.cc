@@ -7,13 +7,13 @@
 namespace locus::env {
 
 VectorEnv::VectorEnv(std::shared_ptr<const Game> game, int num_envs, uint64_t seed,
-                     uint64_t stream_id)
+                     uint64_t stream_id, int first_env)
     : game_(std::move(game)) {
   LOCUS_CHECK(game_ != nullptr && num_envs > 0);
   envs_.reserve(num_envs);
   for (int e = 0; e < num_envs; ++e) {
     envs_.emplace_back(game_);
-    seed_streams_.emplace_back(DeriveSeed(seed, {stream_id, static_cast<uint64_t>(e)}));
+    seed_streams_.emplace_back(DeriveSeed(seed, {stream_id, static_cast<uint64_t>(first_env + e)}));
     episode_actions_.emplace_back();
     episode_actions_.back().reserve(static_cast<size_t>(game_->config().max_steps()) *
                                     game_->num_agents());

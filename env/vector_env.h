@@ -33,7 +33,10 @@ struct EnvSnapshot {
 class VectorEnv {
  public:
   // `stream_id` separates the streams of different actors sharing one run seed.
-  VectorEnv(std::shared_ptr<const Game> game, int num_envs, uint64_t seed, uint64_t stream_id);
+  // `first_env`: env e here draws the episodes of env first_env + e of (seed, stream_id), so that
+  // learner ranks that split num_envs envs between them play the envs of one process.
+  VectorEnv(std::shared_ptr<const Game> game, int num_envs, uint64_t seed, uint64_t stream_id,
+            int first_env = 0);
   VectorEnv(const VectorEnv&) = delete;
   VectorEnv& operator=(const VectorEnv&) = delete;
 

@@ -16,7 +16,7 @@ target_link_libraries(locus_pretrain PUBLIC locus_eval locus_env locus_common)
 # directory (run_dir.h), the session (session.h), the checkpoint codec (checkpoint.h) and the
 # CSV rows (metrics.h); serial mode collects with the acting side's rollout library.
 add_library(locus_training STATIC
-  gae.cc ppo.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc)
+  gae.cc ppo.cc collective.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc)
 locus_warnings(locus_training)
 target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
 
@@ -27,10 +27,24 @@ add_library(locus_dist STATIC
 locus_warnings(locus_dist)
 target_link_libraries(locus_dist PUBLIC locus_training locus_idl)
 
+# locus_mpi: the learner ranks over MPI (mpi_collective.h; its header does not include mpi.h,
+# and MPI's flags stay inside this library).
+if(LOCUS_MPI)
+  add_library(locus_mpi STATIC mpi_collective.cc)
+  locus_warnings(locus_mpi)
+  target_link_libraries(locus_mpi PUBLIC locus_common PRIVATE MPI::MPI_CXX)
+endif()
+
 add_executable(locus-eval main_eval.cc)
 locus_warnings(locus-eval)
+locus_pch(locus-eval programs)
 target_link_libraries(locus-eval PRIVATE locus_eval CLI11::CLI11)
 
 add_executable(locus-learner main_learner.cc)
 locus_warnings(locus-learner)
+locus_pch(locus-learner programs)
 target_link_libraries(locus-learner PRIVATE locus_dist locus_training locus_pretrain CLI11::CLI11)
+if(LOCUS_MPI)
+  target_link_libraries(locus-learner PRIVATE locus_mpi)
+  set_source_files_properties(main_learner.cc PROPERTIES COMPILE_DEFINITIONS LOCUS_MPI=1)
+endif()

@@ -19,7 +19,9 @@
 
 #include <atomic>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <thread>
 
@@ -39,6 +41,9 @@
 #include "learner/learner_transport.h"
 #include "learner/run_dir.h"
 #include "learner/trainer.h"
+#if LOCUS_MPI
+#include "learner/mpi_collective.h"
+#endif
 
 namespace {
 
@@ -219,15 +224,40 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     return Fail("--spawn-actors is for the distributed learner; drop --serial");
   if (!resume_dir.empty() && !out_dir.empty() && out_dir != resume_dir)
     return Fail("--resume RUN_DIR continues that run in place; leave out --out");
+  locus::learner::TrainerOptions options;
+  // Data-parallel learner ranks: `mpirun -np R locus-learner --serial ...` (or srun).
+  bool leader = true;
+  std::function<void()> abort_ranks;  // ends every rank (one that fails alone would hang them)
+#if LOCUS_MPI
+  std::unique_ptr<locus::learner::MpiCollective> mpi;
+  if (locus::learner::LaunchedByMpi()) {
+    auto created = locus::learner::MpiCollective::Create(nullptr, nullptr);
+    if (!created.ok()) return Fail(created.status().message());
+    mpi = std::move(created).value();
+    if (mpi->size() > 1 && !dist.serial)
+      return Fail(
+          "learner ranks (mpirun -np R) run the serial learner only so far: add --serial (the "
+          "distributed learner takes one process; its actors scale over DDS)");
+    if (mpi->size() > 1) {
+      options.ranks = mpi.get();
+      leader = mpi->rank() == 0;
+      abort_ranks = [&mpi] { mpi->Abort(1); };
+    }
+  }
+#else
+  if (std::getenv("OMPI_COMM_WORLD_SIZE") != nullptr || std::getenv("PMI_SIZE") != nullptr)
+    return Fail(
+        "this locus-learner was built without MPI (LOCUS_MPI=OFF): it cannot run as "
+        "learner ranks");
+#endif
   // First SIGINT/SIGTERM: the trainer checkpoints and stops; a second one kills as usual.
   const std::atomic<bool>& stop = locus::InstallStopSignals();
-  locus::learner::TrainerOptions options;
   options.run_dir = resume_dir.empty() ? out_dir : resume_dir;
   // Start or resume: --out on a directory that holds a run continues it (with --config, which
   // may change only train, dist and model.threads), so that a scheduler can requeue the same
   // command line after a pre-emption or a crash.
   options.resume = !resume_dir.empty() || !locus::learner::ListCheckpoints(out_dir).empty();
-  if (resume_dir.empty() && options.resume)
+  if (resume_dir.empty() && options.resume && leader)
     std::cerr << "locus-learner: " << out_dir << " holds a run: resuming it" << std::endl;
   options.stop_after_updates = stop_after_updates;
   options.stop = &stop;
@@ -252,7 +282,14 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
   }
   auto result = locus::learner::TrainSerial(config_path.empty() ? nullptr : &config, options);
   source.reset();  // stops the spawned actors
+  if (!result.ok() && abort_ranks) {
+    // The other ranks may wait in a collective for this one: end them all.
+    std::cerr << "locus-learner (rank " << options.ranks->rank()
+              << "): " << result.status().message() << std::endl;
+    abort_ranks();
+  }
   if (!result.ok()) return Fail(result.status().message());
+  if (!leader) return result->interrupted ? 130 : 0;
   std::cout << nlohmann::json({{"command", "train"},
                                {"run_dir", options.run_dir},
                                {"updates", result->updates},

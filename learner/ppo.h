@@ -22,6 +22,7 @@
 #include "common/running_stats.h"
 #include "common/status.h"
 #include "env/types.h"
+#include "learner/collective.h"
 
 namespace locus::learner {
 
@@ -67,17 +68,28 @@ class PpoUpdater {
   const RunningMeanStd& value_norm() const { return value_norm_; }
   // A flag checked between minibatches (may be null).
   void set_stop(const std::atomic<bool>* stop) { stop_ = stop; }
+  // Data-parallel learner ranks (null or one rank: this process alone). Each rank's rollout is
+  // its share of the streams of one rollout (rank order: rank 0 has the first streams), all of
+  // the same steps. An update over R ranks then takes the steps that one rank would take on
+  // the whole rollout: the same minibatches, each rank computing the gradients of its share and
+  // the ranks summing them, then the same clipped Adam step everywhere; the advantage, return
+  // and value-normaliser statistics are the whole rollout's. `shuffle` must be in the same state
+  // on every rank.
+  void set_collective(Collective* collective) { collective_ = collective; }
 
  private:
   config::PpoConfig config_;
   nn::ModelBundle* model_;
   nn::Adam<float> actor_opt_, critic_opt_;
   RunningMeanStd value_norm_;
-  // Fills st->scenarios from the rollout's scenario tags (after GAE).
+  // Fills st->scenarios from the rollout's scenario tags (after GAE), over every rank.
   void ScenarioStatistics(const actor::RolloutBuffer& ro, PpoUpdateStats* st) const;
 
   const std::atomic<bool>* stop_ = nullptr;
+  Collective* collective_ = nullptr;
   std::vector<float> advantages_, returns_, targets_, old_values_;
+  std::vector<float> grad_pack_;        // both networks' gradients, summed over ranks at once
+  std::vector<double> mb_sum_, mb_sq_;  // per-minibatch advantage sums (data-parallel)
   std::vector<int64_t> order_;
   // Minibatch gather buffers.
   std::vector<float> mb_actor_, mb_critic_, mb_emb_, mb_logp_, mb_adv_, mb_ret_, mb_oldv_;
@@ -88,8 +100,12 @@ class PpoUpdater {
 
 // ppo.normalize_advantages_by_scenario: standardises the advantages of each scenario (mean 0,
 // unbiased standard deviation 1); samples of an unknown scenario (or beyond `scenario`) form one
-// group.
-void NormalizeAdvantagesByScenario(std::span<const uint8_t> scenario, std::span<float> advantages);
+// group. With `ranks`, the statistics are those of every rank's advantages together.
+void NormalizeAdvantagesByScenario(std::span<const uint8_t> scenario, std::span<float> advantages,
+                                   Collective* ranks = nullptr);
+
+// Streams [first, first + count) of `ro` (every step): one rank's share of a rollout.
+actor::RolloutBuffer SliceStreams(const actor::RolloutBuffer& ro, int first, int count);
 
 // Fraction of the variance of `targets` that `predictions` explain (nan when targets are constant).
 double ExplainedVariance(const float* predictions, const float* targets, int64_t n);

@@ -155,8 +155,20 @@ StatusOr<RunDirectory> RunDirectory::Open(const std::string& path, bool resume,
   return run;
 }
 
+RunDirectory RunDirectory::Follower(const std::string& path, int rank) {
+  RunDirectory run;
+  run.path_ = fs::path(path);
+  run.follower_ = true;
+  auto sink = std::make_shared<spdlog::sinks::stderr_color_sink_mt>();
+  run.log_ = std::make_shared<spdlog::logger>(fmt::format("rank {}", rank), sink);
+  run.log_->set_pattern(fmt::format("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] [rank {}] %v", rank));
+  run.log_->set_level(spdlog::level::warn);
+  return run;
+}
+
 Status RunDirectory::Begin(const config::LocusConfig& config, int64_t update) {
   keep_checkpoints_ = config.train().keep_checkpoints();
+  if (follower_) return Status::Ok();
   LOCUS_RETURN_IF_ERROR(
       WriteFileAtomic((path_ / "config.textproto").string(), ConfigToText(config)));
   LOCUS_RETURN_IF_ERROR(TruncateCsv(path_ / "train.csv", TrainHeader(), update));
@@ -173,15 +185,20 @@ Status RunDirectory::Begin(const config::LocusConfig& config, int64_t update) {
   return Status::Ok();
 }
 
-void RunDirectory::AppendTrain(const std::string& row) { train_csv_ << row << "\n" << std::flush; }
+void RunDirectory::AppendTrain(const std::string& row) {
+  if (!follower_) train_csv_ << row << "\n" << std::flush;
+}
 
-void RunDirectory::AppendEval(const std::string& row) { eval_csv_ << row << "\n" << std::flush; }
+void RunDirectory::AppendEval(const std::string& row) {
+  if (!follower_) eval_csv_ << row << "\n" << std::flush;
+}
 
 std::string RunDirectory::CheckpointPath(int64_t update) const {
   return (path_ / "checkpoints" / CheckpointName(update)).string();
 }
 
 Status RunDirectory::WriteCheckpoint(const model::ModelFile& checkpoint) {
+  if (follower_) return Status::Ok();
   LOCUS_RETURN_IF_ERROR(
       nn::WriteModelFile(CheckpointPath(checkpoint.training().update()), checkpoint));
   const std::vector<fs::path> all = Checkpoints();
@@ -194,6 +211,7 @@ Status RunDirectory::WriteCheckpoint(const model::ModelFile& checkpoint) {
 std::string RunDirectory::PolicyPath() const { return (path_ / "policy.pb").string(); }
 
 Status RunDirectory::WritePolicy(const model::ModelFile& policy) const {
+  if (follower_) return Status::Ok();
   return nn::WriteModelFile(PolicyPath(), policy);
 }
 

@@ -54,6 +54,11 @@ class RunDirectory {
   // learner on it is refused, with the holder's pid and host. The log goes to learner.log
   // (appended to) and, with `log_to_stderr`, to the terminal.
   static StatusOr<RunDirectory> Open(const std::string& path, bool resume, bool log_to_stderr);
+  // A data-parallel learner rank other than 0 (learner/collective.h): it reads the run directory
+  // (its encoder and checkpoints) and writes nothing there; rank 0 holds the lock and writes.
+  // Its log shows warnings and errors on the terminal, prefixed with the rank.
+  static RunDirectory Follower(const std::string& path, int rank);
+  bool follower() const { return follower_; }
 
   // Starts the run's files once its config and the update it starts from are known: writes
   // config.textproto, cuts train.csv and eval.csv back to `update` (-1 for a new run: just their
@@ -83,6 +88,7 @@ class RunDirectory {
   std::string run_id_;
   int64_t keep_checkpoints_ = 0;
   std::ofstream train_csv_, eval_csv_;
+  bool follower_ = false;
 };
 
 }  // namespace locus::learner

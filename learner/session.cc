@@ -78,6 +78,24 @@ Status Session::Restore(const model::ModelFile& file) {
   return Status::Ok();
 }
 
+void Session::ShardEnvs(int rank, int ranks) {
+  LOCUS_CHECK(venv_ && ranks >= 1 && rank >= 0 && rank < ranks);
+  const int total = config_.ppo().num_envs();
+  LOCUS_CHECK_MSG(total >= ranks, "fewer ppo.num_envs than learner ranks");
+  const int first = static_cast<int>(int64_t{total} * rank / ranks);
+  const int count = static_cast<int>(int64_t{total} * (rank + 1) / ranks) - first;
+  if (rank > 0)
+    action_rng_ = Rng(DeriveSeed(config_.seed(), {kActionStream, static_cast<uint64_t>(rank),
+                                                  static_cast<uint64_t>(update_)}));
+  if (count == total) return;
+  sharded_ = true;
+  worker_.reset();
+  venv_ = std::make_unique<env::VectorEnv>(StageGame(stage_), count, config_.seed(),
+                                           kTrainEnvStream, first);
+  worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
+  venv_->Reset();
+}
+
 std::shared_ptr<const env::Game> Session::StageGame(int stage) const {
   if (stage >= config_.train().curriculum_size()) return game_;
   config::EnvConfig env = CurriculumEnv(config_, stage);
@@ -126,7 +144,9 @@ model::ModelFile Session::Checkpoint() {
   *t->mutable_action_rng() = RngToProto(action_rng_);
   *t->mutable_shuffle_rng() = RngToProto(shuffle_rng_);
   if (venv_) {
-    EnvsToProto(venv_->Snapshot(), *t);
+    // Ranks' shares of the envs are not one process's envs: their checkpoint has none (a resume
+    // starts fresh episodes, as after the distributed learner).
+    if (!sharded_) EnvsToProto(venv_->Snapshot(), *t);
     if (stage_ > 0) t->set_curriculum_stage(stage_);
   }
   *t->mutable_value_norm() = updater_.value_norm().ToProto();

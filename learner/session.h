@@ -37,6 +37,10 @@ class Session {
   bool AdvanceCurriculum();
   // The curriculum stage the environments play (curriculum_size(): env itself).
   int curriculum_stage() const { return stage_; }
+  // Data-parallel learner rank `rank` of `ranks` (serial mode): the session plays its share of
+  // the ppo.num_envs envs (rank r: a contiguous block, the envs one process would play there),
+  // fresh episodes in each; ranks other than 0 draw their actions from streams of their own.
+  void ShardEnvs(int rank, int ranks);
 
   model::ModelFile Checkpoint();
   // The weights the actors get: the networks, the config and the value normaliser.
@@ -55,6 +59,7 @@ class Session {
   std::vector<float> average_;  // the running mean of the actor's weights (its params' layout)
   int64_t averaged_ = 0;        // updates in it
   int stage_ = 0;               // train.curriculum stage of venv_'s game
+  bool sharded_ = false;        // venv_ is a learner rank's share of the envs
 
  private:
   // The game of curriculum stage `stage` (game_ itself past the last stage).

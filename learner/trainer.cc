@@ -163,7 +163,8 @@ class Trainer {
                        config_.ppo().num_envs()),
         env_steps_per_update_(int64_t{steps_per_env_} * config_.ppo().num_envs()),
         total_(config_.train().total_env_steps()),
-        eval_seed_(config_.seed() + config_.eval().seed_offset()) {}
+        eval_seed_(config_.seed() + config_.eval().seed_offset()),
+        ranks_(options.ranks != nullptr && options.ranks->size() > 1 ? options.ranks : nullptr) {}
 
   // Hands the stop flag on, attaches the experience source and logs what the run does.
   Status Start();
@@ -203,6 +204,10 @@ class Trainer {
   Status Fail(const Status& err);
   TrainResult Finish(bool interrupted);
   double LearningRate() const;
+  // Rank 0 of data-parallel learner ranks, or the only process: it evaluates and writes.
+  bool Leader() const { return ranks_ == nullptr || ranks_->rank() == 0; }
+  // Every rank_check_every updates: the ranks' weights must hash alike.
+  Status CheckRanks() const;
 
   RunDirectory& run_;
   Session& s_;
@@ -212,6 +217,7 @@ class Trainer {
   const int steps_per_env_;
   const int64_t env_steps_per_update_, total_;
   const uint64_t eval_seed_;
+  Collective* const ranks_;  // null: this process alone
   LearnerProgress progress_;
   std::optional<model::ModelFile> weights_;  // the latest published (distributed learner)
   TimeSplit time_;                           // this process's updates
@@ -225,7 +231,13 @@ class Trainer {
 Status Trainer::Start() {
   if (s_.worker_) s_.worker_->set_stop(options_.stop);
   s_.updater_.set_stop(options_.stop);
+  s_.updater_.set_collective(ranks_);
   const auto& ppo = config_.ppo();
+  if (ranks_ != nullptr)
+    log_.info(
+        "data-parallel learner: {}; each rank runs about {} of the {} envs and computes "
+        "the gradients of its share of every minibatch",
+        ranks_->Describe(), ppo.num_envs() / ranks_->size(), ppo.num_envs());
   if (options_.source) {
     LOCUS_RETURN_IF_ERROR(options_.source->Attach(&log_, run_.run_id(), config_));
     log_.info(
@@ -264,6 +276,7 @@ StatusOr<TrainResult> Trainer::Run() {
       interrupted = true;
       break;
     }
+    if (Status same = CheckRanks(); !same.ok()) return Fail(same);
     const auto publish_start = Clock::now();
     if (Status published = Publish(); !published.ok()) return Fail(published);
     r.publish_s = Since(publish_start);
@@ -307,9 +320,31 @@ StatusOr<bool> Trainer::Collect(UpdateRecord& r) {
   if (options_.source == nullptr) {
     if (s_.AdvanceCurriculum()) log_.info("{}", CurriculumLine());
     r.collect.env_steps = env_steps_per_update_;
-    return s_.worker_->Collect(steps_per_env_, s_.action_rng_, s_.updater_.value_scale(),
-                               s_.rollout_,
-                               [&](const env::EpisodeStats& st) { r.episodes.Add(st); });
+    const bool complete =
+        s_.worker_->Collect(steps_per_env_, s_.action_rng_, s_.updater_.value_scale(), s_.rollout_,
+                            [&](const env::EpisodeStats& st) { r.episodes.Add(st); });
+    if (ranks_ == nullptr) return complete;
+    // Every rank's episodes, and a stop any rank saw (then every rank stops here).
+    ScenarioSummary& e = r.episodes;
+    std::array<double, 9> sums{complete ? 0.0 : 1.0,
+                               static_cast<double>(e.episodes),
+                               static_cast<double>(e.successes),
+                               e.total_length,
+                               e.total_cost,
+                               e.total_return,
+                               static_cast<double>(e.wrong_absent_flags),
+                               static_cast<double>(e.wrong_unreachable_flags),
+                               static_cast<double>(e.timeouts)};
+    ranks_->Sum(sums);
+    e.episodes = static_cast<int64_t>(sums[1]);
+    e.successes = static_cast<int64_t>(sums[2]);
+    e.total_length = sums[3];
+    e.total_cost = sums[4];
+    e.total_return = sums[5];
+    e.wrong_absent_flags = static_cast<int64_t>(sums[6]);
+    e.wrong_unreachable_flags = static_cast<int64_t>(sums[7]);
+    e.timeouts = static_cast<int64_t>(sums[8]);
+    return sums[0] == 0.0;
   }
   if (!weights_) weights_ = s_.Weights();  // the first update's (later ones come with Publish)
   return options_.source->Collect(*weights_, s_.rollout_, r.episodes, r.collect);
@@ -347,7 +382,24 @@ void Trainer::Account(UpdateRecord& r, double wall) {
   r.value_scale = s_.updater_.value_scale();
 }
 
+Status Trainer::CheckRanks() const {
+  if (ranks_ == nullptr || options_.rank_check_every <= 0 ||
+      s_.update_ % options_.rank_check_every != 0)
+    return Status::Ok();
+  const uint64_t mine =
+      HashFloats(s_.bundle_.actor->params()) * 31 + HashFloats(s_.bundle_.critic->params());
+  const std::vector<int64_t> all = ranks_->AllGather(static_cast<int64_t>(mine));
+  for (int r = 1; r < ranks_->size(); ++r)
+    if (all[r] != all[0])
+      return Internal(fmt::format(
+          "the learner ranks diverged at update {}: rank {}'s weights differ from rank 0's "
+          "(hash {:016x} against {:016x}); do all ranks run the same binary and config?",
+          s_.update_, r, static_cast<uint64_t>(all[r]), static_cast<uint64_t>(all[0])));
+  return Status::Ok();
+}
+
 std::string Trainer::Evaluate() {
+  if (!Leader()) return std::string();  // rank 0 evaluates for the run
   const auto start = Clock::now();
   const EvalSummary e =
       EvaluateGreedy(s_.bundle_, s_.game_, config_.eval().test_env_steps(), eval_seed_);
@@ -492,23 +544,73 @@ TrainResult Trainer::Finish(bool interrupted) {
 }  // namespace
 
 StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const TrainerOptions& options) {
-  auto run = RunDirectory::Open(options.run_dir, options.resume, options.log_to_stderr);
-  if (!run.ok()) return run.status();
-  // The run's config and networks: from the newest valid checkpoint, or new.
-  auto session = options.resume ? ResumeSession(given, *run, options.source == nullptr)
-                                : NewSession(given, options, run->log());
-  if (!session.ok()) return session.status();
-  if (*session == nullptr) {
+  Collective* ranks =
+      options.ranks != nullptr && options.ranks->size() > 1 ? options.ranks : nullptr;
+  if (ranks != nullptr && options.source != nullptr)
+    return InvalidArgument(
+        "data-parallel learner ranks (mpirun -np R) run the serial learner (--serial) only so "
+        "far");
+  const bool leader = ranks == nullptr || ranks->rank() == 0;
+  std::optional<RunDirectory> run;
+  std::unique_ptr<Session> session;
+  // Rank 0 opens (creates, locks) the run directory and makes the session first: it may
+  // pre-train the layout encoder, which the other ranks then read from the run directory.
+  const auto start = [&]() -> Status {
+    if (leader) {
+      auto opened = RunDirectory::Open(options.run_dir, options.resume, options.log_to_stderr);
+      if (!opened.ok()) return opened.status();
+      run.emplace(std::move(opened).value());
+    } else {
+      run.emplace(RunDirectory::Follower(options.run_dir, ranks->rank()));
+    }
+    auto made = options.resume ? ResumeSession(given, *run, options.source == nullptr)
+                               : NewSession(given, options, run->log());
+    if (!made.ok()) return made.status();
+    session = std::move(made).value();
+    return Status::Ok();
+  };
+  Status started = leader ? start() : Status::Ok();
+  if (ranks != nullptr) {
+    // Every rank makes the same two gathers unless rank 0 did not start (then none goes on).
+    // 0: started, 1: failed, 2: stopped before it had a session.
+    const auto outcome = [&] {
+      return static_cast<int64_t>(!started.ok() ? 1 : (session == nullptr ? 2 : 0));
+    };
+    const std::vector<int64_t> first = ranks->AllGather(leader ? outcome() : 0);
+    if (first[0] == 1 && !leader)
+      return Status(StatusCode::kUnavailable,
+                    "learner rank 0 could not start the run (its log says why)");
+    if (first[0] == 0) {
+      if (!leader) started = start();
+      const std::vector<int64_t> all = ranks->AllGather(outcome());
+      for (int r = 0; r < ranks->size(); ++r)
+        if (all[r] != 0 && outcome() == 0)
+          return Status(
+              StatusCode::kUnavailable,
+              fmt::format("learner rank {} could not start the run (its log says why)", r));
+    }
+  }
+  if (!started.ok()) return started;
+  if (session == nullptr) {
     TrainResult stopped;
     stopped.interrupted = true;
     return stopped;
   }
-  Session& s = **session;
+  Session& s = *session;
   if (options.source && s.config_.train().curriculum_size() > 0)
     return InvalidArgument(
         "train.curriculum: only the serial learner (--serial) runs a curriculum so far; its "
         "actors would need the stage");
   nn::SetNumThreads(s.config_.model().threads());
+  if (ranks != nullptr) {
+    if (s.config_.ppo().num_envs() < ranks->size())
+      return InvalidArgument(fmt::format("ppo.num_envs = {} is fewer than the {} learner ranks",
+                                         s.config_.ppo().num_envs(), ranks->size()));
+    // A resumed run's environments were rank 0's alone: every rank starts fresh episodes.
+    s.ShardEnvs(ranks->rank(), ranks->size());
+    ranks->Broadcast(s.bundle_.actor->params(), 0);
+    ranks->Broadcast(s.bundle_.critic->params(), 0);
+  }
   // A new run keeps no row of an earlier start that never checkpointed (its eval at 0 included).
   LOCUS_RETURN_IF_ERROR(run->Begin(s.config_, options.resume ? s.update_ : -1));
   Trainer trainer(*run, s, options);

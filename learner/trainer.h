@@ -20,6 +20,7 @@
 #include "common/proto/config.pb.h"
 #include "common/proto/model.pb.h"
 #include "common/status.h"
+#include "learner/collective.h"
 #include "learner/evaluate.h"
 
 namespace spdlog {
@@ -74,6 +75,13 @@ struct TrainerOptions {
   const std::atomic<bool>* stop = nullptr;  // set by a signal handler: checkpoint and stop
   bool log_to_stderr = true;
   ExperienceSource* source = nullptr;  // null: serial mode
+  // Data-parallel learner ranks (serial mode; null or one rank: this process alone). Each rank
+  // runs its share of ppo.num_envs, and the ranks average every minibatch's gradients
+  // (PpoUpdater::set_collective). Rank 0 writes the run directory, evaluates and checkpoints;
+  // the others write nothing. Every `rank_check_every` updates the ranks compare a hash of
+  // their weights and the run ends with an error if they differ.
+  Collective* ranks = nullptr;
+  int rank_check_every = 10;
 };
 
 // Where this process's training loop spent its wall time (a resumed run's earlier time is not

@@ -93,7 +93,10 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
   LOCUS_CHECK(n > 0);
   MaskedLogSoftmax(logits, mb.masks, n, k, logp);
   double adv_mean = 0.0, adv_std = 1.0;
-  if (o.normalize_advantages && n > 1) {
+  if (o.external_advantage_stats) {
+    adv_mean = o.advantage_mean;
+    adv_std = o.advantage_std;
+  } else if (o.normalize_advantages && n > 1) {
     for (int i = 0; i < n; ++i) adv_mean += mb.advantages[i];
     adv_mean /= n;
     double var = 0.0;
@@ -103,7 +106,7 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
   } else if (o.normalize_advantages) {
     adv_mean = 0.0;
   }
-  const double inv_n = 1.0 / n;
+  const double inv_n = 1.0 / (o.batch_size > 0 ? o.batch_size : n);
   PpoLossStats s;
   for (int i = 0; i < n; ++i) {
     const T* lp = logp + i * k;

@@ -43,6 +43,14 @@ struct PpoLossOptions {
   double value_clip = 0.2;
   bool normalize_advantages = true;  // per minibatch: (A - mean) / (std + 1e-8)
   double advantage_clip = 0.0;       // > 0: the (normalised) advantages clipped to [-c, c]
+  // Data-parallel learner ranks, each with its share of a minibatch: the loss (and its
+  // gradients and statistics) is averaged over `batch_size` samples rather than this share's,
+  // and with `external_advantage_stats` the advantages are standardised with the whole
+  // minibatch's mean and deviation (over every rank) instead of the share's. Summing the ranks'
+  // results then gives the whole minibatch's.
+  int batch_size = 0;  // 0: the minibatch's own size
+  bool external_advantage_stats = false;
+  double advantage_mean = 0.0, advantage_std = 1.0;
 };
 
 template <typename T>

@@ -2,6 +2,9 @@
 add_executable(locus-bench locus_bench.cc bench_nn.cc bench_train.cc bench_transport.cc bench_agent.cc
                            alloc_counter.cc)
 locus_warnings(locus-bench)
+locus_pch(locus-bench programs)
+# It replaces operator new and delete: no precompiled standard library in it.
+set_source_files_properties(alloc_counter.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 target_link_libraries(locus-bench PRIVATE locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
   nlohmann_json::nlohmann_json)
 # `transport` spawns actors for its end-to-end case.

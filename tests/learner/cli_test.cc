@@ -187,5 +187,73 @@ TEST_F(CliTest, BadArgumentsNameTheProblem) {
   }
 }
 
+// Data-parallel learner ranks: `mpirun -np 2 locus-learner --serial` trains the run as one
+// process would lay it out (rank 0 alone writes the run directory), a rank that cannot start
+// takes the others down with a message that names it, and a resume may change the rank count.
+TEST_F(CliTest, TwoLearnerRanksTrainAndOneResumes) {
+  const std::string mpirun = LOCUS_MPIEXEC;
+  if (mpirun.empty()) GTEST_SKIP() << "built without MPI (LOCUS_MPI=OFF)";
+  std::string text = kTinyConfigText;
+  text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 480");
+  const std::string config = (dir_ / "ten_updates.textproto").string();
+  ASSERT_TRUE(WriteFileAtomic(config, text).ok());
+  const std::vector<std::string> ranks = {mpirun,
+                                          "--allow-run-as-root",
+                                          "--oversubscribe",
+                                          "-np",
+                                          "2",
+                                          "--mca",
+                                          "btl",
+                                          "self,vader",
+                                          "--mca",
+                                          "oob_tcp_if_include",
+                                          "lo",
+                                          learner_,
+                                          "--serial"};
+  const fs::path run = dir_ / "ranks";
+  std::vector<std::string> train = ranks;
+  train.insert(train.end(), {"--config", config, "--out", run.string()});
+  Child c = Spawn(train, dir_, "ranks");
+  ASSERT_EQ(Wait(c), 0) << Slurp(c.err);
+  // One summary (rank 0's), ten updates, every row once, the hash check passed at update 10.
+  const auto summary = nlohmann::json::parse(Slurp(c.out));
+  EXPECT_EQ(summary["updates"].get<int64_t>(), 10);
+  EXPECT_EQ(CsvRows(run / "train.csv"), 10);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr("data-parallel learner: MPI"));
+  EXPECT_THAT(log, HasSubstr("2 ranks"));
+  EXPECT_THAT(log, HasSubstr("done after update 10"));
+  // Every update's episodes are both ranks' (4 envs, 12-step episodes, 48 env steps per update).
+  auto policy = nn::ModelBundle::Load((run / "policy.pb").string());
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  EXPECT_EQ(policy->policy_version, 10);
+  EXPECT_EQ(Slurp(c.err).find("[rank 1]"), std::string::npos) << Slurp(c.err);
+
+  // One process resumes the two ranks' run (fresh episodes: the ranks' checkpoints hold none).
+  text.replace(text.find("total_env_steps: 480"), 20, "total_env_steps: 576");
+  ASSERT_TRUE(WriteFileAtomic(config, text).ok());
+  Child one =
+      Spawn({learner_, "--serial", "--resume", run.string(), "--config", config}, dir_, "one");
+  ASSERT_EQ(Wait(one), 0) << Slurp(one.err);
+  EXPECT_EQ(nlohmann::json::parse(Slurp(one.out))["updates"].get<int64_t>(), 12);
+  EXPECT_EQ(CsvRows(run / "train.csv"), 12);
+
+  // Ranks that cannot start (the run directory is in use) end together, naming the cause.
+  Child holder =
+      Spawn({learner_, "--serial", "--config", config_, "--out", (dir_ / "held").string()}, dir_,
+            "holder");
+  ASSERT_TRUE(
+      WaitFor([&] { return CsvRows(dir_ / "held" / "train.csv") >= 1; }, std::chrono::seconds(120)))
+      << Slurp(holder.err);
+  std::vector<std::string> refused = ranks;
+  refused.insert(refused.end(), {"--config", config_, "--out", (dir_ / "held").string()});
+  Child r = Spawn(refused, dir_, "refused");
+  EXPECT_NE(Wait(r), 0);
+  EXPECT_THAT(Slurp(r.err), HasSubstr("in use by another learner"));
+  EXPECT_THAT(Slurp(r.err), HasSubstr("learner rank 0 could not start the run"));
+  ASSERT_EQ(kill(holder.pid, SIGINT), 0);
+  EXPECT_EQ(Wait(holder), 130);
+}
+
 }  // namespace
 }  // namespace locus::learner

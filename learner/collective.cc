@@ -1,0 +1,20 @@
+#include "learner/collective.h"
+
+#include <cstring>
+
+namespace locus::learner {
+
+uint64_t HashFloats(std::span<const float> values) {
+  uint64_t h = 0xcbf29ce484222325ULL;
+  for (const float v : values) {
+    uint32_t bits;
+    std::memcpy(&bits, &v, sizeof bits);
+    for (int k = 0; k < 4; ++k) {
+      h ^= (bits >> (8 * k)) & 0xffU;
+      h *= 0x100000001b3ULL;
+    }
+  }
+  return h;
+}
+
+}  // namespace locus::learner
