@@ -12,3 +12,9 @@ target_compile_definitions(locus-bench PRIVATE LOCUS_ACTOR_BIN="$<TARGET_FILE:lo
                                                LOCUS_AGENT_BIN="$<TARGET_FILE:locus-agent>"
                                                LOCUS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(locus-bench locus-actor locus-agent)
+# `allreduce` (under mpirun) measures the learner ranks' gradient sums.
+if(LOCUS_MPI)
+  target_sources(locus-bench PRIVATE bench_allreduce.cc)
+  target_link_libraries(locus-bench PRIVATE locus_mpi)
+  set_source_files_properties(locus_bench.cc PROPERTIES COMPILE_DEFINITIONS LOCUS_MPI=1)
+endif()

@@ -14,6 +14,9 @@
 //   locus-bench env [--config FILE] [--seconds S] [--json]
 //     Single-thread env steps per second with every agent's actor and critic observations and
 //     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
+//   mpirun -np R locus-bench allreduce [--config FILE] [--iterations N] [--json]
+//     The data-parallel learner ranks' gradient sum for the config's actor and critic, and the
+//     MPI library's own all-reduce, on this host (bench_allreduce.h; built with LOCUS_MPI).
 #include <unistd.h>
 
 #include <chrono>
@@ -31,6 +34,9 @@
 #include "env/state.h"
 #include "env/vector_env.h"
 #include "tests/bench/alloc_counter.h"
+#if LOCUS_MPI
+#include "tests/bench/bench_allreduce.h"
+#endif
 #include "tests/bench/bench_agent.h"
 #include "tests/bench/bench_nn.h"
 #include "tests/bench/bench_train.h"
@@ -231,7 +237,26 @@ int main(int argc, char** argv) {
   peer_cmd->add_option("--out", peer_out);
   std::string peer_security;
   peer_cmd->add_option("--security", peer_security);
+  auto* ar_cmd = app.add_subcommand(
+      "allreduce", "learner ranks' gradient sum over MPI (run under mpirun -np R)");
+  std::string ar_config;
+  int ar_iterations = 200;
+  ar_cmd->add_option("--config", ar_config, "Config of the model (default: the SPEC defaults)")
+      ->check(CLI::ExistingFile);
+  ar_cmd->add_option("--iterations", ar_iterations, "Timed sums of each kind")
+      ->check(CLI::Range(10, 100000));
+  ar_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   CLI11_PARSE(app, argc, argv);
+  if (ar_cmd->parsed()) {
+#if LOCUS_MPI
+    auto out = locus::bench::BenchAllReduce(ar_config, ar_iterations);
+    if (!out.ok()) return Fail(out.status().message());
+    if (!out->is_null()) std::cout << out->dump(2) << std::endl;
+    return 0;
+#else
+    return Fail("allreduce needs a build with MPI (LOCUS_MPI=ON)");
+#endif
+  }
   if (agent_cmd->parsed()) {
     std::cout << locus::bench::BenchAgent(agent_config, agent_decisions, agent_domain).dump(2)
               << std::endl;
