@@ -25,6 +25,8 @@ PACKAGES=(
   openssl
   # data-parallel learner ranks (`mpirun -np R locus-learner`; docs/DISTRIBUTED.md)
   libopenmpi-dev openmpi-bin
+  # a one-node Slurm for the test of deploy/slurm/train.sbatch (started by the test, as root)
+  slurm-wlm munge
 )
 
 missing=()

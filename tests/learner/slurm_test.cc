@@ -1,0 +1,180 @@
+// deploy/slurm/train.sbatch on a real one-node Slurm (Debian's slurm-wlm and munge), started
+// here as root with a config of its own (loopback addresses, ports of this process, state in a
+// temporary directory) and stopped at the end whatever the outcome. Skipped, with the reason,
+// without root, Slurm, munge or MPI.
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include <fmt/format.h>
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "common/file_util.h"
+#include "tests/learner/tiny_config.h"
+#include "tests/process_util.h"
+
+namespace locus::learner {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using namespace locus::testing;  // NOLINT: WaitFor, CsvRows, Slurp
+
+// The standard output of `command` (stderr joined), and its exit status.
+std::pair<std::string, int> Shell(const std::string& command) {
+  std::string out;
+  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
+  if (pipe == nullptr) return {"popen failed", -1};
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof buf, pipe)) > 0) out.append(buf, n);
+  const int status = pclose(pipe);
+  return {out, WIFEXITED(status) ? WEXITSTATUS(status) : -1};
+}
+
+bool Have(const std::string& program) { return Shell("command -v " + program).second == 0; }
+
+class SlurmTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (geteuid() != 0) GTEST_SKIP() << "needs root to start slurmctld, slurmd and munged";
+    for (const char* p : {"slurmctld", "slurmd", "munged", "sbatch", "scontrol", "sinfo"})
+      if (!Have(p)) GTEST_SKIP() << p << " is missing (apt-get install slurm-wlm munge)";
+    if (std::string(LOCUS_MPIEXEC).empty()) GTEST_SKIP() << "built without MPI (LOCUS_MPI=OFF)";
+    if (!fs::exists("/etc/munge/munge.key")) GTEST_SKIP() << "no /etc/munge/munge.key";
+    dir_ = fs::path(::testing::TempDir()) / fmt::format("locus_slurm_{}", getpid());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_ / "state");
+    fs::create_directories(dir_ / "spool");
+    const std::string name = Shell("hostname -s").first;
+    const std::string host = name.substr(0, name.find('\n'));
+    const int port = 20000 + 2 * (getpid() % 5000);
+    const std::string d = dir_.string();
+    conf_ = dir_ / "slurm.conf";
+    std::ofstream(conf_) << fmt::format(
+        "ClusterName=locustest\nSlurmctldHost={0}(127.0.0.1)\nSlurmctldPort={1}\n"
+        "SlurmdPort={2}\nAuthType=auth/munge\nAuthInfo=socket={3}/munge.socket\n"
+        "CredType=cred/munge\nSlurmUser=root\nSlurmdUser=root\nStateSaveLocation={3}/state\n"
+        "SlurmdSpoolDir={3}/spool\nSlurmctldPidFile={3}/slurmctld.pid\n"
+        "SlurmdPidFile={3}/slurmd.pid\nSlurmctldLogFile={3}/slurmctld.log\n"
+        "SlurmdLogFile={3}/slurmd.log\nProctrackType=proctrack/linuxproc\nTaskPlugin=task/none\n"
+        "JobAcctGatherType=jobacct_gather/none\nSwitchType=switch/none\nMpiDefault=none\n"
+        "SelectType=select/cons_tres\nSelectTypeParameters=CR_Core\nReturnToService=2\n"
+        // The scheduler looks at pending jobs every second (default: every minute).
+        "SchedulerParameters=sched_interval=1\n"
+        "NodeName={0} NodeAddr=127.0.0.1 CPUs=2 RealMemory=1000 State=UNKNOWN\n"
+        "PartitionName=test Nodes={0} Default=YES MaxTime=INFINITE State=UP\n",
+        host, port, port + 1, d);
+    setenv("SLURM_CONF", conf_.c_str(), 1);
+    started_ = true;
+    auto [munge_out, munge_rc] = Shell(fmt::format(
+        "munged --socket={0}/munge.socket --key-file=/etc/munge/munge.key "
+        "--pid-file={0}/munged.pid --log-file={0}/munged.log --seed-file={0}/munge.seed -f",
+        d));
+    ASSERT_EQ(munge_rc, 0) << munge_out;
+    auto [ctld_out, ctld_rc] = Shell(fmt::format("slurmctld -f {}", conf_.string()));
+    ASSERT_EQ(ctld_rc, 0) << ctld_out;
+    auto [d_out, d_rc] = Shell(fmt::format("slurmd -f {}", conf_.string()));
+    ASSERT_EQ(d_rc, 0) << d_out;
+    ASSERT_TRUE(WaitFor([] { return Shell("sinfo -h -o %t").first.find("idle") == 0; },
+                        std::chrono::seconds(60)))
+        << Shell("sinfo").first << Slurp(dir_ / "slurmctld.log") << Slurp(dir_ / "slurmd.log");
+  }
+  void TearDown() override {
+    if (!started_) return;
+    for (const char* pid_file : {"slurmd.pid", "slurmctld.pid", "munged.pid"}) {
+      const std::string text = Slurp(dir_ / pid_file);
+      const int pid = std::atoi(text.c_str());
+      if (pid > 0) {
+        kill(pid, SIGTERM);
+        WaitFor([&] { return kill(pid, 0) != 0; }, std::chrono::seconds(20));
+        if (kill(pid, 0) == 0) kill(pid, SIGKILL);
+      }
+    }
+    // Ranks of a job that the daemons left behind.
+    Shell(fmt::format("pkill -f -- '--out {}/run'", dir_.string()));
+    unsetenv("SLURM_CONF");
+    fs::remove_all(dir_);
+  }
+  std::string JobState(const std::string& job) {
+    const std::string out = Shell("scontrol show job " + job).first;
+    const size_t at = out.find("JobState=");
+    return at == std::string::npos ? out : out.substr(at + 9, out.find(' ', at) - at - 9);
+  }
+  fs::path dir_, conf_;
+  bool started_ = false;
+};
+
+TEST_F(SlurmTest, JobTrainsCheckpointsOnTheTimeLimitSignalRequeuesAndTheSameScriptResumes) {
+  std::string text = kTinyConfigText;
+  text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
+  const fs::path config = dir_ / "tiny.textproto";
+  ASSERT_TRUE(WriteFileAtomic(config.string(), text).ok());
+  const fs::path run = dir_ / "run";
+  // The job's environment is this process's (sbatch --export=ALL; values with commas cannot go
+  // in the --export list). Shared memory and loopback only.
+  setenv("LOCUS_RUN_DIR", run.c_str(), 1);
+  setenv("LOCUS_CONFIG", config.c_str(), 1);
+  setenv("LOCUS_LEARNER", LOCUS_LEARNER_BIN, 1);
+  setenv("LOCUS_MPIRUN_ARGS",
+         "--oversubscribe --mca btl self,vader --mca oob_tcp_if_include lo "
+         "-x ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0",
+         1);
+  auto [submitted, rc] = Shell(fmt::format(
+      "sbatch --parsable --ntasks=2 -o {0}/job.out --export=ALL {1}/deploy/slurm/train.sbatch",
+      dir_.string(), LOCUS_SOURCE_DIR));
+  ASSERT_EQ(rc, 0) << submitted;
+  const std::string job = submitted.substr(0, submitted.find_first_of(";\n"));
+  // The job trains; then the time-limit signal (what --signal=B:TERM@300 sends).
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 3; }, std::chrono::seconds(180)))
+      << Slurp(dir_ / "job.out") << Slurp(dir_ / "slurmd.log");
+  auto [signalled, src] = Shell("scancel --signal=TERM --batch " + job);
+  ASSERT_EQ(src, 0) << signalled;
+  // The script passes it on, the ranks checkpoint, the job requeues itself.
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        return Shell("scontrol show job " + job).first.find("Restarts=1") != std::string::npos;
+      },
+      std::chrono::seconds(120)))
+      << Slurp(dir_ / "job.out");
+  const int64_t rows = CsvRows(run / "train.csv");
+  EXPECT_GE(rows, 3);
+  EXPECT_THAT(Slurp(dir_ / "job.out"), HasSubstr("the ranks checkpoint and stop"));
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("stopped after update"));
+  // The requeued job would run the same command, and `--out` resumes. Slurm holds a requeued
+  // job back for two minutes (it has revoked the job's credentials), so the test cancels it and
+  // submits the same script again, which is what the requeue runs. Its config now ends the run
+  // 5 updates on (a resume may change train).
+  ASSERT_TRUE(WaitFor([&] { return JobState(job) == "PENDING"; }, std::chrono::seconds(60)))
+      << JobState(job) << "\n"
+      << Slurp(dir_ / "slurmctld.log");
+  ASSERT_EQ(Shell("scancel " + job).second, 0);
+  text.replace(text.find("total_env_steps: 100000000"), 26,
+               fmt::format("total_env_steps: {}", (rows + 5) * 48));
+  ASSERT_TRUE(WriteFileAtomic(config.string(), text).ok());
+  auto [again, arc] = Shell(fmt::format(
+      "sbatch --parsable --ntasks=2 -o {0}/job2.out --export=ALL {1}/deploy/slurm/train.sbatch",
+      dir_.string(), LOCUS_SOURCE_DIR));
+  ASSERT_EQ(arc, 0) << again;
+  const std::string job2 = again.substr(0, again.find_first_of(";\n"));
+  ASSERT_TRUE(WaitFor([&] { return JobState(job2) == "COMPLETED"; }, std::chrono::seconds(180)))
+      << JobState(job2) << "\n"
+      << Slurp(dir_ / "job2.out") << Slurp(dir_ / "slurmctld.log") << Slurp(run / "learner.log");
+  EXPECT_THAT(Slurp(dir_ / "job.out"), HasSubstr("requeueing job " + job));
+  EXPECT_THAT(Slurp(dir_ / "job2.out"), HasSubstr("the run is done"));
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("resuming"));
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("data-parallel learner: MPI"));
+  EXPECT_EQ(CsvRows(run / "train.csv"), rows + 5);
+  EXPECT_TRUE(fs::exists(run / "policy.pb"));
+  EXPECT_FALSE(fs::is_empty(run / "checkpoints"));
+}
+
+}  // namespace
+}  // namespace locus::learner
