@@ -1,8 +1,15 @@
 #include "learner/collective.h"
 
+#include <cstdlib>
 #include <cstring>
 
 namespace locus::learner {
+
+bool LaunchedByMpi() {
+  for (const char* name : {"OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_SIZE"})
+    if (std::getenv(name) != nullptr) return true;
+  return false;
+}
 
 uint64_t HashFloats(std::span<const float> values) {
   uint64_t h = 0xcbf29ce484222325ULL;

@@ -41,6 +41,11 @@ class SoloCollective final : public Collective {
   std::string Describe() const override { return "solo"; }
 };
 
+// True when this process was started by an MPI launcher (mpirun, srun with PMIx): its
+// environment names a world size. (Built with or without MPI, so that a build without it can
+// refuse to run as ranks.)
+bool LaunchedByMpi();
+
 // A 64-bit FNV-1a hash of `values`' bytes: the ranks compare it to check they hold the same
 // weights.
 uint64_t HashFloats(std::span<const float> values);

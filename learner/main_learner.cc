@@ -36,6 +36,7 @@
 #include "common/stop_signal.h"
 #include "env/game.h"
 #include "learner/cae_pretrain.h"
+#include "learner/collective.h"
 #include "learner/distributed.h"
 #include "learner/estimator.h"
 #include "learner/learner_transport.h"
@@ -245,7 +246,7 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     }
   }
 #else
-  if (std::getenv("OMPI_COMM_WORLD_SIZE") != nullptr || std::getenv("PMI_SIZE") != nullptr)
+  if (locus::learner::LaunchedByMpi())
     return Fail(
         "this locus-learner was built without MPI (LOCUS_MPI=OFF): it cannot run as "
         "learner ranks");

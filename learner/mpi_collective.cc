@@ -43,12 +43,6 @@ void SumOnEveryRank(std::span<T> values, int rank) {
 
 }  // namespace
 
-bool LaunchedByMpi() {
-  for (const char* name : {"OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_SIZE"})
-    if (std::getenv(name) != nullptr) return true;
-  return false;
-}
-
 StatusOr<std::unique_ptr<MpiCollective>> MpiCollective::Create(int* argc, char*** argv) {
   int initialized = 0;
   MPI_Initialized(&initialized);

@@ -11,10 +11,6 @@
 
 namespace locus::learner {
 
-// True when this process was started by an MPI launcher (mpirun, srun with PMIx): its
-// environment names a world size.
-bool LaunchedByMpi();
-
 class MpiCollective final : public Collective {
  public:
   // Initialises MPI (once per process) and joins MPI_COMM_WORLD.
