@@ -41,6 +41,10 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)
+# Episode replays (learner/replay.h): cairo draws them and writes the PNG, giflib the GIF.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+find_package(GIF 5 REQUIRED)
 # Fast DDS 2.9 as packaged: imported targets `fastrtps` and `fastcdr` (no namespaced ones).
 find_package(fastcdr REQUIRED)
 find_package(fastrtps 2.9 REQUIRED)

@@ -21,6 +21,8 @@ PACKAGES=(
   iproute2
   # training curves as PNG (deploy/plot_run.sh)
   gnuplot-nox
+  # episode replays as PNG and animated GIF (locus-eval --render)
+  libcairo2-dev libgif-dev
   # DDS Security keys, certificates and signed documents (deploy/security/make-certs.sh)
   openssl
   # data-parallel learner ranks (`mpirun -np R locus-learner`; docs/DISTRIBUTED.md)

@@ -6,6 +6,13 @@ add_library(locus_eval STATIC evaluate.cc model_policy.cc model_forward.cc)
 locus_warnings(locus_eval)
 target_link_libraries(locus_eval PUBLIC locus_env locus_common nlohmann_json::nlohmann_json)
 
+# locus_replay: episodes read back from an episode log and drawn as a PNG and an animated GIF
+# (replay.h), for `locus-eval --render`.
+add_library(locus_replay STATIC replay.cc)
+locus_warnings(locus_replay)
+target_link_libraries(locus_replay PUBLIC locus_env locus_common
+                      PRIVATE nlohmann_json::nlohmann_json PkgConfig::CAIRO GIF::GIF)
+
 # locus_pretrain: the layout autoencoder's pre-training (cae_pretrain.h) and the transfer-learned
 # source estimator (estimator.h).
 add_library(locus_pretrain STATIC cae_pretrain.cc estimator.cc)
@@ -38,7 +45,7 @@ endif()
 add_executable(locus-eval main_eval.cc)
 locus_warnings(locus-eval)
 locus_pch(locus-eval programs)
-target_link_libraries(locus-eval PRIVATE locus_eval CLI11::CLI11)
+target_link_libraries(locus-eval PRIVATE locus_eval locus_replay CLI11::CLI11)
 
 add_executable(locus-learner main_learner.cc)
 locus_warnings(locus-learner)

@@ -1,10 +1,14 @@
 // locus-eval: evaluates a policy (the `uniform` baseline, or a trained model file with --model)
 // and prints a summary; `model-forward` runs a model on observations given as JSON.
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <memory>
 #include <optional>
+#include <set>
+#include <system_error>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -17,12 +21,18 @@
 #include "learner/evaluate.h"
 #include "learner/model_forward.h"
 #include "learner/model_policy.h"
+#include "learner/replay.h"
 
 namespace {
 
 int Fail(const std::string& message) {
   std::fprintf(stderr, "locus-eval: error: %s\n", message.c_str());
   return 2;
+}
+
+locus::learner::ReplaySelection Selection(const std::vector<int64_t>& episodes) {
+  if (episodes.empty()) return {};
+  return locus::learner::ReplaySelection(std::set<int64_t>(episodes.begin(), episodes.end()));
 }
 
 }  // namespace
@@ -58,6 +68,32 @@ int main(int argc, char** argv) {
                "training plays) instead of the greedy argmax; seeded by --seed");
   app.add_option("--episode-log", episode_log_path, "Write one JSON object per step (JSON Lines)");
   app.add_flag("--json", json_output, "Print the summary as JSON");
+  std::string render_dir;
+  std::vector<int64_t> render_episodes;
+  app.add_option("--render", render_dir,
+                 "Draw chosen episodes into this directory, each as a PNG of the whole episode and "
+                 "an animated GIF of its steps (default: each scenario's first episode and first "
+                 "failure); the episode log they are drawn from is DIR/episodes.jsonl unless "
+                 "--episode-log names it");
+  app.add_option("--render-episodes", render_episodes,
+                 "With --render: the episodes to draw, as indices from 0 (comma-separated)")
+      ->delimiter(',')
+      ->check(CLI::NonNegativeNumber);
+  auto* render = app.add_subcommand(
+      "render", "draw episodes of an episode log (locus-eval --episode-log) as PNG and GIF");
+  std::string render_log;
+  std::vector<int64_t> render_list;
+  render->add_option("--episode-log", render_log, "The episode log (JSON Lines)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  render->add_option("--out", render_dir, "Directory to write the pictures into")->required();
+  render
+      ->add_option("--episodes", render_list,
+                   "The episodes to draw, as indices from 0 (comma-separated; default: each "
+                   "scenario's first episode and first failure)")
+      ->delimiter(',')
+      ->check(CLI::NonNegativeNumber);
+  render->add_flag("--json", json_output, "Print the files written as JSON");
   auto* forward =
       app.add_subcommand("model-forward", "run a model on observations from a JSON file");
   std::string model_path, input_path;
@@ -69,6 +105,31 @@ int main(int argc, char** argv) {
   // The evaluation options are required only without a subcommand.
   app.require_subcommand(0, 1);
   CLI11_PARSE(app, argc, argv);
+  if (render->parsed()) {
+    auto written =
+        locus::learner::RenderLoggedEpisodes(render_log, render_dir, Selection(render_list), {});
+    if (!written.ok()) return Fail(written.status().message());
+    nlohmann::json files = nlohmann::json::array();
+    for (const auto& path : *written) files.push_back(path.string());
+    if (json_output)
+      std::cout << nlohmann::json{{"episode_log", render_log}, {"written", files}}.dump(2)
+                << std::endl;
+    else
+      for (const auto& path : *written) std::cout << "wrote " << path.string() << "\n";
+    return 0;
+  }
+  if (!render_episodes.empty() && render_dir.empty())
+    return Fail("--render-episodes needs --render DIR");
+  for (int64_t e : render_episodes)
+    if (e >= episodes)
+      return Fail(fmt::format("--render-episodes {}: only {} episodes are evaluated (0 to {})", e,
+                              episodes, episodes - 1));
+  if (!render_dir.empty() && episode_log_path.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(render_dir, ec);
+    if (ec) return Fail(fmt::format("--render: cannot create {}: {}", render_dir, ec.message()));
+    episode_log_path = (std::filesystem::path(render_dir) / "episodes.jsonl").string();
+  }
   if (forward->parsed()) {
     auto model = locus::nn::ModelBundle::Load(model_path);
     if (!model.ok()) return Fail(model.status().message());
@@ -164,7 +225,19 @@ int main(int argc, char** argv) {
     if (!episode_log) return Fail(fmt::format("writing episode log '{}' failed", episode_log_path));
   }
 
+  std::vector<std::filesystem::path> rendered;
+  if (!render_dir.empty()) {
+    auto written = locus::learner::RenderLoggedEpisodes(episode_log_path, render_dir,
+                                                        Selection(render_episodes), {});
+    if (!written.ok()) return Fail(written.status().message());
+    rendered = std::move(written).value();
+  }
+
   nlohmann::json out = summary.ToJson();
+  if (!render_dir.empty()) {
+    out["rendered"] = nlohmann::json::array();
+    for (const auto& path : rendered) out["rendered"].push_back(path.string());
+  }
   out["policy"] = policy->name();
   if (model) out["model"] = eval_model_path;
   out["seed"] = options.seed;
@@ -193,5 +266,9 @@ int main(int argc, char** argv) {
         summary.per_scenario[s]);
   }
   row("overall", summary.overall);
+  if (!rendered.empty()) {
+    std::cout << fmt::format("rendered {} files into {}:\n", rendered.size(), render_dir);
+    for (const auto& path : rendered) std::cout << "  " << path.filename().string() << "\n";
+  }
   return 0;
 }

@@ -23,7 +23,8 @@ locus_test(env_test env)
 target_link_libraries(env_test PRIVATE locus_env)
 # locus-learner links Fast DDS (see idl_test below).
 locus_test(learner_test learner ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
-target_link_libraries(learner_test PRIVATE locus_training locus_pretrain locus_eval)
+target_link_libraries(learner_test PRIVATE locus_training locus_pretrain locus_eval locus_replay
+                                           PkgConfig::CAIRO GIF::GIF)
 locus_pch(learner_test tests)
 # libfastrtps 2.9.1 itself deletes its statistics readers through a base pointer of another size
 # (StatisticsReaderImpl, found by ASan's new-delete-type-mismatch in ~RTPSReader); that one check
@@ -41,6 +42,7 @@ target_compile_definitions(dist_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:lo
 add_dependencies(dist_test locus-learner locus-actor locus-agent locus-eval)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
+                                                LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"
                                                 LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>"
                                                 LOCUS_BINARY_DIR="${PROJECT_BINARY_DIR}"
                                                 LOCUS_CMAKE="${CMAKE_COMMAND}"

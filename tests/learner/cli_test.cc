@@ -121,6 +121,24 @@ TEST_F(CliTest, SigintCheckpointsAndResumeContinues) {
   for (std::string line; std::getline(steps, line); ++records)
     ASSERT_EQ(nlohmann::json::parse(line)["strength"].get<double>(), 5e8) << line;
   EXPECT_GT(records, 0);
+
+  // --render draws the chosen episodes from the log it keeps; `render` draws from that log again.
+  const fs::path pictures = dir_ / "pictures";
+  Child rend = Spawn({eval_, "--model", (run / "policy.pb").string(), "--episodes", "3", "--render",
+                      pictures.string(), "--render-episodes", "0,2", "--json"},
+                     dir_, "eval_render");
+  ASSERT_EQ(Wait(rend), 0) << Slurp(rend.err);
+  const auto rendered = nlohmann::json::parse(Slurp(rend.out))["rendered"];
+  ASSERT_EQ(rendered.size(), 4u);  // a GIF and a PNG for each of the two
+  for (const auto& file : rendered) EXPECT_GT(fs::file_size(file.get<std::string>()), 0u) << file;
+  EXPECT_TRUE(fs::exists(pictures / "episodes.jsonl"));
+  Child redraw = Spawn({eval_, "render", "--episode-log", (pictures / "episodes.jsonl").string(),
+                        "--out", (dir_ / "again").string(), "--episodes", "1", "--json"},
+                       dir_, "render_again");
+  ASSERT_EQ(Wait(redraw), 0) << Slurp(redraw.err);
+  const auto written = nlohmann::json::parse(Slurp(redraw.out))["written"];
+  ASSERT_EQ(written.size(), 2u);
+  EXPECT_THAT(written[0].get<std::string>(), HasSubstr("episode-000001-"));
 }
 
 TEST_F(CliTest, ACheckpointThatCannotBeWrittenLosesNothingSaved) {
@@ -179,6 +197,11 @@ TEST_F(CliTest, BadArgumentsNameTheProblem) {
       {{learner_, "--serial", "--resume", dir_.string()}, "no checkpoint to resume"},
       {{eval_, "--model", config_, "--episodes", "1"}, "tiny.textproto"},
       {{eval_, "--config", config_, "--strength", "-1"}, "--strength"},
+      {{eval_, "--config", config_, "--episodes", "4", "--render", (dir_ / "r").string(),
+        "--render-episodes", "4"},
+       "--render-episodes 4: only 4 episodes are evaluated"},
+      {{eval_, "render", "--episode-log", config_, "--out", (dir_ / "r").string()},
+       "tiny.textproto:2: not a JSON object"},
   };
   for (size_t i = 0; i < cases.size(); ++i) {
     Child c = Spawn(cases[i].args, dir_, "bad" + std::to_string(i));

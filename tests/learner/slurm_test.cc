@@ -1,4 +1,5 @@
-// deploy/slurm/train.sbatch on a real one-node Slurm (Debian's slurm-wlm and munge), started
+// deploy/slurm/train.sbatch, in both its layouts (serial learner ranks; the learner, actor tasks
+// and a discovery server), on a real one-node Slurm (Debian's slurm-wlm and munge), started
 // here as root with a config of its own (loopback addresses, ports of this process, state in a
 // temporary directory) and stopped at the end whatever the outcome. Skipped, with the reason,
 // without root, Slurm, munge or MPI.
@@ -19,6 +20,7 @@
 #include "common/file_util.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
+#include "tests/test_domain.h"
 
 namespace locus::learner {
 namespace {
@@ -146,7 +148,7 @@ TEST_F(SlurmTest, JobTrainsCheckpointsOnTheTimeLimitSignalRequeuesAndTheSameScri
       << Slurp(dir_ / "job.out");
   const int64_t rows = CsvRows(run / "train.csv");
   EXPECT_GE(rows, 3);
-  EXPECT_THAT(Slurp(dir_ / "job.out"), HasSubstr("the ranks checkpoint and stop"));
+  EXPECT_THAT(Slurp(dir_ / "job.out"), HasSubstr("the learner checkpoints and stops"));
   EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("stopped after update"));
   // The requeued job would run the same command, and `--out` resumes. Slurm holds a requeued
   // job back for two minutes (it has revoked the job's credentials), so the test cancels it and
@@ -174,6 +176,59 @@ TEST_F(SlurmTest, JobTrainsCheckpointsOnTheTimeLimitSignalRequeuesAndTheSameScri
   EXPECT_EQ(CsvRows(run / "train.csv"), rows + 5);
   EXPECT_TRUE(fs::exists(run / "policy.pb"));
   EXPECT_FALSE(fs::is_empty(run / "checkpoints"));
+}
+
+// LOCUS_ACTORS=1: the job runs a discovery server and the learner in its batch step and an actor
+// task as a job step, over UDP on loopback; the run trains to its end, and the job then stops
+// the actor and the server and completes.
+TEST_F(SlurmTest, LearnerAndActorTasksTrainTheRunOverUdpAndTheJobStopsItsActorsAtTheEnd) {
+  const fs::path config = dir_ / "tiny.textproto";
+  ASSERT_TRUE(WriteFileAtomic(config.string(), kTinyConfigText).ok());  // 192 env steps
+  const fs::path run = dir_ / "run";
+  const std::string domain = std::to_string(TestDomain());
+  const std::string server = fmt::format("127.0.0.1:{}", 30000 + getpid() % 2500);
+  setenv("LOCUS_RUN_DIR", run.c_str(), 1);
+  setenv("LOCUS_CONFIG", config.c_str(), 1);
+  setenv("LOCUS_LEARNER", LOCUS_LEARNER_BIN, 1);
+  setenv("LOCUS_ACTOR", LOCUS_ACTOR_BIN, 1);
+  setenv("LOCUS_ACTORS", "1", 1);
+  setenv("LOCUS_ACTOR_ARGS", "--envs 2", 1);
+  setenv("LOCUS_DISCOVERY", server.c_str(), 1);
+  setenv("LOCUS_DOMAIN", domain.c_str(), 1);
+  // One task too few is refused before anything starts.
+  auto [refused, rrc] = Shell(fmt::format(
+      "sbatch --parsable --ntasks=1 -o {0}/refused.out --export=ALL {1}/deploy/slurm/train.sbatch",
+      dir_.string(), LOCUS_SOURCE_DIR));
+  ASSERT_EQ(rrc, 0) << refused;
+  const std::string refused_job = refused.substr(0, refused.find_first_of(";\n"));
+  ASSERT_TRUE(WaitFor([&] { return JobState(refused_job) == "FAILED"; }, std::chrono::seconds(60)))
+      << JobState(refused_job) << Slurp(dir_ / "refused.out");
+  EXPECT_THAT(Slurp(dir_ / "refused.out"), HasSubstr("LOCUS_ACTORS=1 needs 2 tasks"));
+
+  auto [submitted, rc] = Shell(fmt::format(
+      "sbatch --parsable --ntasks=2 -o {0}/job.out --export=ALL {1}/deploy/slurm/train.sbatch",
+      dir_.string(), LOCUS_SOURCE_DIR));
+  ASSERT_EQ(rc, 0) << submitted;
+  const std::string job = submitted.substr(0, submitted.find_first_of(";\n"));
+  ASSERT_TRUE(WaitFor([&] { return JobState(job) == "COMPLETED"; }, std::chrono::seconds(240)))
+      << JobState(job) << "\n"
+      << Slurp(dir_ / "job.out") << Slurp(fs::path(run.string() + ".actor-0.log"))
+      << Slurp(run / "learner.log") << Slurp(dir_ / "slurmd.log");
+  const std::string out = Slurp(dir_ / "job.out");
+  EXPECT_THAT(out, HasSubstr("1 actor tasks, discovery server " + server));
+  EXPECT_THAT(out, HasSubstr("the run is done"));
+  EXPECT_GE(CsvRows(run / "train.csv"), 4);
+  EXPECT_TRUE(fs::exists(run / "policy.pb"));
+  EXPECT_FALSE(fs::is_empty(run / "checkpoints"));
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("chunks used per actor"));
+  EXPECT_THAT(Slurp(fs::path(run.string() + ".actor-0.log")), HasSubstr("got weights"));
+  // Nothing of the job is left: no actor of its domain, no server on its port.
+  // (The brackets keep the pattern from matching the shell that runs pgrep.)
+  EXPECT_NE(Shell("pgrep -f -- '--domai[n] " + domain + "'").second, 0);
+  EXPECT_NE(Shell("pgrep -f -- 'fast-discovery-serve[r] -i 0 -l 127.0.0.1 -p " +
+                  server.substr(server.find(':') + 1) + "'")
+                .second,
+            0);
 }
 
 }  // namespace
