@@ -78,7 +78,7 @@ endif()
 
 # locus_warnings(TARGET): the project's warnings on one of its own targets.
 function(locus_warnings target)
-  target_compile_options(${target} PRIVATE ${LOCUS_WARNINGS})
+  target_compile_options(${target} PRIVATE "$<$<COMPILE_LANGUAGE:CXX>:${LOCUS_WARNINGS}>")
 endfunction()
 
 # Precompiled headers: CLI11, nlohmann/json, Eigen, spdlog, fmt, the standard library and the
@@ -196,6 +196,6 @@ set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
     "Distributed actor-learner MADRL for radioactive source localization (Fast DDS)")
 # The Debian 12 runtime packages of the build dependencies.
 set(CPACK_DEBIAN_PACKAGE_DEPENDS
-    "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libstdc++6, libc6")
+    "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libcairo2, libgif7, libstdc++6, libc6")
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
 include(CPack)

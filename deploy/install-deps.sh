@@ -23,6 +23,8 @@ PACKAGES=(
   gnuplot-nox
   # episode replays as PNG and animated GIF (locus-eval --render)
   libcairo2-dev libgif-dev
+  # the interoperability test: a Cyclone DDS client of locus's topics (tests/interop)
+  cyclonedds-dev cyclonedds-tools
   # DDS Security keys, certificates and signed documents (deploy/security/make-certs.sh)
   openssl
   # data-parallel learner ranks (`mpirun -np R locus-learner`; docs/DISTRIBUTED.md)
