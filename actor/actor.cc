@@ -7,6 +7,7 @@
 #include <memory>
 #include <optional>
 #include <random>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -202,7 +203,22 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   idl::TrajectoryChunk chunk;
   ActorResult result;
   auto last_wait_note = start;
+  if (options.transport.run.empty())
+    spdlog::info("actor {}: no --run: it joins the run it finds on the domain", id);
   while (!(options.stop && options.stop->load())) {
+    if (transport.run().empty()) {
+      auto joined = transport.TryJoinTheOnlyRun();
+      if (!joined.ok()) return joined.status();
+      if (!*joined) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));  // discovery is in flight
+        if (Since(last_wait_note) > 10.0) {
+          last_wait_note = Clock::now();
+          spdlog::info("actor {}: no run found on the domain yet ({:.0f} s)", id, Since(start));
+        }
+        continue;
+      }
+      spdlog::info("actor {}: joined run {}", id, transport.run());
+    }
     const bool must_wait = !run.started() || run.quota().spent();
     if (auto w = transport.TakeWeights(std::chrono::milliseconds(must_wait ? 100 : 0))) {
       auto took = run.TakeWeights(*w);

@@ -24,6 +24,9 @@ class ActorTransport {
   // when no learner is there or the write timed out (the learner fell behind).
   bool WriteChunk(idl::TrajectoryChunk& chunk, std::chrono::duration<double> match_timeout);
   void WriteHeartbeat(idl::ActorHeartbeat& heartbeat);
+  // Without --run: joins the domain's only run once it is known (dds::Participant).
+  StatusOr<bool> TryJoinTheOnlyRun() { return participant_->TryJoinTheOnlyRun(); }
+  const std::string& run() const { return participant_->options().run; }
 
  private:
   ActorTransport() = default;

@@ -129,6 +129,13 @@ StatusOr<int64_t> RunAgent(const AgentOptions& options) {
   idl::AgentObservation o;
   dds::fdds::SampleInfo info;
   while (!(options.stop && options.stop->load())) {
+    if (!part.joined()) {  // no --run: the weights of the domain's only run
+      auto joined = part.TryJoinTheOnlyRun();
+      if (!joined.ok()) return joined.status();
+      if (*joined)
+        spdlog::info("agent {}/{}: joined run {}", options.team_id, options.agent_id,
+                     part.options().run);
+    }
     // New weights only between decisions.
     while ((*weights)->take_next_sample(&w, &info) == ReturnCode_t::RETCODE_OK) {
       if (!info.valid_data) continue;

@@ -34,6 +34,8 @@ int main(int argc, char** argv) {
          "--dds-profiles", options.transport.profiles_file,
          "Fast DDS XML profiles (default: $LOCUS_DDS_PROFILES or deploy/dds/locus_profiles.xml)")
       ->check(CLI::ExistingFile);
+  app.add_option("--run", options.transport.run,
+                 "The run to join (its learner's --run; default: the only run on the domain)");
   app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
   app.add_option("--max-chunks", options.max_chunks, "Exit after sending this many chunks")
       ->check(CLI::PositiveNumber);

@@ -22,6 +22,8 @@ int main(int argc, char** argv) {
                  "IP:PORT of a Fast DDS discovery server");
   app.add_option("--dds-profiles", options.transport.profiles_file, "Fast DDS XML profiles")
       ->check(CLI::ExistingFile);
+  app.add_option("--run", options.transport.run,
+                 "The run whose weights to serve (default: the only run on the domain)");
   app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
   app.add_option("--max-decisions", options.max_decisions, "Exit after this many decisions")
       ->check(CLI::PositiveNumber);

@@ -1,21 +1,27 @@
 #include "idl/dds.h"
 
+#include <cctype>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
 #include <mutex>
 #include <set>
+#include <sstream>
 #include <thread>
 
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/rtps/attributes/ServerAttributes.h>
+#include <fastdds/rtps/writer/WriterDiscoveryInfo.h>
 #include <fastrtps/utils/IPLocator.h>
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <openssl/pem.h>
 #include <openssl/x509.h>
+
+#include "idl/topics.h"
 
 #ifndef LOCUS_DDS_PROFILES_DEFAULT
 #define LOCUS_DDS_PROFILES_DEFAULT ""
@@ -201,16 +207,93 @@ Status CheckTransportOptions(const TransportOptions& options) {
   return ParticipantQos(options).status();
 }
 
+Status CheckRunName(std::string_view name, std::string_view what) {
+  const bool ok = !name.empty() && name.size() <= 64 &&
+                  name.find_first_not_of(
+                      "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                      "0123456789._-") == std::string_view::npos;
+  if (ok) return Status::Ok();
+  return InvalidArgument(
+      fmt::format("{} '{}' is not a run name: 1 to 64 of A-Z a-z 0-9 . _ -", what, name));
+}
+
+std::string RunNameFrom(std::string_view text) {
+  std::string name;
+  for (char c : text.substr(0, 64))
+    name +=
+        std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-' ? c : '_';
+  return name.empty() ? "run" : name;
+}
+
+void Participant::Listener::on_publisher_discovery(
+    fdds::DomainParticipant*, eprosima::fastrtps::rtps::WriterDiscoveryInfo&& info) {
+  if (info.info.topicName().to_string() != idl::kWeightsTopic) return;
+  std::ostringstream guid;
+  guid << info.info.guid();
+  std::lock_guard<std::mutex> lock(mu_);
+  if (info.status == eprosima::fastrtps::rtps::WriterDiscoveryInfo::REMOVED_WRITER)
+    weights_writers_.erase(guid.str());
+  else
+    weights_writers_[guid.str()] = info.info.m_qos.m_partition.names();
+}
+
+std::set<std::string> Participant::Listener::Runs() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::set<std::string> runs;
+  for (const auto& [guid, partitions] : weights_writers_)
+    for (const std::string& p : partitions)
+      if (!p.empty()) runs.insert(p);
+  return runs;
+}
+
+std::set<std::string> Participant::DiscoveredRuns() const { return listener_.Runs(); }
+
+Status Participant::JoinRun(const std::string& name) {
+  LOCUS_RETURN_IF_ERROR(CheckRunName(name, "run"));
+  fdds::PublisherQos pub = run_publisher_->get_qos();
+  pub.partition().clear();
+  pub.partition().push_back(name.c_str());
+  fdds::SubscriberQos sub = run_subscriber_->get_qos();
+  sub.partition().clear();
+  sub.partition().push_back(name.c_str());
+  if (run_publisher_->set_qos(pub) != ReturnCode_t::RETCODE_OK ||
+      run_subscriber_->set_qos(sub) != ReturnCode_t::RETCODE_OK)
+    return Internal(fmt::format("cannot move the run's endpoints to partition '{}'", name));
+  options_.run = name;
+  return Status::Ok();
+}
+
+StatusOr<bool> Participant::TryJoinTheOnlyRun() {
+  if (joined()) return true;
+  const std::set<std::string> runs = DiscoveredRuns();
+  const auto now = std::chrono::steady_clock::now();
+  if (runs.empty()) {
+    first_run_seen_ = {};
+    return false;
+  }
+  if (first_run_seen_ == std::chrono::steady_clock::time_point{}) first_run_seen_ = now;
+  if (now - first_run_seen_ < std::chrono::seconds(1)) return false;
+  if (runs.size() > 1)
+    return InvalidArgument(
+        fmt::format("DDS domain {} holds {} runs ({}): choose one with --run NAME", options_.domain,
+                    runs.size(), fmt::join(runs, ", ")));
+  LOCUS_RETURN_IF_ERROR(JoinRun(*runs.begin()));
+  return true;
+}
+
 StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOptions& options) {
   if (options.domain < 0 || options.domain > 232)
     return InvalidArgument(fmt::format("DDS domain {} is not 0..232", options.domain));
+  if (!options.run.empty()) LOCUS_RETURN_IF_ERROR(CheckRunName(options.run, "run"));
   std::unique_ptr<Participant> p(new Participant());
   p->options_ = options;
   if (p->options_.profiles_file.empty()) p->options_.profiles_file = DefaultProfilesFile();
   auto qos = ParticipantQos(options);
   if (!qos.ok()) return qos.status();
   auto* factory = fdds::DomainParticipantFactory::get_instance();
-  p->participant_ = factory->create_participant(options.domain, *qos);
+  // The listener hears of other participants' writers (DiscoveredRuns); no status callbacks.
+  p->participant_ =
+      factory->create_participant(options.domain, *qos, &p->listener_, fdds::StatusMask::none());
   if (p->participant_ == nullptr)
     return Internal(fmt::format(
         "cannot create a DDS participant on domain {} with profile '{}'{}", options.domain,
@@ -222,8 +305,12 @@ StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOption
                           options.security_role, options.security_dir)));
   p->publisher_ = p->participant_->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
   p->subscriber_ = p->participant_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
-  if (p->publisher_ == nullptr || p->subscriber_ == nullptr)
+  p->run_publisher_ = p->participant_->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
+  p->run_subscriber_ = p->participant_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
+  if (p->publisher_ == nullptr || p->subscriber_ == nullptr || p->run_publisher_ == nullptr ||
+      p->run_subscriber_ == nullptr)
     return Internal("cannot create a DDS publisher/subscriber");
+  if (!options.run.empty()) LOCUS_RETURN_IF_ERROR(p->JoinRun(options.run));
   return p;
 }
 
@@ -245,7 +332,8 @@ StatusOr<fdds::Topic*> Participant::TopicOf(const std::string& name, fdds::TypeS
 }
 
 StatusOr<fdds::DataWriter*> Participant::Writer(fdds::Topic* topic, const char* profile) {
-  fdds::DataWriter* w = publisher_->create_datawriter_with_profile(topic, profile);
+  fdds::Publisher* publisher = idl::IsRunTopic(topic->get_name()) ? run_publisher_ : publisher_;
+  fdds::DataWriter* w = publisher->create_datawriter_with_profile(topic, profile);
   if (w == nullptr)
     return Internal(fmt::format("cannot create a writer on {} with profile '{}' (is it in {}?)",
                                 topic->get_name(), profile, options_.profiles_file));
@@ -253,7 +341,8 @@ StatusOr<fdds::DataWriter*> Participant::Writer(fdds::Topic* topic, const char* 
 }
 
 StatusOr<fdds::DataReader*> Participant::Reader(fdds::Topic* topic, const char* profile) {
-  fdds::DataReader* r = subscriber_->create_datareader_with_profile(topic, profile);
+  fdds::Subscriber* subscriber = idl::IsRunTopic(topic->get_name()) ? run_subscriber_ : subscriber_;
+  fdds::DataReader* r = subscriber->create_datareader_with_profile(topic, profile);
   if (r == nullptr)
     return Internal(fmt::format("cannot create a reader on {} with profile '{}' (is it in {}?)",
                                 topic->get_name(), profile, options_.profiles_file));

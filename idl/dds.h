@@ -8,9 +8,13 @@
 #include <functional>
 #include <map>
 #include <memory>
+#include <mutex>
+#include <set>
 #include <string>
+#include <string_view>
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/domain/DomainParticipantListener.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
@@ -51,7 +55,15 @@ struct TransportOptions {
   // ROLE.key.pem it authenticates with. Empty: no security.
   std::string security_dir;
   std::string security_role;
+  // The run's name: the DDS partition of the run's topics (idl::IsRunTopic). Empty: the default
+  // partition until JoinRun (an actor or agent that looks for its run: DiscoveredRuns).
+  std::string run;
 };
+
+// A run name is 1-64 of [A-Za-z0-9._-] (no partition wildcards). The error names `what`.
+Status CheckRunName(std::string_view name, std::string_view what);
+// `text` (a run directory's name, a model file's) made into a run name.
+std::string RunNameFrom(std::string_view text);
 
 // With options.security_dir: checks that every file the security plugins read is there and
 // fits, before any participant is made: the identity CA, the role's certificate (signed by that
@@ -96,15 +108,44 @@ class Participant {
   fdds::DomainParticipant* get() { return participant_; }
   const TransportOptions& options() const { return options_; }
 
+  // The runs whose weights writers this participant has discovered on the domain (their
+  // partitions), whether or not it has joined one.
+  std::set<std::string> DiscoveredRuns() const;
+  // Puts the run topics' endpoints, made before or after, in the partition of run `name`.
+  Status JoinRun(const std::string& name);
+  // For a participant made without a run (an actor or agent not told --run): true once it has
+  // joined one. It joins the domain's only run once one has been known for a second (so that
+  // learners that started together are all seen); false while none is known; an error naming
+  // them all when there are several.
+  StatusOr<bool> TryJoinTheOnlyRun();
+  bool joined() const { return !options_.run.empty(); }
+
  private:
+  // Collects the partitions of the domain's weights writers from discovery.
+  class Listener : public fdds::DomainParticipantListener {
+   public:
+    void on_publisher_discovery(fdds::DomainParticipant* participant,
+                                eprosima::fastrtps::rtps::WriterDiscoveryInfo&& info) override;
+    std::set<std::string> Runs() const;
+
+   private:
+    mutable std::mutex mu_;
+    std::map<std::string, std::vector<std::string>> weights_writers_;  // GUID -> partitions
+  };
+
   Participant() = default;
   StatusOr<fdds::Topic*> TopicOf(const std::string& name, fdds::TypeSupport type);
 
   TransportOptions options_;
+  Listener listener_;
   fdds::DomainParticipant* participant_ = nullptr;
+  // The run's topics (in its partition) and the others (the default partition).
+  fdds::Publisher* run_publisher_ = nullptr;
+  fdds::Subscriber* run_subscriber_ = nullptr;
   fdds::Publisher* publisher_ = nullptr;
   fdds::Subscriber* subscriber_ = nullptr;
   std::map<std::string, fdds::Topic*> topics_;
+  std::chrono::steady_clock::time_point first_run_seen_{};
 };
 
 // Polls `done` every few milliseconds until it holds (true) or `timeout` passes (false): the

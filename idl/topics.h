@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string_view>
 
 namespace locus::idl {
 
@@ -14,5 +15,10 @@ inline constexpr const char* kActorStatusTopic = "locus/actor_status";
 inline constexpr const char* kLearnerStatusTopic = "locus/learner_status";
 inline constexpr const char* kAgentObservationTopic = "locus/agent/observation";
 inline constexpr const char* kAgentActionTopic = "locus/agent/action";
+
+// The topics of a training run (weights, chunks, heartbeats, learner status) travel in the run's
+// DDS partition, so that runs sharing a domain neither see nor stall each other; the live
+// agents' controller topics stay in the default partition (docs/DISTRIBUTED.md, "Runs").
+inline bool IsRunTopic(std::string_view topic) { return !topic.starts_with("locus/agent/"); }
 
 }  // namespace locus::idl

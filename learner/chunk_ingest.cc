@@ -65,11 +65,14 @@ void ChunkIngest::Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk,
                n > 5 ? fmt::format(" ({} of this kind so far)", n) : "");
 }
 
-void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now) {
+void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now,
+                         const std::string& writer) {
   if (auto err = ValidateChunk(chunk, expect_)) return Reject(err->reason, chunk, err->message);
   const uint32_t actor = chunk.actor_id();
-  // Sequence numbers: 0 starts an actor's incarnation; anything else must follow the last one.
-  if (auto it = last_seq_.find(actor); it != last_seq_.end() && chunk.chunk_seq() != 0) {
+  // Sequence numbers, per writer: 0 starts an actor's incarnation; anything else must follow
+  // the last one.
+  const std::string stream = writer.empty() ? fmt::format("actor {}", actor) : writer;
+  if (auto it = last_seq_.find(stream); it != last_seq_.end() && chunk.chunk_seq() != 0) {
     if (chunk.chunk_seq() <= it->second)
       return Reject(ChunkReject::kOutOfOrder, chunk,
                     fmt::format("chunk_seq {} after {}", chunk.chunk_seq(), it->second));
@@ -79,7 +82,7 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now) {
                  chunk.chunk_seq() - 1);
     }
   }
-  last_seq_[actor] = chunk.chunk_seq();
+  last_seq_[stream] = chunk.chunk_seq();
   live_[actor] = now;
   Progress& p = progress_[actor];
   p.advanced = now;  // a chunk is work done

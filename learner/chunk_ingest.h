@@ -50,8 +50,11 @@ class ChunkIngest {
   // pending chunks that have become too old for it.
   void BeginCollect(int64_t version, Clock::time_point now);
   // One chunk as it arrived: pending, stale or rejected. An accepted sequence number (even of a
-  // chunk that turns out stale or from the future) keeps its actor live.
-  void Accept(idl::TrajectoryChunk chunk, Clock::time_point now);
+  // chunk that turns out stale or from the future) keeps its actor live. `writer` is the DDS
+  // identity (GUID) of the writer it came from: sequence numbers are followed per writer, so
+  // that a writer that claims another actor's id cannot make that actor's chunks look out of
+  // order. Empty: per actor id.
+  void Accept(idl::TrajectoryChunk chunk, Clock::time_point now, const std::string& writer = {});
   // One heartbeat: an actor of this run is live as of `now` (unless hung and still not
   // advancing); one without weights yet (empty run id) is not live yet; one of another run is
   // ignored and leaves the live set.
@@ -112,7 +115,7 @@ class ChunkIngest {
   std::map<uint32_t, Clock::time_point> live_;  // actor -> last heard of
   std::map<uint32_t, Progress> progress_;
   std::set<uint32_t> foreign_;  // actors heard of that follow another run (logged once each)
-  std::map<uint32_t, uint64_t> last_seq_;
+  std::map<std::string, uint64_t> last_seq_;  // writer (or "actor N") -> last chunk_seq
   std::vector<idl::TrajectoryChunk> pending_;
   std::map<uint32_t, int64_t> used_per_actor_;
   std::array<int64_t, kNumChunkRejects> rejects_{};

@@ -73,6 +73,10 @@ Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id,
   auto transport = LearnerTransport::Create(options_.transport);
   if (!transport.ok()) return transport.status();
   transport_ = std::move(transport).value();
+  log_->info(
+      "DDS domain {}, run '{}' (the partition of the run's topics: actors join it with "
+      "--run {}, or on their own when it is the domain's only run)",
+      options_.transport.domain, options_.transport.run, options_.transport.run);
   return Status::Ok();
 }
 
@@ -86,7 +90,9 @@ Status DistributedSource::SpawnActors() {
       options_.transport.profiles_file.empty() ? dds::DefaultProfilesFile()
                                                : options_.transport.profiles_file,
       "--envs",
-      std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors))};
+      std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors)),
+      "--run",
+      options_.transport.run};
   if (!options_.transport.discovery_server.empty()) {
     args.push_back("--discovery-server");
     args.push_back(options_.transport.discovery_server);
@@ -132,12 +138,15 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights,
   ingest_.BeginCollect(version, start);
   auto last_note = start;
   std::vector<idl::TrajectoryChunk> arrived;
+  std::vector<std::string> writers;
   while (true) {
     if (options_.stop && options_.stop->load()) return false;
     PollActors();
     arrived.clear();
-    transport_->TakeChunks(std::chrono::milliseconds(20), &arrived);
-    for (auto& c : arrived) ingest_.Accept(std::move(c), Clock::now());
+    writers.clear();
+    transport_->TakeChunks(std::chrono::milliseconds(20), &arrived, &writers);
+    for (size_t i = 0; i < arrived.size(); ++i)
+      ingest_.Accept(std::move(arrived[i]), Clock::now(), writers[i]);
     if (ingest_.Ready(Clock::now())) break;
     if (Seconds(Clock::now() - last_note) > 10.0) {
       last_note = Clock::now();

@@ -1,5 +1,7 @@
 #include "learner/learner_transport.h"
 
+#include <sstream>
+
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fmt/format.h>
 
@@ -51,7 +53,8 @@ Status LearnerTransport::PublishWeights(const std::string& run_id, int64_t versi
 }
 
 void LearnerTransport::TakeChunks(std::chrono::milliseconds wait,
-                                  std::vector<idl::TrajectoryChunk>* out) {
+                                  std::vector<idl::TrajectoryChunk>* out,
+                                  std::vector<std::string>* writers) {
   LOCUS_CHECK_MSG(chunks_ != nullptr, "TakeChunks on a transport without experience readers");
   if (chunks_->get_unread_count() == 0) {
     const double s = std::chrono::duration<double>(wait).count();
@@ -62,7 +65,14 @@ void LearnerTransport::TakeChunks(std::chrono::milliseconds wait,
   // A bounded batch, so that a stream faster than the learner cannot keep it here.
   for (int i = 0; i < 64 && chunks_->take_next_sample(&chunk, &info) == ReturnCode_t::RETCODE_OK;
        ++i)
-    if (info.valid_data) out->push_back(std::move(chunk));
+    if (info.valid_data) {
+      out->push_back(std::move(chunk));
+      if (writers) {
+        std::ostringstream guid;
+        guid << info.sample_identity.writer_guid();
+        writers->push_back(guid.str());
+      }
+    }
 }
 
 void LearnerTransport::TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out) {

@@ -24,9 +24,11 @@ class LearnerTransport {
 
   // Publishes one policy version (the serialized model file); late joiners get the newest.
   Status PublishWeights(const std::string& run_id, int64_t version, std::string_view model_bytes);
-  // Appends the chunks that have arrived (at most 64), waiting up to `wait` for one when none has.
-  // Both Take calls need the experience readers.
-  void TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out);
+  // Appends the chunks that have arrived (at most 64), waiting up to `wait` for one when none has,
+  // and to `writers` (when given) the GUID of the writer of each. Both Take calls need the
+  // experience readers.
+  void TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out,
+                  std::vector<std::string>* writers = nullptr);
   void TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out);
   void PublishStatus(const idl::LearnerStatus& status);
 

@@ -193,10 +193,10 @@ int ServeWeights(const std::string& model_path, const locus::dds::TransportOptio
       (*t)->PublishWeights(run_id, file->policy_version(), locus::nn::SerializeModelFile(*file));
   if (!published.ok()) return Fail(published.message());
   std::fprintf(stderr,
-               "locus-learner serve-weights: %s (policy v%lld) on locus/weights, DDS domain %d; "
-               "Ctrl-C stops\n",
-               model_path.c_str(), static_cast<long long>(file->policy_version()),
-               transport.domain);
+               "locus-learner serve-weights: %s (policy v%lld) on locus/weights, DDS domain %d, "
+               "run '%s'; Ctrl-C stops\n",
+               model_path.c_str(), static_cast<long long>(file->policy_version()), transport.domain,
+               transport.run.c_str());
   while (!stop.load())
     std::this_thread::sleep_for(std::chrono::milliseconds(100));  // until a signal
   return 0;
@@ -208,6 +208,7 @@ struct DistFlags {
   int min_actors = 0;
   int domain = -1;  // < 0: the config's dist.domain_id
   std::string profile = locus::dds::kShmProfile, discovery_server, dds_profiles, security;
+  std::string run;  // empty: the run directory's name
 };
 
 int Train(const std::string& config_path, const std::string& out_dir, const std::string& resume_dir,
@@ -272,6 +273,15 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     dopt.transport.name = "locus-learner";
     dopt.transport.security_dir = dist.security;
     dopt.transport.security_role = "learner";
+    // The run's DDS partition: --run, or the run directory's name.
+    std::filesystem::path dir = std::filesystem::path(options.run_dir).lexically_normal();
+    if (dir.filename().empty()) dir = dir.parent_path();
+    dopt.transport.run =
+        dist.run.empty()
+            ? locus::dds::RunNameFrom(std::filesystem::absolute(dir).filename().string())
+            : dist.run;
+    if (auto named = locus::dds::CheckRunName(dopt.transport.run, "--run"); !named.ok())
+      return Fail(named.message());
     dopt.spawn_actors = dist.spawn_actors;
     dopt.min_actors = dist.min_actors;
     dopt.run_dir = options.run_dir;
@@ -318,6 +328,9 @@ int main(int argc, char** argv) {
          "--min-actors", dist.min_actors,
          "The first update waits (up to dist.sync_patience_s) until this many actors are live")
       ->check(CLI::Range(1, 100000));
+  app.add_option("--run", dist.run,
+                 "The run's name: the DDS partition of its topics, which its actors join "
+                 "(default: the run directory's name)");
   app.add_option("--domain", dist.domain, "DDS domain id (default: the config's dist.domain_id)")
       ->check(CLI::Range(0, 232));
   app.add_option("--profile", dist.profile,
@@ -393,6 +406,9 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   serve->add_option("--security", serve_transport.security_dir,
                     "DDS Security directory (deploy/security/make-certs.sh); role weight_server");
+  serve->add_option("--run", serve_transport.run,
+                    "The run name agents find these weights under (default: serve-<model file "
+                    "name>)");
   CLI11_PARSE(app, argc, argv);
   if (fit->parsed()) {
     fit_options.comparisons = !no_comparisons;
@@ -401,6 +417,11 @@ int main(int argc, char** argv) {
   if (serve->parsed()) {
     serve_transport.name = "locus-weight-server";
     serve_transport.security_role = "weight_server";
+    if (serve_transport.run.empty())
+      serve_transport.run =
+          locus::dds::RunNameFrom("serve-" + std::filesystem::path(serve_model).stem().string());
+    if (auto named = locus::dds::CheckRunName(serve_transport.run, "--run"); !named.ok())
+      return Fail(named.message());
     return ServeWeights(serve_model, serve_transport);
   }
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);

@@ -3,6 +3,8 @@
 # the server's address and the domain: the run's config comes with the learner's weights.
 # Usage: deploy/cluster/actors.sh SERVER_IP:PORT [K (default: nproc)] [ENVS per actor (default 16)] [DOMAIN (0)]
 # Actor ids are derived from the host name and pid; logs go to actor-<i>.log here. Ctrl-C stops all.
+# They join the domain's only run; with several runs on the domain, set LOCUS_RUN=NAME (the
+# learner's --run, by default its run directory's name).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 server="${1:?usage: actors.sh SERVER_IP:PORT [K] [ENVS] [DOMAIN]}"
@@ -11,7 +13,7 @@ pids=()
 trap 'kill "${pids[@]}" 2>/dev/null; wait' INT TERM EXIT
 for i in $(seq 0 $((k - 1))); do
   build/release/actor/locus-actor --profile locus_udp --discovery-server "$server" --domain "$domain" \
-    --envs "$envs" 2> "actor-$i.log" &
+    --envs "$envs" ${LOCUS_RUN:+--run "$LOCUS_RUN"} 2> "actor-$i.log" &
   pids+=($!)
 done
 echo "actors.sh: ${#pids[@]} actors running (logs actor-*.log); Ctrl-C stops them"

@@ -118,7 +118,8 @@ XML
 not_before="$(date -u +%Y-%m-%dT%H:%M:%S)"
 not_after="$(date -u -d "+$days days" +%Y-%m-%dT%H:%M:%S)"
 topics() { for t in "$@"; do echo "              <topic>$t</topic>"; done; }
-# An allow rule: KIND (publish or subscribe) on the topics that follow (none: no rule).
+# An allow rule: KIND (publish or subscribe) on the topics that follow (none: no rule), in any
+# partition (a run's topics travel in the partition of its name; the agents' in the default one).
 rule() {
   local kind="$1"
   shift
@@ -128,7 +129,7 @@ rule() {
         <domains><id_range><min>0</min><max>232</max></id_range></domains>
         <$kind><topics>
 $(topics "$@")
-        </topics></$kind>
+        </topics><partitions><partition>*</partition></partitions></$kind>
       </allow_rule>
 XML
 }

@@ -29,6 +29,7 @@
 #   LOCUS_DISCOVERY    the discovery server's IP:PORT (default: the first node's first address
 #                      from `hostname -I`, port 11811 + the job id mod 1000)
 #   LOCUS_DOMAIN       the DDS domain of the run (default: the job id mod 200)
+#   LOCUS_RUN          the run's name, its DDS partition (default: the run directory's name)
 # With actors, the discovery server's and the actors' output go beside the run directory, to
 # RUN_DIR.discovery.log and RUN_DIR.actor-N.log.
 # The time-limit signal: --signal=B:TERM@300 sends SIGTERM to this script 5 minutes before the
@@ -95,7 +96,8 @@ else
        "$run_dir"
   fast-discovery-server -i 0 -l "${server%:*}" -p "${server##*:}" > "$run_dir.discovery.log" 2>&1 &
   helpers+=($!)
-  dds=(--profile locus_udp --discovery-server "$server" --domain "$domain")
+  run_name=${LOCUS_RUN:-$(basename "$run_dir" | tr -c 'A-Za-z0-9._\n-' '_' | cut -c1-64)}
+  dds=(--profile locus_udp --discovery-server "$server" --domain "$domain" --run "$run_name")
   # One task per actor, each on a CPU of its own; the learner keeps the task left over.
   # shellcheck disable=SC2086  # LOCUS_ACTOR_ARGS is a list of words
   srun --exact --ntasks="$actors" --kill-on-bad-exit=0 --output="$run_dir.actor-%t.log" \

@@ -178,8 +178,10 @@ TEST(AgentDeploymentTest, AgentsDriveFullEpisodesOverDdsAndSwapWeightsBetweenDec
   for (int a = 0; a < n; ++a)
     agents.push_back(Spawn({LOCUS_AGENT_BIN, "--agent-id", std::to_string(a), "--domain", domain},
                            dir, "agent" + std::to_string(a)));
+  // The agents have no --run: they take the weights of the domain's only run, the test's.
   dds::TransportOptions opt;
   opt.domain = TestDomain();
+  opt.run = "agents-test";
   auto p = dds::Participant::Create(opt);
   ASSERT_TRUE(p.ok());
   auto wt = (*p)->Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);
@@ -282,9 +284,10 @@ TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
   ASSERT_TRUE(
       WaitFor([&] { return Slurp(server.err).find("on locus/weights") != std::string::npos; }, 30s))
       << Slurp(server.err);
-  // A reader that joins afterwards gets the model at once.
+  // A reader that joins afterwards gets the model at once, in the server's run.
   dds::TransportOptions opt;
   opt.domain = TestDomain();
+  opt.run = "serve-deployed";
   auto p = dds::Participant::Create(opt);
   ASSERT_TRUE(p.ok());
   auto wt = (*p)->Topic<idl::WeightsPubSubType>(idl::kWeightsTopic);

@@ -154,6 +154,25 @@ TEST_F(ChunkIngestTest, RepeatedOrLowerSequenceNumberIsRejectedOutOfOrder) {
   EXPECT_EQ(ingest.rejected(), 2);
 }
 
+TEST_F(ChunkIngestTest, AWriterThatClaimsAnotherActorsIdCannotPutItsChunksOutOfOrder) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 100);
+  ingest.BeginCollect(0, t0_);
+  ingest.Accept(MakeChunk(1, 0, 0), t0_, "writer-a");
+  // A forger says it is actor 1 and jumps far ahead in its sequence numbers.
+  ingest.Accept(MakeChunk(1, 1000, 0), t0_, "writer-forged");
+  // The real actor 1 goes on from its own numbers: nothing rejected, nothing lost.
+  ingest.Accept(MakeChunk(1, 1, 0), t0_, "writer-a");
+  ingest.Accept(MakeChunk(1, 2, 0), t0_, "writer-a");
+  EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 0);
+  EXPECT_EQ(ingest.lost(), 0);
+  EXPECT_EQ(ingest.pending_chunks(), 4);
+  // Keyed by actor id alone (no writer identity), the forger would have: 1 and 2 out of order.
+  ChunkIngest by_id = Make(config::ASYNC, 0, 100);
+  by_id.BeginCollect(0, t0_);
+  for (uint64_t seq : {0, 1000, 1, 2}) by_id.Accept(MakeChunk(1, seq, 0), t0_);
+  EXPECT_EQ(by_id.rejected(ChunkReject::kOutOfOrder), 2);
+}
+
 TEST_F(ChunkIngestTest, SequenceGapCountsLostChunks) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 100);
   ingest.BeginCollect(0, t0_);

@@ -261,9 +261,10 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 2; }, 60s)) << Slurp(c.err);
   const std::string run_id = Slurp(run / "run_id").substr(0, 16);
-  // A hostile writer on the run's domain.
+  // A hostile writer on the run's domain, in its partition (it knows the run's name).
   dds::TransportOptions opt;
   opt.domain = TestDomain();
+  opt.run = "run";
   auto participant = dds::Participant::Create(opt);
   ASSERT_TRUE(participant.ok()) << participant.status().ToString();
   auto topic = (*participant)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
@@ -330,14 +331,44 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   EXPECT_THAT(Slurp(log), HasSubstr("rejected: schema_version 1, shape 1, non_finite 1"));
 }
 
+// Two runs on one domain: each learner's topics travel in its run's partition, so neither gets
+// the other's chunks (they would be rejected, and counted, for their run id), and an actor told
+// no --run refuses to guess between them and names both.
+TEST_F(DistTest, TwoRunsOnOneDomainKeepToThemselvesAndAnActorWithoutRunNamesThem) {
+  const fs::path alpha = dir_ / "alpha", beta = dir_ / "beta";
+  children_.reserve(8);  // the references below stay valid
+  Child& a = Start(Learner(alpha, {"--stop-after-updates", "3"}), "alpha");
+  Child& b = Start(Learner(beta, {"--stop-after-updates", "3"}), "beta");
+  for (const fs::path& run : {alpha, beta})
+    ASSERT_TRUE(
+        WaitFor([&] { return Slurp(run / "learner.log").find("run '") != std::string::npos; }, 60s))
+        << Slurp(a.err) << Slurp(b.err);
+  Child& lost = Start({actor_, "--domain", domain_, "--envs", "4"}, "lost");
+  EXPECT_NE(Wait(lost, 60s), 0);
+  EXPECT_THAT(Slurp(lost.err), HasSubstr("holds 2 runs (alpha, beta): choose one with --run"));
+  Start({actor_, "--domain", domain_, "--run", "alpha", "--actor-id", "1", "--envs", "4"},
+        "actor_alpha");
+  Start({actor_, "--domain", domain_, "--run", "beta", "--actor-id", "2", "--envs", "4"},
+        "actor_beta");
+  EXPECT_EQ(Wait(a, 120s), 0) << Slurp(a.err);
+  EXPECT_EQ(Wait(b, 120s), 0) << Slurp(b.err);
+  const std::string la = Slurp(alpha / "learner.log"), lb = Slurp(beta / "learner.log");
+  EXPECT_THAT(la, HasSubstr("chunks used per actor: actor 1: 3;"));
+  EXPECT_THAT(lb, HasSubstr("chunks used per actor: actor 2: 3;"));
+  EXPECT_THAT(la, HasSubstr("rejected: none"));
+  EXPECT_THAT(lb, HasSubstr("rejected: none"));
+}
+
 TEST_F(DistTest, ActorsOfAnotherRunOnTheDomainDoNotCountAsLive) {
   // Sync mode with the default 60 s patience: were the foreign actor counted as live, every
   // update would wait for a chunk from it that never comes, and the 30 s deadline below fails.
   const fs::path run = dir_ / "run";
   Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 1; }, 60s)) << Slurp(c.err);
+  // In the run's partition (another run's actors never get there), with another run id.
   dds::TransportOptions opt;
   opt.domain = TestDomain();
+  opt.run = "run";
   auto participant = dds::Participant::Create(opt);
   ASSERT_TRUE(participant.ok()) << participant.status().ToString();
   auto writer = (*participant)
@@ -370,9 +401,11 @@ TEST_F(DistTest, ActorsOfAnotherRunOnTheDomainDoNotCountAsLive) {
 
 TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   // The test is the only weights writer here (no learner), so nothing races its samples.
+  // The actor has no --run: it joins the domain's only run, the test's.
   Child& actor = Start({actor_, "--domain", domain_, "--actor-id", "7", "--envs", "1"}, "actor");
   dds::TransportOptions opt;
   opt.domain = TestDomain();
+  opt.run = "weights-test";
   auto participant = dds::Participant::Create(opt);
   ASSERT_TRUE(participant.ok());
   auto writer =

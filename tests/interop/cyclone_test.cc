@@ -126,13 +126,19 @@ TEST_F(CycloneTest, ACycloneControllerDrivesLocusAgentAndACycloneMonitorReadsThe
 
   Cyclone cyclone(domain_);
   ASSERT_GT(cyclone.participant, 0) << dds_strretcode(cyclone.participant);
-  // The monitor: locus/learner_status, as its writer offers it (RELIABLE, TRANSIENT_LOCAL).
+  // The monitor: locus/learner_status, as its writer offers it (RELIABLE, TRANSIENT_LOCAL), in
+  // the run's partition (the run directory's name).
   const dds_entity_t status_topic =
       cyclone.Topic(&locus_idl_LearnerStatus_desc, "locus/learner_status");
   ASSERT_GT(status_topic, 0) << dds_strretcode(status_topic);
+  dds_qos_t* partition = dds_create_qos();
+  dds_qset_partition1(partition, "run");
+  const dds_entity_t subscriber = dds_create_subscriber(cyclone.participant, partition, nullptr);
+  dds_delete_qos(partition);
+  ASSERT_GT(subscriber, 0);
   dds_qos_t* status_qos = Qos(true, 1);
   const dds_entity_t status_reader =
-      dds_create_reader(cyclone.participant, status_topic, status_qos, nullptr);
+      dds_create_reader(subscriber, status_topic, status_qos, nullptr);
   dds_delete_qos(status_qos);
   ASSERT_GT(status_reader, 0);
   // Samples are taken on loan (Cyclone's memory, returned at once) and copied.
