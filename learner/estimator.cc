@@ -15,6 +15,7 @@
 #include "common/nn/optim.h"
 #include "common/rng.h"
 #include "env/game.h"
+#include "env/grid.h"
 #include "env/state.h"
 #include "learner/model_policy.h"
 
@@ -57,6 +58,34 @@ struct Split {
   std::vector<int64_t> train, validation;  // row indices
 };
 
+// The centroid of the free cells that no agent can reach (the connected free regions without an
+// agent), as a fraction of the area; the area's centre when every free cell is reachable. (The
+// centroid of only the largest such region measured worse: 77 m against 68 m on the tiny test
+// config, where a stray pocket is often the larger one.)
+std::pair<float, float> EnclosureCentroid(const env::State& state) {
+  const env::Board& board = state.board();
+  std::vector<int> label, sizes, stack;
+  env::ConnectedComponents(env::GridView(board.height, board.width, board.obstacle), label, sizes,
+                           stack);
+  std::set<int> reached;
+  for (int a = 0; a < state.num_agents(); ++a) {
+    const env::Cell c = state.agent_cell(a);
+    reached.insert(label[c.y * board.width + c.x]);
+  }
+  double sx = 0, sy = 0;
+  int64_t n = 0;
+  for (int y = 0; y < board.height; ++y)
+    for (int x = 0; x < board.width; ++x) {
+      const int l = label[y * board.width + x];
+      if (l < 0 || reached.contains(l)) continue;
+      sx += x + 0.5;
+      sy += y + 0.5;
+      ++n;
+    }
+  if (n == 0) return {0.5f, 0.5f};
+  return {static_cast<float>(sx / n / board.width), static_cast<float>(sy / n / board.height)};
+}
+
 }  // namespace
 
 StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy,
@@ -97,7 +126,10 @@ StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy,
           static_cast<int>(std::count(actions.begin(), actions.end(), env::kActionFlagUnreachable));
       if (2 * flags > n) {
         const env::Cell s = state.board().source;
+        const auto [gx, gy] = EnclosureCentroid(state);
         for (int a = 0; a < n; ++a) {
+          d.geometric.push_back(gx);
+          d.geometric.push_back(gy);
           const size_t at = d.obs.size();
           d.obs.resize(at + size);
           state.ObservationTensor(a, std::span<float>(d.obs).subspan(at, size));
@@ -284,6 +316,30 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
         errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
     base.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
     result.variants.push_back(base);
+  }
+  // The geometric baseline: the centroid of the free cells no agent can reach, with no training.
+  {
+    std::map<int64_t, std::array<double, 4>> team;  // estimate x, y, target x, y
+    double mse = 0;
+    for (int64_t r : split.validation) {
+      team[d.episode[r]] = {d.geometric[2 * r], d.geometric[2 * r + 1], d.target[2 * r],
+                            d.target[2 * r + 1]};
+      const double ex = d.geometric[2 * r] - d.target[2 * r];
+      const double ey = d.geometric[2 * r + 1] - d.target[2 * r + 1];
+      mse += (ex * ex + ey * ey) / 2;
+    }
+    std::vector<double> errors;
+    for (const auto& [ep, t] : team)
+      errors.push_back(std::hypot((t[0] - t[2]) * width_m, (t[1] - t[3]) * height_m));
+    std::sort(errors.begin(), errors.end());
+    EstimatorVariantResult geometric;
+    geometric.variant = "enclosure_centroid";
+    geometric.validation_mse =
+        split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
+    geometric.mean_error_m =
+        errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
+    geometric.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
+    result.variants.push_back(geometric);
   }
   // The deployed model: the policy file with the two-head actor (its action head and trunk are
   // the policy's, bit for bit).

@@ -33,6 +33,9 @@ struct EstimatorData {
   int obs_size = 0, embedding_dim = 0;
   std::vector<float> obs, embedding, target;  // [rows, obs], [rows, D], [rows, 2]
   std::vector<int64_t> episode;               // the episode of each row
+  // Per row, the geometric estimate (as a fraction of the area, like `target`): the centroid of
+  // the free cells that no agent can reach at the flag step (what shuts the source in).
+  std::vector<float> geometric;
   int64_t episodes_rolled = 0, episodes_flagged = 0;
 };
 
@@ -43,7 +46,9 @@ struct EstimatorEpoch {
 };
 
 struct EstimatorVariantResult {
-  std::string variant;  // "transfer", "random_frozen_trunk", "scratch"
+  // "transfer", "random_frozen_trunk", "scratch", and the untrained "mean_baseline" and
+  // "enclosure_centroid"
+  std::string variant;
   double train_mse = 0, validation_mse = 0;
   double mean_error_m = 0, median_error_m = 0;  // team estimate (mean of its agents'), held out
   int64_t trained_params = 0;

@@ -44,11 +44,15 @@ TEST(EstimatorTest, RecordsEveryAgentAtTheFlagStepWithTheSourceCell) {
   const int agents = TinyConfig().env().num_agents();
   ASSERT_EQ(data->episode.size(), static_cast<size_t>(120 * agents));
   EXPECT_EQ(data->obs.size(), data->episode.size() * data->obs_size);
+  ASSERT_EQ(data->geometric.size(), data->target.size());
   for (size_t r = 0; r < data->episode.size(); ++r) {
     EXPECT_GT(data->target[2 * r], 0.0f);
     EXPECT_LT(data->target[2 * r], 1.0f);
+    EXPECT_GT(data->geometric[2 * r + 1], 0.0f);
+    EXPECT_LT(data->geometric[2 * r + 1], 1.0f);
     if (r % agents) {
       EXPECT_EQ(data->target[2 * r], data->target[2 * (r - 1)]);  // one source per episode
+      EXPECT_EQ(data->geometric[2 * r], data->geometric[2 * (r - 1)]);
     }
   }
 }
@@ -57,9 +61,14 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
   const model::ModelFile file = PolicyThatAlways(10);
   auto result = FitEstimator(file, TinyConfig(), Small());
   ASSERT_TRUE(result.ok()) << result.status().ToString();
-  ASSERT_EQ(result->variants.size(), 4u);
+  ASSERT_EQ(result->variants.size(), 5u);
   EXPECT_EQ(result->variants[3].variant, "mean_baseline");
   EXPECT_EQ(result->variants[3].trained_params, 0);
+  // The geometric baseline: the centroid of what no agent can reach, which holds the source of
+  // every unreachable board, beats the mean position (with no training; 68 m against 129 m).
+  EXPECT_EQ(result->variants[4].variant, "enclosure_centroid");
+  EXPECT_EQ(result->variants[4].trained_params, 0);
+  EXPECT_LT(result->variants[4].mean_error_m, 0.7 * result->variants[3].mean_error_m);
   EXPECT_EQ(result->variants[0].variant, "transfer");
   EXPECT_EQ(result->variants[0].trained_params, 16 * 2 + 2);  // the 16 -> 2 head only
   EXPECT_GT(result->variants[2].trained_params,
