@@ -27,7 +27,10 @@ int main(int argc, char** argv) {
                  "Seeds the environments with the actor id (default: random)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--profile", options.transport.participant_profile,
-                 "DDS participant profile: locus_shm (one host) or locus_udp (several)");
+                 "DDS participant profile: locus_shm (one host), locus_udp or locus_tcp (several)");
+  app.add_option("--tcp-peer", options.transport.tcp_peers,
+                 "With --profile locus_tcp: IP:PORT of the learner's (or weight server's) TCP "
+                 "listener (repeatable)");
   app.add_option("--discovery-server", options.transport.discovery_server,
                  "IP:PORT of a Fast DDS discovery server (use with --profile locus_udp)");
   app.add_option(

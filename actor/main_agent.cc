@@ -18,6 +18,9 @@ int main(int argc, char** argv) {
   app.add_option("--domain", options.transport.domain, "DDS domain id")->check(CLI::Range(0, 232));
   app.add_option("--profile", options.transport.participant_profile,
                  "DDS participant profile (locus_shm, locus_udp)");
+  app.add_option("--tcp-peer", options.transport.tcp_peers,
+                 "With --profile locus_tcp: IP:PORT of the learner's (or weight server's) TCP "
+                 "listener (repeatable)");
   app.add_option("--discovery-server", options.transport.discovery_server,
                  "IP:PORT of a Fast DDS discovery server");
   app.add_option("--dds-profiles", options.transport.profiles_file, "Fast DDS XML profiles")

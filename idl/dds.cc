@@ -14,6 +14,7 @@
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/rtps/attributes/ServerAttributes.h>
+#include <fastdds/rtps/transport/TCPv4TransportDescriptor.h>
 #include <fastdds/rtps/writer/WriterDiscoveryInfo.h>
 #include <fastrtps/utils/IPLocator.h>
 #include <fmt/format.h>
@@ -45,6 +46,70 @@ Status LoadProfiles(const std::string& path) {
         "LOCUS_DDS_PROFILES)",
         path));
   loaded.insert(path);
+  return Status::Ok();
+}
+
+// "IP:PORT" as an IPv4 address and a port 1..65535; `what` names it in the error.
+Status ParseAddress(const std::string& address, const std::string& what, std::string* ip,
+                    int* port) {
+  const auto colon = address.rfind(':');
+  if (colon == std::string::npos || colon == 0)
+    return InvalidArgument(fmt::format("{} '{}' is not IP:PORT", what, address));
+  *ip = address.substr(0, colon);
+  *port = 0;
+  try {
+    size_t used = 0;
+    *port = std::stoi(address.substr(colon + 1), &used);
+    if (used != address.size() - colon - 1) *port = -1;
+  } catch (const std::exception&) {
+    *port = -1;
+  }
+  if (*port <= 0 || *port > 65535)
+    return InvalidArgument(fmt::format("{} '{}': port is not 1..65535", what, address));
+  if (!eprosima::fastrtps::rtps::IPLocator::isIPv4(*ip))
+    return InvalidArgument(fmt::format("{} '{}': '{}' is not an IPv4 address", what, address, *ip));
+  return Status::Ok();
+}
+
+// The TCP profile's transport: a TCPv4 listener on options.tcp_listen_port (if any) and the
+// listeners of options.tcp_peers as initial peers.
+Status AddTcpTransport(const TransportOptions& options, fdds::DomainParticipantQos& qos) {
+  const bool tcp = options.participant_profile == kTcpProfile;
+  if (!tcp && (options.tcp_listen_port != 0 || !options.tcp_peers.empty()))
+    return InvalidArgument(
+        fmt::format("--tcp-listen and --tcp-peer are for --profile {} (the profile is '{}')",
+                    kTcpProfile, options.participant_profile));
+  if (!tcp) return Status::Ok();
+  if (options.tcp_listen_port == 0 && options.tcp_peers.empty())
+    return InvalidArgument(fmt::format(
+        "--profile {} needs --tcp-listen PORT (the learner, or serve-weights) or --tcp-peer "
+        "IP:PORT (the processes that connect to it)",
+        kTcpProfile));
+  if (options.tcp_listen_port < 0 || options.tcp_listen_port > 65535)
+    return InvalidArgument(
+        fmt::format("--tcp-listen {}: not a port 1..65535", options.tcp_listen_port));
+  if (!options.discovery_server.empty())
+    return InvalidArgument(fmt::format(
+        "--discovery-server is for --profile locus_udp; over TCP the peers discover each other "
+        "through --tcp-peer"));
+  auto descriptor = std::make_shared<eprosima::fastdds::rtps::TCPv4TransportDescriptor>();
+  descriptor->sendBufferSize = 4 << 20;
+  descriptor->receiveBufferSize = 4 << 20;
+  if (options.tcp_listen_port > 0)
+    descriptor->add_listener_port(static_cast<uint16_t>(options.tcp_listen_port));
+  qos.transport().user_transports.clear();
+  qos.transport().user_transports.push_back(descriptor);
+  qos.transport().use_builtin_transports = false;
+  for (const std::string& peer : options.tcp_peers) {
+    std::string ip;
+    int port = 0;
+    LOCUS_RETURN_IF_ERROR(ParseAddress(peer, "--tcp-peer", &ip, &port));
+    eprosima::fastrtps::rtps::Locator_t locator;
+    locator.kind = LOCATOR_KIND_TCPv4;
+    eprosima::fastrtps::rtps::IPLocator::setIPv4(locator, ip);
+    eprosima::fastrtps::rtps::IPLocator::setPhysicalPort(locator, static_cast<uint16_t>(port));
+    qos.wire_protocol().builtin.initialPeersList.push_back(locator);
+  }
   return Status::Ok();
 }
 
@@ -172,6 +237,7 @@ StatusOr<fdds::DomainParticipantQos> ParticipantQos(const TransportOptions& opti
     return InvalidArgument(
         fmt::format("no participant profile '{}' in {}", options.participant_profile, file));
   qos.name(options.name);
+  LOCUS_RETURN_IF_ERROR(AddTcpTransport(options, qos));
   if (!options.discovery_server.empty()) {
     eprosima::fastrtps::rtps::RemoteServerAttributes server;
     LOCUS_RETURN_IF_ERROR(ParseServer(options.discovery_server, &server));

@@ -12,6 +12,7 @@
 #include <set>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantListener.hpp>
@@ -30,6 +31,7 @@ namespace fdds = eprosima::fastdds::dds;
 inline constexpr const char* kShmProfile =
     "locus_shm";  // one host: shared memory only, 64 MiB segment
 inline constexpr const char* kUdpProfile = "locus_udp";  // several hosts: UDPv4 only, 4 MiB buffers
+inline constexpr const char* kTcpProfile = "locus_tcp";  // several hosts: TCPv4 (tcp_* below)
 inline constexpr const char* kWeightsWriterProfile = "locus_weights_writer";
 inline constexpr const char* kWeightsReaderProfile = "locus_weights_reader";
 inline constexpr const char* kTrajectoryWriterProfile = "locus_trajectory_writer";
@@ -49,6 +51,10 @@ struct TransportOptions {
   // "IP:PORT" of a Fast DDS discovery server (`fastdds discovery -i 0 -l IP -p PORT`): the
   // participant becomes its client (no multicast discovery). Use with the UDP profile.
   std::string discovery_server;
+  // With the TCP profile: the port this process listens on (the learner, or serve-weights), and
+  // the IP:PORT of the listeners it connects to (actors, agents). At least one of the two.
+  int tcp_listen_port = 0;
+  std::vector<std::string> tcp_peers;
   std::string name = "locus";
   // DDS Security (deploy/security/make-certs.sh DIR): the directory and this process's role
   // (learner, actor, agent, controller, weight_server, monitor), whose ROLE.cert.pem and

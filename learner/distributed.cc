@@ -93,6 +93,10 @@ Status DistributedSource::SpawnActors() {
       std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors)),
       "--run",
       options_.transport.run};
+  if (options_.transport.tcp_listen_port > 0) {  // the spawned actors connect to this learner
+    args.push_back("--tcp-peer");
+    args.push_back(fmt::format("127.0.0.1:{}", options_.transport.tcp_listen_port));
+  }
   if (!options_.transport.discovery_server.empty()) {
     args.push_back("--discovery-server");
     args.push_back(options_.transport.discovery_server);

@@ -209,6 +209,7 @@ struct DistFlags {
   int domain = -1;  // < 0: the config's dist.domain_id
   std::string profile = locus::dds::kShmProfile, discovery_server, dds_profiles, security;
   std::string run;  // empty: the run directory's name
+  int tcp_listen = 0;
 };
 
 int Train(const std::string& config_path, const std::string& out_dir, const std::string& resume_dir,
@@ -269,6 +270,7 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     dopt.domain = dist.domain;
     dopt.transport.participant_profile = dist.profile;
     dopt.transport.discovery_server = dist.discovery_server;
+    dopt.transport.tcp_listen_port = dist.tcp_listen;
     dopt.transport.profiles_file = dist.dds_profiles;
     dopt.transport.name = "locus-learner";
     dopt.transport.security_dir = dist.security;
@@ -334,7 +336,11 @@ int main(int argc, char** argv) {
   app.add_option("--domain", dist.domain, "DDS domain id (default: the config's dist.domain_id)")
       ->check(CLI::Range(0, 232));
   app.add_option("--profile", dist.profile,
-                 "DDS participant profile: locus_shm (one host) or locus_udp (several)");
+                 "DDS participant profile: locus_shm (one host), locus_udp or locus_tcp (several)");
+  app.add_option("--tcp-listen", dist.tcp_listen,
+                 "With --profile locus_tcp: the TCP port this learner listens on (its actors "
+                 "connect with --tcp-peer IP:PORT)")
+      ->check(CLI::Range(1, 65535));
   app.add_option("--discovery-server", dist.discovery_server,
                  "IP:PORT of a Fast DDS discovery server (use with --profile locus_udp)");
   app.add_option("--security", dist.security,
@@ -400,6 +406,10 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   serve->add_option("--domain", serve_transport.domain, "DDS domain id")->check(CLI::Range(0, 232));
   serve->add_option("--profile", serve_transport.participant_profile, "DDS participant profile");
+  serve
+      ->add_option("--tcp-listen", serve_transport.tcp_listen_port,
+                   "With --profile locus_tcp: the TCP port to listen on")
+      ->check(CLI::Range(1, 65535));
   serve->add_option("--discovery-server", serve_transport.discovery_server,
                     "IP:PORT of a discovery server");
   serve->add_option("--dds-profiles", serve_transport.profiles_file, "Fast DDS XML profiles")

@@ -62,6 +62,22 @@
       </rtps>
     </participant>
 
+    <!-- Several hosts over TCP (SPEC section 4): the learner listens (tcp-listen PORT) and the
+         others connect to it (tcp-peer IP:PORT); the TCPv4 transport is made in code from those
+         two options (idl/dds.cc), since the listening port differs by process. Discovery runs
+         over the same connections (initial peers, no multicast). -->
+    <participant profile_name="locus_tcp">
+      <rtps>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>5</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
+
     <!-- locus/weights: the newest policy for every late joiner, at once. -->
     <data_writer profile_name="locus_weights_writer">
       <topic>

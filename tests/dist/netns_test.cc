@@ -168,5 +168,38 @@ TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverUdpWithADiscovery
   EXPECT_THAT(Slurp(dir_ / "actor0.err"), HasSubstr("got weights"));
 }
 
+// The TCP profile (SPEC section 4 names TCP): the learner listens on a TCP port in its
+// namespace, the actors connect to it across the veth link; discovery runs over the same
+// connections (no discovery server, no multicast).
+TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverTcp) {
+  if (!MakeNamespaces()) {
+    if (!skip_.empty()) GTEST_SKIP() << skip_;
+    return;
+  }
+  std::string text = kTinyConfigText;
+  text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
+  const std::string config = (dir_ / "tiny.textproto").string();
+  ASSERT_TRUE(WriteFileAtomic(config, text).ok());
+  const std::string domain = std::to_string(TestDomain());
+  const fs::path run = dir_ / "run";
+  // The actors first: they keep trying to connect until the learner listens.
+  for (int i = 0; i < 2; ++i)
+    Start(
+        In(actor_ns_, {LOCUS_ACTOR_BIN, "--domain", domain, "--profile", "locus_tcp", "--tcp-peer",
+                       learner_ip_ + ":7600", "--actor-id", std::to_string(i), "--envs", "2"}),
+        "actor" + std::to_string(i));
+  Child& learner =
+      Start(In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run.string(),
+                             "--domain", domain, "--profile", "locus_tcp", "--tcp-listen", "7600",
+                             "--min-actors", "2", "--stop-after-updates", "4"}),
+            "learner");
+  ASSERT_EQ(Wait(learner, 120s), 0) << Slurp(learner.err) << Slurp(dir_ / "actor0.err");
+  EXPECT_EQ(CsvRows(run / "train.csv"), 4);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: 4, actor 1: 4;"));
+  EXPECT_THAT(log, HasSubstr("rejected: none"));
+  EXPECT_THAT(Slurp(dir_ / "actor1.err"), HasSubstr("got weights"));
+}
+
 }  // namespace
 }  // namespace locus::learner
