@@ -201,5 +201,99 @@ TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverTcp) {
   EXPECT_THAT(Slurp(dir_ / "actor1.err"), HasSubstr("got weights"));
 }
 
+// Faults on the link between the namespaces (UDP, discovery server): the learner, the server
+// and two actors start; `fault` runs once training is under way; training must go on to
+// `updates` updates without any process restarting.
+class NetnsFaultTest : public NetnsTest {
+ protected:
+  void StartRun(int updates) {
+    std::string text = kTinyConfigText;
+    text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
+    const std::string config = (dir_ / "tiny.textproto").string();
+    ASSERT_TRUE(WriteFileAtomic(config, text).ok());
+    const std::string fastdds = Which("fastdds");
+    ASSERT_FALSE(fastdds.empty()) << "fastdds (fastdds-tools) is not installed";
+    const std::string server = learner_ip_ + ":11811";
+    const std::string domain = std::to_string(TestDomain());
+    children_.reserve(8);
+    Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}),
+          "server");
+    for (int i = 0; i < 2; ++i)
+      actors_.push_back(&Start(In(actor_ns_, {LOCUS_ACTOR_BIN, "--domain", domain, "--profile",
+                                              "locus_udp", "--discovery-server", server,
+                                              "--actor-id", std::to_string(i), "--envs", "2"}),
+                               "actor" + std::to_string(i)));
+    learner_ = &Start(
+        In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run_.string(), "--domain",
+                         domain, "--profile", "locus_udp", "--discovery-server", server,
+                         "--min-actors", "2", "--stop-after-updates", std::to_string(updates)}),
+        "learner");
+  }
+  // Still running (not exited, so not restarted).
+  static bool Running(const Child& c) {
+    int status = 0;
+    return c.pid > 0 && waitpid(c.pid, &status, WNOHANG) == 0;
+  }
+  std::string VethL() const { return "lvl" + suffix_; }
+  std::string VethA() const { return "lva" + suffix_; }
+
+  fs::path run_ = dir_ / "run";
+  Child* learner_ = nullptr;
+  std::vector<Child*> actors_;
+};
+
+TEST_F(NetnsFaultTest, ALinkCutOf20sStallsTrainingWhichGoesOnOnceItHealsWithoutARestart) {
+  if (!MakeNamespaces()) {
+    if (!skip_.empty()) GTEST_SKIP() << skip_;
+    return;
+  }
+  run_ = dir_ / "run";
+  StartRun(8);
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run_ / "train.csv") >= 2; }, 60s))
+      << Slurp(learner_->err);
+  ASSERT_EQ(Run({ip_, "-n", learner_ns_, "link", "set", VethL(), "down"}), 0) << last_err_;
+  const int64_t at_cut = CsvRows(run_ / "train.csv");
+  // The cut lasts 20 s. No chunk crosses it, so at most the update under way completes: the
+  // wait below runs out (the 20 s of the fault) unless training wrongly goes on.
+  const bool trained_through =
+      WaitFor([&] { return CsvRows(run_ / "train.csv") > at_cut + 1; }, 20s);
+  ASSERT_EQ(Run({ip_, "-n", learner_ns_, "link", "set", VethL(), "up"}), 0) << last_err_;
+  EXPECT_FALSE(trained_through) << "updates went on while the link was down";
+  // Healed: the same processes find each other again and the run trains to its end.
+  EXPECT_EQ(Wait(*learner_, 120s), 0) << Slurp(learner_->err) << Slurp(dir_ / "actor0.err");
+  EXPECT_EQ(CsvRows(run_ / "train.csv"), 8);
+  for (const Child* a : actors_) EXPECT_TRUE(Running(*a)) << "an actor exited: " << Slurp(a->err);
+  // Nothing malformed; a chunk sent as the link went down may come again once it is back (its
+  // acknowledgement was lost), and is dropped as out of order: the only reject allowed.
+  const std::string log = Slurp(run_ / "learner.log");
+  const size_t at = log.rfind("; rejected: ");
+  ASSERT_NE(at, std::string::npos) << log;
+  const std::string rejected = log.substr(at + 12, log.find('\n', at) - at - 12);
+  EXPECT_TRUE(rejected == "none" || rejected.rfind("out_of_order ", 0) == 0) << rejected;
+  EXPECT_EQ(rejected.find(','), std::string::npos) << rejected;
+}
+
+// 10% packet loss each way (netem) for the whole run: the reliable topics repair it.
+TEST_F(NetnsFaultTest, TenPercentPacketLossEachWayDoesNotStopTraining) {
+  if (!MakeNamespaces()) {
+    if (!skip_.empty()) GTEST_SKIP() << skip_;
+    return;
+  }
+  const std::string tc = Which("tc");
+  if (tc.empty()) GTEST_SKIP() << "tc (iproute2) is not installed";
+  if (Run({ip_, "netns", "exec", learner_ns_, tc, "qdisc", "add", "dev", VethL(), "root", "netem",
+           "loss", "10%"}) != 0)
+    GTEST_SKIP() << "the kernel has no netem queueing discipline (sch_netem): " << last_err_;
+  ASSERT_EQ(Run({ip_, "netns", "exec", actor_ns_, tc, "qdisc", "add", "dev", VethA(), "root",
+                 "netem", "loss", "10%"}),
+            0)
+      << last_err_;
+  run_ = dir_ / "run";
+  StartRun(4);
+  EXPECT_EQ(Wait(*learner_, 180s), 0) << Slurp(learner_->err) << Slurp(dir_ / "actor0.err");
+  EXPECT_EQ(CsvRows(run_ / "train.csv"), 4);
+  for (const Child* a : actors_) EXPECT_TRUE(Running(*a)) << Slurp(a->err);
+}
+
 }  // namespace
 }  // namespace locus::learner
