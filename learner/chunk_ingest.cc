@@ -73,7 +73,15 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now,
   // the last one.
   const std::string stream = writer.empty() ? fmt::format("actor {}", actor) : writer;
   if (auto it = last_seq_.find(stream); it != last_seq_.end() && chunk.chunk_seq() != 0) {
-    if (chunk.chunk_seq() <= it->second)
+    // The same number again from the same writer: a retransmission (its acknowledgement was
+    // lost, as when a link goes down and comes back), not an error. Dropped and counted.
+    if (chunk.chunk_seq() == it->second) {
+      if (++duplicates_ <= 5)
+        log_->info("actor {}: chunk {} arrived again (a retransmission): dropped", actor,
+                   chunk.chunk_seq());
+      return;
+    }
+    if (chunk.chunk_seq() < it->second)
       return Reject(ChunkReject::kOutOfOrder, chunk,
                     fmt::format("chunk_seq {} after {}", chunk.chunk_seq(), it->second));
     if (chunk.chunk_seq() > it->second + 1) {
@@ -254,8 +262,9 @@ std::string ChunkIngest::Summary() const {
     if (rejects_[r] > 0)
       rejects += fmt::format(" {} {},", ChunkRejectName(static_cast<ChunkReject>(r)), rejects_[r]);
   if (!rejects.empty()) rejects.pop_back();
-  return fmt::format("chunks used per actor:{}; stale {}; lost {}; rejected:{}",
+  return fmt::format("chunks used per actor:{}; stale {}; lost {};{} rejected:{}",
                      used.empty() ? " none" : used, stale_, lost_,
+                     duplicates_ > 0 ? fmt::format(" duplicates {};", duplicates_) : "",
                      rejects.empty() ? " none" : rejects);
 }
 

@@ -78,7 +78,8 @@ class ChunkIngest {
   int pending_chunks() const { return static_cast<int>(pending_.size()); }
   int64_t used() const { return used_; }
   int64_t stale() const { return stale_; }
-  int64_t lost() const { return lost_; }  // chunks that never arrived (sequence gaps)
+  int64_t lost() const { return lost_; }              // chunks that never arrived (sequence gaps)
+  int64_t duplicates() const { return duplicates_; }  // retransmissions dropped
   int64_t rejected() const;
   int64_t rejected(ChunkReject reason) const { return rejects_[static_cast<int>(reason)]; }
   // Chunks used per actor, stale, lost and rejects by reason, for the end of the run.
@@ -120,6 +121,7 @@ class ChunkIngest {
   std::map<uint32_t, int64_t> used_per_actor_;
   std::array<int64_t, kNumChunkRejects> rejects_{};
   int64_t stale_ = 0, lost_ = 0, stale_reported_ = 0, rejected_reported_ = 0, used_ = 0;
+  int64_t duplicates_ = 0;
 };
 
 }  // namespace locus::learner

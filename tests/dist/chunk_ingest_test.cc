@@ -138,20 +138,24 @@ TEST_F(ChunkIngestTest, SequenceZeroRestartsAnActor) {
   EXPECT_EQ(ingest.lost(), 0);
 }
 
-TEST_F(ChunkIngestTest, RepeatedOrLowerSequenceNumberIsRejectedOutOfOrder) {
+TEST_F(ChunkIngestTest, ALowerSequenceNumberIsRejectedOutOfOrderAndARepeatIsADuplicate) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 100);
   ingest.BeginCollect(0, t0_);
   ingest.Accept(MakeChunk(1, 0, 0), t0_);
   ingest.Accept(MakeChunk(1, 1, 0), t0_);
-  ingest.Accept(MakeChunk(1, 1, 0), t0_);  // repeated
+  ingest.Accept(MakeChunk(1, 1, 0), t0_);  // repeated: a retransmission, dropped
   ingest.Accept(MakeChunk(1, 2, 0), t0_);
   ingest.Accept(MakeChunk(1, 1, 0), t0_);  // lower
-  EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 2);
+  EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 1);
+  EXPECT_EQ(ingest.duplicates(), 1);
   EXPECT_EQ(ingest.pending_chunks(), 3);
   EXPECT_EQ(Count(logged_.str(), "out_of_order: chunk_seq 1 after 2"), 1);
+  EXPECT_EQ(Count(logged_.str(), "chunk 1 arrived again (a retransmission)"), 1);
+  EXPECT_THAT(ingest.Summary(),
+              ::testing::HasSubstr("lost 0; duplicates 1; rejected: out_of_order 1"));
   // Another actor's numbers are its own.
   ingest.Accept(MakeChunk(2, 1, 0), t0_);
-  EXPECT_EQ(ingest.rejected(), 2);
+  EXPECT_EQ(ingest.rejected(), 1);
 }
 
 TEST_F(ChunkIngestTest, AWriterThatClaimsAnotherActorsIdCannotPutItsChunksOutOfOrder) {
@@ -194,9 +198,11 @@ TEST_F(ChunkIngestTest, FutureVersionIsRejectedButItsActorIsHeardOf) {
   EXPECT_EQ(ingest.pending_chunks(), 0);
   EXPECT_EQ(ingest.live_actors(), 1);
   EXPECT_EQ(Count(logged_.str(), "policy v6 is newer than the learner's v5"), 1);
-  // Its sequence number counted: the same number again is out of order.
+  // Its sequence number counted: the same number again is a duplicate, a lower one out of order.
+  ingest.Accept(MakeChunk(1, 2, 5), t0_);
+  ingest.Accept(MakeChunk(1, 2, 5), t0_);
   ingest.Accept(MakeChunk(1, 1, 5), t0_);
-  ingest.Accept(MakeChunk(1, 1, 5), t0_);
+  EXPECT_EQ(ingest.duplicates(), 1);
   EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 1);
 }
 

@@ -263,14 +263,9 @@ TEST_F(NetnsFaultTest, ALinkCutOf20sStallsTrainingWhichGoesOnOnceItHealsWithoutA
   EXPECT_EQ(Wait(*learner_, 120s), 0) << Slurp(learner_->err) << Slurp(dir_ / "actor0.err");
   EXPECT_EQ(CsvRows(run_ / "train.csv"), 8);
   for (const Child* a : actors_) EXPECT_TRUE(Running(*a)) << "an actor exited: " << Slurp(a->err);
-  // Nothing malformed; a chunk sent as the link went down may come again once it is back (its
-  // acknowledgement was lost), and is dropped as out of order: the only reject allowed.
-  const std::string log = Slurp(run_ / "learner.log");
-  const size_t at = log.rfind("; rejected: ");
-  ASSERT_NE(at, std::string::npos) << log;
-  const std::string rejected = log.substr(at + 12, log.find('\n', at) - at - 12);
-  EXPECT_TRUE(rejected == "none" || rejected.rfind("out_of_order ", 0) == 0) << rejected;
-  EXPECT_EQ(rejected.find(','), std::string::npos) << rejected;
+  // Nothing rejected. A chunk sent as the link went down may come again once it is back (its
+  // acknowledgement was lost): the learner drops the repeat as a duplicate.
+  EXPECT_THAT(Slurp(run_ / "learner.log"), HasSubstr("rejected: none"));
 }
 
 // 10% packet loss each way (netem) for the whole run: the reliable topics repair it.
