@@ -5,6 +5,7 @@
 #include <fcntl.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -31,22 +32,35 @@ struct Child {
   fs::path out, err;
 };
 
+// Starts `args` with its stdout and stderr in DIR/TAG.out and DIR/TAG.err. The child gets
+// SIGKILL when the test process dies, so that a test that crashes (and never reaches its
+// TearDown) leaves no learner or actor running; call it from the test's own thread (the
+// signal follows the thread that forked).
 inline Child Spawn(const std::vector<std::string>& args, const fs::path& dir,
                    const std::string& tag) {
   Child c;
   c.out = dir / (tag + ".out");
   c.err = dir / (tag + ".err");
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.out.c_str(),
-                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, c.err.c_str(),
-                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
   std::vector<char*> argv;
   for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
-  EXPECT_EQ(posix_spawn(&c.pid, argv[0], &actions, nullptr, argv.data(), environ), 0) << args[0];
-  posix_spawn_file_actions_destroy(&actions);
+  const std::string out = c.out.string(), err = c.err.string();
+  const pid_t parent = ::getpid();
+  c.pid = ::fork();
+  EXPECT_GE(c.pid, 0) << "fork for " << args[0];
+  if (c.pid == 0) {
+    // The child: only async-signal-safe calls until exec.
+    ::prctl(PR_SET_PDEATHSIG, SIGKILL);
+    if (::getppid() != parent) ::_exit(127);
+    const int o = ::open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int e = ::open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (o >= 0) ::dup2(o, STDOUT_FILENO);
+    if (e >= 0) ::dup2(e, STDERR_FILENO);
+    if (o > STDERR_FILENO) ::close(o);
+    if (e > STDERR_FILENO) ::close(e);
+    ::execve(argv[0], argv.data(), environ);
+    ::_exit(127);
+  }
   return c;
 }
 
