@@ -115,25 +115,11 @@ Status AddTcpTransport(const TransportOptions& options, fdds::DomainParticipantQ
 
 Status ParseServer(const std::string& address,
                    eprosima::fastrtps::rtps::RemoteServerAttributes* server) {
-  const auto colon = address.rfind(':');
-  if (colon == std::string::npos || colon == 0)
-    return InvalidArgument(fmt::format("discovery server '{}' is not IP:PORT", address));
-  const std::string ip = address.substr(0, colon);
+  std::string ip;
   int port = 0;
-  try {
-    size_t used = 0;
-    port = std::stoi(address.substr(colon + 1), &used);
-    if (used != address.size() - colon - 1) port = -1;
-  } catch (const std::exception&) {
-    port = -1;
-  }
-  if (port <= 0 || port > 65535)
-    return InvalidArgument(fmt::format("discovery server '{}': port is not 1..65535", address));
+  LOCUS_RETURN_IF_ERROR(ParseAddress(address, "discovery server", &ip, &port));
   eprosima::fastrtps::rtps::Locator_t locator;
-  if (!eprosima::fastrtps::rtps::IPLocator::setIPv4(locator, ip) ||
-      !eprosima::fastrtps::rtps::IPLocator::isIPv4(ip))
-    return InvalidArgument(
-        fmt::format("discovery server '{}': '{}' is not an IPv4 address", address, ip));
+  eprosima::fastrtps::rtps::IPLocator::setIPv4(locator, ip);
   locator.port = static_cast<uint32_t>(port);
   server->ReadguidPrefix(kServerPrefix);
   server->metatrafficUnicastLocatorList.push_back(locator);

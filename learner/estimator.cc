@@ -58,6 +58,14 @@ struct Split {
   std::vector<int64_t> train, validation;  // row indices
 };
 
+// The mean and median of the team estimates' errors (metres), one per held-out episode.
+void SetErrors(std::vector<double> errors, EstimatorVariantResult* result) {
+  std::sort(errors.begin(), errors.end());
+  result->mean_error_m =
+      errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
+  result->median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
+}
+
 // The centroid of the free cells that no agent can reach (the connected free regions without an
 // agent), as a fraction of the area; the area's centre when every free cell is reachable. (The
 // centroid of only the largest such region measured worse: 77 m against 68 m on the tiny test
@@ -272,10 +280,7 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
     std::vector<double> errors;
     for (const auto& [ep, t] : team)
       errors.push_back(std::hypot((t[0] / t[2] - t[3]) * width_m, (t[1] / t[2] - t[4]) * height_m));
-    std::sort(errors.begin(), errors.end());
-    vr.mean_error_m =
-        errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
-    vr.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
+    SetErrors(std::move(errors), &vr);
     int64_t trained = 0;
     for (const auto& s : net->slots()) {
       const bool head_est = s.name.find("estimate") != std::string::npos;
@@ -287,60 +292,39 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
     result.variants.push_back(vr);
     if (v == Variant::kTransfer) deployed = std::move(net);
   }
-  // For scale: the error of always answering the training set's mean source position.
-  {
-    double mx = 0, my = 0;
-    for (int64_t r : split.train) {
-      mx += d.target[2 * r];
-      my += d.target[2 * r + 1];
-    }
-    mx /= static_cast<double>(split.train.size());
-    my /= static_cast<double>(split.train.size());
-    std::map<int64_t, std::pair<double, double>> truth;
-    double mse = 0;
-    for (int64_t r : split.validation) {
-      truth[d.episode[r]] = {d.target[2 * r], d.target[2 * r + 1]};
-      mse += ((d.target[2 * r] - mx) * (d.target[2 * r] - mx) +
-              (d.target[2 * r + 1] - my) * (d.target[2 * r + 1] - my)) /
-             2;
-    }
-    std::vector<double> errors;
-    for (const auto& [ep, t] : truth)
-      errors.push_back(std::hypot((mx - t.first) * width_m, (my - t.second) * height_m));
-    std::sort(errors.begin(), errors.end());
-    EstimatorVariantResult base;
-    base.variant = "mean_baseline";
-    base.validation_mse =
-        split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
-    base.mean_error_m =
-        errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
-    base.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
-    result.variants.push_back(base);
-  }
-  // The geometric baseline: the centroid of the free cells no agent can reach, with no training.
-  {
+  // The untrained baselines, scored like the heads: a fixed estimate per held-out row.
+  auto untrained = [&](const char* name, const auto& estimate) {
     std::map<int64_t, std::array<double, 4>> team;  // estimate x, y, target x, y
     double mse = 0;
     for (int64_t r : split.validation) {
-      team[d.episode[r]] = {d.geometric[2 * r], d.geometric[2 * r + 1], d.target[2 * r],
-                            d.target[2 * r + 1]};
-      const double ex = d.geometric[2 * r] - d.target[2 * r];
-      const double ey = d.geometric[2 * r + 1] - d.target[2 * r + 1];
-      mse += (ex * ex + ey * ey) / 2;
+      const auto [ex, ey] = estimate(r);
+      const double tx = d.target[2 * r], ty = d.target[2 * r + 1];
+      team[d.episode[r]] = {ex, ey, tx, ty};
+      mse += ((tx - ex) * (tx - ex) + (ty - ey) * (ty - ey)) / 2;
     }
     std::vector<double> errors;
     for (const auto& [ep, t] : team)
       errors.push_back(std::hypot((t[0] - t[2]) * width_m, (t[1] - t[3]) * height_m));
-    std::sort(errors.begin(), errors.end());
-    EstimatorVariantResult geometric;
-    geometric.variant = "enclosure_centroid";
-    geometric.validation_mse =
+    EstimatorVariantResult base;
+    base.variant = name;
+    base.validation_mse =
         split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
-    geometric.mean_error_m =
-        errors.empty() ? 0 : std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size();
-    geometric.median_error_m = errors.empty() ? 0 : errors[errors.size() / 2];
-    result.variants.push_back(geometric);
+    SetErrors(std::move(errors), &base);
+    result.variants.push_back(base);
+  };
+  // For scale: always the training set's mean source position.
+  double mx = 0, my = 0;
+  for (int64_t r : split.train) {
+    mx += d.target[2 * r];
+    my += d.target[2 * r + 1];
   }
+  mx /= static_cast<double>(split.train.size());
+  my /= static_cast<double>(split.train.size());
+  untrained("mean_baseline", [&](int64_t) { return std::pair<double, double>{mx, my}; });
+  // The geometric baseline: the centroid of the free cells no agent can reach.
+  untrained("enclosure_centroid", [&](int64_t r) {
+    return std::pair<double, double>{d.geometric[2 * r], d.geometric[2 * r + 1]};
+  });
   // The deployed model: the policy file with the two-head actor (its action head and trunk are
   // the policy's, bit for bit).
   result.deployed = policy_file;

@@ -127,6 +127,35 @@ class NetnsTest : public ::testing::Test {
     return children_.back();
   }
 
+  // The UDP layout: a discovery server and the learner in one namespace, two actors (ids 0
+  // and 1, 2 envs each) in the other; the learner stops after `updates` updates.
+  void StartRun(int updates) {
+    run_ = dir_ / "run";
+    std::string text = kTinyConfigText;
+    text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
+    const std::string config = (dir_ / "tiny.textproto").string();
+    ASSERT_TRUE(WriteFileAtomic(config, text).ok());
+    const std::string fastdds = Which("fastdds");
+    ASSERT_FALSE(fastdds.empty()) << "fastdds (fastdds-tools) is not installed";
+    const std::string server = learner_ip_ + ":11811";
+    const std::string domain = std::to_string(TestDomain());
+    children_.reserve(8);
+    Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}),
+          "server");
+    for (int i = 0; i < 2; ++i)
+      actors_.push_back(&Start(In(actor_ns_, {LOCUS_ACTOR_BIN, "--domain", domain, "--profile",
+                                              "locus_udp", "--discovery-server", server,
+                                              "--actor-id", std::to_string(i), "--envs", "2"}),
+                               "actor" + std::to_string(i)));
+    learner_ = &Start(
+        In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run_.string(), "--domain",
+                         domain, "--profile", "locus_udp", "--discovery-server", server,
+                         "--min-actors", "2", "--stop-after-updates", std::to_string(updates)}),
+        "learner");
+  }
+  fs::path run_;
+  Child* learner_ = nullptr;
+  std::vector<Child*> actors_;
   fs::path dir_;
   std::string ip_, suffix_, learner_ns_, actor_ns_, learner_ip_, actor_ip_, skip_, last_err_;
   bool made_ = false;
@@ -139,28 +168,10 @@ TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverUdpWithADiscovery
     if (!skip_.empty()) GTEST_SKIP() << skip_;
     return;
   }
-  const std::string fastdds = Which("fastdds");
-  ASSERT_FALSE(fastdds.empty()) << "fastdds (fastdds-tools) is not installed";
-  std::string text = kTinyConfigText;
-  text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
-  const std::string config = (dir_ / "tiny.textproto").string();
-  ASSERT_TRUE(WriteFileAtomic(config, text).ok());
-  const std::string server = learner_ip_ + ":11811";
-  const std::string domain = std::to_string(TestDomain());
-  Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}),
-        "server");
-  for (int i = 0; i < 2; ++i)
-    Start(In(actor_ns_,
-             {LOCUS_ACTOR_BIN, "--domain", domain, "--profile", "locus_udp", "--discovery-server",
-              server, "--actor-id", std::to_string(i), "--envs", "2"}),
-          "actor" + std::to_string(i));
-  const fs::path run = dir_ / "run";
-  Child& learner =
-      Start(In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run.string(),
-                             "--domain", domain, "--profile", "locus_udp", "--discovery-server",
-                             server, "--min-actors", "2", "--stop-after-updates", "4"}),
-            "learner");
-  ASSERT_EQ(Wait(learner, 120s), 0) << Slurp(learner.err) << Slurp(dir_ / "actor0.err");
+  StartRun(4);
+  if (HasFatalFailure()) return;
+  const fs::path& run = run_;
+  ASSERT_EQ(Wait(*learner_, 120s), 0) << Slurp(learner_->err) << Slurp(dir_ / "actor0.err");
   EXPECT_EQ(CsvRows(run / "train.csv"), 4);
   const std::string log = Slurp(run / "learner.log");
   EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: 4, actor 1: 4;"));
@@ -206,29 +217,6 @@ TEST_F(NetnsTest, LearnerAndActorsInSeparateNamespacesTrainOverTcp) {
 // `updates` updates without any process restarting.
 class NetnsFaultTest : public NetnsTest {
  protected:
-  void StartRun(int updates) {
-    std::string text = kTinyConfigText;
-    text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 100000000");
-    const std::string config = (dir_ / "tiny.textproto").string();
-    ASSERT_TRUE(WriteFileAtomic(config, text).ok());
-    const std::string fastdds = Which("fastdds");
-    ASSERT_FALSE(fastdds.empty()) << "fastdds (fastdds-tools) is not installed";
-    const std::string server = learner_ip_ + ":11811";
-    const std::string domain = std::to_string(TestDomain());
-    children_.reserve(8);
-    Start(In(learner_ns_, {fastdds, "discovery", "-i", "0", "-l", learner_ip_, "-p", "11811"}),
-          "server");
-    for (int i = 0; i < 2; ++i)
-      actors_.push_back(&Start(In(actor_ns_, {LOCUS_ACTOR_BIN, "--domain", domain, "--profile",
-                                              "locus_udp", "--discovery-server", server,
-                                              "--actor-id", std::to_string(i), "--envs", "2"}),
-                               "actor" + std::to_string(i)));
-    learner_ = &Start(
-        In(learner_ns_, {LOCUS_LEARNER_BIN, "--config", config, "--out", run_.string(), "--domain",
-                         domain, "--profile", "locus_udp", "--discovery-server", server,
-                         "--min-actors", "2", "--stop-after-updates", std::to_string(updates)}),
-        "learner");
-  }
   // Still running (not exited, so not restarted).
   static bool Running(const Child& c) {
     int status = 0;
@@ -236,10 +224,6 @@ class NetnsFaultTest : public NetnsTest {
   }
   std::string VethL() const { return "lvl" + suffix_; }
   std::string VethA() const { return "lva" + suffix_; }
-
-  fs::path run_ = dir_ / "run";
-  Child* learner_ = nullptr;
-  std::vector<Child*> actors_;
 };
 
 TEST_F(NetnsFaultTest, ALinkCutOf20sStallsTrainingWhichGoesOnOnceItHealsWithoutARestart) {
@@ -247,8 +231,8 @@ TEST_F(NetnsFaultTest, ALinkCutOf20sStallsTrainingWhichGoesOnOnceItHealsWithoutA
     if (!skip_.empty()) GTEST_SKIP() << skip_;
     return;
   }
-  run_ = dir_ / "run";
   StartRun(8);
+  if (HasFatalFailure()) return;
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run_ / "train.csv") >= 2; }, 60s))
       << Slurp(learner_->err);
   ASSERT_EQ(Run({ip_, "-n", learner_ns_, "link", "set", VethL(), "down"}), 0) << last_err_;
@@ -283,8 +267,8 @@ TEST_F(NetnsFaultTest, TenPercentPacketLossEachWayDoesNotStopTraining) {
                  "netem", "loss", "10%"}),
             0)
       << last_err_;
-  run_ = dir_ / "run";
   StartRun(4);
+  if (HasFatalFailure()) return;
   EXPECT_EQ(Wait(*learner_, 180s), 0) << Slurp(learner_->err) << Slurp(dir_ / "actor0.err");
   EXPECT_EQ(CsvRows(run_ / "train.csv"), 4);
   for (const Child* a : actors_) EXPECT_TRUE(Running(*a)) << Slurp(a->err);

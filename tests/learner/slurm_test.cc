@@ -110,6 +110,15 @@ class SlurmTest : public ::testing::Test {
     const size_t at = out.find("JobState=");
     return at == std::string::npos ? out : out.substr(at + 9, out.find(' ', at) - at - 9);
   }
+  // Submits deploy/slurm/train.sbatch with `tasks` tasks and its output in DIR/OUT; the job id
+  // (empty, with a failure, when sbatch refused it).
+  std::string Submit(int tasks, const std::string& out) {
+    auto [submitted, rc] = Shell(fmt::format(
+        "sbatch --parsable --ntasks={0} -o {1}/{2} --export=ALL {3}/deploy/slurm/train.sbatch",
+        tasks, dir_.string(), out, LOCUS_SOURCE_DIR));
+    EXPECT_EQ(rc, 0) << submitted;
+    return rc == 0 ? submitted.substr(0, submitted.find_first_of(";\n")) : std::string();
+  }
   fs::path dir_, conf_;
   bool started_ = false;
 };
@@ -129,11 +138,8 @@ TEST_F(SlurmTest, JobTrainsCheckpointsOnTheTimeLimitSignalRequeuesAndTheSameScri
          "--oversubscribe --mca btl self,vader --mca oob_tcp_if_include lo "
          "-x ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0",
          1);
-  auto [submitted, rc] = Shell(fmt::format(
-      "sbatch --parsable --ntasks=2 -o {0}/job.out --export=ALL {1}/deploy/slurm/train.sbatch",
-      dir_.string(), LOCUS_SOURCE_DIR));
-  ASSERT_EQ(rc, 0) << submitted;
-  const std::string job = submitted.substr(0, submitted.find_first_of(";\n"));
+  const std::string job = Submit(2, "job.out");
+  ASSERT_FALSE(job.empty());
   // The job trains; then the time-limit signal (what --signal=B:TERM@300 sends).
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 3; }, std::chrono::seconds(180)))
       << Slurp(dir_ / "job.out") << Slurp(dir_ / "slurmd.log");
@@ -161,11 +167,8 @@ TEST_F(SlurmTest, JobTrainsCheckpointsOnTheTimeLimitSignalRequeuesAndTheSameScri
   text.replace(text.find("total_env_steps: 100000000"), 26,
                fmt::format("total_env_steps: {}", (rows + 5) * 48));
   ASSERT_TRUE(WriteFileAtomic(config.string(), text).ok());
-  auto [again, arc] = Shell(fmt::format(
-      "sbatch --parsable --ntasks=2 -o {0}/job2.out --export=ALL {1}/deploy/slurm/train.sbatch",
-      dir_.string(), LOCUS_SOURCE_DIR));
-  ASSERT_EQ(arc, 0) << again;
-  const std::string job2 = again.substr(0, again.find_first_of(";\n"));
+  const std::string job2 = Submit(2, "job2.out");
+  ASSERT_FALSE(job2.empty());
   ASSERT_TRUE(WaitFor([&] { return JobState(job2) == "COMPLETED"; }, std::chrono::seconds(180)))
       << JobState(job2) << "\n"
       << Slurp(dir_ / "job2.out") << Slurp(dir_ / "slurmctld.log") << Slurp(run / "learner.log");
@@ -196,20 +199,14 @@ TEST_F(SlurmTest, LearnerAndActorTasksTrainTheRunOverUdpAndTheJobStopsItsActorsA
   setenv("LOCUS_DISCOVERY", server.c_str(), 1);
   setenv("LOCUS_DOMAIN", domain.c_str(), 1);
   // One task too few is refused before anything starts.
-  auto [refused, rrc] = Shell(fmt::format(
-      "sbatch --parsable --ntasks=1 -o {0}/refused.out --export=ALL {1}/deploy/slurm/train.sbatch",
-      dir_.string(), LOCUS_SOURCE_DIR));
-  ASSERT_EQ(rrc, 0) << refused;
-  const std::string refused_job = refused.substr(0, refused.find_first_of(";\n"));
+  const std::string refused_job = Submit(1, "refused.out");
+  ASSERT_FALSE(refused_job.empty());
   ASSERT_TRUE(WaitFor([&] { return JobState(refused_job) == "FAILED"; }, std::chrono::seconds(60)))
       << JobState(refused_job) << Slurp(dir_ / "refused.out");
   EXPECT_THAT(Slurp(dir_ / "refused.out"), HasSubstr("LOCUS_ACTORS=1 needs 2 tasks"));
 
-  auto [submitted, rc] = Shell(fmt::format(
-      "sbatch --parsable --ntasks=2 -o {0}/job.out --export=ALL {1}/deploy/slurm/train.sbatch",
-      dir_.string(), LOCUS_SOURCE_DIR));
-  ASSERT_EQ(rc, 0) << submitted;
-  const std::string job = submitted.substr(0, submitted.find_first_of(";\n"));
+  const std::string job = Submit(2, "job.out");
+  ASSERT_FALSE(job.empty());
   ASSERT_TRUE(WaitFor([&] { return JobState(job) == "COMPLETED"; }, std::chrono::seconds(240)))
       << JobState(job) << "\n"
       << Slurp(dir_ / "job.out") << Slurp(fs::path(run.string() + ".actor-0.log"))
