@@ -91,6 +91,28 @@ Game::Game(const config::EnvConfig& config) : config_(config) {
   col_taps_ = Taps(col_weights_, width(), window());
 }
 
+std::vector<std::string> Game::ActorChannelNames(const config::EnvConfig& config) {
+  std::vector<std::string> names = {"loc_local",      "loc_global",      "team_local",
+                                    "team_global",    "visits_local",    "visits_global",
+                                    "readings_local", "readings_global", "layout_local"};
+  if (config.observe_pockets()) names.insert(names.end(), {"pockets_local", "pockets_global"});
+  if (config.observe_team_flags())
+    names.insert(names.end(), {"flags_no_target", "flags_unreachable"});
+  if (config.observe_time()) names.push_back("time");
+  LOCUS_CHECK(names.size() == static_cast<size_t>(ActorChannels(config)));
+  return names;
+}
+
+std::vector<std::string> Game::CriticChannelNames(const config::EnvConfig& config) {
+  std::vector<std::string> names = ActorChannelNames(config);
+  names.insert(names.end(), {"source_local", "source_global"});
+  if (config.critic_state_channels())
+    names.insert(names.end(),
+                 {"state_distance", "state_time", "state_reachable", "state_unreachable"});
+  LOCUS_CHECK(names.size() == static_cast<size_t>(CriticChannels(config)));
+  return names;
+}
+
 StatusOr<std::shared_ptr<const Game>> Game::Create(const config::EnvConfig& config) {
   LOCUS_RETURN_IF_ERROR(ValidateEnvConfig(config));
   return std::shared_ptr<const Game>(new Game(config));

@@ -27,10 +27,13 @@
 //   count_idle_visits      bool    true     false: only moves add visits
 //   critic_state_channels  bool    false    four more critic planes: distance, time, scenario
 //   playable_size          int     0        side of a centred playable square (0: whole grid)
+//   observe_team_flags     bool    false    two more actor planes: teammates' last flags
+//   observe_time           bool    false    one more actor plane: step / max_steps
 #pragma once
 
 #include <memory>
 #include <span>
+#include <string>
 #include <vector>
 
 #include "common/proto/config.pb.h"
@@ -55,17 +58,25 @@ class Game {
   double cpm_ref() const { return cpm_ref_; }
   const std::vector<double>& strengths() const { return strengths_; }
 
-  // Channels of ObservationTensor (9, or 11 with env.observe_pockets) and
-  // CriticObservationTensor (2 more: source_local, source_global; 4 more after those with
-  // env.critic_state_channels).
+  // Channels of ObservationTensor (9; 2 more with env.observe_pockets, 2 more with
+  // env.observe_team_flags, 1 more with env.observe_time) and CriticObservationTensor (2 more:
+  // source_local, source_global; 4 more after those with env.critic_state_channels).
   int actor_channels() const { return ActorChannels(config_); }
   int critic_channels() const { return CriticChannels(config_); }
   static int ActorChannels(const config::EnvConfig& config) {
-    return kActorChannels + (config.observe_pockets() ? kPocketChannels : 0);
+    return kActorChannels + (config.observe_pockets() ? kPocketChannels : 0) +
+           (config.observe_team_flags() ? kTeamFlagChannels : 0) +
+           (config.observe_time() ? kTimeChannels : 0);
   }
   static int CriticChannels(const config::EnvConfig& config) {
     return ActorChannels(config) + 2 + (config.critic_state_channels() ? kCriticStateChannels : 0);
   }
+  // The channels' names in order ("loc_local", ..., "pockets_local", "flags_no_target",
+  // "flags_unreachable", "time"; the critic's add "source_local", "source_global",
+  // "state_distance", "state_time", "state_reachable", "state_unreachable"): what a warm start
+  // (train.init_from) matches a network's input channels by.
+  static std::vector<std::string> ActorChannelNames(const config::EnvConfig& config);
+  static std::vector<std::string> CriticChannelNames(const config::EnvConfig& config);
   // Floats per agent in ObservationTensor, CriticObservationTensor and LayoutTensor (h w).
   int actor_obs_size() const { return actor_channels() * window() * window(); }
   int critic_obs_size() const { return critic_channels() * window() * window(); }

@@ -36,6 +36,7 @@ State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
     inv_log_ref_ = 1.0 / std::log1p(game_->cpm_ref());
   }
   moved_.resize(game_->num_agents());
+  last_action_.resize(game_->num_agents());
   Reset(0);
 }
 
@@ -66,6 +67,8 @@ void State::StartEpisode() {
   reward_ = 0.0;
   terminal_ = timeout_ = success_ = wrong_flag_ = false;
   flagged_ = Scenario::kAbsent;
+  std::fill(last_action_.begin(), last_action_.end(), -1);
+  votes_absent_ = votes_unreachable_ = 0;
   std::fill(agent_count_.begin(), agent_count_.end(), 0);
   std::fill(visits_.begin(), visits_.end(), 0);
   std::fill(readings_.begin(), readings_.end(), 0.0f);
@@ -226,7 +229,10 @@ void State::ApplyActions(std::span<const int> actions) {
     } else if (action == kActionFlagUnreachable) {
       ++votes_unreachable;
     }
+    last_action_[a] = action;
   }
+  votes_absent_ = votes_absent;
+  votes_unreachable_ = votes_unreachable;
   ++step_;
   cost_ += moved;
   TakeReadings(moved_.data());
@@ -308,8 +314,30 @@ void State::WriteActorChannels(int agent, float* out) const {
   }
   std::copy(visits_global_.begin(), visits_global_.end(), visits_global);
   std::copy(readings_global_.begin(), readings_global_.end(), readings_global);
-  if (pockets_.empty()) return;
-  float* pockets_local = out + kPocketsLocal * nn;
+  float* plane = out + kActorChannels * nn;
+  if (!pockets_.empty()) {
+    WritePocketChannels(c, plane);
+    plane += kPocketChannels * nn;
+  }
+  const auto fill = [&](float value) {
+    std::fill(plane, plane + nn, value);
+    plane += nn;
+  };
+  if (game_->config().observe_team_flags()) {
+    // The teammates' flags: this agent's own last action is not counted.
+    const int own_absent = last_action_[agent] == kActionFlagNoTarget ? 1 : 0;
+    const int own_unreachable = last_action_[agent] == kActionFlagUnreachable ? 1 : 0;
+    fill(static_cast<float>(votes_absent_ - own_absent) * team_scale);
+    fill(static_cast<float>(votes_unreachable_ - own_unreachable) * team_scale);
+  }
+  if (game_->config().observe_time())
+    fill(static_cast<float>(step_) / static_cast<float>(game_->max_steps()));
+}
+
+void State::WritePocketChannels(Cell c, float* out) const {
+  const int n = game_->window(), r = n / 2, nn = n * n;
+  const int w = game_->width(), h = game_->height();
+  float* pockets_local = out;
   for (int a = 0; a < n; ++a) {
     const int y = c.y - r + a;
     for (int b = 0; b < n; ++b) {
@@ -318,7 +346,7 @@ void State::WriteActorChannels(int agent, float* out) const {
       pockets_local[a * n + b] = on_grid ? pockets_[y * w + x] : 0.0f;
     }
   }
-  std::copy(pockets_global_.begin(), pockets_global_.end(), out + kPocketsGlobal * nn);
+  std::copy(pockets_global_.begin(), pockets_global_.end(), out + nn);
 }
 
 void State::ObservationTensor(int agent, std::span<float> out) const {
@@ -332,7 +360,7 @@ void State::CriticObservationTensor(int agent, std::span<float> out) const {
   LOCUS_CHECK(out.size() == static_cast<size_t>(game_->critic_obs_size()));
   WriteActorChannels(agent, out.data());
   const int n = game_->window(), r = n / 2, nn = n * n;
-  // After the actor's channels: 9 and 10, or 11 and 12 with env.observe_pockets.
+  // After the actor's channels (Game::ActorChannels).
   float* source_local = out.data() + game_->actor_channels() * nn;
   float* source_global = source_local + nn;
   std::fill(source_local, source_local + nn, 0.0f);

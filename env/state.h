@@ -98,6 +98,8 @@ class State {
   // out (n x n) = resample of map (h x w), scaled by `scale`.
   void Downsample(std::span<const float> map, float scale, float* out);
   void WriteActorChannels(int agent, float* out) const;
+  // pockets_local, pockets_global of an agent at `c` into out[0 .. 2 n n).
+  void WritePocketChannels(Cell c, float* out) const;
 
   std::shared_ptr<const Game> game_;
   Board board_;
@@ -123,8 +125,10 @@ class State {
   std::vector<float> pockets_, pockets_global_;
   std::vector<float> scratch_;  // n x w, resampling intermediate
   double inv_log_ref_ = 0.0;
-  double log_background_ = 0.0;  // log(1+B) with env.readings_above_background, else 0
-  std::vector<uint8_t> moved_;   // per agent, this step
+  double log_background_ = 0.0;   // log(1+B) with env.readings_above_background, else 0
+  std::vector<uint8_t> moved_;    // per agent, this step
+  std::vector<int> last_action_;  // per agent, the last step's action (-1 before the first)
+  int votes_absent_ = 0, votes_unreachable_ = 0;  // the last step's flags 9 and 10
 
   int step_ = 0;
   int64_t cost_ = 0;

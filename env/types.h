@@ -54,6 +54,11 @@ inline constexpr int kPocketChannels = 2;
 // time, step / max_steps; and the scenario, 1 in the plane of reachable or of unreachable (both 0
 // in absent).
 inline constexpr int kCriticStateChannels = 4;
+// With env.observe_team_flags the actor has two constant planes after the nine (and the pocket
+// channels): the share of teammates whose last action was flag 9, then flag 10. With
+// env.observe_time one more after those: step / max_steps. The critic's channels follow.
+inline constexpr int kTeamFlagChannels = 2;
+inline constexpr int kTimeChannels = 1;
 
 enum class Scenario : uint8_t { kReachable = 0, kUnreachable = 1, kAbsent = 2 };
 inline constexpr int kNumScenarios = 3;

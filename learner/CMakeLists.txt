@@ -23,7 +23,8 @@ target_link_libraries(locus_pretrain PUBLIC locus_eval locus_env locus_common)
 # directory (run_dir.h), the session (session.h), the checkpoint codec (checkpoint.h) and the
 # CSV rows (metrics.h); serial mode collects with the acting side's rollout library.
 add_library(locus_training STATIC
-  gae.cc ppo.cc collective.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc)
+  gae.cc ppo.cc collective.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc
+  warm_start.cc)
 locus_warnings(locus_training)
 target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
 

@@ -7,6 +7,7 @@
 #include <optional>
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <spdlog/spdlog.h>
 
 #include "actor/model_factory.h"
@@ -23,6 +24,7 @@
 #include "learner/ppo.h"
 #include "learner/run_dir.h"
 #include "learner/session.h"
+#include "learner/warm_start.h"
 
 namespace locus::learner {
 namespace fs = std::filesystem;
@@ -37,7 +39,14 @@ double Since(Clock::time_point t) {
 // pre-trained, or a freshly pre-trained one (saved as RUN_DIR/encoder.pb).
 StatusOr<std::unique_ptr<nn::LayoutCoder<float>>> AcquireEncoder(
     const config::LocusConfig& config, std::shared_ptr<const env::Game> game,
-    const std::string& run_dir, spdlog::logger& log) {
+    const std::string& run_dir, const model::ModelFile* init, spdlog::logger& log) {
+  // A warm start's actor was trained on its own encoder's embeddings.
+  if (init != nullptr && nn::FindNetwork(*init, "layout_encoder") != nullptr) {
+    if (!config.train().encoder_file().empty())
+      log.warn("train.encoder_file is ignored: train.init_from brings its own layout encoder");
+    log.info("layout encoder: {} (train.init_from)", config.train().init_from());
+    return actor::LoadLayoutEncoder(config.train().init_from(), config);
+  }
   if (!config.train().encoder_file().empty()) {
     log.info("layout encoder: {}", config.train().encoder_file());
     return actor::LoadLayoutEncoder(config.train().encoder_file(), config);
@@ -86,12 +95,40 @@ StatusOr<std::unique_ptr<Session>> NewSession(const config::LocusConfig* given,
   auto game = env::Game::Create(config.env());
   if (!game.ok()) return game.status();
   nn::SetNumThreads(config.model().threads());
-  auto encoder = AcquireEncoder(config, *game, options.run_dir, log);
+  std::optional<model::ModelFile> init;
+  const std::string& init_path = config.train().init_from();
+  if (!init_path.empty()) {
+    auto file = nn::ReadModelFile(init_path);
+    if (!file.ok()) return InvalidArgument("train.init_from: " + file.status().message());
+    init = std::move(file).value();
+  }
+  auto encoder = AcquireEncoder(config, *game, options.run_dir, init ? &*init : nullptr, log);
   if (!encoder.ok()) return encoder.status();
   if (options.stop && options.stop->load()) return std::unique_ptr<Session>();
-  return std::make_unique<Session>(config, *game,
-                                   actor::NewModelBundle(config, std::move(encoder).value()),
-                                   options.source == nullptr);
+  nn::ModelBundle bundle = actor::NewModelBundle(config, std::move(encoder).value());
+  std::optional<WarmStartReport> warm;
+  if (init) {
+    auto report = WarmStart(*init, "train.init_from " + init_path, config, bundle);
+    if (!report.ok()) return report.status();
+    warm = std::move(report).value();
+  }
+  auto session =
+      std::make_unique<Session>(config, *game, std::move(bundle), options.source == nullptr);
+  if (warm) {
+    // The critic's outputs are standardised returns: its scale comes with it.
+    const model::RunningStatsState* norm = init->has_training() && init->training().has_value_norm()
+                                               ? &init->training().value_norm()
+                                           : init->has_value_norm() ? &init->value_norm()
+                                                                    : nullptr;
+    if (warm->critic && norm != nullptr)
+      LOCUS_RETURN_IF_ERROR(session->updater_.value_norm().FromProto(*norm));
+    log.info("warm start from {} (policy v{}): the actor{}{}", init_path, init->policy_version(),
+             warm->critic ? " and the critic" : ", a fresh critic",
+             warm->new_channels.empty() ? std::string()
+                                        : fmt::format("; new input channels at weight 0: {}",
+                                                      fmt::join(warm->new_channels, ", ")));
+  }
+  return session;
 }
 
 // The config a resumed run continues with: the checkpoint's (`saved`), with the train and dist

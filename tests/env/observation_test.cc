@@ -1,6 +1,7 @@
 // Observation tensors: the local windows, the resampled global maps, the critic's privileged
 // channels, and the normalisation of the five full maps.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <memory>
 #include <ostream>
@@ -991,6 +992,64 @@ TEST(CriticTest, StateChannelsGiveDistanceTimeAndScenario) {
     EXPECT_EQ(constant(critic, 13), 0.0f);
     EXPECT_EQ(constant(critic, 14), 0.0f);
   }
+}
+
+TEST(TeamFlagChannelsTest, ShowTheTeammatesLastFlagsAndTheClockAfterThePockets) {
+  std::string drawing = kRingBoard;
+  drawing[drawing.find('S')] = '.';
+  config::EnvConfig cfg = SmallConfig(5, 4);
+  cfg.set_max_steps(20);
+  cfg.set_observe_pockets(true);
+  Board board = MustBoard(drawing, Scenario::kAbsent, 0.0);
+  board.agents = {{0, 0}, {9, 9}, {9, 0}, {0, 9}};
+  auto plain = MustState(cfg, board);
+  cfg.set_observe_team_flags(true);
+  cfg.set_observe_time(true);
+  cfg.set_critic_state_channels(true);
+  auto state = MustState(cfg, board);
+  ASSERT_EQ(state->game().actor_channels(), 14);
+  ASSERT_EQ(state->game().critic_channels(), 20);
+  const std::vector<std::string> names = Game::ActorChannelNames(cfg);
+  ASSERT_EQ(names.size(), 14u);
+  EXPECT_EQ(names[11], "flags_no_target");
+  EXPECT_EQ(names[12], "flags_unreachable");
+  EXPECT_EQ(names[13], "time");
+  EXPECT_EQ(Game::CriticChannelNames(cfg)[14], "source_local");
+  // Each new plane is one value everywhere: (flags 9, flags 10, time) of `agent`.
+  const auto planes = [&](int agent) {
+    const std::vector<float> actor = Actor(*state, agent), eleven = Actor(*plain, agent);
+    EXPECT_TRUE(std::equal(eleven.begin(), eleven.end(), actor.begin()));
+    const std::vector<float> critic = Critic(*state, agent);
+    EXPECT_TRUE(std::equal(actor.begin(), actor.end(), critic.begin()));
+    std::array<float, 3> v{};
+    for (int c = 0; c < 3; ++c) {
+      const std::vector<float> plane = Plane(actor, 11 + c, 5);
+      v[c] = plane.front();
+      for (float x : plane) EXPECT_EQ(x, v[c]) << "channel " << 11 + c;
+    }
+    return v;
+  };
+  for (int a = 0; a < 4; ++a) EXPECT_EQ(planes(a), (std::array<float, 3>{0, 0, 0}));
+  // Agents 0 and 1 flag "no target", agent 2 "unreachable": no majority of 3 either way.
+  const std::vector<int> flags = {kActionFlagNoTarget, kActionFlagNoTarget, kActionFlagUnreachable,
+                                  kActionIdle};
+  state->ApplyActions(flags);
+  plain->ApplyActions(flags);
+  ASSERT_FALSE(state->done());
+  // An agent's own flag is not counted: agent 0 sees one of three teammates on "no target".
+  EXPECT_EQ(planes(0), (std::array<float, 3>{1.0f / 3, 1.0f / 3, 1.0f / 20}));
+  EXPECT_EQ(planes(2), (std::array<float, 3>{2.0f / 3, 0, 1.0f / 20}));
+  EXPECT_EQ(planes(3), (std::array<float, 3>{2.0f / 3, 1.0f / 3, 1.0f / 20}));
+  // Only the last step counts: after a step of idling every flag plane is 0 again.
+  const std::vector<int> idle(4, kActionIdle);
+  state->ApplyActions(idle);
+  plain->ApplyActions(idle);
+  for (int a = 0; a < 4; ++a) EXPECT_EQ(planes(a), (std::array<float, 3>{0, 0, 2.0f / 20}));
+  // A new episode starts with no flags and the clock at 0.
+  state->ApplyActions(flags);
+  ASSERT_TRUE(state->ResetFromBoard(board, 7).ok());
+  ASSERT_TRUE(plain->ResetFromBoard(board, 7).ok());
+  for (int a = 0; a < 4; ++a) EXPECT_EQ(planes(a), (std::array<float, 3>{0, 0, 0}));
 }
 
 }  // namespace

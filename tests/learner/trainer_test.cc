@@ -31,6 +31,7 @@
 #include "env/vector_env.h"
 #include "learner/model_policy.h"
 #include "learner/ppo.h"
+#include "learner/warm_start.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -944,6 +945,108 @@ TEST(TrainerTest, GuardRailsNameTheProblem) {
   bad.mutable_ppo()->set_gamma(1.5);
   EXPECT_THAT(ValidateConfig(bad).message(), HasSubstr("ppo.gamma = 1.5 is out of range"));
   fs::remove_all(dir);
+}
+
+// The obs of `names` picked by channel name from a batch laid out by `from` (n n per channel).
+std::vector<float> PickChannels(const std::vector<float>& obs, const std::vector<std::string>& from,
+                                const std::vector<std::string>& names, int nn, int batch) {
+  std::vector<float> out;
+  for (int b = 0; b < batch; ++b)
+    for (const std::string& name : names) {
+      const auto c = std::find(from.begin(), from.end(), name) - from.begin();
+      const float* p = obs.data() + (static_cast<size_t>(b) * from.size() + c) * nn;
+      out.insert(out.end(), p, p + nn);
+    }
+  return out;
+}
+
+TEST(TrainerTest, WarmStartWithMoreChannelsBeginsWithTheSameActorAndCritic) {
+  const config::LocusConfig plain = TinyConfig();
+  const std::string first = TempRunDir("warm_from"), second = TempRunDir("warm_to");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = first;
+  auto a = TrainSerial(&plain, opts);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  const std::string ckpt = (fs::path(first) / "checkpoints" / "ckpt-00000004.pb").string();
+  auto from = nn::ReadModelFile(ckpt);
+  ASSERT_TRUE(from.ok());
+  auto old = nn::ModelBundle::FromFile(*from, "from");
+  ASSERT_TRUE(old.ok()) << old.status().ToString();
+
+  config::LocusConfig wide = plain;
+  wide.mutable_env()->set_observe_pockets(true);
+  wide.mutable_env()->set_observe_team_flags(true);
+  wide.mutable_env()->set_observe_time(true);
+  wide.mutable_env()->set_critic_state_channels(true);
+  wide.mutable_train()->set_init_from(ckpt);
+  wide.mutable_train()->set_total_env_steps(48);
+  nn::ModelBundle bundle = actor::NewModelBundle(wide, nullptr);
+  auto report = WarmStart(*from, "from", wide, bundle);
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  EXPECT_TRUE(report->critic);
+  EXPECT_EQ(report->new_channels,
+            (std::vector<std::string>{"pockets_local", "pockets_global", "flags_no_target",
+                                      "flags_unreachable", "time"}));
+  // Any values in the new channels: the same logits and values as before the warm start.
+  const int nn = 25, batch = 6, dim = bundle.actor->spec().embedding_dim;
+  Rng rng(3);
+  const auto random = [&](size_t size) {
+    std::vector<float> v(size);
+    for (float& x : v) x = static_cast<float>(rng.Uniform());
+    return v;
+  };
+  const std::vector<float> embedding = random(static_cast<size_t>(batch) * dim);
+  const auto same = [&](nn::PolicyNet<float>& before, nn::PolicyNet<float>& after,
+                        const std::vector<std::string>& old_names,
+                        const std::vector<std::string>& new_names, int head, int outputs) {
+    const std::vector<float> obs = random(static_cast<size_t>(batch) * new_names.size() * nn);
+    const std::vector<float> picked = PickChannels(obs, new_names, old_names, nn, batch);
+    before.Forward(picked.data(), embedding.data(), batch);
+    after.Forward(obs.data(), embedding.data(), batch);
+    for (int i = 0; i < batch * outputs; ++i)
+      EXPECT_NEAR(after.head_output(head)[i], before.head_output(head)[i], 1e-4) << i;
+  };
+  same(*old->actor, *bundle.actor, env::Game::ActorChannelNames(plain.env()),
+       env::Game::ActorChannelNames(wide.env()), bundle.actor->head_index("action"),
+       env::kNumActions);
+  same(*old->critic, *bundle.critic, env::Game::CriticChannelNames(plain.env()),
+       env::Game::CriticChannelNames(wide.env()), bundle.critic->head_index("value"), 1);
+
+  // A run with train.init_from starts there and says so.
+  opts.run_dir = second;
+  auto b = TrainSerial(&wide, opts);
+  ASSERT_TRUE(b.ok()) << b.status().ToString();
+  EXPECT_EQ(b->updates, 1);
+  auto log = ReadFile((fs::path(second) / "learner.log").string());
+  ASSERT_TRUE(log.ok()) << log.status().ToString();
+  EXPECT_THAT(*log, HasSubstr("new input channels at weight 0: pockets_local, pockets_global, "
+                              "flags_no_target, flags_unreachable, time"));
+
+  // What cannot carry over is named: a channel the new run drops, a layer of another size.
+  config::LocusConfig narrow = plain;
+  nn::ModelBundle wide_bundle = actor::NewModelBundle(wide, nullptr);
+  model::ModelFile wide_file = wide_bundle.ToFile();
+  *wide_file.mutable_config() = wide;
+  nn::ModelBundle narrow_bundle = actor::NewModelBundle(narrow, nullptr);
+  const std::vector<float> before(narrow_bundle.actor->params().begin(),
+                                  narrow_bundle.actor->params().end());
+  EXPECT_THAT(WarmStart(wide_file, "wide.pb", narrow, narrow_bundle).status().message(),
+              HasSubstr("wide.pb: network 'actor' observes channel 'pockets_local', which the new "
+                        "run's config does not have"));
+  EXPECT_TRUE(std::equal(before.begin(), before.end(), narrow_bundle.actor->params().begin()));
+  config::LocusConfig bigger = plain;
+  bigger.mutable_model()->mutable_net()->set_hidden(0, 24);
+  nn::ModelBundle bigger_bundle = actor::NewModelBundle(bigger, nullptr);
+  EXPECT_THAT(WarmStart(*from, "from", bigger, bigger_bundle).status().message(),
+              HasSubstr("tensor 'mlp.fc1.weight' has shape [16, 24], the new run's is [24, 24]"));
+  config::LocusConfig missing = wide;
+  missing.mutable_train()->set_init_from(first + "/no-such.pb");
+  opts.run_dir = TempRunDir("warm_missing");
+  EXPECT_THAT(TrainSerial(&missing, opts).status().message(), HasSubstr("train.init_from"));
+  fs::remove_all(opts.run_dir);
+  fs::remove_all(first);
+  fs::remove_all(second);
 }
 
 }  // namespace
