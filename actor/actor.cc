@@ -48,6 +48,7 @@ struct Policy {
   config::LocusConfig config;
   nn::ModelBundle bundle;
   ValueScale scale;
+  int curriculum_stage = 0;  // train.curriculum: the stage to play (its size: env itself)
 };
 
 StatusOr<Policy> ParseWeights(const idl::Weights& w) {
@@ -60,7 +61,12 @@ StatusOr<Policy> ParseWeights(const idl::Weights& w) {
   if (bundle->actor->spec() != ActorSpec(file->config()) ||
       bundle->critic->spec() != CriticSpec(file->config()))
     return InvalidArgument("the networks do not match the config they came with");
+  const int stages = file->config().train().curriculum_size();
+  if (file->curriculum_stage() < 0 || file->curriculum_stage() > stages)
+    return InvalidArgument(fmt::format("curriculum_stage = {} is out of range [0, {}]",
+                                       file->curriculum_stage(), stages));
   Policy p;
+  p.curriculum_stage = stages == 0 ? 0 : file->curriculum_stage();
   p.run_id = w.run_id();
   p.version = w.policy_version();
   p.config = file->config();
@@ -110,7 +116,7 @@ class FollowedRun {
       LOCUS_RETURN_IF_ERROR(NewRun(std::move(parsed).value()));
       return Took::kNewRun;
     }
-    NewVersion(std::move(parsed).value());
+    LOCUS_RETURN_IF_ERROR(NewVersion(std::move(parsed).value()));
     return Took::kNewVersion;
   }
 
@@ -139,7 +145,7 @@ class FollowedRun {
     venv_.reset();
     policy_ = std::make_unique<Policy>(std::move(policy));
     const auto& cfg = policy_->config;
-    auto g = env::Game::Create(cfg.env());
+    auto g = env::Game::CreateStage(cfg, policy_->curriculum_stage);
     if (!g.ok()) return g.status();
     game_ = *g;
     const int envs = options_.envs > 0 ? options_.envs : cfg.ppo().num_envs();
@@ -153,16 +159,38 @@ class FollowedRun {
     quota_.emplace(cfg.dist());
     spdlog::info("actor {}: run {}: {} envs x {} steps per chunk, {} mode", id_, policy_->run_id,
                  envs, ChunkSteps(cfg), cfg.dist().mode() == config::ASYNC ? "async" : "sync");
+    LogStage();
     return Status::Ok();
   }
 
-  // The same run's networks, swapped in place: the worker keeps its pointer to the bundle.
-  void NewVersion(Policy policy) {
+  void LogStage() const {
+    const int stages = policy_->config.train().curriculum_size();
+    if (stages == 0) return;
+    if (policy_->curriculum_stage >= stages)
+      spdlog::info("actor {}: curriculum: past its {} stages, playing env itself", id_, stages);
+    else
+      spdlog::info("actor {}: curriculum stage {} of {}", id_, policy_->curriculum_stage + 1,
+                   stages);
+  }
+
+  // The same run's networks, swapped in place: the worker keeps its pointer to the bundle. A
+  // new curriculum stage starts a fresh episode in every env, on the stage's game.
+  Status NewVersion(Policy policy) {
+    if (policy.curriculum_stage != policy_->curriculum_stage) {
+      auto g = env::Game::CreateStage(policy_->config, policy.curriculum_stage);
+      if (!g.ok()) return g.status();
+      game_ = *g;
+      venv_->SetGame(game_);
+      venv_->Reset();
+      policy_->curriculum_stage = policy.curriculum_stage;
+      LogStage();
+    }
     policy_->version = policy.version;
     policy_->scale = policy.scale;
     policy_->bundle = std::move(policy.bundle);
     worker_->InvalidateEmbeddings();
     quota_->NewVersion();
+    return Status::Ok();
   }
 
   const uint32_t id_;

@@ -91,6 +91,15 @@ Game::Game(const config::EnvConfig& config) : config_(config) {
   col_taps_ = Taps(col_weights_, width(), window());
 }
 
+StatusOr<std::shared_ptr<const Game>> Game::CreateStage(const config::LocusConfig& config,
+                                                        int stage) {
+  auto full = Create(config.env());
+  if (!full.ok() || stage >= config.train().curriculum_size()) return full;
+  config::EnvConfig env = CurriculumEnv(config, stage);
+  env.set_reading_ref_cpm((*full)->cpm_ref());
+  return Create(env);
+}
+
 std::vector<std::string> Game::ActorChannelNames(const config::EnvConfig& config) {
   std::vector<std::string> names = {"loc_local",      "loc_global",      "team_local",
                                     "team_global",    "visits_local",    "visits_global",

@@ -71,6 +71,12 @@ class Game {
   static int CriticChannels(const config::EnvConfig& config) {
     return ActorChannels(config) + 2 + (config.critic_state_channels() ? kCriticStateChannels : 0);
   }
+  // The game of curriculum stage `stage` of config.train() (config::CurriculumEnv): env with
+  // the stage's fields, keeping the full problem's readings normalisation (its cpm_ref), so an
+  // observation means the same at every stage; env itself for a stage past the last. The
+  // serial learner and the actors play the same stage alike.
+  static StatusOr<std::shared_ptr<const Game>> CreateStage(const config::LocusConfig& config,
+                                                           int stage);
   // The channels' names in order ("loc_local", ..., "pockets_local", "flags_no_target",
   // "flags_unreachable", "time"; the critic's add "source_local", "source_global",
   // "state_distance", "state_time", "state_reachable", "state_unreachable"): what a warm start

@@ -26,8 +26,8 @@ Session::Session(const config::LocusConfig& config, std::shared_ptr<const env::G
       updater_(config.ppo(), &bundle_),
       action_rng_(DeriveSeed(config.seed(), {kActionStream})),
       shuffle_rng_(DeriveSeed(config.seed(), {kShuffleStream})) {
+  stage_ = CurriculumStageAt(config_.train(), 0);
   if (serial) {
-    stage_ = CurriculumStageAt(config_.train(), 0);
     venv_ = std::make_unique<env::VectorEnv>(StageGame(stage_), config.ppo().num_envs(),
                                              config.seed(), kTrainEnvStream);
     worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
@@ -66,6 +66,8 @@ Status Session::Restore(const model::ModelFile& file) {
   }
   update_ = t.update();
   env_steps_ = t.env_steps();
+  // The distributed learner's actors play the stage of the run's env steps.
+  if (!venv_) stage_ = CurriculumStageAt(config_.train(), env_steps_);
   episodes_ = t.episodes();
   next_eval_ = t.next_eval_env_steps();
   elapsed_ = t.elapsed_seconds();
@@ -98,21 +100,21 @@ void Session::ShardEnvs(int rank, int ranks) {
 
 std::shared_ptr<const env::Game> Session::StageGame(int stage) const {
   if (stage >= config_.train().curriculum_size()) return game_;
-  config::EnvConfig env = CurriculumEnv(config_, stage);
-  env.set_reading_ref_cpm(game_->cpm_ref());  // the full problem's readings normalisation
-  auto game = env::Game::Create(env);
+  auto game = env::Game::CreateStage(config_, stage);
   // ValidateConfig checked every stage's env.
   LOCUS_CHECK_MSG(game.ok(), std::string(game.status().message()).c_str());
   return *game;
 }
 
 bool Session::AdvanceCurriculum() {
-  if (!venv_ || config_.train().curriculum_size() == 0) return false;
+  if (config_.train().curriculum_size() == 0) return false;
   const int stage = CurriculumStageAt(config_.train(), env_steps_);
   if (stage == stage_) return false;
-  venv_->SetGame(StageGame(stage));
-  venv_->Reset();
-  worker_->InvalidateEmbeddings();
+  if (venv_) {
+    venv_->SetGame(StageGame(stage));
+    venv_->Reset();
+    worker_->InvalidateEmbeddings();
+  }
   stage_ = stage;
   return true;
 }
@@ -147,8 +149,8 @@ model::ModelFile Session::Checkpoint() {
     // Ranks' shares of the envs are not one process's envs: their checkpoint has none (a resume
     // starts fresh episodes, as after the distributed learner).
     if (!sharded_) EnvsToProto(venv_->Snapshot(), *t);
-    if (stage_ > 0) t->set_curriculum_stage(stage_);
   }
+  if (stage_ > 0) t->set_curriculum_stage(stage_);
   *t->mutable_value_norm() = updater_.value_norm().ToProto();
   t->set_elapsed_seconds(elapsed_);
   t->set_skipped_steps(skipped_);
@@ -159,10 +161,12 @@ model::ModelFile Session::Checkpoint() {
   return file;
 }
 
-model::ModelFile Session::Weights() const {
+model::ModelFile Session::Weights(int64_t env_steps) const {
   model::ModelFile w = bundle_.ToFile();
   *w.mutable_config() = config_;
   *w.mutable_value_norm() = updater_.value_norm().ToProto();
+  if (config_.train().curriculum_size() > 0)
+    w.set_curriculum_stage(CurriculumStageAt(config_.train(), env_steps));
   return w;
 }
 

@@ -32,8 +32,9 @@ class Session {
   // it folds in.
   bool Accumulate(int64_t total);
 
-  // train.curriculum (serial mode): moves the environments to the stage of the run's env steps
-  // when it differs from theirs, with a fresh episode in every env. Returns true when it did.
+  // train.curriculum: moves to the stage of the run's env steps when it differs from the
+  // current one (serial mode: the environments, with a fresh episode in every env; the
+  // distributed learner's actors follow the stage its weights name). Returns true when it did.
   bool AdvanceCurriculum();
   // The curriculum stage the environments play (curriculum_size(): env itself).
   int curriculum_stage() const { return stage_; }
@@ -43,8 +44,9 @@ class Session {
   void ShardEnvs(int rank, int ranks);
 
   model::ModelFile Checkpoint();
-  // The weights the actors get: the networks, the config and the value normaliser.
-  model::ModelFile Weights() const;
+  // The weights the actors get for the update that starts at `env_steps`: the networks, the
+  // config, the value normaliser and (train.curriculum) the stage their episodes come from.
+  model::ModelFile Weights(int64_t env_steps) const;
 
   config::LocusConfig config_;
   std::shared_ptr<const env::Game> game_;  // env itself: evaluations, encoder, shapes

@@ -219,7 +219,7 @@ class Trainer {
   // The distributed learner publishes the new version at once (inside the update's time), so
   // that the actors start on it while this update is logged and checkpointed; the next Collect
   // finds it published.
-  Status Publish();
+  Status Publish(const UpdateRecord& r);
   // Counts the update into the session and completes its record; `wall` is its time.
   void Account(UpdateRecord& r, double wall);
   // Runs an evaluation and writes its eval.csv row; returns its log line.
@@ -291,8 +291,8 @@ Status Trainer::Start() {
         ppo.num_envs(), steps_per_env_, env_steps_per_update_,
         env_steps_per_update_ * config_.env().num_agents(), ppo.epochs(), ppo.minibatch_size(),
         total_, nn::NumThreads());
-    if (config_.train().curriculum_size() > 0) log_.info("{}", CurriculumLine());
   }
+  if (config_.train().curriculum_size() > 0) log_.info("{}", CurriculumLine());
   return Status::Ok();
 }
 
@@ -315,7 +315,7 @@ StatusOr<TrainResult> Trainer::Run() {
     }
     if (Status same = CheckRanks(); !same.ok()) return Fail(same);
     const auto publish_start = Clock::now();
-    if (Status published = Publish(); !published.ok()) return Fail(published);
+    if (Status published = Publish(r); !published.ok()) return Fail(published);
     r.publish_s = Since(publish_start);
     r.update_s = Since(start) - r.rollout_s;
     Account(r, Since(start));
@@ -354,8 +354,8 @@ double Trainer::LearningRate() const {
 }
 
 StatusOr<bool> Trainer::Collect(UpdateRecord& r) {
+  if (s_.AdvanceCurriculum()) log_.info("{}", CurriculumLine());
   if (options_.source == nullptr) {
-    if (s_.AdvanceCurriculum()) log_.info("{}", CurriculumLine());
     r.collect.env_steps = env_steps_per_update_;
     const bool complete =
         s_.worker_->Collect(steps_per_env_, s_.action_rng_, s_.updater_.value_scale(), s_.rollout_,
@@ -383,7 +383,8 @@ StatusOr<bool> Trainer::Collect(UpdateRecord& r) {
     e.timeouts = static_cast<int64_t>(sums[8]);
     return sums[0] == 0.0;
   }
-  if (!weights_) weights_ = s_.Weights();  // the first update's (later ones come with Publish)
+  // The first update's (later ones come with Publish).
+  if (!weights_) weights_ = s_.Weights(s_.env_steps_);
   return options_.source->Collect(*weights_, s_.rollout_, r.episodes, r.collect);
 }
 
@@ -395,9 +396,10 @@ bool Trainer::Update(UpdateRecord& r) {
   return true;
 }
 
-Status Trainer::Publish() {
+Status Trainer::Publish(const UpdateRecord& r) {
   if (options_.source == nullptr) return Status::Ok();
-  weights_ = s_.Weights();
+  // The next update's: its stage is that of the env steps after this one.
+  weights_ = s_.Weights(s_.env_steps_ + r.collect.env_steps);
   return options_.source->Publish(*weights_);
 }
 
@@ -634,10 +636,6 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
     return stopped;
   }
   Session& s = *session;
-  if (options.source && s.config_.train().curriculum_size() > 0)
-    return InvalidArgument(
-        "train.curriculum: only the serial learner (--serial) runs a curriculum so far; its "
-        "actors would need the stage");
   nn::SetNumThreads(s.config_.model().threads());
   if (ranks != nullptr) {
     if (s.config_.ppo().num_envs() < ranks->size())

@@ -132,6 +132,36 @@ TEST_F(DistTest, SyncRunUsesOneChunkOfTheCurrentVersionFromEveryActor) {
   EXPECT_THAT(Slurp(run / "actors" / "actor-0.log"), HasSubstr("stopping after"));
 }
 
+// A curriculum with spawned actors: the weights name the stage, the actors play it. 48 env steps
+// per update; stage 1 until 96, stage 2 until 192, then env itself.
+TEST_F(DistTest, SpawnedActorsPlayTheCurriculumStageTheWeightsName) {
+  std::string text = kTinyConfigText;
+  text.replace(text.find("train { total_env_steps: 192"), 28,
+               "train { total_env_steps: 100000000 "
+               "curriculum { until_env_steps: 96 playable_size: 7 max_obstacles: 0 } "
+               "curriculum { until_env_steps: 192 playable_size: 8 strength_values: [5e8] }");
+  ASSERT_TRUE(WriteFileAtomic(config_, text).ok());
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "2", "--stop-after-updates", "5"}), "learner");
+  ASSERT_EQ(Wait(c), 0) << Slurp(c.err);
+  ASSERT_EQ(CsvRows(run / "train.csv"), 5);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr("curriculum stage 1 of 2 (until 96 env steps)"));
+  EXPECT_THAT(log, HasSubstr("curriculum stage 2 of 2 (until 192 env steps)"));
+  EXPECT_THAT(log, HasSubstr("curriculum: past its 2 stages at 192 env steps"));
+  for (int id : {0, 1}) {
+    const std::string actor = Slurp(run / "actors" / fmt::format("actor-{}.log", id));
+    const size_t one = actor.find("curriculum stage 1 of 2"),
+                 two = actor.find("curriculum stage 2 of 2"),
+                 past = actor.find("curriculum: past its 2 stages, playing env itself");
+    ASSERT_NE(one, std::string::npos) << actor;
+    ASSERT_NE(two, std::string::npos) << actor;
+    ASSERT_NE(past, std::string::npos) << actor;
+    EXPECT_LT(one, two);
+    EXPECT_LT(two, past);
+  }
+}
+
 TEST_F(DistTest, SecuredRunTrainsWithSpawnedActorsAndBadSecurityFilesAreNamed) {
   if (std::system("command -v openssl >/dev/null 2>&1") != 0)
     GTEST_SKIP() << "openssl is not installed";

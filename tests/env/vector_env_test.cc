@@ -361,5 +361,37 @@ TEST(VectorEnvTest, RestoreRejectsBadSnapshotsAndChangesNothing) {
   EXPECT_TRUE(BitEqual<float>(venv.actor_obs(), before));
 }
 
+TEST(CurriculumGameTest, AStageKeepsTheFullProblemsReadingsAndPlaysItsOwnArea) {
+  config::LocusConfig config;
+  config.mutable_env()->set_height(12);
+  config.mutable_env()->set_width(12);
+  config.mutable_env()->add_strength_values(1e8);
+  config.mutable_env()->add_strength_values(1e9);
+  auto* stage = config.mutable_train()->add_curriculum();
+  stage->set_until_env_steps(100);
+  stage->set_playable_size(8);
+  stage->set_max_obstacles(0);
+  stage->add_strength_values(1e9);
+  auto full = Game::CreateStage(config, 1), first = Game::CreateStage(config, 0);
+  ASSERT_TRUE(full.ok()) << full.status().ToString();
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  EXPECT_EQ((*full)->config().playable_size(), 0);
+  EXPECT_EQ((*first)->config().playable_size(), 8);
+  EXPECT_EQ((*first)->config().max_obstacles(), 0);
+  EXPECT_EQ((*first)->strengths(), std::vector<double>{1e9});
+  // Both normalise readings by the full problem's largest mean reading.
+  EXPECT_EQ((*first)->cpm_ref(), (*full)->cpm_ref());
+  // Every free cell of a stage's board lies in the centred 8 x 8 square.
+  Rng rng(5);
+  Board board;
+  Game::Scratch scratch;
+  for (int i = 0; i < 20; ++i) {
+    (*first)->GenerateBoard(rng, &board, &scratch);
+    for (int y = 0; y < 12; ++y)
+      for (int x = 0; x < 12; ++x)
+        if (y < 2 || y >= 10 || x < 2 || x >= 10) EXPECT_EQ(board.obstacle[y * 12 + x], 1);
+  }
+}
+
 }  // namespace
 }  // namespace locus::env

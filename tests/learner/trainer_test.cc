@@ -839,6 +839,7 @@ class FailingSource : public ExperienceSource {
   StatusOr<bool> Collect(const model::ModelFile& weights, actor::RolloutBuffer& out,
                          ScenarioSummary& episodes, CollectStats& stats) override {
     if (collects_++ >= good_) return Status(StatusCode::kUnavailable, "the transport is gone");
+    stages_.push_back(weights.curriculum_stage());
     auto bundle = nn::ModelBundle::FromFile(weights, "weights");
     if (!bundle.ok()) return bundle.status();
     bundle_ = std::move(*bundle);
@@ -858,6 +859,7 @@ class FailingSource : public ExperienceSource {
   void Report(const LearnerProgress&) override {}
   std::string Summary() const override { return "fake"; }
   int published_ = 0;
+  std::vector<int> stages_;  // the curriculum stage of the weights of each collect
 
  private:
   int good_, collects_ = 0;
@@ -868,7 +870,7 @@ class FailingSource : public ExperienceSource {
   Rng rng_{9};
 };
 
-TEST(TrainerTest, DistributedLearnerRefusesACurriculumByName) {
+TEST(TrainerTest, DistributedLearnerNamesEachUpdatesCurriculumStageInItsWeights) {
   const config::LocusConfig config = TinyCurriculumConfig();
   const std::string dir = TempRunDir("cur_dist");
   FailingSource source(10);
@@ -877,11 +879,16 @@ TEST(TrainerTest, DistributedLearnerRefusesACurriculumByName) {
   opts.run_dir = dir;
   opts.source = &source;
   auto r = TrainSerial(&config, opts);
-  ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
-  EXPECT_THAT(r.status().message(), HasSubstr("train.curriculum"));
-  EXPECT_THAT(r.status().message(), HasSubstr("--serial"));
-  EXPECT_EQ(source.published_, 0);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->updates, 5);
+  // 48 env steps per update; the stages end at 96 and 192 env steps.
+  EXPECT_EQ(source.stages_, (std::vector<int>{0, 0, 1, 1, 2}));
+  const std::string log = ReadFile((fs::path(dir) / "learner.log").string()).value();
+  EXPECT_THAT(log, HasSubstr("curriculum stage 2 of 2 (until 192 env steps)"));
+  EXPECT_THAT(log, HasSubstr("curriculum: past its 2 stages at 192 env steps"));
+  auto ckpt = nn::ReadModelFile((fs::path(dir) / "checkpoints" / "ckpt-00000004.pb").string());
+  ASSERT_TRUE(ckpt.ok()) << ckpt.status().ToString();
+  EXPECT_EQ(ckpt->training().curriculum_stage(), 1);
   fs::remove_all(dir);
 }
 
