@@ -238,6 +238,9 @@ int main(int argc, char** argv) {
     out["rendered"] = nlohmann::json::array();
     for (const auto& path : rendered) out["rendered"].push_back(path.string());
   }
+  if (model)
+    out["decisions"] =
+        static_cast<const locus::learner::GreedyModelPolicy&>(*policy).decisions().ToJson();
   out["policy"] = policy->name();
   if (model) out["model"] = eval_model_path;
   out["seed"] = options.seed;
@@ -266,6 +269,17 @@ int main(int argc, char** argv) {
         summary.per_scenario[s]);
   }
   row("overall", summary.overall);
+  if (model) {
+    const auto& d = static_cast<const locus::learner::GreedyModelPolicy&>(*policy).decisions();
+    int64_t total = 0;
+    for (int64_t c : d.chosen) total += c;
+    const auto share = [&](int64_t c) { return total > 0 ? 100.0 * c / total : 0.0; };
+    std::cout << fmt::format(
+        "decisions: {} | move {:.1f}% idle {:.1f}% no-target {:.1f}% unreachable {:.1f}% | "
+        "idle with more mass on the moves: {} ({:.1f}% of idles)\n",
+        total, share(d.chosen[0]), share(d.chosen[1]), share(d.chosen[2]), share(d.chosen[3]),
+        d.idle_outweighed, d.chosen[1] > 0 ? 100.0 * d.idle_outweighed / d.chosen[1] : 0.0);
+  }
   if (!rendered.empty()) {
     std::cout << fmt::format("rendered {} files into {}:\n", rendered.size(), render_dir);
     for (const auto& path : rendered) std::cout << "  " << path.filename().string() << "\n";

@@ -1,6 +1,7 @@
 #include "learner/model_policy.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "common/check.h"
 #include "common/nn/losses.h"
@@ -8,6 +9,34 @@
 #include "env/vector_env.h"
 
 namespace locus::learner {
+
+void DecisionStats::Add(int action, const float* probs) {
+  std::array<double, kKinds> mass{};
+  for (int i = 0; i < env::kNumActions; ++i) mass[KindOf(i)] += probs[i];
+  const int kind = KindOf(action);
+  ++chosen[kind];
+  for (int k = 0; k < kKinds; ++k) mass_sum[kind][k] += mass[k];
+  if (kind == 1 && mass[0] > mass[1]) ++idle_outweighed;
+}
+
+nlohmann::json DecisionStats::ToJson() const {
+  nlohmann::json out;
+  int64_t total = 0;
+  for (int64_t c : chosen) total += c;
+  out["decisions"] = total;
+  for (int k = 0; k < kKinds; ++k) {
+    nlohmann::json kind;
+    kind["chosen"] = chosen[k];
+    kind["share"] = total > 0 ? static_cast<double>(chosen[k]) / total : 0.0;
+    nlohmann::json mass;
+    for (int j = 0; j < kKinds; ++j)
+      mass[kNames[j]] = chosen[k] > 0 ? mass_sum[k][j] / chosen[k] : 0.0;
+    kind["mean_mass"] = mass;
+    out[kNames[k]] = kind;
+  }
+  out["idle_outweighed_by_moves"] = idle_outweighed;
+  return out;
+}
 
 GreedyModelPolicy::GreedyModelPolicy(nn::ModelBundle* model, std::string name,
                                      std::optional<uint64_t> sample_seed)
@@ -40,16 +69,17 @@ void GreedyModelPolicy::Act(const env::State& state, std::span<int> actions) {
   nn::PolicyNet<float>& actor = *model_->actor;
   actor.Forward(obs_.data(), embedding_.data(), n);
   const float* logits = actor.head_output(actor.head_index("action"));
-  if (sampler_) {
-    log_probs_.resize(static_cast<size_t>(n) * A);
-    nn::MaskedLogSoftmax(logits, masks_.data(), n, A, log_probs_.data());
-    for (int a = 0; a < n; ++a)
-      actions[a] =
-          nn::SampleCategorical(log_probs_.data() + static_cast<size_t>(a) * A, A, *sampler_);
-    return;
+  log_probs_.resize(static_cast<size_t>(n) * A);
+  nn::MaskedLogSoftmax(logits, masks_.data(), n, A, log_probs_.data());
+  probs_.resize(A);
+  for (int a = 0; a < n; ++a) {
+    const float* lp = log_probs_.data() + static_cast<size_t>(a) * A;
+    actions[a] =
+        sampler_ ? nn::SampleCategorical(lp, A, *sampler_)
+                 : nn::MaskedArgmax(logits + static_cast<size_t>(a) * A, masks_.data() + a * A, A);
+    for (int i = 0; i < A; ++i) probs_[i] = std::exp(lp[i]);
+    decisions_.Add(actions[a], probs_.data());
   }
-  for (int a = 0; a < n; ++a)
-    actions[a] = nn::MaskedArgmax(logits + static_cast<size_t>(a) * A, masks_.data() + a * A, A);
 }
 
 EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Game> game,

@@ -4,16 +4,36 @@
 // runs during training (SPEC section 3: test env steps on environments with their own seeds).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <optional>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "common/nn/model_bundle.h"
 #include "common/rng.h"
 #include "learner/evaluate.h"
 
 namespace locus::learner {
+
+// What the policy's decisions were and how sure it was of them, by the kind of action chosen:
+// a move (0-7), idle (8), flag "no target" (9), flag "unreachable" (10). For each kind: how
+// often it was chosen and the mean masked-softmax mass the policy put on each kind when it was.
+// A greedy "idle" while the eight moves together hold more mass than idle is the argmax
+// choosing one action over a direction the policy is unsure of (counted in idle_outweighed).
+struct DecisionStats {
+  static constexpr int kKinds = 4;  // move, idle, no target, unreachable
+  static constexpr const char* kNames[kKinds] = {"move", "idle", "no_target", "unreachable"};
+  std::array<int64_t, kKinds> chosen{};
+  std::array<std::array<double, kKinds>, kKinds> mass_sum{};  // [chosen kind][mass of kind]
+  int64_t idle_outweighed = 0;
+  static int KindOf(int action) { return action < 8 ? 0 : action - 7; }
+  // Counts one decision `action` under `probs` (kNumActions masked probabilities).
+  void Add(int action, const float* probs);
+  nlohmann::json ToJson() const;
+};
 
 class GreedyModelPolicy : public TeamPolicy {
  public:
@@ -25,12 +45,14 @@ class GreedyModelPolicy : public TeamPolicy {
   std::string name() const override { return name_; }
   void BeginEpisode(const env::State& state) override;
   void Act(const env::State& state, std::span<int> actions) override;
+  const DecisionStats& decisions() const { return decisions_; }
 
  private:
+  DecisionStats decisions_;
   nn::ModelBundle* model_;
   std::string name_;
   std::optional<Rng> sampler_;
-  std::vector<float> log_probs_;
+  std::vector<float> log_probs_, probs_;
   std::vector<float> layout_, embedding_, obs_;
   std::vector<uint8_t> masks_;
 };

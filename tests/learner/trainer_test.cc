@@ -417,6 +417,43 @@ TEST_F(RolloutTest, GreedyPolicyIsTheMaskedArgmaxAndEvaluationIsRepeatable) {
   EXPECT_EQ(a.ToJson(), b.ToJson());
 }
 
+TEST(DecisionStatsTest, CountsTheChosenKindAndTheMassOnEachKind) {
+  DecisionStats d;
+  // Idle 0.4 against eight moves of 0.07 (0.56 together): the argmax idles although the
+  // policy would rather move.
+  std::array<float, env::kNumActions> p{};
+  for (int i = 0; i < 8; ++i) p[i] = 0.07f;
+  p[env::kActionIdle] = 0.4f;
+  p[env::kActionFlagNoTarget] = 0.04f;
+  d.Add(env::kActionIdle, p.data());
+  // A move with all the mass on moves.
+  std::array<float, env::kNumActions> q{};
+  q[3] = 1.0f;
+  d.Add(3, q.data());
+  d.Add(env::kActionFlagUnreachable, p.data());
+  EXPECT_EQ(d.chosen, (std::array<int64_t, 4>{1, 1, 0, 1}));
+  EXPECT_EQ(d.idle_outweighed, 1);
+  const nlohmann::json j = d.ToJson();
+  EXPECT_EQ(j["decisions"], 3);
+  EXPECT_NEAR(j["idle"]["mean_mass"]["move"].get<double>(), 0.56, 1e-6);
+  EXPECT_NEAR(j["idle"]["mean_mass"]["idle"].get<double>(), 0.4, 1e-6);
+  EXPECT_NEAR(j["idle"]["mean_mass"]["no_target"].get<double>(), 0.04, 1e-6);
+  EXPECT_NEAR(j["move"]["mean_mass"]["move"].get<double>(), 1.0, 1e-6);
+  EXPECT_NEAR(j["unreachable"]["share"].get<double>(), 1.0 / 3, 1e-9);
+  EXPECT_EQ(j["no_target"]["chosen"], 0);
+}
+
+TEST_F(RolloutTest, GreedyPolicyCountsOneDecisionPerAgentAndStep) {
+  GreedyModelPolicy policy(&bundle_);
+  EvalOptions options;
+  options.episodes = 5;
+  options.seed = 11;
+  const EvalSummary summary = Evaluate(game_, policy, options);
+  int64_t total = 0;
+  for (int64_t c : policy.decisions().chosen) total += c;
+  EXPECT_EQ(total, static_cast<int64_t>(std::llround(summary.overall.total_length)) * 2);
+}
+
 TEST_F(RolloutTest, SampledPolicyDrawsFromTheMaskedSoftmaxRepeatablyPerSeed) {
   // The untrained actor is near uniform: sampled actions vary, greedy ones do not; every sampled
   // action is legal, and the same seed gives the same actions.
