@@ -6,8 +6,10 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <charconv>
 #include <chrono>
 #include <cstring>
+#include <fstream>
 #include <random>
 
 #include <fmt/format.h>
@@ -176,12 +178,50 @@ Status RunDirectory::Begin(const config::LocusConfig& config, int64_t update) {
   auto run_id = ReadOrCreateRunId((path_ / "run_id").string());
   if (!run_id.ok()) return run_id.status();
   run_id_ = std::move(run_id).value();
+  {
+    // Versions published by earlier starts of this run (kept across a new start only when it
+    // resumes: a new run's versions.csv starts empty).
+    const fs::path versions = path_ / "versions.csv";
+    if (update < 0) {
+      std::error_code ec;
+      fs::remove(versions, ec);
+    }
+    std::ifstream in(versions);
+    std::string line;
+    bool torn = false;
+    while (std::getline(in, line)) {
+      torn = in.eof() && !line.empty();
+      const size_t comma = line.find(',');
+      if (comma == std::string::npos || in.eof()) continue;  // the header, or a torn last row
+      int64_t v = -1;
+      const auto [end, err] = std::from_chars(line.data(), line.data() + comma, v);
+      if (err == std::errc() && end == line.data() + comma)
+        last_recorded_version_ = std::max(last_recorded_version_, v);
+    }
+    const bool fresh = !fs::exists(versions);
+    versions_csv_.open(versions, std::ios::app);
+    if (fresh) versions_csv_ << "policy_version,weights_hash\n";
+    if (torn) versions_csv_ << "\n";  // the next row starts on a line of its own
+    versions_csv_ << std::flush;
+    if (!versions_csv_)
+      return Internal(
+          fmt::format("cannot append to {}: {}", versions.string(), std::strerror(errno)));
+  }
   train_csv_.open(path_ / "train.csv", std::ios::app);
   eval_csv_.open(path_ / "eval.csv", std::ios::app);
   for (const auto& [stream, name] : {std::pair{&train_csv_, "train.csv"}, {&eval_csv_, "eval.csv"}})
     if (!*stream)
       return Internal(
           fmt::format("cannot append to {}: {}", (path_ / name).string(), std::strerror(errno)));
+  return Status::Ok();
+}
+
+Status RunDirectory::RecordVersion(int64_t version, uint64_t weights_hash) {
+  if (follower_) return Status::Ok();
+  versions_csv_ << version << "," << fmt::format("{:016x}", weights_hash) << "\n" << std::flush;
+  if (!versions_csv_)
+    return Internal(fmt::format("cannot append to {}: {}", (path_ / "versions.csv").string(),
+                                std::strerror(errno)));
   return Status::Ok();
 }
 

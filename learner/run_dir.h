@@ -81,13 +81,23 @@ class RunDirectory {
   std::string PolicyPath() const;
   Status WritePolicy(const model::ModelFile& policy) const;
 
+  // The distributed learner's published versions, RUN_DIR/versions.csv (policy_version, a hash
+  // of the actor's and critic's weights): a row is appended and flushed before its version is
+  // published, so a learner that resumes after its predecessor was killed knows every version
+  // the dead one may have put on the wire (Begin reads them).
+  Status RecordVersion(int64_t version, uint64_t weights_hash);
+  // The highest version in versions.csv when the run began (-1: none). A torn last row (a
+  // learner killed while writing it) is ignored.
+  int64_t last_recorded_version() const { return last_recorded_version_; }
+
  private:
   std::filesystem::path path_;
   std::optional<RunLock> lock_;
   std::shared_ptr<spdlog::logger> log_;
   std::string run_id_;
   int64_t keep_checkpoints_ = 0;
-  std::ofstream train_csv_, eval_csv_;
+  std::ofstream train_csv_, eval_csv_, versions_csv_;
+  int64_t last_recorded_version_ = -1;
   bool follower_ = false;
 };
 

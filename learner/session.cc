@@ -66,6 +66,8 @@ Status Session::Restore(const model::ModelFile& file) {
   }
   update_ = t.update();
   env_steps_ = t.env_steps();
+  if (t.version_offset() < 0) return InvalidArgument("negative version_offset");
+  version_offset_ = t.version_offset();
   // The distributed learner's actors play the stage of the run's env steps.
   if (!venv_) stage_ = CurriculumStageAt(config_.train(), env_steps_);
   episodes_ = t.episodes();
@@ -140,6 +142,7 @@ model::ModelFile Session::Checkpoint() {
   OptimizersToProto(updater_, file);
   model::TrainingState* t = file.mutable_training();
   t->set_update(update_);
+  if (version_offset_ > 0) t->set_version_offset(version_offset_);
   t->set_env_steps(env_steps_);
   t->set_episodes(episodes_);
   t->set_next_eval_env_steps(next_eval_);

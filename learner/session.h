@@ -57,6 +57,7 @@ class Session {
   Rng action_rng_, shuffle_rng_;
   actor::RolloutBuffer rollout_;
   int64_t update_ = 0, env_steps_ = 0, episodes_ = 0, next_eval_ = 0, skipped_ = 0;
+  int64_t version_offset_ = 0;  // policy_version = update_ + version_offset_
   double elapsed_ = 0.0;
   std::vector<float> average_;  // the running mean of the actor's weights (its params' layout)
   int64_t averaged_ = 0;        // updates in it

@@ -220,6 +220,8 @@ class Trainer {
   // that the actors start on it while this update is logged and checkpointed; the next Collect
   // finds it published.
   Status Publish(const UpdateRecord& r);
+  // Appends weights_'s version and weights hash to versions.csv (before it is published).
+  Status RecordVersion();
   // Counts the update into the session and completes its record; `wall` is its time.
   void Account(UpdateRecord& r, double wall);
   // Runs an evaluation and writes its eval.csv row; returns its log line.
@@ -384,7 +386,10 @@ StatusOr<bool> Trainer::Collect(UpdateRecord& r) {
     return sums[0] == 0.0;
   }
   // The first update's (later ones come with Publish).
-  if (!weights_) weights_ = s_.Weights(s_.env_steps_);
+  if (!weights_) {
+    weights_ = s_.Weights(s_.env_steps_);
+    LOCUS_RETURN_IF_ERROR(RecordVersion());
+  }
   return options_.source->Collect(*weights_, s_.rollout_, r.episodes, r.collect);
 }
 
@@ -392,14 +397,22 @@ bool Trainer::Update(UpdateRecord& r) {
   r.ppo = s_.updater_.Update(s_.rollout_, LearningRate(), s_.shuffle_rng_);
   if (r.ppo.cancelled) return false;
   ++s_.update_;
-  s_.bundle_.policy_version = s_.update_;
+  s_.bundle_.policy_version = s_.update_ + s_.version_offset_;
   return true;
+}
+
+Status Trainer::RecordVersion() {
+  if (!Leader()) return Status::Ok();
+  return run_.RecordVersion(
+      weights_->policy_version(),
+      HashFloats(s_.bundle_.actor->params()) * 31 + HashFloats(s_.bundle_.critic->params()));
 }
 
 Status Trainer::Publish(const UpdateRecord& r) {
   if (options_.source == nullptr) return Status::Ok();
   // The next update's: its stage is that of the env steps after this one.
   weights_ = s_.Weights(s_.env_steps_ + r.collect.env_steps);
+  LOCUS_RETURN_IF_ERROR(RecordVersion());
   return options_.source->Publish(*weights_);
 }
 
@@ -648,6 +661,18 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
   }
   // A new run keeps no row of an earlier start that never checkpointed (its eval at 0 included).
   LOCUS_RETURN_IF_ERROR(run->Begin(s.config_, options.resume ? s.update_ : -1));
+  // A distributed learner resumed behind versions its predecessor published: the next version
+  // skips past them and past the policy lag, so their chunks are stale, never used.
+  const int64_t dead = run->last_recorded_version();
+  if (options.source && options.resume && dead > s.bundle_.policy_version) {
+    const int64_t lag =
+        s.config_.dist().mode() == config::ASYNC ? s.config_.dist().max_policy_lag() : 0;
+    s.version_offset_ = dead + lag - s.update_;
+    run->log().info(
+        "versions up to v{} were published after checkpoint v{}: the next update is v{}, so "
+        "none of their chunks is used",
+        dead, s.bundle_.policy_version, s.update_ + 1 + s.version_offset_);
+  }
   Trainer trainer(*run, s, options);
   LOCUS_RETURN_IF_ERROR(trainer.Start());
   return trainer.Run();

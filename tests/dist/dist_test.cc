@@ -6,6 +6,7 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <map>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -530,6 +531,66 @@ TEST_F(DistTest, RestartedLearnerResumesAndItsActorsCarryOn) {
     EXPECT_EQ(Wait(a, 30s), 0) << Slurp(a.err);
     EXPECT_THAT(Slurp(a.err), Not(HasSubstr("error")));
   }
+}
+
+// A learner killed with SIGKILL had published versions past its newest checkpoint; the learner
+// that resumes the run skips past them, so no version number names two sets of weights and none
+// of the dead versions' chunks can be used (sync: only the current version's are).
+TEST_F(DistTest, KilledLearnerIsResumedWithoutReusingAVersionNumber) {
+  const fs::path run = dir_ / "run";
+  for (int i = 0; i < 2; ++i)
+    Start({actor_, "--domain", domain_, "--actor-id", std::to_string(i), "--envs", "2"},
+          "actor" + std::to_string(i));
+  Child& first =
+      Start(Learner(run, {"--stop-after-updates", "2", "--min-actors", "2"}), "learner1");
+  ASSERT_EQ(Wait(first), 0) << Slurp(first.err);
+  // The second learner checkpoints no more (the newest checkpoint stays update 2) and is killed
+  // once it has published a few versions.
+  std::string text = Slurp(config_);
+  text.replace(text.find("checkpoint_every_updates: 1"), 27, "checkpoint_every_updates: 1000");
+  const std::string rare = (dir_ / "rare.textproto").string();
+  ASSERT_TRUE(WriteFileAtomic(rare, text).ok());
+  Child& second = Start({learner_, "--resume", run.string(), "--config", rare, "--domain", domain_,
+                         "--min-actors", "2"},
+                        "learner2");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 5; }, 120s)) << Slurp(second.err);
+  ASSERT_EQ(kill(second.pid, SIGKILL), 0);
+  Wait(second, 10s);
+  // What the dead learner published: every version it put on the wire is in versions.csv.
+  const std::vector<double> dead_versions = Column(run / "versions.csv", "policy_version");
+  ASSERT_FALSE(dead_versions.empty());
+  const int64_t dead = static_cast<int64_t>(dead_versions.back());
+  ASSERT_GE(dead, 5);
+  Child& third = Start({learner_, "--resume", run.string(), "--domain", domain_,
+                        "--stop-after-updates", "5", "--min-actors", "2"},
+                       "learner3");
+  ASSERT_EQ(Wait(third), 0) << Slurp(third.err);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr(fmt::format("versions up to v{} were published after checkpoint v2: "
+                                         "the next update is v{}",
+                                         dead, dead + 1)));
+  // Updates 3-5 of the resumed run are versions past the dead learner's.
+  const std::vector<double> versions = Column(run / "train.csv", "policy_version");
+  ASSERT_EQ(versions.size(), 5u);
+  EXPECT_EQ(versions[1], 2);
+  for (size_t i = 2; i < versions.size(); ++i)
+    EXPECT_EQ(versions[i], static_cast<double>(dead + static_cast<int64_t>(i) - 1));
+  // No version number was published with two different sets of weights.
+  std::map<std::string, std::string> hash_of;
+  std::istringstream in(Slurp(run / "versions.csv"));
+  std::string line;
+  std::getline(in, line);
+  int rows = 0;
+  while (std::getline(in, line)) {
+    const size_t comma = line.find(',');
+    ASSERT_NE(comma, std::string::npos) << line;
+    const auto [it, inserted] = hash_of.emplace(line.substr(0, comma), line.substr(comma + 1));
+    EXPECT_EQ(it->second, line.substr(comma + 1)) << "version " << it->first;
+    ++rows;
+  }
+  // v2 three times (the first learner's last, each resumed learner's first), the rest once.
+  EXPECT_EQ(rows, static_cast<int>(hash_of.size()) + 2);
+  EXPECT_TRUE(hash_of.count(std::to_string(dead + 3)));
 }
 
 }  // namespace
