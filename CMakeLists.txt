@@ -14,7 +14,20 @@ option(LOCUS_BUILD_TESTS "Build the GoogleTest suites and benchmarks" ON)
 # No test runs locus-bench: the sanitizer preset leaves it out.
 option(LOCUS_BUILD_BENCHMARKS "Build locus-bench (with LOCUS_BUILD_TESTS)" ON)
 option(LOCUS_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
-option(LOCUS_NATIVE "Tune for the build machine (-march=native); off for portable binaries" ON)
+# The instruction set of every target (-march): the build machine's own (native), or a stated
+# x86-64 level for binaries that run on other machines (a package, a cluster's image).
+set(LOCUS_ARCH "native" CACHE STRING
+    "-march of the build: native, x86-64, x86-64-v2, x86-64-v3 (AVX2, FMA) or x86-64-v4 (AVX-512)")
+set(LOCUS_ARCHES native x86-64 x86-64-v2 x86-64-v3 x86-64-v4)
+set_property(CACHE LOCUS_ARCH PROPERTY STRINGS ${LOCUS_ARCHES})
+if(DEFINED LOCUS_NATIVE AND NOT LOCUS_NATIVE AND LOCUS_ARCH STREQUAL "native")
+  # The option before LOCUS_ARCH: OFF meant plain x86-64.
+  message(WARNING "LOCUS_NATIVE=OFF is now LOCUS_ARCH=x86-64; building for x86-64")
+  set(LOCUS_ARCH x86-64 CACHE STRING "" FORCE)
+endif()
+if(NOT LOCUS_ARCH IN_LIST LOCUS_ARCHES)
+  message(FATAL_ERROR "LOCUS_ARCH is '${LOCUS_ARCH}'; it must be one of: ${LOCUS_ARCHES}")
+endif()
 option(LOCUS_MPI "Data-parallel learner ranks over MPI (libopenmpi-dev); off: one learner process"
        ON)
 option(LOCUS_ONEDNN "Run the float32 Conv2d and Linear kernels on oneDNN (libdnnl-dev); off: Eigen"
@@ -27,11 +40,15 @@ if(LOCUS_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=address,undefined)
 endif()
-if(LOCUS_NATIVE)
-  # Eigen's AVX-512 kernels measured 1.4-1.6x faster than AVX2 here (locus-bench nn). GCC 12
-  # raises false -Wmaybe-uninitialized inside its AVX-512 intrinsics (GCC PR 105593), silenced.
-  add_compile_options(-march=native -Wno-maybe-uninitialized)
+# Every program checks at start that the CPU has the extensions of its -march (locus_cpu_check,
+# common/cpu_check.h). Eigen's AVX-512 kernels once measured 1.4-1.6x faster than AVX2 (docs/NN.md,
+# "Instruction set"). GCC 12 raises false -Wmaybe-uninitialized inside its AVX-512 intrinsics
+# (GCC PR 105593), silenced.
+add_compile_options(-march=${LOCUS_ARCH})
+if(NOT LOCUS_ARCH STREQUAL "x86-64")
+  add_compile_options(-Wno-maybe-uninitialized)
 endif()
+message(STATUS "LOCUS_ARCH: -march=${LOCUS_ARCH}")
 
 find_package(Threads REQUIRED)
 find_package(OpenMP REQUIRED)
@@ -197,5 +214,12 @@ set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
 # The Debian 12 runtime packages of the build dependencies.
 set(CPACK_DEBIAN_PACKAGE_DEPENDS
     "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libcairo2, libgif7, libstdc++6, libc6")
-set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+# The package states the instruction set it was built for (LOCUS_ARCH) in its file name and
+# description; deploy/package.sh builds one for a stated x86-64 level. A package of a native
+# build runs only on CPUs like the build machine's: cpack warns (deploy/cpack_options.cmake).
+set(CPACK_PACKAGE_DESCRIPTION
+    "Built for ${LOCUS_ARCH} (CMake LOCUS_ARCH); its programs check at start that the CPU has it.")
+set(CPACK_DEBIAN_FILE_NAME "locus_${PROJECT_VERSION}_amd64-${LOCUS_ARCH}.deb")
+set(CPACK_LOCUS_ARCH ${LOCUS_ARCH})
+set(CPACK_PROJECT_CONFIG_FILE ${PROJECT_SOURCE_DIR}/deploy/cpack_options.cmake)
 include(CPack)

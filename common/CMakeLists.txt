@@ -41,6 +41,12 @@ add_library(locus_common STATIC
   nn/model_bundle.cc
   ${LOCUS_COMMON_PROTO_SRCS})
 locus_warnings(locus_common)
+# The start-up check of the CPU's extensions against the build's -march (cpu_check.h): an object
+# library, so that every program that links it runs its constructor.
+add_library(locus_cpu_check OBJECT cpu_check.cc)
+locus_warnings(locus_cpu_check)
+target_include_directories(locus_cpu_check PUBLIC ${PROJECT_SOURCE_DIR})
+target_compile_definitions(locus_cpu_check PRIVATE LOCUS_ARCH="${LOCUS_ARCH}")
 # Eigen's GEMM takes its packing buffers from the stack up to this size (default 128 KiB) and
 # from the heap above it; 1 MiB keeps every product of the SPEC networks off the heap, so a
 # warmed-up forward/backward pass allocates nothing.

@@ -18,7 +18,16 @@ endfunction()
 # The learner and distributed tests share a precompiled header (the top-level CMakeLists.txt).
 
 locus_test(common_test common)
-target_link_libraries(common_test PRIVATE locus_common)
+target_link_libraries(common_test PRIVATE locus_common locus_cpu_check)
+# A program built for x86-64-v4 (AVX-512) whatever LOCUS_ARCH is: CpuCheckTest runs it and
+# expects the start-up check to stop it, naming the missing extensions, on a CPU without them.
+add_executable(cpu_check_v4_probe common/cpu_check_probe.cc ${PROJECT_SOURCE_DIR}/common/cpu_check.cc)
+target_include_directories(cpu_check_v4_probe PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_options(cpu_check_v4_probe PRIVATE -march=x86-64-v4)
+target_compile_definitions(cpu_check_v4_probe PRIVATE LOCUS_ARCH="x86-64-v4")
+target_compile_definitions(common_test PRIVATE
+                           LOCUS_CPU_PROBE_BIN="$<TARGET_FILE:cpu_check_v4_probe>")
+add_dependencies(common_test cpu_check_v4_probe)
 locus_test(env_test env)
 target_link_libraries(env_test PRIVATE locus_env)
 # locus-learner links Fast DDS (see idl_test below).

@@ -5,7 +5,7 @@ locus_warnings(locus-bench)
 locus_pch(locus-bench programs)
 # It replaces operator new and delete: no precompiled standard library in it.
 set_source_files_properties(alloc_counter.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
-target_link_libraries(locus-bench PRIVATE locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
+target_link_libraries(locus-bench PRIVATE locus_cpu_check locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
   nlohmann_json::nlohmann_json)
 # `transport` spawns actors for its end-to-end case.
 target_compile_definitions(locus-bench PRIVATE LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"

@@ -7,6 +7,7 @@
 
 #include <fmt/format.h>
 
+#include "common/cpu_check.h"
 #include "common/nn/losses.h"
 #include "common/nn/models.h"
 #include "common/nn/optim.h"
@@ -192,6 +193,7 @@ StatusOr<json> BenchNn(double seconds, const std::vector<int>& thread_counts,
       {"actor", {{"params", actor.num_params()}, {"macs_per_sample", actor.MacsPerSample()}}},
       {"critic", {{"params", critic.num_params()}, {"macs_per_sample", critic.MacsPerSample()}}},
       {"backend", nn::BackendName(nn::GetBackend())},
+      {"arch", BuildArch()},
       {"eigen_simd", Eigen::SimdInstructionSetsInUse()}};
   json runs = json::array();
   for (int threads : thread_counts) runs.push_back(Measure(threads, seconds));

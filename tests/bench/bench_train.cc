@@ -12,6 +12,7 @@
 #include <fmt/format.h>
 
 #include "common/config.h"
+#include "common/cpu_check.h"
 #include "learner/trainer.h"
 
 namespace locus::bench {
@@ -116,6 +117,7 @@ StatusOr<json> BenchTrain(const TrainBenchOptions& options) {
   }
   return json{{"benchmark", "train"},
               {"what", "serial training loop (locus-learner --serial), whole-loop env steps/s"},
+              {"arch", BuildArch()},
               {"runs", runs},
               {"ratio_to_first", ratios}};
 }
