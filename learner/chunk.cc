@@ -144,6 +144,14 @@ int64_t ChunkEnvSteps(const idl::TrajectoryChunk& c, int agents) {
   return int64_t{c.steps()} * (c.streams() / agents);
 }
 
+int64_t ChunkBytesPerEnvStep(const ChunkExpectation& e) {
+  // floats: observations, embedding, log-prob, value, reward, next value; int32: the action
+  // taken; bytes: the mask, terminal and episode-end flags.
+  const int64_t per_sample =
+      4 * (int64_t{e.actor_obs_size} + e.critic_obs_size + e.embedding_dim + 4) + 4 + e.actions + 2;
+  return per_sample * e.agents;
+}
+
 void CombineChunks(const std::vector<const idl::TrajectoryChunk*>& chunks,
                    actor::RolloutBuffer* out, ScenarioSummary* episodes) {
   LOCUS_CHECK(!chunks.empty());

@@ -53,6 +53,10 @@ std::optional<ChunkError> ValidateChunk(const idl::TrajectoryChunk& chunk,
 // Env steps in a validated chunk.
 int64_t ChunkEnvSteps(const idl::TrajectoryChunk& chunk, int agents);
 
+// The bytes a deserialized chunk of `expect`'s shapes holds per env step (all agents): its
+// observations, embeddings, masks and per-sample scalars (the learner's memory bound).
+int64_t ChunkBytesPerEnvStep(const ChunkExpectation& expect);
+
 // Concatenates validated chunks of equal `steps` along streams into `out` (time-major, the
 // chunks' streams side by side) and adds their finished episodes to `episodes`.
 void CombineChunks(const std::vector<const idl::TrajectoryChunk*>& chunks,

@@ -106,6 +106,20 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now,
     ++stale_;
     return;
   }
+  // Bounded memory, whatever the writers send: at most a rollout's worth per version an update
+  // may use (sync: 1, async: max_policy_lag + 1) waits here. A chunk beyond that would not be
+  // used before it went stale (sync), or only once the older ones were (async): it is stale now.
+  int64_t held = 0;
+  for (const idl::TrajectoryChunk& c : pending_) held += ChunkEnvSteps(c, expect_.agents);
+  if (held >= (allowed + 1) * env_steps_per_update_) {
+    ++stale_;
+    if (++excess_ <= 5 || excess_ % 100 == 0)
+      log_->warn(
+          "actor {}: chunk {} dropped as stale: {} env steps already wait for the update, the "
+          "most a run keeps ({} rollouts' worth; {} dropped so far)",
+          actor, chunk.chunk_seq(), held, allowed + 1, excess_);
+    return;
+  }
   pending_.push_back(std::move(chunk));
 }
 

@@ -78,6 +78,9 @@ class ChunkIngest {
   int pending_chunks() const { return static_cast<int>(pending_.size()); }
   int64_t used() const { return used_; }
   int64_t stale() const { return stale_; }
+  // Of those, the chunks dropped because a rollout's worth per usable version already waited
+  // (the bound on the learner's pending memory).
+  int64_t excess() const { return excess_; }
   int64_t lost() const { return lost_; }              // chunks that never arrived (sequence gaps)
   int64_t duplicates() const { return duplicates_; }  // retransmissions dropped
   int64_t rejected() const;
@@ -122,6 +125,7 @@ class ChunkIngest {
   std::array<int64_t, kNumChunkRejects> rejects_{};
   int64_t stale_ = 0, lost_ = 0, stale_reported_ = 0, rejected_reported_ = 0, used_ = 0;
   int64_t duplicates_ = 0;
+  int64_t excess_ = 0;  // chunks dropped (as stale) because pending held its most
 };
 
 }  // namespace locus::learner

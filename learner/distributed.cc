@@ -64,13 +64,25 @@ Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id,
   expect.actions = env::kNumActions;
   // The first update waits for the actors this learner spawns (Collect starts them), or
   // --min-actors.
+  // The learner's memory for experience (docs/DISTRIBUTED.md, "The learner's memory"): chunks
+  // wait in the transport's queue (at most max_policy_lag + 2 rollouts' worth, and at least
+  // 64 MiB) and then in the ingest's pending list (at most max_policy_lag + 1 rollouts' worth,
+  // plus one chunk), whatever the writers send.
+  const int64_t lag = config.dist().mode() == config::ASYNC ? config.dist().max_policy_lag() : 0;
+  const int64_t rollout_bytes =
+      ChunkBytesPerEnvStep(expect) * expect.steps * config.ppo().num_envs();
+  const int64_t queue_bytes = std::max<int64_t>((lag + 2) * rollout_bytes, int64_t{64} << 20);
+  log_->info(
+      "experience memory bound: transport queue {:.0f} MiB + pending {:.0f} MiB (a rollout's "
+      "worth of chunks is {:.1f} MiB)",
+      queue_bytes / 1048576.0, (lag + 1) * rollout_bytes / 1048576.0, rollout_bytes / 1048576.0);
   ingest_ = ChunkIngest(log, config, std::move(expect),
                         std::max({0, options_.spawn_actors, options_.min_actors}));
   options_.transport.domain = options_.domain >= 0 ? options_.domain : config.dist().domain_id();
   log_->info("DDS profiles: {}", options_.transport.profiles_file.empty()
                                      ? dds::DefaultProfilesFile()
                                      : options_.transport.profiles_file);
-  auto transport = LearnerTransport::Create(options_.transport);
+  auto transport = LearnerTransport::Create(options_.transport, /*experience=*/true, queue_bytes);
   if (!transport.ok()) return transport.status();
   transport_ = std::move(transport).value();
   log_->info(
@@ -160,6 +172,13 @@ StatusOr<bool> DistributedSource::Collect(const model::ModelFile& weights,
     }
   }
   ingest_.Take(out, episodes, stats);
+  if (const int64_t dropped = transport_->dropped_chunks(); dropped > dropped_reported_) {
+    log_->warn(
+        "{} chunk(s) ({:.1f} MiB) arrived faster than the learner took them and were dropped "
+        "at the transport's queue ({} in all): a writer sends more than its quota",
+        dropped - dropped_reported_, transport_->dropped_bytes() / 1048576.0, dropped);
+    dropped_reported_ = dropped;
+  }
   return true;
 }
 

@@ -55,6 +55,7 @@ class DistributedSource : public ExperienceSource {
   config::LocusConfig config_;
   DistributedOptions options_;
   std::unique_ptr<LearnerTransport> transport_;
+  int64_t dropped_reported_ = 0;  // transport drops already logged
   std::unique_ptr<ActorSpawner> spawner_;
   spdlog::logger* log_ = nullptr;
   std::string run_id_;

@@ -104,6 +104,12 @@
     <!-- locus/trajectories: keyed by actor, reliable. The reader keeps every chunk (KEEP_ALL, no
          instance limit: the default of 10 instances silently drops the 11th actor), so it
          acknowledges a chunk as soon as it arrives, whether or not the learner has taken it.
+         Its memory is bounded by the learner instead (learner_transport.cc): the reader's
+         listener takes each chunk as it arrives into a queue of bounded bytes. Resource limits
+         here cannot do it on Fast DDS 2.9.1: a sample the reader refuses for them stays
+         unacknowledged, but once there is room its repair is not reliable (a second later:
+         never, in 10 of 10 runs), and every later sample of its writer waits behind it
+         (IdlTest.AReaderAtItsResourceLimitsLeavesTheRefusedSampleUnacknowledged).
          The writer keeps its last 8 chunks for repairs (bounded memory on the actor; measured:
          a KEEP_ALL writer in 2.9.1 keeps acknowledged chunks, fills max_samples and then fails
          every write). The actor waits for the previous chunk's acknowledgement before writing

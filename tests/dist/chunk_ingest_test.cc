@@ -308,18 +308,42 @@ TEST_F(ChunkIngestTest, SyncStartsOnARolloutsWorthWithoutWaitingForEveryLiveActo
   EXPECT_FALSE(ingest.Ready(t0_));
   ingest.Accept(MakeChunk(2, 0, 0), t0_ + Secs(1));
   EXPECT_TRUE(ingest.Ready(t0_ + Secs(1)));  // not waiting for actor 3
-  // A third chunk before the update starts: still a rollout's worth is taken, the first two.
+  // A third chunk before the update starts: a rollout's worth already waits, so it could not be
+  // used before its version passed: stale at once (the bound on pending memory).
   ingest.Accept(MakeChunk(1, 1, 0), t0_ + Secs(1));
+  EXPECT_EQ(ingest.pending_chunks(), 2);
+  EXPECT_EQ(ingest.stale(), 1);
+  EXPECT_EQ(ingest.excess(), 1);
   CollectStats stats;
   ingest.Take(out_, episodes_, stats);
   EXPECT_EQ(stats.chunks, 2);
   EXPECT_EQ(stats.env_steps, 8);
   EXPECT_EQ(ingest.used(), 2);
-  EXPECT_EQ(ingest.pending_chunks(), 1);
-  // Its version is past with the next update: stale, never used.
-  ingest.BeginCollect(1, t0_ + Secs(2));
   EXPECT_EQ(ingest.pending_chunks(), 0);
+  ingest.BeginCollect(1, t0_ + Secs(2));
   EXPECT_EQ(ingest.stale(), 1);
+}
+
+// However many chunks of usable versions arrive (a writer that ignores its quota, under many
+// actor ids), at most a rollout's worth per usable version waits: async with lag 2, three
+// rollouts' worth (six chunks of 4 env steps); the rest is counted stale and logged.
+TEST_F(ChunkIngestTest, PendingChunksNeverExceedARolloutsWorthPerUsableVersion) {
+  ChunkIngest ingest = Make(config::ASYNC, 0, 2);
+  ingest.BeginCollect(5, t0_);
+  for (uint32_t actor = 1; actor <= 40; ++actor)
+    ingest.Accept(MakeChunk(actor, 0, 3 + actor % 3), t0_);
+  EXPECT_EQ(ingest.pending_chunks(), 6);
+  EXPECT_EQ(ingest.stale(), 34);
+  EXPECT_EQ(ingest.excess(), 34);
+  EXPECT_EQ(ingest.rejected(), 0);
+  // Taking a rollout's worth makes room for as much again.
+  ASSERT_TRUE(ingest.Ready(t0_));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 2);
+  for (uint32_t actor = 41; actor <= 45; ++actor) ingest.Accept(MakeChunk(actor, 0, 5), t0_);
+  EXPECT_EQ(ingest.pending_chunks(), 6);
+  EXPECT_EQ(ingest.excess(), 37);
 }
 
 TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {

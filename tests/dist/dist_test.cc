@@ -362,6 +362,79 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   EXPECT_THAT(Slurp(log), HasSubstr("rejected: schema_version 1, shape 1, non_finite 1"));
 }
 
+// The peak resident memory of process `pid` (VmHWM of /proc/PID/status), in bytes; -1 if gone.
+int64_t PeakRss(pid_t pid) {
+  std::istringstream in(Slurp(fmt::format("/proc/{}/status", pid)));
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("VmHWM:", 0) == 0) return std::stoll(line.substr(6)) * 1024;
+  return -1;
+}
+
+// A writer that ignores every quota: as many 1 MiB chunks as it can write in 4 s (about 2 GB/s
+// here), into the run's partition. The learner takes each chunk off the DDS reader as it
+// arrives into a queue of at most 64 MiB for this run (the floor of the bound; its pending
+// chunks hold at most a rollout's worth, a few KB here: docs/DISTRIBUTED.md, "The learner's
+// memory"), so its peak memory grows by less than that, plus 64 MiB of the flooder's
+// shared-memory segment that the learner maps and 64 MiB of slack for the allocator (seen:
+// +115-137 MiB). Without the bound it grew by 2.1 GB. The honest actor's chunks still get
+// through and training goes on.
+TEST_F(DistTest, AFloodingWriterLeavesTheLearnersMemoryBoundedAndHonestActorsTraining) {
+#if defined(__SANITIZE_ADDRESS__)
+  // AddressSanitizer keeps freed memory in quarantine (256 MB by default) and adds shadow
+  // memory: the learner gets a small quarantine, and the bound 128 MiB more.
+  const std::string asan = std::getenv("ASAN_OPTIONS") ? std::getenv("ASAN_OPTIONS") : "";
+  ::setenv("ASAN_OPTIONS", (asan + ":quarantine_size_mb=16").c_str(), 1);
+  constexpr int64_t kSanitizerSlack = int64_t{128} << 20;
+#else
+  constexpr int64_t kSanitizerSlack = 0;
+#endif
+  const fs::path run = dir_ / "run";
+  Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 3; }, 60s)) << Slurp(c.err);
+  const std::string run_id = Slurp(run / "run_id").substr(0, 16);
+  dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  opt.run = "run";
+  auto participant = dds::Participant::Create(opt);
+  ASSERT_TRUE(participant.ok()) << participant.status().ToString();
+  auto topic = (*participant)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
+  ASSERT_TRUE(topic.ok());
+  auto writer = (*participant)->Writer(*topic, dds::kTrajectoryWriterProfile);
+  ASSERT_TRUE(writer.ok());
+  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
+  const config::LocusConfig config = TinyConfig();
+  auto game = env::Game::Create(config.env());
+  ASSERT_TRUE(game.ok());
+  actor::RolloutBuffer b;
+  b.Resize(ChunkSteps(config), 2, (*game)->actor_obs_size(), (*game)->critic_obs_size(),
+           config.model().autoencoder().embedding_dim(), env::kNumActions);
+  std::fill(b.masks.begin(), b.masks.end(), 1);
+  idl::TrajectoryChunk flood;
+  actor::ToChunk(b, {}, actor::ChunkMeta{900, run_id, 0, 0}, &flood);
+  constexpr int64_t kChunkBytes = 1 << 20;
+  flood.actor_obs().resize(kChunkBytes / sizeof(float), 0.5f);  // wrong shape: rejected
+  const int64_t peak_before = PeakRss(c.pid);
+  const int64_t rows_before = CsvRows(run / "train.csv");
+  int64_t written = 0;
+  for (const auto end = std::chrono::steady_clock::now() + 4s;
+       std::chrono::steady_clock::now() < end; ++written) {
+    flood.chunk_seq(static_cast<uint32_t>(written));
+    (*writer)->write(&flood);
+  }
+  // Training goes on through the flood's aftermath, with the honest actor's chunks.
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_before + 10; }, 60s))
+      << Slurp(run / "learner.log");
+  const int64_t growth = PeakRss(c.pid) - peak_before;
+  std::cerr << "flood: " << written << " chunks of 1 MiB written; learner peak RSS "
+            << peak_before / 1048576 << " MiB -> +" << growth / 1048576 << " MiB\n";
+  EXPECT_GT(written, 64);
+  EXPECT_LT(growth, (int64_t{64 + 64 + 64} << 20) + kSanitizerSlack)
+      << written << " chunks written";
+  EXPECT_EQ(Column(run / "train.csv", "chunks").back(), 1);
+  ASSERT_EQ(kill(c.pid, SIGINT), 0);
+  EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
+}
+
 // Two runs on one domain: each learner's topics travel in its run's partition, so neither gets
 // the other's chunks (they would be rejected, and counted, for their run id), and an actor told
 // no --run refuses to guess between them and names both.

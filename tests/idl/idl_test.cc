@@ -2,7 +2,8 @@
 // design relies on, checked with the shipped XML profiles over real Fast DDS participants on
 // shared memory (no network): a late-joining reader of the TRANSIENT_LOCAL, KEEP_LAST 1 weights
 // topic gets the latest weights at once, and the keyed trajectory reader, with unlimited
-// resource limits, hears from more actors than the default max_instances of 10.
+// resource limits, hears from more actors than the default max_instances of 10 (and why it has
+// no limits: on 2.9.1 a sample refused for them is lost and wedges its writer).
 #include <unistd.h>
 
 #include <chrono>
@@ -12,9 +13,13 @@
 #include <string>
 #include <vector>
 
+#include <fastdds/dds/core/status/SampleRejectedStatus.hpp>
+#include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
 #include <gtest/gtest.h>
 
 #include "idl/dds.h"
@@ -160,7 +165,7 @@ TEST(IdlTest, KeyedChunksFromMoreActorsThanTheDefaultInstanceLimit) {
   ASSERT_TRUE(reader.ok()) << reader.status().ToString();
   // One writer per actor, as in a run (the writer profile keeps the default instance limit; an
   // actor writes one instance, its own id).
-  constexpr uint32_t kActors = 16;
+  constexpr uint32_t kActors = 80;
   std::vector<eprosima::fastdds::dds::DataWriter*> writers;
   for (uint32_t a = 0; a < kActors; ++a) {
     auto writer = actors->WriterOn<TrajectoryChunkPubSubType>(kTrajectoryTopic,
@@ -189,6 +194,66 @@ TEST(IdlTest, KeyedChunksFromMoreActorsThanTheDefaultInstanceLimit) {
       }
   }
   EXPECT_EQ(seen.size(), kActors);
+}
+
+// Why the trajectory reader has no resource limits (deploy/dds/locus_profiles.xml), as Fast DDS
+// 2.9.1 behaves: a reader that holds one sample per instance refuses a second that arrives
+// before the first was taken, and that sample stays unacknowledged (backpressure, so far). But
+// when the first is taken a second later (an update's time), the refused one was not repaired
+// within 3 s in 10 of 10 runs here, and a third sample of its writer waits behind it (taken at
+// once instead, it came in 9 of 10). That part is printed, not asserted, as it varies. So limits
+// there could wedge an honest actor; the learner bounds its memory itself.
+TEST(IdlTest, AReaderAtItsResourceLimitsLeavesTheRefusedSampleUnacknowledged) {
+  auto learner = ShmParticipant(), actors = ShmParticipant();
+  ASSERT_TRUE(learner && actors);
+  auto topic = learner->Topic<TrajectoryChunkPubSubType>(kTrajectoryTopic);
+  ASSERT_TRUE(topic.ok());
+  dds::Subscriber* subscriber = learner->get()->create_subscriber(dds::SUBSCRIBER_QOS_DEFAULT);
+  ASSERT_NE(subscriber, nullptr);
+  dds::DataReaderQos qos;
+  ASSERT_EQ(subscriber->get_datareader_qos_from_profile(locus::dds::kTrajectoryReaderProfile, qos),
+            ReturnCode_t::RETCODE_OK);
+  qos.resource_limits().max_samples = 4;
+  qos.resource_limits().max_instances = 4;
+  qos.resource_limits().max_samples_per_instance = 1;
+  dds::DataReader* reader = subscriber->create_datareader(*topic, qos);
+  ASSERT_NE(reader, nullptr);
+  auto writer = actors->WriterOn<TrajectoryChunkPubSubType>(kTrajectoryTopic,
+                                                            locus::dds::kTrajectoryWriterProfile);
+  ASSERT_TRUE(writer.ok()) << writer.status().ToString();
+  ASSERT_TRUE(locus::dds::WaitUntil([&] { return locus::dds::MatchedReaders(*writer) > 0; },
+                                    std::chrono::seconds(20)));
+  std::vector<TrajectoryChunk> chunks(3, MakeChunk(3, 4, 2));
+  for (uint32_t i = 0; i < chunks.size(); ++i) chunks[i].chunk_seq(i + 1);
+  ASSERT_TRUE((*writer)->write(&chunks[0]));
+  EXPECT_EQ((*writer)->wait_for_acknowledgments(Duration_t(10, 0)), ReturnCode_t::RETCODE_OK);
+  ASSERT_TRUE((*writer)->write(&chunks[1]));  // no room: refused
+  ASSERT_TRUE(locus::dds::WaitUntil(
+      [&] {
+        dds::SampleRejectedStatus rejected;
+        reader->get_sample_rejected_status(rejected);
+        return rejected.total_count > 0;
+      },
+      std::chrono::seconds(10)));
+  dds::SampleRejectedStatus rejected;
+  reader->get_sample_rejected_status(rejected);
+  EXPECT_EQ(rejected.last_reason, dds::REJECTED_BY_SAMPLES_PER_INSTANCE_LIMIT);
+  // Refused, so not acknowledged: the writer (an actor waits for this) does not get past it.
+  EXPECT_NE((*writer)->wait_for_acknowledgments(Duration_t(1, 0)), ReturnCode_t::RETCODE_OK);
+  TrajectoryChunk got;
+  dds::SampleInfo info;
+  ASSERT_EQ(reader->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
+  EXPECT_EQ(got.chunk_seq(), 1u);
+  EXPECT_NE(reader->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
+  ASSERT_TRUE((*writer)->write(&chunks[2]));
+  // Room for both now; whether the writer's repairs (heartbeat period 50 ms) bring them varies.
+  int delivered = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+  while (delivered < 2 && std::chrono::steady_clock::now() < deadline)
+    if (reader->wait_for_unread_message(Duration_t(0, 100000000)))
+      while (reader->take_next_sample(&got, &info) == ReturnCode_t::RETCODE_OK)
+        if (info.valid_data) ++delivered;
+  std::cerr << "after the take, " << delivered << " of the 2 later samples arrived within 3 s\n";
 }
 
 }  // namespace
