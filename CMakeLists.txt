@@ -180,6 +180,12 @@ add_custom_target(locus_layering ALL
   COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -P ${LOCUS_LAYERING_SCRIPT}
   COMMENT "layering check (common <- env <- actor <- learner)" VERBATIM)
 
+# The libFuzzer targets of tests/fuzz (clang only; deploy/fuzz.sh configures build/fuzz).
+option(LOCUS_FUZZ "Build the libFuzzer targets (tests/fuzz); needs clang" OFF)
+if(LOCUS_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()
+
 if(LOCUS_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)

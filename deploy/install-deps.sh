@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Installs every Debian 12 package locus needs to build, test and run. Idempotent: installs only
-# what is missing (and runs `apt-get update` only then). Works as root or as a user with sudo.
+# Installs every Debian 12 package locus needs to build, test and run, and the packages named
+# as arguments (deploy/fuzz.sh adds clang's). Idempotent: installs only what is missing (and runs
+# `apt-get update` only then). Works as root or as a user with sudo.
+# Usage: deploy/install-deps.sh [PACKAGE...]
 set -euo pipefail
 
 PACKAGES=(
@@ -32,6 +34,7 @@ PACKAGES=(
   # a one-node Slurm for the test of deploy/slurm/train.sbatch (started by the test, as root)
   slurm-wlm munge
 )
+PACKAGES+=("$@")
 
 missing=()
 for p in "${PACKAGES[@]}"; do

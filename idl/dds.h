@@ -14,6 +14,7 @@
 #include <string_view>
 #include <vector>
 
+#include <fastcdr/exceptions/Exception.h>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantListener.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
@@ -84,6 +85,24 @@ std::string DefaultProfilesFile();
 // profiles file loads, the participant profile exists, the discovery server parses.
 Status CheckTransportOptions(const TransportOptions& options);
 
+// The generated type support of `PubSubType`, with a decoder that refuses malformed bytes
+// instead of throwing. fastddsgen 2.9's deserialize catches only NotEnoughMemoryException, so a
+// sample with a bad encapsulation byte, or a boolean that is neither 0 nor 1, threw
+// fastcdr's BadParamException out of DataReader::take into the caller (found by
+// tests/fuzz/fuzz_chunk and fuzz_agent: a hostile sample would have killed the learner or an
+// agent). Every topic of Participant::Topic uses it.
+template <typename PubSubType>
+class SafeType : public PubSubType {
+ public:
+  bool deserialize(eprosima::fastrtps::rtps::SerializedPayload_t* payload, void* data) override {
+    try {
+      return PubSubType::deserialize(payload, data);
+    } catch (const eprosima::fastcdr::exception::Exception&) {
+      return false;
+    }
+  }
+};
+
 class Participant {
  public:
   static StatusOr<std::unique_ptr<Participant>> Create(const TransportOptions& options);
@@ -91,10 +110,10 @@ class Participant {
   Participant(const Participant&) = delete;
   Participant& operator=(const Participant&) = delete;
 
-  // The topic `name` of type `PubSubType` (registered on first use).
+  // The topic `name` of type `PubSubType` (registered on first use), decoded by SafeType.
   template <typename PubSubType>
   StatusOr<fdds::Topic*> Topic(const std::string& name) {
-    return TopicOf(name, fdds::TypeSupport(new PubSubType()));
+    return TopicOf(name, fdds::TypeSupport(new SafeType<PubSubType>()));
   }
   StatusOr<fdds::DataWriter*> Writer(fdds::Topic* topic, const char* profile);
   StatusOr<fdds::DataReader*> Reader(fdds::Topic* topic, const char* profile);

@@ -155,6 +155,40 @@ TEST(IdlTest, LateJoinerGetsTheLatestWeightsAtOnce) {
   EXPECT_NE((*reader)->take_next_sample(&got, &info), ReturnCode_t::RETCODE_OK);
 }
 
+// What deploy/fuzz.sh found (tests/fuzz/corpus/*/regression_*): fastddsgen 2.9's decoders catch
+// only NotEnoughMemoryException, so a sample whose encapsulation byte is not 0, or whose boolean
+// is neither 0 nor 1, threw out of DataReader::take and would have killed the learner or an
+// agent. dds::SafeType, which every locus topic uses, refuses them instead.
+TEST(IdlTest, MalformedSamplesAreRefusedByTheDecoderInsteadOfThrowing) {
+  TrajectoryChunk chunk = MakeChunk(2, 4, 2);
+  TrajectoryChunkPubSubType plain;
+  locus::dds::SafeType<TrajectoryChunkPubSubType> safe;
+  SerializedPayload_t payload(plain.getSerializedSizeProvider(&chunk)());
+  ASSERT_TRUE(plain.serialize(&chunk, &payload));
+  TrajectoryChunk back;
+  ASSERT_TRUE(safe.deserialize(&payload, &back));
+  EXPECT_EQ(back, chunk);
+  payload.data[0] = 0xff;  // the encapsulation's first byte must be 0
+  EXPECT_ANY_THROW(plain.deserialize(&payload, &back));
+  EXPECT_FALSE(safe.deserialize(&payload, &back));
+
+  AgentObservation obs;
+  obs.obs().assign(9 * 25, 0.5f);
+  obs.mask().assign(11, 1);
+  obs.estimate_requested(true);
+  AgentObservationPubSubType plain_obs;
+  locus::dds::SafeType<AgentObservationPubSubType> safe_obs;
+  SerializedPayload_t obs_payload(plain_obs.getSerializedSizeProvider(&obs)());
+  ASSERT_TRUE(plain_obs.serialize(&obs, &obs_payload));
+  // estimate_requested is the byte before sent_ns (8 bytes, 8-aligned) at the end.
+  uint32_t flag = obs_payload.length - 9;
+  while (obs_payload.data[flag] != 1) --flag;
+  obs_payload.data[flag] = 2;
+  AgentObservation obs_back;
+  EXPECT_ANY_THROW(plain_obs.deserialize(&obs_payload, &obs_back));
+  EXPECT_FALSE(safe_obs.deserialize(&obs_payload, &obs_back));
+}
+
 // The default max_instances is 10: a reader with it silently drops the 11th actor's chunks. The
 // shipped trajectory reader profile lifts the limit.
 TEST(IdlTest, KeyedChunksFromMoreActorsThanTheDefaultInstanceLimit) {
