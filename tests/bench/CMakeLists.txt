@@ -1,5 +1,6 @@
 # locus-bench: measurement programs that print JSON (numbers never come from timed tests).
 add_executable(locus-bench locus_bench.cc bench_nn.cc bench_train.cc bench_transport.cc bench_agent.cc
+                           bench_soak.cc
                            alloc_counter.cc)
 locus_warnings(locus-bench)
 locus_pch(locus-bench programs)
@@ -10,8 +11,9 @@ target_link_libraries(locus-bench PRIVATE locus_cpu_check locus_actor locus_agen
 # `transport` spawns actors for its end-to-end case.
 target_compile_definitions(locus-bench PRIVATE LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"
                                                LOCUS_AGENT_BIN="$<TARGET_FILE:locus-agent>"
+                                               LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                                LOCUS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(locus-bench locus-actor locus-agent)
+add_dependencies(locus-bench locus-actor locus-agent locus-learner)
 # `allreduce` (under mpirun) measures the learner ranks' gradient sums.
 if(LOCUS_MPI)
   target_sources(locus-bench PRIVATE bench_allreduce.cc)

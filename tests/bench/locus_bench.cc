@@ -11,6 +11,9 @@
 //   locus-bench nn [--seconds S] [--threads T...] [--backend eigen|onednn] [--json]
 //     The SPEC actor's and critic's decision latency, batched inference and PPO minibatch speed,
 //     on the build's default backend or the one named (bench_nn.h).
+//   locus-bench soak [--config FILE] [--minutes M] [--actors K] [--kill-every S] [--json]
+//     A distributed run whose actors are killed at random and restarted, with every process's
+//     resident memory over time (bench_soak.h).
 //   locus-bench env [--config FILE] [--seconds S] [--json]
 //     Single-thread env steps per second with every agent's actor and critic observations and
 //     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
@@ -39,6 +42,7 @@
 #endif
 #include "tests/bench/bench_agent.h"
 #include "tests/bench/bench_nn.h"
+#include "tests/bench/bench_soak.h"
 #include "tests/bench/bench_train.h"
 #include "tests/bench/bench_transport.h"
 
@@ -226,6 +230,21 @@ int main(int argc, char** argv) {
   train_cmd->add_option("--threads", train.threads, "Overrides model.threads (0: the config's)")
       ->check(CLI::Range(0, 64));
   train_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* soak_cmd = app.add_subcommand(
+      "soak", "a distributed run with actors killed at random: every process's memory over time");
+  locus::bench::SoakBenchOptions soak;
+  soak.config_path = std::string(LOCUS_SOURCE_DIR) + "/deploy/configs/quick.textproto";
+  soak_cmd->add_option("--config", soak.config_path, "The run's config")->check(CLI::ExistingFile);
+  soak_cmd->add_option("--minutes", soak.minutes, "How long the run goes on")
+      ->check(CLI::Range(0.5, 1440.0));
+  soak_cmd->add_option("--actors", soak.actors, "Actors the learner spawns")
+      ->check(CLI::Range(1, 16));
+  soak_cmd->add_option("--kill-every", soak.kill_every_s, "Mean seconds between actor kills")
+      ->check(CLI::Range(1.0, 3600.0));
+  soak_cmd->add_option("--sample-every", soak.sample_every_s, "Seconds between memory samples")
+      ->check(CLI::Range(0.5, 600.0));
+  soak_cmd->add_option("--domain", soak.domain, "DDS domain id")->check(CLI::Range(0, 232));
+  soak_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* peer_cmd = app.add_subcommand("transport-peer", "(internal) a peer process of `transport`");
   peer_cmd->group("");
   std::string peer_role, peer_out;
@@ -271,6 +290,12 @@ int main(int argc, char** argv) {
     const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
     if (n > 0) tr.self.assign(buf, static_cast<size_t>(n));
     std::cout << locus::bench::BenchTransport(tr).dump(2) << std::endl;
+    return 0;
+  }
+  if (soak_cmd->parsed()) {
+    auto out = locus::bench::BenchSoak(soak);
+    if (!out.ok()) return Fail(out.status().message());
+    std::cout << out->dump(2) << std::endl;
     return 0;
   }
   if (train_cmd->parsed()) {
