@@ -12,6 +12,9 @@
 //   fit-estimator --model POLICY [--config FILE] --out FILE
 //                                             the transfer-learned estimate head
 //                                             (learner/estimator.h)
+//   export-policy --checkpoint FILE --out FILE
+//                                             a checkpoint's policy file (what policy.pb would
+//                                             be, had the run ended there)
 //   serve-weights --model FILE [--domain D] [--profile P] [--discovery-server IP:PORT]
 //                                             publishes a fixed model on locus/weights until
 //                                             stopped
@@ -36,6 +39,7 @@
 #include "common/stop_signal.h"
 #include "env/game.h"
 #include "learner/cae_pretrain.h"
+#include "learner/checkpoint.h"
 #include "learner/collective.h"
 #include "learner/distributed.h"
 #include "learner/estimator.h"
@@ -96,6 +100,26 @@ int PretrainCae(const std::string& config_path, const std::string& out_path, boo
 }
 
 // Writes a freshly initialised actor + critic (+ encoder) model file.
+// The policy file of a checkpoint (learner/checkpoint.h PolicyFile: the networks without the
+// optimizer or training state, the critic's value scale kept), as the run writes policy.pb.
+int ExportPolicy(const std::string& checkpoint_path, const std::string& out_path) {
+  auto file = locus::nn::ReadModelFile(checkpoint_path);
+  if (!file.ok()) return Fail(file.status().message());
+  if (!file->has_training())
+    return Fail(checkpoint_path +
+                ": not a checkpoint (no training state): it is already a policy file");
+  const locus::model::ModelFile policy = locus::learner::PolicyFile(*std::move(file));
+  locus::Status written = locus::nn::WriteModelFile(out_path, policy);
+  if (!written.ok()) return Fail(written.message());
+  std::cout << nlohmann::json({{"command", "export-policy"},
+                               {"checkpoint", checkpoint_path},
+                               {"out", out_path},
+                               {"policy_version", policy.policy_version()}})
+                   .dump()
+            << std::endl;
+  return 0;
+}
+
 int InitModel(const std::string& config_path, const std::string& out_path,
               const std::string& encoder_path) {
   auto config = locus::LoadConfigFile(config_path);
@@ -374,6 +398,13 @@ int main(int argc, char** argv) {
   init->add_option("--out", init_out, "Model file to write")->required();
   init->add_option("--encoder", init_encoder, "Pre-trained layout encoder (default: random)")
       ->check(CLI::ExistingFile);
+  auto* exp = app.add_subcommand("export-policy",
+                                 "write a checkpoint's policy file (what policy.pb would be)");
+  std::string exp_checkpoint, exp_out;
+  exp->add_option("--checkpoint", exp_checkpoint, "Checkpoint (RUN_DIR/checkpoints/ckpt-*.pb)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  exp->add_option("--out", exp_out, "Policy file to write")->required();
   auto* fit =
       app.add_subcommand("fit-estimator", "train the estimate head on the policy's frozen trunk");
   std::string fit_model, fit_config, fit_out;
@@ -436,5 +467,6 @@ int main(int argc, char** argv) {
   }
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);
   if (init->parsed()) return InitModel(init_config, init_out, init_encoder);
+  if (exp->parsed()) return ExportPolicy(exp_checkpoint, exp_out);
   return Train(train_config, train_out, resume_dir, stop_after, dist);
 }

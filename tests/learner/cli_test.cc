@@ -178,6 +178,34 @@ TEST_F(CliTest, ACheckpointThatCannotBeWrittenLosesNothingSaved) {
   EXPECT_EQ(CsvRows(run / "train.csv"), 3);
 }
 
+// export-policy writes what the run would have written as policy.pb had it ended at that
+// checkpoint: for the last checkpoint of a finished run, policy.pb itself, byte for byte. A
+// policy file given as a checkpoint is refused by name.
+TEST_F(CliTest, ExportPolicyOfTheLastCheckpointIsTheRunsPolicyFile) {
+  const fs::path run = dir_ / "run", out = dir_ / "exported.pb";
+  ASSERT_TRUE(WriteFileAtomic(config_, kTinyConfigText).ok());  // 192 env steps, 4 updates
+  Child train =
+      Spawn({learner_, "--serial", "--config", config_, "--out", run.string()}, dir_, "train");
+  ASSERT_EQ(Wait(train), 0) << Slurp(train.err);
+  fs::path last;
+  for (const auto& e : fs::directory_iterator(run / "checkpoints"))
+    if (last.empty() || e.path().filename() > last.filename()) last = e.path();
+  ASSERT_FALSE(last.empty());
+  Child exp =
+      Spawn({learner_, "export-policy", "--checkpoint", last.string(), "--out", out.string()}, dir_,
+            "export");
+  ASSERT_EQ(Wait(exp), 0) << Slurp(exp.err);
+  EXPECT_THAT(Slurp(exp.out), HasSubstr("\"policy_version\":4"));
+  EXPECT_EQ(Slurp(out), Slurp(run / "policy.pb"));
+  EXPECT_LT(fs::file_size(out), fs::file_size(last));  // no optimizer state
+  Child again = Spawn({learner_, "export-policy", "--checkpoint", (run / "policy.pb").string(),
+                       "--out", (dir_ / "x.pb").string()},
+                      dir_, "export_policy");
+  EXPECT_NE(Wait(again), 0);
+  EXPECT_THAT(Slurp(again.err), HasSubstr("policy.pb: not a checkpoint"));
+  EXPECT_FALSE(fs::exists(dir_ / "x.pb"));
+}
+
 TEST_F(CliTest, BadArgumentsNameTheProblem) {
   struct Case {
     std::vector<std::string> args;
