@@ -108,9 +108,37 @@ class DistTest : public ::testing::Test {
     return a;
   }
 
+  // A writer on the trajectory topic of run "run" that is none of its actors (it knows the run's
+  // name, so it writes in the run's partition), once the learner's reader matches it; and a
+  // rollout buffer of the tiny run's shapes (2 streams, every action legal) for its chunks.
+  void StartHostileWriter() {
+    dds::TransportOptions opt;
+    opt.domain = TestDomain();
+    opt.run = "run";
+    auto participant = dds::Participant::Create(opt);
+    ASSERT_TRUE(participant.ok()) << participant.status().ToString();
+    hostile_ = std::move(participant).value();
+    auto topic = hostile_->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
+    ASSERT_TRUE(topic.ok());
+    auto writer = hostile_->Writer(*topic, dds::kTrajectoryWriterProfile);
+    ASSERT_TRUE(writer.ok());
+    hostile_writer_ = *writer;
+    ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(hostile_writer_) > 0; }, 20s));
+    const config::LocusConfig config = TinyConfig();
+    auto game = env::Game::Create(config.env());
+    ASSERT_TRUE(game.ok());
+    hostile_buffer_.Resize(ChunkSteps(config), 2, (*game)->actor_obs_size(),
+                           (*game)->critic_obs_size(), config.model().autoencoder().embedding_dim(),
+                           env::kNumActions);
+    std::fill(hostile_buffer_.masks.begin(), hostile_buffer_.masks.end(), 1);
+  }
+
   fs::path dir_;
   std::string config_, domain_;
   std::vector<Child> children_;
+  std::unique_ptr<dds::Participant> hostile_;
+  eprosima::fastdds::dds::DataWriter* hostile_writer_ = nullptr;
+  actor::RolloutBuffer hostile_buffer_;
   const std::string learner_ = LOCUS_LEARNER_BIN;
   const std::string actor_ = LOCUS_ACTOR_BIN;
 };
@@ -292,26 +320,9 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 2; }, 60s)) << Slurp(c.err);
   const std::string run_id = Slurp(run / "run_id").substr(0, 16);
-  // A hostile writer on the run's domain, in its partition (it knows the run's name).
-  dds::TransportOptions opt;
-  opt.domain = TestDomain();
-  opt.run = "run";
-  auto participant = dds::Participant::Create(opt);
-  ASSERT_TRUE(participant.ok()) << participant.status().ToString();
-  auto topic = (*participant)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
-  ASSERT_TRUE(topic.ok());
-  auto writer = (*participant)->Writer(*topic, dds::kTrajectoryWriterProfile);
-  ASSERT_TRUE(writer.ok());
-  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
+  ASSERT_NO_FATAL_FAILURE(StartHostileWriter());
   // A well-formed chunk of the run's shapes, then spoiled three ways.
-  const config::LocusConfig config = TinyConfig();
-  auto game = env::Game::Create(config.env());
-  ASSERT_TRUE(game.ok());
-  actor::RolloutBuffer b;
-  const int steps = ChunkSteps(config), streams = 2;
-  b.Resize(steps, streams, (*game)->actor_obs_size(), (*game)->critic_obs_size(),
-           config.model().autoencoder().embedding_dim(), env::kNumActions);
-  std::fill(b.masks.begin(), b.masks.end(), 1);
+  actor::RolloutBuffer& b = hostile_buffer_;
   std::fill(b.log_probs.begin(), b.log_probs.end(), -2.0f);
   idl::TrajectoryChunk shape, nan, version;
   actor::ToChunk(b, {}, actor::ChunkMeta{500, run_id, 0, 0}, &shape);
@@ -321,7 +332,7 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   actor::ToChunk(b, {}, actor::ChunkMeta{502, run_id, 0, 0}, &version);
   version.schema_version(idl::kSchemaVersion + 41);
   const int64_t rows_before = CsvRows(run / "train.csv");
-  for (auto* chunk : {&shape, &nan, &version}) ASSERT_TRUE((*writer)->write(chunk));
+  for (auto* chunk : {&shape, &nan, &version}) ASSERT_TRUE(hostile_writer_->write(chunk));
   const fs::path log = run / "learner.log";
   ASSERT_TRUE(WaitFor([&] { return Count(Slurp(log), "rejected chunk from actor 50") >= 3; }, 30s))
       << Slurp(log);
@@ -337,9 +348,9 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
           "rejected chunk from actor 502 (seq 0, policy v0): schema_version: schema_version 42"));
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_before + 5; }, 60s));
   // The learner status topic reports them too.
-  auto status_topic = (*participant)->Topic<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
+  auto status_topic = hostile_->Topic<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
   ASSERT_TRUE(status_topic.ok());
-  auto status_reader = (*participant)->Reader(*status_topic, dds::kStatusReaderProfile);
+  auto status_reader = hostile_->Reader(*status_topic, dds::kStatusReaderProfile);
   ASSERT_TRUE(status_reader.ok());
   idl::LearnerStatus status;
   ASSERT_TRUE(WaitFor(
@@ -392,25 +403,9 @@ TEST_F(DistTest, AFloodingWriterLeavesTheLearnersMemoryBoundedAndHonestActorsTra
   Child& c = Start(Learner(run, {"--spawn-actors", "1"}), "learner");
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= 3; }, 60s)) << Slurp(c.err);
   const std::string run_id = Slurp(run / "run_id").substr(0, 16);
-  dds::TransportOptions opt;
-  opt.domain = TestDomain();
-  opt.run = "run";
-  auto participant = dds::Participant::Create(opt);
-  ASSERT_TRUE(participant.ok()) << participant.status().ToString();
-  auto topic = (*participant)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
-  ASSERT_TRUE(topic.ok());
-  auto writer = (*participant)->Writer(*topic, dds::kTrajectoryWriterProfile);
-  ASSERT_TRUE(writer.ok());
-  ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
-  const config::LocusConfig config = TinyConfig();
-  auto game = env::Game::Create(config.env());
-  ASSERT_TRUE(game.ok());
-  actor::RolloutBuffer b;
-  b.Resize(ChunkSteps(config), 2, (*game)->actor_obs_size(), (*game)->critic_obs_size(),
-           config.model().autoencoder().embedding_dim(), env::kNumActions);
-  std::fill(b.masks.begin(), b.masks.end(), 1);
+  ASSERT_NO_FATAL_FAILURE(StartHostileWriter());
   idl::TrajectoryChunk flood;
-  actor::ToChunk(b, {}, actor::ChunkMeta{900, run_id, 0, 0}, &flood);
+  actor::ToChunk(hostile_buffer_, {}, actor::ChunkMeta{900, run_id, 0, 0}, &flood);
   constexpr int64_t kChunkBytes = 1 << 20;
   flood.actor_obs().resize(kChunkBytes / sizeof(float), 0.5f);  // wrong shape: rejected
   const int64_t peak_before = PeakRss(c.pid);
@@ -419,7 +414,7 @@ TEST_F(DistTest, AFloodingWriterLeavesTheLearnersMemoryBoundedAndHonestActorsTra
   for (const auto end = std::chrono::steady_clock::now() + 4s;
        std::chrono::steady_clock::now() < end; ++written) {
     flood.chunk_seq(static_cast<uint32_t>(written));
-    (*writer)->write(&flood);
+    hostile_writer_->write(&flood);
   }
   // Training goes on through the flood's aftermath, with the honest actor's chunks.
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_before + 10; }, 60s))
