@@ -1,8 +1,6 @@
 #include "tests/bench/bench_soak.h"
 
-#include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -12,7 +10,6 @@
 #include <fstream>
 #include <map>
 #include <random>
-#include <sstream>
 #include <thread>
 #include <vector>
 
@@ -21,8 +18,7 @@
 #include "common/config.h"
 #include "common/file_util.h"
 #include "common/status.h"
-
-extern char** environ;
+#include "tests/bench/bench_transport.h"
 
 namespace locus::bench {
 namespace {
@@ -61,11 +57,10 @@ int64_t Rows(const fs::path& csv) {
   return std::max<int64_t>(0, n - 1);
 }
 
+// The file's text; empty when it cannot be read (a run directory not written yet).
 std::string ReadAll(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  StatusOr<std::string> text = ReadFile(path.string());
+  return text.ok() ? *std::move(text) : std::string();
 }
 
 Clock::time_point After(Clock::time_point t, double seconds) {
@@ -101,19 +96,8 @@ StatusOr<json> BenchSoak(const SoakBenchOptions& options) {
   const std::vector<std::string> args = {learner, "--config",       config_file.string(),
                                          "--out", run.string(),     "--domain",
                                          domain,  "--spawn-actors", std::to_string(options.actors)};
-  std::vector<char*> argv;
-  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  const std::string err = (dir / "learner.err").string();
-  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
-  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, err.c_str(),
-                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  pid_t pid = 0;
-  const int spawned = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  if (spawned != 0) return Internal(fmt::format("cannot start {}", learner));
+  pid_t pid = SpawnProcess(args, (dir / "learner.err").string());
+  if (pid <= 0) return Internal(fmt::format("cannot start {}", learner));
 
   std::mt19937_64 rng(options.seed);
   std::exponential_distribution<double> gap(1.0 / options.kill_every_s);

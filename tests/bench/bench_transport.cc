@@ -76,21 +76,6 @@ std::string RealWeights(const config::LocusConfig& config) {
   return nn::SerializeModelFile(file);
 }
 
-pid_t SpawnSelf(const std::vector<std::string>& args, const std::string& log) {
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
-  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, log.c_str(),
-                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  std::vector<char*> argv;
-  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  pid_t pid = -1;
-  posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  return pid;
-}
-
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
@@ -123,7 +108,7 @@ json BenchIngest(const TransportBenchOptions& o, const config::LocusConfig& conf
       "--config", o.config_path,           "--count", std::to_string(o.chunks),
       "--domain", std::to_string(o.domain)};
   for (const std::string& a : SecurityArgs(security)) args.push_back(a);
-  const pid_t writer = SpawnSelf(args, (dir / "writer.log").string());
+  const pid_t writer = SpawnProcess(args, (dir / "writer.log").string());
   int got = 0;
   Clock::time_point first{}, last{};
   idl::TrajectoryChunk c;
@@ -177,7 +162,7 @@ json BenchWeights(const TransportBenchOptions& o, const config::LocusConfig& con
                                      "--domain", std::to_string(t.domain),
                                      "--out",    outs.back().string()};
     for (const std::string& a : SecurityArgs(security)) args.push_back(a);
-    pids.push_back(SpawnSelf(args, (dir / fmt::format("reader{}_{}.log", readers, r)).string()));
+    pids.push_back(SpawnProcess(args, (dir / fmt::format("reader{}_{}.log", readers, r)).string()));
   }
   dds::WaitUntil([&] { return dds::MatchedReaders(*writer) >= readers; }, std::chrono::seconds(30));
   auto received = [&](int version) {
@@ -290,6 +275,21 @@ json BenchEndToEnd(const TransportBenchOptions& o, config::LocusConfig config,
 }
 
 }  // namespace
+
+pid_t SpawnProcess(const std::vector<std::string>& args, const std::string& log) {
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
+  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, log.c_str(),
+                                   O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  std::vector<char*> argv;
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  pid_t pid = -1;
+  posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  return pid;
+}
 
 int TransportPeer(const std::string& role, const std::string& config_path, int count, int domain,
                   const std::string& out_path, const std::string& security_dir) {

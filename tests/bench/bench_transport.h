@@ -4,6 +4,8 @@
 // learner on the same cores.
 #pragma once
 
+#include <sys/types.h>
+
 #include <string>
 #include <vector>
 
@@ -25,6 +27,9 @@ struct TransportBenchOptions {
 };
 
 nlohmann::json BenchTransport(const TransportBenchOptions& options);
+// Starts args[0] with `args`, its stdout on /dev/null and its stderr in file `log`; the pid, or
+// -1 when it could not be started (also used by `soak`).
+pid_t SpawnProcess(const std::vector<std::string>& args, const std::string& log);
 // The peer processes: "chunk-writer" (sends chunks) and "weights-reader" (prints receive times).
 int TransportPeer(const std::string& role, const std::string& config_path, int count, int domain,
                   const std::string& out_path, const std::string& security_dir = "");
