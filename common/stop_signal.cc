@@ -17,6 +17,7 @@ extern "C" void OnStopSignal(int sig) {
 const std::atomic<bool>& InstallStopSignals() {
   std::signal(SIGINT, OnStopSignal);
   std::signal(SIGTERM, OnStopSignal);
+  std::signal(SIGUSR1, OnStopSignal);
   return g_stop;
 }
 

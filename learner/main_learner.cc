@@ -277,7 +277,7 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
         "this locus-learner was built without MPI (LOCUS_MPI=OFF): it cannot run as "
         "learner ranks");
 #endif
-  // First SIGINT/SIGTERM: the trainer checkpoints and stops; a second one kills as usual.
+  // First SIGINT/SIGTERM/SIGUSR1: the trainer checkpoints and stops; a second one kills as usual.
   const std::atomic<bool>& stop = locus::InstallStopSignals();
   options.run_dir = resume_dir.empty() ? out_dir : resume_dir;
   // Start or resume: --out on a directory that holds a run continues it (with --config, which

@@ -78,6 +78,7 @@ if [ "$actors" -eq 0 ]; then
   mpirun "${as_root[@]}" ${LOCUS_MPIRUN_ARGS:-} "$learner" --serial --out "$run_dir" \
     "${config_args[@]}" &
   child=$!
+  stop_signal=USR1
 else
   if [ "$actors" -ge "${SLURM_NTASKS:-1}" ]; then
     echo "locus: LOCUS_ACTORS=$actors needs $((actors + 1)) tasks (the learner's and the" \
@@ -106,13 +107,17 @@ else
   # shellcheck disable=SC2086  # LOCUS_LEARNER_ARGS is a list of words
   "$learner" --out "$run_dir" "${config_args[@]}" "${dds[@]}" ${LOCUS_LEARNER_ARGS:-} &
   child=$!
+  stop_signal=TERM
 fi
 
 signalled=0
 on_term() {
   signalled=1
   echo "locus: SIGTERM (the time limit is near): the learner checkpoints and stops"
-  kill -TERM "$child" 2>/dev/null || true
+  # mpirun passes SIGUSR1 on to every rank at once (the learner stops on it as on SIGTERM); on
+  # SIGTERM it would give the ranks one second (odls_base_sigkill_timeout) before killing them,
+  # which a checkpoint on a slow file system can outlast.
+  kill "-$stop_signal" "$child" 2>/dev/null || true
 }
 trap on_term TERM
 rc=0

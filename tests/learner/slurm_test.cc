@@ -103,6 +103,11 @@ class SlurmTest : public ::testing::Test {
     // Ranks of a job that the daemons left behind.
     Shell(fmt::format("pkill -f -- '--out {}/run'", dir_.string()));
     unsetenv("SLURM_CONF");
+    // What a test passed to its jobs (sbatch --export=ALL) must not reach the next test's.
+    for (const char* name :
+         {"LOCUS_RUN_DIR", "LOCUS_CONFIG", "LOCUS_LEARNER", "LOCUS_MPIRUN_ARGS", "LOCUS_ACTOR",
+          "LOCUS_ACTORS", "LOCUS_ACTOR_ARGS", "LOCUS_DISCOVERY", "LOCUS_DOMAIN"})
+      unsetenv(name);
     fs::remove_all(dir_);
   }
   std::string JobState(const std::string& job) {
@@ -134,9 +139,13 @@ TEST_F(SlurmTest, JobTrainsCheckpointsOnTheTimeLimitSignalRequeuesAndTheSameScri
   setenv("LOCUS_RUN_DIR", run.c_str(), 1);
   setenv("LOCUS_CONFIG", config.c_str(), 1);
   setenv("LOCUS_LEARNER", LOCUS_LEARNER_BIN, 1);
+  // Each fsync of the ranks takes 350 ms (tests/learner/slow_fsync.cc), as on a busy shared file
+  // system: the last checkpoint and policy (4 fsyncs) then take 1.4 s, longer than the second
+  // mpirun gives its ranks after a SIGTERM before it kills them.
   setenv("LOCUS_MPIRUN_ARGS",
          "--oversubscribe --mca btl self,vader --mca oob_tcp_if_include lo "
-         "-x ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0",
+         "-x ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0:verify_asan_link_order=0 "
+         "-x LD_PRELOAD=" LOCUS_SLOW_FSYNC_LIB " -x LOCUS_SLOW_FSYNC_MS=350",
          1);
   const std::string job = Submit(2, "job.out");
   ASSERT_FALSE(job.empty());
@@ -155,7 +164,9 @@ TEST_F(SlurmTest, JobTrainsCheckpointsOnTheTimeLimitSignalRequeuesAndTheSameScri
   const int64_t rows = CsvRows(run / "train.csv");
   EXPECT_GE(rows, 3);
   EXPECT_THAT(Slurp(dir_ / "job.out"), HasSubstr("the learner checkpoints and stops"));
-  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("stopped after update"));
+  // The ranks had the time to save the last complete update (not killed half-way).
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("stopped after update"))
+      << Slurp(dir_ / "job.out");
   // The requeued job would run the same command, and `--out` resumes. Slurm holds a requeued
   // job back for two minutes (it has revoked the job's credentials), so the test cancels it and
   // submits the same script again, which is what the requeue runs. Its config now ends the run
