@@ -31,6 +31,10 @@ int main(int argc, char** argv) {
   app.add_option("--tcp-peer", options.transport.tcp_peers,
                  "With --profile locus_tcp: IP:PORT of the learner's (or weight server's) TCP "
                  "listener (repeatable)");
+  app.add_option("--shm-peer-port", options.transport.shm_peer_port,
+                 "With --profile locus_shm: also announce this actor on the learner's own "
+                 "discovery port (what the learner passes to the actors it spawns)")
+      ->check(CLI::Range(1, 65535));
   app.add_option("--discovery-server", options.transport.discovery_server,
                  "IP:PORT of a Fast DDS discovery server (use with --profile locus_udp)");
   app.add_option(

@@ -15,7 +15,7 @@ add_custom_command(
 # participant/profile plumbing of dds.h.
 set_source_files_properties(${LOCUS_IDL_GEN}/idl/locus.cxx ${LOCUS_IDL_GEN}/idl/locusPubSubTypes.cxx
                             PROPERTIES COMPILE_OPTIONS "-w")
-add_library(locus_idl STATIC dds.cc ${LOCUS_IDL_GEN}/idl/locus.cxx ${LOCUS_IDL_GEN}/idl/locusPubSubTypes.cxx)
+add_library(locus_idl STATIC dds.cc shm_housekeeping.cc ${LOCUS_IDL_GEN}/idl/locus.cxx ${LOCUS_IDL_GEN}/idl/locusPubSubTypes.cxx)
 locus_warnings(locus_idl)
 target_include_directories(locus_idl SYSTEM PUBLIC ${LOCUS_IDL_GEN})
 # The QoS and transport profiles; LOCUS_DDS_PROFILES or --dds-profiles point elsewhere.

@@ -15,13 +15,16 @@
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/rtps/attributes/ServerAttributes.h>
 #include <fastdds/rtps/transport/TCPv4TransportDescriptor.h>
+#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
 #include <fastdds/rtps/writer/WriterDiscoveryInfo.h>
 #include <fastrtps/utils/IPLocator.h>
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 #include <openssl/pem.h>
 #include <openssl/x509.h>
+#include <spdlog/spdlog.h>
 
+#include "idl/shm_housekeeping.h"
 #include "idl/topics.h"
 
 #ifndef LOCUS_DDS_PROFILES_DEFAULT
@@ -333,6 +336,18 @@ StatusOr<bool> Participant::TryJoinTheOnlyRun() {
   return true;
 }
 
+namespace {
+// Shared memory is the participant's only transport (the locus_shm profile).
+bool ShmOnly(const fdds::DomainParticipantQos& qos) {
+  const auto& transports = qos.transport().user_transports;
+  if (qos.transport().use_builtin_transports || transports.empty()) return false;
+  for (const auto& t : transports)
+    if (!std::dynamic_pointer_cast<eprosima::fastdds::rtps::SharedMemTransportDescriptor>(t))
+      return false;
+  return true;
+}
+}  // namespace
+
 StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOptions& options) {
   if (options.domain < 0 || options.domain > 232)
     return InvalidArgument(fmt::format("DDS domain {} is not 0..232", options.domain));
@@ -342,6 +357,31 @@ StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOption
   if (p->options_.profiles_file.empty()) p->options_.profiles_file = DefaultProfilesFile();
   auto qos = ParticipantQos(options);
   if (!qos.ok()) return qos.status();
+  if (ShmOnly(*qos) && qos->wire_protocol().participant_id < 0) {
+    // idl/shm_housekeeping.h: the segments of dead processes go, and this participant takes
+    // ports that no earlier process (a killed predecessor above all) listened on.
+    p->shm_cleanup_ = RemoveDeadShmSegments();
+    if (p->shm_cleanup_.segments > 0)
+      spdlog::info("removed {} shared-memory segments of dead processes ({:.0f} MiB) from {}",
+                   p->shm_cleanup_.segments, p->shm_cleanup_.bytes / 1048576.0, kShmDir);
+    const int id = UnusedShmParticipantId(options.domain);
+    qos->wire_protocol().participant_id = id;
+    if (id >= 0) p->shm_discovery_port_ = ShmUnicastPorts(options.domain, id)[0];
+    if (options.shm_peer_port > 0) {
+      // Announce to the shared discovery port as always, and straight to the peer's own port.
+      auto shm_locator = [](int port, char kind) {
+        eprosima::fastrtps::rtps::Locator_t l(LOCATOR_KIND_SHM, static_cast<uint32_t>(port));
+        const uint16_t host = ShmHostId();
+        l.address[0] = static_cast<eprosima::fastrtps::rtps::octet>(kind);
+        l.address[1] = static_cast<eprosima::fastrtps::rtps::octet>(host & 0xff);
+        l.address[2] = static_cast<eprosima::fastrtps::rtps::octet>(host >> 8);
+        return l;
+      };
+      auto& peers = qos->wire_protocol().builtin.initialPeersList;
+      peers.push_back(shm_locator(ShmDiscoveryPort(options.domain), 'M'));
+      peers.push_back(shm_locator(options.shm_peer_port, 'U'));
+    }
+  }
   auto* factory = fdds::DomainParticipantFactory::get_instance();
   // The listener hears of other participants' writers (DiscoveredRuns); no status callbacks.
   p->participant_ =

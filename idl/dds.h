@@ -23,6 +23,7 @@
 #include <fastdds/dds/topic/TypeSupport.hpp>
 
 #include "common/status.h"
+#include "idl/shm_housekeeping.h"
 
 namespace locus::dds {
 
@@ -65,6 +66,11 @@ struct TransportOptions {
   // The run's name: the DDS partition of the run's topics (idl::IsRunTopic). Empty: the default
   // partition until JoinRun (an actor or agent that looks for its run: DiscoveredRuns).
   std::string run;
+  // With the SHM profile: the discovery (metatraffic unicast) port of a participant on this host
+  // that this one also announces itself to, beside the domain's shared discovery port. The
+  // learner passes its own to the actors it spawns (Participant::shm_discovery_port), so that
+  // they meet it even when the shared port has been made anew (idl/shm_housekeeping.h). 0: none.
+  int shm_peer_port = 0;
 };
 
 // A run name is 1-64 of [A-Za-z0-9._-] (no partition wildcards). The error names `what`.
@@ -132,6 +138,12 @@ class Participant {
   }
   fdds::DomainParticipant* get() { return participant_; }
   const TransportOptions& options() const { return options_; }
+  // With the SHM-only profile: the dead processes' segments this participant removed when it
+  // was made (idl/shm_housekeeping.h).
+  const ShmCleanup& shm_cleanup() const { return shm_cleanup_; }
+  // With the SHM-only profile: the port this participant takes discovery traffic on (its
+  // metatraffic unicast port, which only it listens on); 0 otherwise.
+  int shm_discovery_port() const { return shm_discovery_port_; }
 
   // The runs whose weights writers this participant has discovered on the domain (their
   // partitions), whether or not it has joined one.
@@ -162,6 +174,8 @@ class Participant {
   StatusOr<fdds::Topic*> TopicOf(const std::string& name, fdds::TypeSupport type);
 
   TransportOptions options_;
+  ShmCleanup shm_cleanup_;
+  int shm_discovery_port_ = 0;
   Listener listener_;
   fdds::DomainParticipant* participant_ = nullptr;
   // The run's topics (in its partition) and the others (the default partition).

@@ -105,6 +105,11 @@ Status DistributedSource::SpawnActors() {
       std::to_string(std::max(1, config_.ppo().num_envs() / options_.spawn_actors)),
       "--run",
       options_.transport.run};
+  if (const int port = transport_->shm_discovery_port(); port > 0) {
+    // Shared memory: the actors also announce themselves on this learner's own discovery port.
+    args.push_back("--shm-peer-port");
+    args.push_back(std::to_string(port));
+  }
   if (options_.transport.tcp_listen_port > 0) {  // the spawned actors connect to this learner
     args.push_back("--tcp-peer");
     args.push_back(fmt::format("127.0.0.1:{}", options_.transport.tcp_listen_port));

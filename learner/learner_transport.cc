@@ -162,4 +162,6 @@ void LearnerTransport::PublishStatus(const idl::LearnerStatus& status) {
   status_->write(&copy);
 }
 
+int LearnerTransport::shm_discovery_port() const { return participant_->shm_discovery_port(); }
+
 }  // namespace locus::learner

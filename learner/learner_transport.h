@@ -42,6 +42,9 @@ class LearnerTransport {
   void TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out);
   void PublishStatus(const idl::LearnerStatus& status);
 
+  // dds::Participant::shm_discovery_port of this process's participant (0 without SHM).
+  int shm_discovery_port() const;
+
   // The chunks the queue had no room for, and their bytes, since the start.
   int64_t dropped_chunks() const;
   int64_t dropped_bytes() const;

@@ -16,10 +16,13 @@
         <type>SHM</type>
         <segment_size>67108864</segment_size>
         <maxMessageSize>4194304</maxMessageSize>
-        <!-- A process that restarts after a crash re-opens the ports its dead predecessor left;
-             the default 1 s health check of each such port delayed a restarted actor's first
-             weights by 1-2 s (measured). -->
-        <healthy_check_timeout_ms>100</healthy_check_timeout_ms>
+        <!-- How long a process opening a port waits for the port's listeners to show they are
+             alive; a listener that does not is taken for dead and the port is made anew. 100 ms
+             took live but busy listeners on a loaded 2-core host for dead: the shared
+             discovery port was remade while the learner still listened on the old one, and
+             restarted actors never met it (locus-bench soak; docs/DISTRIBUTED.md, "Soak").
+             1000 ms is Fast DDS's default. -->
+        <healthy_check_timeout_ms>1000</healthy_check_timeout_ms>
       </transport_descriptor>
       <!-- Several hosts: UDPv4 with 4 MiB socket buffers (net.core.rmem_max / wmem_max cap them). -->
       <transport_descriptor>

@@ -150,6 +150,19 @@ StatusOr<json> BenchSoak(const SoakBenchOptions& options) {
 
   std::vector<double> t, rss;
   double first = -1, last = -1, max_learner = 0, max_actor = 0;
+  // The longest time without an update, from the samples after the first minute.
+  double longest_stall = 0, since = -1;
+  int64_t seen = -1;
+  for (const json& s : samples) {
+    const double at = s["t_s"].get<double>();
+    const int64_t u = s["updates"].get<int64_t>();
+    if (at < 60.0) continue;
+    if (u != seen) {
+      seen = u;
+      since = at;
+    }
+    longest_stall = std::max(longest_stall, at - since);
+  }
   for (const json& s : samples) {
     const double r = s["learner_rss_mib"].get<double>();
     if (r < 0 || s["t_s"].get<double>() < 60.0) continue;  // the first minute: start-up
@@ -170,6 +183,7 @@ StatusOr<json> BenchSoak(const SoakBenchOptions& options) {
               {"kills", kills},
               {"actor_deaths_logged", restarts},
               {"updates", updates},
+              {"longest_stall_s", longest_stall},
               {"learner",
                {{"first_rss_mib", first},
                 {"last_rss_mib", last},

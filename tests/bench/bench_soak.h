@@ -22,9 +22,10 @@ struct SoakBenchOptions {
 };
 
 // {"benchmark": "soak", "samples": [{"t_s", "learner_rss_mib", "actors_rss_mib": [...],
-// "updates"}, ...], "kills", "actor_deaths_logged", "updates", "learner": {first, last and max
-// after the first minute (start-up), and the slope in MiB per minute over the second half},
-// "actors_max_rss_mib"}. The first kill comes after a minute.
+// "updates"}, ...], "kills", "actor_deaths_logged", "updates", "longest_stall_s" (the longest
+// time, between samples after the first minute, in which no update was made), "learner": {first,
+// last and max after the first minute (start-up), and the slope in MiB per minute over the second
+// half}, "actors_max_rss_mib"}. The first kill comes after a minute.
 StatusOr<nlohmann::json> BenchSoak(const SoakBenchOptions& options);
 
 }  // namespace locus::bench

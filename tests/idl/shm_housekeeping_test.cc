@@ -1,0 +1,212 @@
+// idl/shm_housekeeping.h: the participant ids that avoid a dead predecessor's SHM ports, and the
+// removal of dead processes' segments, on a directory of the test's own and on /dev/shm.
+#include "idl/shm_housekeeping.h"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/domain/DomainParticipantListener.hpp>
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+
+#include "idl/dds.h"
+#include "idl/locusPubSubTypes.h"
+#include "idl/topics.h"
+#include "tests/test_domain.h"
+
+namespace locus::dds {
+namespace {
+
+namespace fs = std::filesystem;
+using locus::testing::TestDomain;
+
+class ShmDirTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) / fmt::format("locus_shm_{}", ::getpid());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  // A file of `bytes` bytes, last written `age` ago.
+  fs::path Make(const std::string& name, size_t bytes = 0,
+                std::chrono::seconds age = std::chrono::seconds(60)) {
+    const fs::path path = dir_ / name;
+    std::ofstream(path) << std::string(bytes, 'x');
+    fs::last_write_time(path, fs::file_time_type::clock::now() - age);
+    return path;
+  }
+  fs::path dir_;
+};
+
+TEST(ShmUnicastPortsTest, AreTheRtpsWellKnownUnicastPorts) {
+  EXPECT_EQ(ShmUnicastPorts(0, 0), (std::array<int, 2>{7410, 7411}));
+  EXPECT_EQ(ShmUnicastPorts(151, 2), (std::array<int, 2>{45164, 45165}));
+}
+
+TEST_F(ShmDirTest, TheFirstIdWhosePortsNoProcessUsedIsTaken) {
+  EXPECT_EQ(UnusedShmParticipantId(151, dir_.string()), 0);
+  Make("fastrtps_port45160");  // id 0's metatraffic port (a dead or live process's)
+  EXPECT_EQ(UnusedShmParticipantId(151, dir_.string()), 1);
+  Make("fastrtps_port45163");  // id 1's user-data port
+  Make("fastrtps_port45150");  // the multicast port is no participant's
+  EXPECT_EQ(UnusedShmParticipantId(151, dir_.string()), 2);
+  // Another domain's ports do not count.
+  EXPECT_EQ(UnusedShmParticipantId(150, dir_.string()), 0);
+}
+
+TEST_F(ShmDirTest, OnlyOldSegmentsWhoseLockNoProcessHoldsAreRemoved) {
+  Make("fastrtps_00112233445566aa", 4096);  // dead: its lock is free and old
+  Make("fastrtps_00112233445566aa_el");
+  Make("fastrtps_00112233445566bb", 100);  // live: its owner holds the lock
+  const fs::path held = Make("fastrtps_00112233445566bb_el");
+  Make("fastrtps_00112233445566cc", 100);  // being made: the lock is too young to judge
+  Make("fastrtps_00112233445566cc_el", 0, std::chrono::seconds(0));
+  Make("fastrtps_port45160", 100);  // ports are left alone
+  Make("fastrtps_port45160_el");
+  Make("other_00112233445566dd_el");  // not Fast DDS's
+  const int fd = ::open(held.c_str(), O_RDWR);
+  ASSERT_GE(fd, 0);
+  ASSERT_EQ(::flock(fd, LOCK_EX | LOCK_NB), 0);
+
+  const ShmCleanup done = RemoveDeadShmSegments(dir_.string());
+  ::close(fd);
+  EXPECT_EQ(done.segments, 1);
+  EXPECT_EQ(done.bytes, 4096u);
+  EXPECT_FALSE(fs::exists(dir_ / "fastrtps_00112233445566aa"));
+  EXPECT_FALSE(fs::exists(dir_ / "fastrtps_00112233445566aa_el"));
+  for (const char* kept :
+       {"fastrtps_00112233445566bb", "fastrtps_00112233445566bb_el", "fastrtps_00112233445566cc",
+        "fastrtps_00112233445566cc_el", "fastrtps_port45160", "fastrtps_port45160_el",
+        "other_00112233445566dd_el"})
+    EXPECT_TRUE(fs::exists(dir_ / kept)) << kept;
+  // The lock is free now, but the segment is kept until it is old enough.
+  EXPECT_EQ(RemoveDeadShmSegments(dir_.string(), std::chrono::seconds(3600)).segments, 0);
+}
+
+// The SHM profile: a participant skips the ids whose ports a killed predecessor left in
+// /dev/shm (here, files standing for them), and another participant of the same process takes
+// the next id.
+TEST(ShmParticipantTest, ParticipantsTakeIdsWhosePortsNoEarlierProcessUsed) {
+  const int domain = TestDomain();
+  const fs::path shm = kShmDir;
+  const int first = UnusedShmParticipantId(domain);
+  ASSERT_GE(first, 0);
+  std::vector<fs::path> left;
+  for (int port : ShmUnicastPorts(domain, first)) {
+    left.push_back(shm / fmt::format("fastrtps_port{}", port));
+    std::ofstream(left.back()) << "";
+  }
+  TransportOptions options;
+  options.domain = domain;
+  auto a = Participant::Create(options);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  auto b = Participant::Create(options);
+  ASSERT_TRUE(b.ok()) << b.status().ToString();
+  const int id_a = (*a)->get()->get_qos().wire_protocol().participant_id;
+  const int id_b = (*b)->get()->get_qos().wire_protocol().participant_id;
+  EXPECT_GT(id_a, first);
+  EXPECT_GT(id_b, id_a);
+  for (int port : ShmUnicastPorts(domain, id_a))
+    EXPECT_TRUE(fs::exists(shm / fmt::format("fastrtps_port{}", port))) << port;
+  for (const auto& f : left) fs::remove(f);
+}
+
+// The host id this project computes is the one Fast DDS writes into the SHM locators it
+// announces (else a peer port given to an actor would be taken for another host's), and a
+// participant's discovery port is the one its locators name.
+TEST(ShmParticipantTest, HostIdAndDiscoveryPortAreThoseFastDdsAnnounces) {
+  namespace fdds = eprosima::fastdds::dds;
+  struct Seen : fdds::DomainParticipantListener {
+    void on_participant_discovery(
+        fdds::DomainParticipant*,
+        eprosima::fastrtps::rtps::ParticipantDiscoveryInfo&& info) override {
+      std::lock_guard<std::mutex> lock(mu);
+      for (const auto& l : info.info.metatraffic_locators.unicast)
+        if (l.kind == LOCATOR_KIND_SHM) shm.push_back(l);
+    }
+    std::mutex mu;
+    std::vector<eprosima::fastrtps::rtps::Locator_t> shm;
+  } seen;
+  TransportOptions options;
+  options.domain = TestDomain();
+  auto announced = Participant::Create(options);
+  ASSERT_TRUE(announced.ok()) << announced.status().ToString();
+  ASSERT_GT((*announced)->shm_discovery_port(), 0);
+  auto* factory = fdds::DomainParticipantFactory::get_instance();
+  fdds::DomainParticipant* watcher = factory->create_participant_with_profile(
+      options.domain, kShmProfile, &seen, fdds::StatusMask::none());
+  ASSERT_NE(watcher, nullptr);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  bool found = false;
+  while (!found && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));  // polling, with the deadline
+    std::lock_guard<std::mutex> lock(seen.mu);
+    found = !seen.shm.empty();
+  }
+  factory->delete_participant(watcher);
+  ASSERT_TRUE(found) << "no SHM locator announced";
+  std::lock_guard<std::mutex> lock(seen.mu);
+  const uint16_t host = ShmHostId();
+  bool port_seen = false;
+  for (const auto& l : seen.shm) {
+    EXPECT_EQ(l.address[0], 'U');
+    EXPECT_EQ(l.address[1], host & 0xff);
+    EXPECT_EQ(l.address[2], host >> 8);
+    port_seen = port_seen || static_cast<int>(l.port) == (*announced)->shm_discovery_port();
+  }
+  EXPECT_TRUE(port_seen) << "port " << (*announced)->shm_discovery_port();
+}
+
+// What locus-bench soak found: a process that opened the domain's shared discovery port and
+// took it for dead made it anew, and the learner went on listening on the old one. Here the
+// port file is removed under a running "learner", which is what that does. An actor that
+// announces itself only there never meets the learner; one given the learner's own discovery
+// port (--shm-peer-port) gets the weights.
+TEST(ShmParticipantTest, AnActorGivenTheLearnersPortMeetsItAfterTheSharedPortWasMadeAnew) {
+  TransportOptions options;
+  options.domain = TestDomain();
+  auto learner = Participant::Create(options);
+  ASSERT_TRUE(learner.ok()) << learner.status().ToString();
+  auto writer =
+      (*learner)->WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, kWeightsWriterProfile);
+  ASSERT_TRUE(writer.ok()) << writer.status().ToString();
+  idl::Weights w;
+  w.schema_version(idl::kSchemaVersion);
+  w.policy_version(5);
+  w.model().assign(1000, 5);
+  ASSERT_TRUE((*writer)->write(&w));
+  fs::remove(fs::path(kShmDir) / fmt::format("fastrtps_port{}", ShmDiscoveryPort(options.domain)));
+
+  auto got_weights = [&](const TransportOptions& actor_options, int seconds) {
+    auto actor = Participant::Create(actor_options);
+    EXPECT_TRUE(actor.ok()) << actor.status().ToString();
+    if (!actor.ok()) return false;
+    auto reader =
+        (*actor)->ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, kWeightsReaderProfile);
+    EXPECT_TRUE(reader.ok()) << reader.status().ToString();
+    return reader.ok() &&
+           (*reader)->wait_for_unread_message(eprosima::fastrtps::Duration_t(seconds, 0));
+  };
+  // Without the learner's port: the split holds (3 s, several announcement periods).
+  EXPECT_FALSE(got_weights(options, 3));
+  TransportOptions peered = options;
+  peered.shm_peer_port = (*learner)->shm_discovery_port();
+  EXPECT_TRUE(got_weights(peered, 20))
+      << "no weights within 20 s through port " << peered.shm_peer_port;
+}
+
+}  // namespace
+}  // namespace locus::dds
