@@ -360,27 +360,16 @@ StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOption
   if (ShmOnly(*qos) && qos->wire_protocol().participant_id < 0) {
     // idl/shm_housekeeping.h: the segments of dead processes go, and this participant takes
     // ports that no earlier process (a killed predecessor above all) listened on.
-    p->shm_cleanup_ = RemoveDeadShmSegments();
-    if (p->shm_cleanup_.segments > 0)
+    const ShmCleanup cleanup = RemoveDeadShmSegments();
+    if (cleanup.segments > 0)
       spdlog::info("removed {} shared-memory segments of dead processes ({:.0f} MiB) from {}",
-                   p->shm_cleanup_.segments, p->shm_cleanup_.bytes / 1048576.0, kShmDir);
+                   cleanup.segments, cleanup.bytes / 1048576.0, kShmDir);
     const int id = UnusedShmParticipantId(options.domain);
     qos->wire_protocol().participant_id = id;
     if (id >= 0) p->shm_discovery_port_ = ShmUnicastPorts(options.domain, id)[0];
-    if (options.shm_peer_port > 0) {
-      // Announce to the shared discovery port as always, and straight to the peer's own port.
-      auto shm_locator = [](int port, char kind) {
-        eprosima::fastrtps::rtps::Locator_t l(LOCATOR_KIND_SHM, static_cast<uint32_t>(port));
-        const uint16_t host = ShmHostId();
-        l.address[0] = static_cast<eprosima::fastrtps::rtps::octet>(kind);
-        l.address[1] = static_cast<eprosima::fastrtps::rtps::octet>(host & 0xff);
-        l.address[2] = static_cast<eprosima::fastrtps::rtps::octet>(host >> 8);
-        return l;
-      };
-      auto& peers = qos->wire_protocol().builtin.initialPeersList;
-      peers.push_back(shm_locator(ShmDiscoveryPort(options.domain), 'M'));
-      peers.push_back(shm_locator(options.shm_peer_port, 'U'));
-    }
+    if (options.shm_peer_port > 0)
+      for (const auto& peer : ShmPeerLocators(options.domain, options.shm_peer_port))
+        qos->wire_protocol().builtin.initialPeersList.push_back(peer);
   }
   auto* factory = fdds::DomainParticipantFactory::get_instance();
   // The listener hears of other participants' writers (DiscoveredRuns); no status callbacks.

@@ -138,9 +138,6 @@ class Participant {
   }
   fdds::DomainParticipant* get() { return participant_; }
   const TransportOptions& options() const { return options_; }
-  // With the SHM-only profile: the dead processes' segments this participant removed when it
-  // was made (idl/shm_housekeeping.h).
-  const ShmCleanup& shm_cleanup() const { return shm_cleanup_; }
   // With the SHM-only profile: the port this participant takes discovery traffic on (its
   // metatraffic unicast port, which only it listens on); 0 otherwise.
   int shm_discovery_port() const { return shm_discovery_port_; }
@@ -174,7 +171,6 @@ class Participant {
   StatusOr<fdds::Topic*> TopicOf(const std::string& name, fdds::TypeSupport type);
 
   TransportOptions options_;
-  ShmCleanup shm_cleanup_;
   int shm_discovery_port_ = 0;
   Listener listener_;
   fdds::DomainParticipant* participant_ = nullptr;

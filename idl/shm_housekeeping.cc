@@ -63,6 +63,19 @@ uint16_t ShmHostId() {
   return id;
 }
 
+std::array<eprosima::fastrtps::rtps::Locator_t, 2> ShmPeerLocators(int domain, int peer_port) {
+  using eprosima::fastrtps::rtps::octet;
+  const uint16_t host = ShmHostId();
+  auto locator = [&](int port, char kind) {
+    eprosima::fastrtps::rtps::Locator_t l(LOCATOR_KIND_SHM, static_cast<uint32_t>(port));
+    l.address[0] = static_cast<octet>(kind);
+    l.address[1] = static_cast<octet>(host & 0xff);
+    l.address[2] = static_cast<octet>(host >> 8);
+    return l;
+  };
+  return {locator(ShmDiscoveryPort(domain), 'M'), locator(peer_port, 'U')};
+}
+
 int UnusedShmParticipantId(int domain, const std::string& shm_dir) {
   std::error_code ec;
   for (int id = 0; ShmUnicastPorts(domain, id)[1] <= 65535; ++id) {

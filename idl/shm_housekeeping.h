@@ -15,6 +15,8 @@
 #include <cstdint>
 #include <string>
 
+#include <fastdds/rtps/common/Locator.h>
+
 namespace locus::dds {
 
 inline constexpr const char* kShmDir = "/dev/shm";
@@ -32,6 +34,12 @@ int ShmDiscoveryPort(int domain);
 // the MD5 of this host's IPv4 addresses folded to 16 bits (its utils/Host.hpp). A locator
 // with another host id is taken for another host's and never used.
 uint16_t ShmHostId();
+
+// The initial peers of a participant that announces itself both on the domain's shared
+// discovery port (as it would without peers) and straight to `peer_port`, another SHM
+// participant's discovery port on this host: Fast DDS's SHM locators ('M' or 'U', then the host
+// id).
+std::array<eprosima::fastrtps::rtps::Locator_t, 2> ShmPeerLocators(int domain, int peer_port);
 
 // The lowest participant id whose unicast ports have no `fastrtps_port<N>` file in `shm_dir`
 // (no process, live or dead, has listened on them), or -1 when every id whose ports fit in 16

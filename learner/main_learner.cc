@@ -99,7 +99,6 @@ int PretrainCae(const std::string& config_path, const std::string& out_path, boo
   return 0;
 }
 
-// Writes a freshly initialised actor + critic (+ encoder) model file.
 // The policy file of a checkpoint (learner/checkpoint.h PolicyFile: the networks without the
 // optimizer or training state, the critic's value scale kept), as the run writes policy.pb.
 int ExportPolicy(const std::string& checkpoint_path, const std::string& out_path) {
@@ -120,6 +119,7 @@ int ExportPolicy(const std::string& checkpoint_path, const std::string& out_path
   return 0;
 }
 
+// Writes a freshly initialised actor + critic (+ encoder) model file.
 int InitModel(const std::string& config_path, const std::string& out_path,
               const std::string& encoder_path) {
   auto config = locus::LoadConfigFile(config_path);

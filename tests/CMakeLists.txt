@@ -73,15 +73,10 @@ add_dependencies(learner_test locus_slow_fsync)
 # The libFuzzer targets (tests/fuzz) replayed on their corpora and mutations of them in every
 # test run: each target's entry points renamed so that the four fit in one gtest binary.
 locus_test(fuzz_replay_test fuzz ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
-foreach(target config model_file chunk agent)
-  string(REPLACE "_" ";" words ${target})
-  set(camel "")
-  foreach(word ${words})
-    string(SUBSTRING ${word} 0 1 first)
-    string(TOUPPER ${first} first)
-    string(SUBSTRING ${word} 1 -1 rest)
-    string(APPEND camel ${first}${rest})
-  endforeach()
+foreach(pair config:Config model_file:ModelFile chunk:Chunk agent:Agent)
+  string(REPLACE ":" ";" pair ${pair})
+  list(GET pair 0 target)
+  list(GET pair 1 camel)
   add_library(locus_fuzz_${target} OBJECT fuzz/fuzz_${target}.cc)
   target_compile_definitions(locus_fuzz_${target} PRIVATE
                              LLVMFuzzerTestOneInput=LocusFuzz${camel}One
