@@ -18,6 +18,9 @@
 
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/domain/DomainParticipantListener.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/topic/Topic.hpp>
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 
@@ -170,26 +173,74 @@ TEST(ShmParticipantTest, HostIdAndDiscoveryPortAreThoseFastDdsAnnounces) {
   EXPECT_TRUE(port_seen) << "port " << (*announced)->shm_discovery_port();
 }
 
-// What locus-bench soak found: a process that opened the domain's shared discovery port and
-// took it for dead made it anew, and the learner went on listening on the old one. Here the
-// port file is removed under a running "learner", which is what that does. An actor that
-// announces itself only there never meets the learner; one given the learner's own discovery
-// port (--shm-peer-port) gets the weights.
-TEST(ShmParticipantTest, AnActorGivenTheLearnersPortMeetsItAfterTheSharedPortWasMadeAnew) {
+// A learner-side participant off the domain's shared discovery port: it listens
+// for discovery on its own unicast port only and announces itself to nobody, and it offers
+// weights (version 5, TRANSIENT_LOCAL). That is where locus-bench soak's learner ended up: it
+// listened on a copy of the shared port that a newcomer had made anew, which no later process
+// reached. (An earlier form of this test removed the port file under a running participant; on
+// the CI machine, under load, Fast DDS sometimes joined the two copies again, likely by
+// regenerating a port whose listener answered its health check late, and the split the test
+// needs was gone. This one cannot heal.)
+class OffSharedPortLearner {
+ public:
+  explicit OffSharedPortLearner(int domain) {
+    namespace fdds = eprosima::fastdds::dds;
+    TransportOptions options;
+    options.domain = domain;
+    const Status profiles = CheckTransportOptions(options);  // loads the project's profiles
+    EXPECT_TRUE(profiles.ok()) << profiles.ToString();
+    auto* factory = fdds::DomainParticipantFactory::get_instance();
+    fdds::DomainParticipantQos qos;
+    EXPECT_EQ(factory->get_participant_qos_from_profile(kShmProfile, qos),
+              ReturnCode_t::RETCODE_OK);
+    const int id = UnusedShmParticipantId(domain);
+    port_ = ShmUnicastPorts(domain, id)[0];
+    auto& builtin = qos.wire_protocol().builtin;
+    qos.wire_protocol().participant_id = id;
+    builtin.metatrafficMulticastLocatorList.clear();
+    builtin.metatrafficUnicastLocatorList.clear();
+    builtin.metatrafficUnicastLocatorList.push_back(ShmPeerLocators(domain, port_)[1]);
+    builtin.initialPeersList.clear();
+    participant_ = factory->create_participant(domain, qos);
+    EXPECT_NE(participant_, nullptr);
+    if (participant_ == nullptr) return;
+    fdds::TypeSupport type(new idl::WeightsPubSubType());
+    EXPECT_EQ(type.register_type(participant_), ReturnCode_t::RETCODE_OK);
+    fdds::Topic* topic = participant_->create_topic(idl::kWeightsTopic, type.get_type_name(),
+                                                    fdds::TOPIC_QOS_DEFAULT);
+    fdds::Publisher* publisher = participant_->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
+    EXPECT_TRUE(topic != nullptr && publisher != nullptr);
+    if (topic == nullptr || publisher == nullptr) return;
+    fdds::DataWriter* writer =
+        publisher->create_datawriter_with_profile(topic, kWeightsWriterProfile);
+    EXPECT_NE(writer, nullptr);
+    if (writer == nullptr) return;
+    idl::Weights w;
+    w.schema_version(idl::kSchemaVersion);
+    w.policy_version(5);
+    w.model().assign(1000, 5);
+    EXPECT_TRUE(writer->write(&w));
+  }
+  ~OffSharedPortLearner() {
+    if (participant_ == nullptr) return;
+    participant_->delete_contained_entities();
+    eprosima::fastdds::dds::DomainParticipantFactory::get_instance()->delete_participant(
+        participant_);
+  }
+  int discovery_port() const { return port_; }
+
+ private:
+  eprosima::fastdds::dds::DomainParticipant* participant_ = nullptr;
+  int port_ = 0;
+};
+
+// An actor that announces itself only on the shared port never meets such a learner; one given
+// the learner's own discovery port (--shm-peer-port) gets its weights.
+TEST(ShmParticipantTest, AnActorGivenTheLearnersPortMeetsALearnerOffTheSharedPort) {
   TransportOptions options;
   options.domain = TestDomain();
-  auto learner = Participant::Create(options);
-  ASSERT_TRUE(learner.ok()) << learner.status().ToString();
-  auto writer =
-      (*learner)->WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, kWeightsWriterProfile);
-  ASSERT_TRUE(writer.ok()) << writer.status().ToString();
-  idl::Weights w;
-  w.schema_version(idl::kSchemaVersion);
-  w.policy_version(5);
-  w.model().assign(1000, 5);
-  ASSERT_TRUE((*writer)->write(&w));
-  fs::remove(fs::path(kShmDir) / fmt::format("fastrtps_port{}", ShmDiscoveryPort(options.domain)));
-
+  OffSharedPortLearner learner(options.domain);
+  ASSERT_FALSE(::testing::Test::HasFailure());
   auto got_weights = [&](const TransportOptions& actor_options, int seconds) {
     auto actor = Participant::Create(actor_options);
     EXPECT_TRUE(actor.ok()) << actor.status().ToString();
@@ -200,10 +251,10 @@ TEST(ShmParticipantTest, AnActorGivenTheLearnersPortMeetsItAfterTheSharedPortWas
     return reader.ok() &&
            (*reader)->wait_for_unread_message(eprosima::fastrtps::Duration_t(seconds, 0));
   };
-  // Without the learner's port: the split holds (3 s, several announcement periods).
+  // Without the learner's port there is no path between them (3 s: six announcement periods).
   EXPECT_FALSE(got_weights(options, 3));
   TransportOptions peered = options;
-  peered.shm_peer_port = (*learner)->shm_discovery_port();
+  peered.shm_peer_port = learner.discovery_port();
   EXPECT_TRUE(got_weights(peered, 20))
       << "no weights within 20 s through port " << peered.shm_peer_port;
 }
