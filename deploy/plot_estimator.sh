@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Plots the estimator's training and validation MSE per epoch (the CSV that
 # `locus-learner fit-estimator --out FILE` writes as FILE.estimator.csv), one line pair per
-# variant (transfer, random_frozen_trunk, scratch), log scale, like the paper's loss curves.
+# variant in it (transfer and the comparisons), log scale, like the paper's loss curves.
 # Usage: deploy/plot_estimator.sh FILE.estimator.csv [OUT.png]   (default: next to the CSV)
 set -euo pipefail
 csv="${1:?usage: plot_estimator.sh FILE.estimator.csv [OUT.png]}"

@@ -25,7 +25,14 @@ namespace {
 constexpr uint64_t kEpisodeStream = 0xE5717;
 constexpr uint64_t kSplitStream = 0xE5718;
 
-enum class Variant { kTransfer, kRandomFrozenTrunk, kScratch };
+enum class Variant {
+  kTransfer,
+  kRandomFrozenTrunk,
+  kScratch,
+  kPolicyConvTrainedFc,
+  kTransferOnCentroid,
+  kScratchOnCentroid
+};
 const char* VariantName(Variant v) {
   switch (v) {
     case Variant::kTransfer:
@@ -34,6 +41,12 @@ const char* VariantName(Variant v) {
       return "random_frozen_trunk";
     case Variant::kScratch:
       return "scratch";
+    case Variant::kPolicyConvTrainedFc:
+      return "policy_conv_trained_fc";
+    case Variant::kTransferOnCentroid:
+      return "transfer_on_centroid";
+    case Variant::kScratchOnCentroid:
+      return "scratch_on_centroid";
   }
   return "?";
 }
@@ -42,12 +55,14 @@ using Net = nn::PolicyNet<float>;
 
 // Copies every tensor of `from` into the same-named tensor of `to` (same shape); the others
 // (the new head) keep their initialisation.
-void CopyMatchingTensors(const Net& from, Net& to) {
+// With `prefix`, only the tensors whose names start with it.
+void CopyMatchingTensors(const Net& from, Net& to, const std::string& prefix = "") {
   std::map<std::string, const nn::TensorSlot*> by_name;
   for (const auto& s : from.slots()) by_name[s.name] = &s;
   auto src = from.params();
   auto dst = to.params();
   for (const auto& s : to.slots()) {
+    if (!s.name.starts_with(prefix)) continue;
     auto it = by_name.find(s.name);
     if (it == by_name.end() || it->second->shape != s.shape) continue;
     std::copy_n(src.begin() + it->second->offset, s.size(), dst.begin() + s.offset);
@@ -202,17 +217,27 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
 
   std::vector<Variant> variants = {Variant::kTransfer};
   if (options.comparisons)
-    variants.insert(variants.end(), {Variant::kRandomFrozenTrunk, Variant::kScratch});
+    variants.insert(variants.end(),
+                    {Variant::kRandomFrozenTrunk, Variant::kScratch, Variant::kPolicyConvTrainedFc,
+                     Variant::kTransferOnCentroid, Variant::kScratchOnCentroid});
   std::unique_ptr<Net> deployed;
   for (Variant v : variants) {
     const auto start = std::chrono::steady_clock::now();
     auto net = std::make_unique<Net>(spec);
     Rng init(DeriveSeed(options.seed, {0xE5719, static_cast<uint64_t>(v)}));
     net->Init(init);
-    if (v == Variant::kTransfer) CopyMatchingTensors(*bundle->actor, *net);
+    if (v == Variant::kTransfer || v == Variant::kTransferOnCentroid)
+      CopyMatchingTensors(*bundle->actor, *net);
+    if (v == Variant::kPolicyConvTrainedFc) CopyMatchingTensors(*bundle->actor, *net, "conv.");
     const int action = net->head_index("action"), estimate = net->head_index("estimate");
     net->SetHeadFrozen(action, true);
-    net->SetTrunkFrozen(v != Variant::kScratch);
+    // Frozen: the whole trunk, except from scratch (all of it trains) and on the policy's
+    // convolutions (the fully connected layers train, on its conv features and the embedding).
+    const bool scratch = v == Variant::kScratch || v == Variant::kScratchOnCentroid;
+    net->SetTrunkFrozen(!scratch && v != Variant::kPolicyConvTrainedFc);
+    if (v == Variant::kPolicyConvTrainedFc) net->SetConvFrozen(true);
+    // On the centroid: the network learns the correction to the geometric estimate.
+    const bool on_centroid = v == Variant::kTransferOnCentroid || v == Variant::kScratchOnCentroid;
     nn::AdamOptions ao;
     ao.learning_rate = options.learning_rate;
     nn::Adam<float> adam(net->num_params(), ao);
@@ -226,8 +251,8 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
         const int64_t r = rows[from + i];
         std::copy_n(d.obs.begin() + r * size, size, obs.begin() + static_cast<size_t>(i) * size);
         std::copy_n(d.embedding.begin() + r * dim, dim, emb.begin() + static_cast<size_t>(i) * dim);
-        tgt[2 * i] = d.target[2 * r];
-        tgt[2 * i + 1] = d.target[2 * r + 1];
+        tgt[2 * i] = d.target[2 * r] - (on_centroid ? d.geometric[2 * r] : 0.0f);
+        tgt[2 * i + 1] = d.target[2 * r + 1] - (on_centroid ? d.geometric[2 * r + 1] : 0.0f);
       }
     };
     // MSE over `rows` (and the predictions, for the localization error).
@@ -239,7 +264,12 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
         net->Forward(obs.data(), emb.data(), count);
         const float* p = net->head_output(estimate);
         for (int i = 0; i < 2 * count; ++i) sum += (p[i] - tgt[i]) * (p[i] - tgt[i]);
-        if (preds) preds->insert(preds->end(), p, p + 2 * count);
+        if (preds)
+          for (int i = 0; i < count; ++i) {
+            const int64_t r = rows[at + i];
+            preds->push_back(p[2 * i] + (on_centroid ? d.geometric[2 * r] : 0.0f));
+            preds->push_back(p[2 * i + 1] + (on_centroid ? d.geometric[2 * r + 1] : 0.0f));
+          }
       }
       return rows.empty() ? 0.0 : sum / (2.0 * rows.size());
     };
@@ -285,7 +315,9 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
     for (const auto& s : net->slots()) {
       const bool head_est = s.name.find("estimate") != std::string::npos;
       const bool head_act = s.name.find("action") != std::string::npos;
-      if (head_est || (v == Variant::kScratch && !head_act)) trained += s.size();
+      const bool fc = s.name.starts_with("mlp.");
+      if (head_est || (scratch && !head_act) || (v == Variant::kPolicyConvTrainedFc && fc))
+        trained += s.size();
     }
     vr.trained_params = trained;
     vr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

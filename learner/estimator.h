@@ -46,8 +46,11 @@ struct EstimatorEpoch {
 };
 
 struct EstimatorVariantResult {
-  // "transfer", "random_frozen_trunk", "scratch", and the untrained "mean_baseline" and
-  // "enclosure_centroid"
+  // "transfer", "random_frozen_trunk", "scratch", "policy_conv_trained_fc" (the policy's
+  // convolutions frozen, the fully connected layers and the head trained on their features and
+  // the layout embedding), "transfer_on_centroid" (the transfer head trained as a correction to
+  // the enclosure centroid), "scratch_on_centroid" (the same correction by a network trained
+  // from scratch), and the untrained "mean_baseline" and "enclosure_centroid"
   std::string variant;
   double train_mse = 0, validation_mse = 0;
   double mean_error_m = 0, median_error_m = 0;  // team estimate (mean of its agents'), held out

@@ -202,6 +202,11 @@ void PolicyNet<T>::SetTrunkFrozen(bool frozen) {
 }
 
 template <typename T>
+void PolicyNet<T>::SetConvFrozen(bool frozen) {
+  conv_.SetFrozen(frozen);
+}
+
+template <typename T>
 void PolicyNet<T>::Forward(const T* obs, const T* embedding, int batch) {
   const T* conv_out = conv_.Forward(obs, batch);
   const int64_t e = spec_.embedding_dim, f = conv_features_, width = f + e;

@@ -81,6 +81,8 @@ class PolicyNet {
   void Init(Rng& rng);  // orthogonal init (gain sqrt 2 for ReLU layers, the heads' own gains)
   void ZeroGrad();
   void SetTrunkFrozen(bool frozen);
+  // The convolutions alone (the fully connected trunk layers keep their state).
+  void SetConvFrozen(bool frozen);
   void SetHeadFrozen(int head, bool frozen) { heads_[head]->set_frozen(frozen); }
 
   // obs [batch, in_channels n n] (NCHW per sample), embedding [batch, embedding_dim].

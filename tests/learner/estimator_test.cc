@@ -2,6 +2,9 @@
 // head's training, the deployed two-head model, and the error for a policy that never flags.
 #include "learner/estimator.h"
 
+#include <map>
+#include <string>
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -61,21 +64,32 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
   const model::ModelFile file = PolicyThatAlways(10);
   auto result = FitEstimator(file, TinyConfig(), Small());
   ASSERT_TRUE(result.ok()) << result.status().ToString();
-  ASSERT_EQ(result->variants.size(), 5u);
-  EXPECT_EQ(result->variants[3].variant, "mean_baseline");
-  EXPECT_EQ(result->variants[3].trained_params, 0);
+  std::map<std::string, EstimatorVariantResult> by;
+  for (const auto& v : result->variants) by[v.variant] = v;
+  EXPECT_THAT(by, ::testing::SizeIs(8));
+  ASSERT_EQ(result->variants.size(), 8u);
+  EXPECT_EQ(result->variants[0].variant, "transfer");
+  EXPECT_EQ(by["mean_baseline"].trained_params, 0);
   // The geometric baseline: the centroid of what no agent can reach, which holds the source of
   // every unreachable board, beats the mean position (with no training; 68 m against 129 m).
-  EXPECT_EQ(result->variants[4].variant, "enclosure_centroid");
-  EXPECT_EQ(result->variants[4].trained_params, 0);
-  EXPECT_LT(result->variants[4].mean_error_m, 0.7 * result->variants[3].mean_error_m);
-  EXPECT_EQ(result->variants[0].variant, "transfer");
-  EXPECT_EQ(result->variants[0].trained_params, 16 * 2 + 2);  // the 16 -> 2 head only
-  EXPECT_GT(result->variants[2].trained_params,
-            result->variants[0].trained_params);  // scratch trains the trunk
+  EXPECT_EQ(by["enclosure_centroid"].trained_params, 0);
+  EXPECT_LT(by["enclosure_centroid"].mean_error_m, 0.7 * by["mean_baseline"].mean_error_m);
+  EXPECT_EQ(by["transfer"].trained_params, 16 * 2 + 2);  // the 16 -> 2 head only
+  EXPECT_EQ(by["transfer_on_centroid"].trained_params, 16 * 2 + 2);
+  EXPECT_GT(by["scratch"].trained_params, by["transfer"].trained_params);  // trains the trunk
+  EXPECT_EQ(by["scratch_on_centroid"].trained_params, by["scratch"].trained_params);
+  // On the policy's convolutions: the fully connected layers and the head train, the
+  // convolutions do not.
+  EXPECT_GT(by["policy_conv_trained_fc"].trained_params, by["transfer"].trained_params);
+  EXPECT_LT(by["policy_conv_trained_fc"].trained_params, by["scratch"].trained_params);
+  // The correction to the centroid starts from it (a head of small outputs) and ends near it:
+  // it cannot be as far off as the mean position.
+  EXPECT_LT(by["transfer_on_centroid"].mean_error_m, by["mean_baseline"].mean_error_m);
   EXPECT_GT(result->validation_rows, 0);
   // Training lowers the loss of every variant.
-  for (const std::string v : {"transfer", "random_frozen_trunk", "scratch"}) {
+  for (const std::string v :
+       {"transfer", "random_frozen_trunk", "scratch", "policy_conv_trained_fc",
+        "transfer_on_centroid", "scratch_on_centroid"}) {
     double first = -1, last = -1;
     for (const auto& e : result->curve)
       if (e.variant == v) {
