@@ -39,7 +39,10 @@ Status AgentPolicy::Load(const idl::Weights& w) {
   run_id_ = w.run_id();
   version_ = w.policy_version();
   action_head_ = action;
-  estimate_head_ = bundle_.actor->head_index("estimate");
+  if (const nn::PolicyNet<float>* e = bundle_.estimate_net())
+    estimate_head_ = e->head_index("estimate");
+  else
+    estimate_head_ = -1;
   layout_.clear();  // a new encoder: embeddings are recomputed
   return Status::Ok();
 }
@@ -98,7 +101,9 @@ idl::AgentAction AgentPolicy::Decide(const idl::AgentObservation& o) {
       nn::MaskedArgmax(bundle_.actor->head_output(action_head_), o.mask().data(), env::kNumActions);
   a.action(action);
   if (estimate_head_ >= 0 && (action == env::kActionFlagUnreachable || o.estimate_requested())) {
-    const float* e = bundle_.actor->head_output(estimate_head_);
+    nn::PolicyNet<float>* net = bundle_.estimate_net();
+    if (net != bundle_.actor.get()) net->Forward(o.obs().data(), embedding_.data(), 1);
+    const float* e = net->head_output(estimate_head_);
     const double cell = config_.env().cell_size_m();
     a.has_estimate(true);
     a.estimate_x_m(e[0] * w * cell);

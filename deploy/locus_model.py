@@ -173,14 +173,16 @@ def build_network(network):
 
 
 class Model:
-    """The networks of a model file: actor, critic, encoder (each None when absent), and the
-    file's policy version and value normalisation (mean, std of the critic's targets)."""
+    """The networks of a model file: actor, critic, estimator (a deployed model's separate
+    estimate network), encoder (each None when absent), and the file's policy version and value
+    normalisation (mean, std of the critic's targets)."""
 
     def __init__(self, path):
         self.file = read_model_file(path)
         nets = {n.name: n for n in self.file.networks}
         self.actor = build_network(nets["actor"]) if "actor" in nets else None
         self.critic = build_network(nets["critic"]) if "critic" in nets else None
+        self.estimator = build_network(nets["estimator"]) if "estimator" in nets else None
         self.encoder = build_network(nets["layout_encoder"]) if "layout_encoder" in nets else None
         self.policy_version = self.file.policy_version
         vn = self.file.value_norm if self.file.HasField("value_norm") else (
@@ -219,7 +221,9 @@ def _forward(args):
             entry = {"logits": logits.tolist(), "probs": probs.tolist(),
                      "greedy_action": int(torch.argmax(logits.masked_fill(~mask, float("-inf")))),
                      "embedding": emb[0].tolist()}
-            if "estimate" in model.actor.head_names:
+            if model.estimator is not None:
+                entry["estimate"] = model.estimator(obs, emb, "estimate")[0].tolist()
+            elif "estimate" in model.actor.head_names:
                 entry["estimate"] = model.actor(obs, emb, "estimate")[0].tolist()
             if "critic" in o and model.critic is not None:
                 carch = next(n for n in model.file.networks if n.name == "critic").policy_net

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <numeric>
 #include <set>
@@ -220,7 +221,9 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
     variants.insert(variants.end(),
                     {Variant::kRandomFrozenTrunk, Variant::kScratch, Variant::kPolicyConvTrainedFc,
                      Variant::kTransferOnCentroid, Variant::kScratchOnCentroid});
-  std::unique_ptr<Net> deployed;
+  // The trained networks that a deployed agent can run on its own inputs (the corrections to the
+  // centroid need the team's positions, which an agent is not sent).
+  std::map<std::string, std::unique_ptr<Net>> deployable;
   for (Variant v : variants) {
     const auto start = std::chrono::steady_clock::now();
     auto net = std::make_unique<Net>(spec);
@@ -322,7 +325,7 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
     vr.trained_params = trained;
     vr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     result.variants.push_back(vr);
-    if (v == Variant::kTransfer) deployed = std::move(net);
+    if (!on_centroid) deployable[vr.variant] = std::move(net);
   }
   // The untrained baselines, scored like the heads: a fixed estimate per held-out row.
   auto untrained = [&](const char* name, const auto& estimate) {
@@ -357,12 +360,29 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
   untrained("enclosure_centroid", [&](int64_t r) {
     return std::pair<double, double>{d.geometric[2 * r], d.geometric[2 * r + 1]};
   });
-  // The deployed model: the policy file with the two-head actor (its action head and trunk are
-  // the policy's, bit for bit).
+  // The deployed model: the policy file with the deployable variant of the lowest mean error on
+  // the held-out episodes. The transfer head joins the actor (two heads; its action head and
+  // trunk are the policy's, bit for bit); any other is a separate "estimator" network with the
+  // estimate head alone, and the actor stays the policy's.
+  double best = std::numeric_limits<double>::infinity();
+  for (const auto& vr : result.variants)  // transfer first: it wins ties
+    if (deployable.contains(vr.variant) && vr.mean_error_m < best) {
+      best = vr.mean_error_m;
+      result.deployed_variant = vr.variant;
+    }
   result.deployed = policy_file;
   result.deployed.clear_training();
-  for (auto& net : *result.deployed.mutable_networks())
-    if (net.name() == "actor") net = nn::ExportNetwork("actor", *deployed);
+  const Net& chosen = *deployable.at(result.deployed_variant);
+  if (result.deployed_variant == "transfer") {
+    for (auto& net : *result.deployed.mutable_networks())
+      if (net.name() == "actor") net = nn::ExportNetwork("actor", chosen);
+  } else {
+    nn::PolicyNetSpec alone = spec;
+    alone.heads = {nn::EstimateHead()};
+    Net estimator(alone);
+    CopyMatchingTensors(chosen, estimator);
+    *result.deployed.add_networks() = nn::ExportNetwork("estimator", estimator);
+  }
   return result;
 }
 

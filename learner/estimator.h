@@ -63,7 +63,12 @@ struct EstimatorResult {
   int64_t train_rows = 0, validation_rows = 0, validation_episodes = 0;
   std::vector<EstimatorEpoch> curve;
   std::vector<EstimatorVariantResult> variants;
-  model::ModelFile deployed;  // the policy's file with the two-head actor
+  // The policy's file with the estimate of `deployed_variant`: the deployable variant (not a
+  // correction to the centroid, which needs the team's positions) of the lowest mean error on the
+  // held-out episodes. "transfer": the actor with two heads; any other: the policy's actor and a
+  // separate network "estimator" with only the estimate head.
+  model::ModelFile deployed;
+  std::string deployed_variant;
 };
 
 // Rolls out `policy` (greedy) on unreachable episodes of `config`'s environment.

@@ -192,6 +192,7 @@ int FitEstimatorCommand(const std::string& model_path, const std::string& config
                                {"validation_rows", result->validation_rows},
                                {"validation_episodes", result->validation_episodes},
                                {"epochs", options.epochs},
+                               {"deployed_variant", result->deployed_variant},
                                {"variants", variants}})
                    .dump(2)
             << std::endl;

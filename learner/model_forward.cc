@@ -102,9 +102,9 @@ StatusOr<json> ModelForward(nn::ModelBundle& model, const json& input) {
                 {"probs", probs},
                 {"greedy_action", nn::MaskedArgmax(logits, mask.data(), actions)}};
     if (emb_dim > 0) out["embedding"] = embedding;
-    const int estimate = actor.head_index("estimate");
-    if (estimate >= 0) {
-      const float* e = actor.head_output(estimate);
+    if (nn::PolicyNet<float>* net = model.estimate_net()) {
+      if (net != &actor) net->Forward(obs.data(), embedding.data(), 1);
+      const float* e = net->head_output(net->head_index("estimate"));
       out["estimate"] = {e[0], e[1]};
     }
     if (o.contains("critic")) {

@@ -36,6 +36,24 @@ StatusOr<ModelBundle> ModelBundle::FromFile(const model::ModelFile& file, std::s
           source, b.critic->spec().window, b.critic->spec().embedding_dim, b.actor->spec().window,
           b.actor->spec().embedding_dim));
   }
+  if (const model::Network* estimator = FindNetwork(file, "estimator")) {
+    auto e = LoadPolicyNet(*estimator);
+    if (!e.ok()) return fail(e.status());
+    b.estimator = std::move(e).value();
+    const auto& heads = b.estimator->spec().heads;
+    if (heads.size() != 1 || heads[0].name != "estimate" || heads[0].outputs != 2)
+      return InvalidArgument(fmt::format(
+          "{}: the estimator needs exactly one head, 'estimate' with 2 outputs (x, y)", source));
+    if (b.estimator->obs_size() != b.actor->obs_size() ||
+        b.estimator->spec().window != b.actor->spec().window ||
+        b.estimator->spec().embedding_dim != b.actor->spec().embedding_dim)
+      return InvalidArgument(fmt::format(
+          "{}: estimator (input {}, window {}, embedding {}) does not match the actor (input {}, "
+          "window {}, embedding {})",
+          source, b.estimator->obs_size(), b.estimator->spec().window,
+          b.estimator->spec().embedding_dim, b.actor->obs_size(), b.actor->spec().window,
+          b.actor->spec().embedding_dim));
+  }
   const int emb = b.actor->spec().embedding_dim;
   const model::Network* encoder = FindNetwork(file, "layout_encoder");
   if (emb > 0 && encoder == nullptr)
@@ -61,11 +79,17 @@ StatusOr<ModelBundle> ModelBundle::Load(const std::string& path) {
   return FromFile(*file, path);
 }
 
+PolicyNet<float>* ModelBundle::estimate_net() const {
+  if (estimator) return estimator.get();
+  return actor && actor->head_index("estimate") >= 0 ? actor.get() : nullptr;
+}
+
 model::ModelFile ModelBundle::ToFile() const {
   model::ModelFile file;
   file.set_policy_version(policy_version);
   *file.add_networks() = ExportNetwork("actor", *actor);
   if (critic) *file.add_networks() = ExportNetwork("critic", *critic);
+  if (estimator) *file.add_networks() = ExportNetwork("estimator", *estimator);
   if (encoder) *file.add_networks() = ExportNetwork("layout_encoder", *encoder);
   return file;
 }

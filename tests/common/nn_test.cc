@@ -322,6 +322,54 @@ TEST(ModelFileTest, RoundTripIsExact) {
   std::filesystem::remove(path);
 }
 
+// A deployed model's separate estimator (fit-estimator, when a network of its own localizes
+// best) round-trips, gives the estimate in place of the actor, and is refused when it does not
+// fit the actor.
+TEST(ModelFileTest, ASeparateEstimatorRoundTripsAndMustFitTheActor) {
+  ModelBundle b = SmallBundle();
+  PolicyNetSpec spec = SmallSpec();
+  spec.heads = {EstimateHead()};
+  b.estimator = std::make_unique<PolicyNet<float>>(spec);
+  Rng rng(11);
+  b.estimator->Init(rng);
+  const model::ModelFile file = b.ToFile();
+  auto loaded = ModelBundle::FromFile(file, "m.pb");
+  ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+  ASSERT_NE(loaded->estimator, nullptr);
+  EXPECT_EQ(loaded->estimate_net(), loaded->estimator.get());
+  EXPECT_TRUE(std::equal(b.estimator->params().begin(), b.estimator->params().end(),
+                         loaded->estimator->params().begin()));
+  b.estimator.reset();
+  EXPECT_EQ(b.estimate_net(), nullptr);  // SmallSpec's actor has no estimate head
+  int estimator = 0;
+  while (estimator < file.networks_size() && file.networks(estimator).name() != "estimator")
+    ++estimator;
+  ASSERT_LT(estimator, file.networks_size());
+  {
+    PolicyNetSpec two = SmallSpec();  // an action head beside the estimate
+    two.heads = {ActionHead(), EstimateHead()};
+    PolicyNet<float> wrong(two);
+    wrong.Init(rng);
+    model::ModelFile bad = file;
+    *bad.mutable_networks(estimator) = ExportNetwork("estimator", wrong);
+    auto r = ModelBundle::FromFile(bad, "m.pb");
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("the estimator needs exactly one head"));
+  }
+  {
+    PolicyNetSpec other = SmallSpec();  // another observation than the actor's
+    other.in_channels = 11;
+    other.heads = {EstimateHead()};
+    PolicyNet<float> wrong(other);
+    wrong.Init(rng);
+    model::ModelFile bad = file;
+    *bad.mutable_networks(estimator) = ExportNetwork("estimator", wrong);
+    auto r = ModelBundle::FromFile(bad, "m.pb");
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("does not match the actor"));
+  }
+}
+
 TEST(ModelFileTest, APocketDecoderRoundTripsWithItsTwoOutputMaps) {
   AutoencoderSpec spec = SmallCoder();
   spec.decoder_outputs = 2;

@@ -16,6 +16,7 @@
 #include <gtest/gtest.h>
 
 #include "actor/model_factory.h"
+#include "common/nn/losses.h"
 #include "common/nn/model_io.h"
 #include "common/rng.h"
 #include "env/game.h"
@@ -128,6 +129,45 @@ TEST(AgentPolicyTest, DecidesLikeTheInProcessGreedyPolicyAndEstimatesWithItsHead
     }
   }
   EXPECT_GT(compared, 20);
+}
+
+// A deployed model whose estimate comes from a separate network (fit-estimator's choice when one
+// of its own localizes best): the agent acts with the actor and estimates with the estimator.
+TEST(AgentPolicyTest, EstimatesWithASeparateEstimatorWhenTheModelHasOne) {
+  const config::LocusConfig config = learner::TinyConfig();
+  nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
+  nn::PolicyNetSpec spec = bundle.actor->spec();
+  spec.heads = {nn::EstimateHead()};
+  bundle.estimator = std::make_unique<nn::PolicyNet<float>>(spec);
+  Rng rng(9);
+  bundle.estimator->Init(rng);
+  bundle.policy_version = 4;
+  model::ModelFile file = bundle.ToFile();
+  *file.mutable_config() = config;
+  AgentPolicy policy;
+  ASSERT_TRUE(policy.Load(WeightsOf(file)).ok());
+  EXPECT_TRUE(policy.has_estimate_head());
+  auto game = env::Game::Create(config.env());
+  env::State s(*game);
+  s.Reset(1);
+  std::vector<float> layout((*game)->layout_size());
+  s.LayoutTensor(layout);
+  const float* emb = bundle.encoder->Forward(layout.data(), 1);
+  const std::vector<float> embedding(emb, emb + bundle.actor->spec().embedding_dim);
+  idl::AgentObservation o = Observe(s, 0, 0, true);
+  o.estimate_requested(true);
+  const idl::AgentAction act = policy.Decide(o);
+  ASSERT_EQ(act.error(), "");
+  ASSERT_TRUE(act.has_estimate());
+  bundle.estimator->Forward(o.obs().data(), embedding.data(), 1);
+  const float* e = bundle.estimator->head_output(0);
+  const auto& env_cfg = config.env();
+  EXPECT_NEAR(act.estimate_x_m(), e[0] * env_cfg.width() * env_cfg.cell_size_m(), 1e-3);
+  EXPECT_NEAR(act.estimate_y_m(), e[1] * env_cfg.height() * env_cfg.cell_size_m(), 1e-3);
+  // The action is still the actor's.
+  bundle.actor->Forward(o.obs().data(), embedding.data(), 1);
+  EXPECT_EQ(act.action(),
+            nn::MaskedArgmax(bundle.actor->head_output(0), o.mask().data(), env::kNumActions));
 }
 
 TEST(AgentPolicyTest, RefusesMalformedObservationsWithTheReason) {

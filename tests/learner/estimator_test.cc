@@ -60,7 +60,7 @@ TEST(EstimatorTest, RecordsEveryAgentAtTheFlagStepWithTheSourceCell) {
   }
 }
 
-TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
+TEST(EstimatorTest, EachVariantTrainsWhatItShouldAndTheBestDeployableOneIsDeployed) {
   const model::ModelFile file = PolicyThatAlways(10);
   auto result = FitEstimator(file, TinyConfig(), Small());
   ASSERT_TRUE(result.ok()) << result.status().ToString();
@@ -102,7 +102,33 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
     EXPECT_GT(v.mean_error_m, 0.0) << v.variant;
     EXPECT_LT(v.mean_error_m, 250.0 * 1.5);  // within the area's diagonal
   }
-  // The deployed model: the policy's trunk and action head bit for bit, plus the estimate head.
+  // The deployed estimate is the deployable variant (no correction to the centroid) of the
+  // lowest mean error.
+  for (const auto& v : result->variants)
+    if (v.trained_params > 0 && !v.variant.ends_with("_on_centroid"))
+      EXPECT_LE(by[result->deployed_variant].mean_error_m, v.mean_error_m) << v.variant;
+  EXPECT_FALSE(result->deployed_variant.ends_with("_on_centroid"));
+  auto deployed = nn::ModelBundle::FromFile(result->deployed, "deployed");
+  auto policy = nn::ModelBundle::FromFile(file, "policy");
+  ASSERT_TRUE(deployed.ok()) << deployed.status().ToString();
+  ASSERT_TRUE(policy.ok());
+  ASSERT_NE(deployed->estimate_net(), nullptr);
+  if (result->deployed_variant != "transfer") {  // a network of its own; the actor untouched
+    EXPECT_NE(deployed->estimator, nullptr);
+    EXPECT_TRUE(std::equal(policy->actor->params().begin(), policy->actor->params().end(),
+                           deployed->actor->params().begin(), deployed->actor->params().end()));
+  }
+}
+
+// Without the comparisons the transfer head is deployed: the policy's trunk and action head bit
+// for bit, plus the estimate head.
+TEST(EstimatorTest, TheTransferHeadJoinsTheActorAndKeepsThePolicy) {
+  const model::ModelFile file = PolicyThatAlways(10);
+  EstimatorOptions options = Small();
+  options.comparisons = false;
+  auto result = FitEstimator(file, TinyConfig(), options);
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  EXPECT_EQ(result->deployed_variant, "transfer");
   auto deployed = nn::ModelBundle::FromFile(result->deployed, "deployed");
   auto policy = nn::ModelBundle::FromFile(file, "policy");
   ASSERT_TRUE(deployed.ok()) << deployed.status().ToString();
@@ -111,6 +137,7 @@ TEST(EstimatorTest, TrainsOnlyTheNewHeadAndKeepsThePolicy) {
   nn::PolicyNet<float>& one = *policy->actor;
   ASSERT_GE(two.head_index("estimate"), 0);
   ASSERT_GE(two.head_index("action"), 0);
+  EXPECT_EQ(deployed->estimator, nullptr);
   EXPECT_FALSE(result->deployed.has_training());
   Rng rng(3);
   std::vector<float> obs(static_cast<size_t>(4) * one.obs_size()),

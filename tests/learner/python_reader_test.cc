@@ -1,7 +1,8 @@
 // deploy/locus_model.py, the Python reader of model files, against `locus-eval model-forward`:
 // the same model file and observations give the same logits, probabilities, greedy actions,
-// embeddings and values. Needs /usr/bin/python3 with torch and protobuf (Debian's python3-torch
-// and python3-protobuf) and protoc; skipped, with the reason, without them.
+// embeddings, values and estimates (a deployed model's separate estimator). Needs /usr/bin/python3
+// with torch and protobuf (Debian's python3-torch and python3-protobuf) and protoc; skipped, with
+// the reason, without them.
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -13,6 +14,8 @@
 #include <nlohmann/json.hpp>
 
 #include "common/file_util.h"
+#include "common/nn/model_io.h"
+#include "common/nn/models.h"
 #include "common/rng.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
@@ -102,7 +105,29 @@ class PythonReaderTest : public ::testing::Test {
               << field << "[" << k << "]";
       }
       EXPECT_NEAR(a["value"].get<double>(), b["value"].get<double>(), 1e-4);
+      ASSERT_EQ(a.contains("estimate"), b.contains("estimate"));
+      if (a.contains("estimate"))
+        for (size_t k = 0; k < 2; ++k)
+          EXPECT_NEAR(a["estimate"][k].get<double>(), b["estimate"][k].get<double>(), 1e-4);
     }
+  }
+
+  // Adds a random separate estimator (the actor's architecture with the estimate head alone) to
+  // the model file at `path`, as fit-estimator deploys one.
+  void AddEstimator(const std::string& path) {
+    auto file = nn::ReadModelFile(path);
+    ASSERT_TRUE(file.ok()) << file.status().ToString();
+    const model::Network* actor = nn::FindNetwork(*file, "actor");
+    ASSERT_NE(actor, nullptr);
+    auto net = nn::LoadPolicyNet(*actor);
+    ASSERT_TRUE(net.ok()) << net.status().ToString();
+    nn::PolicyNetSpec spec = (*net)->spec();
+    spec.heads = {nn::EstimateHead()};
+    nn::PolicyNet<float> estimator(spec);
+    Rng rng(13);
+    estimator.Init(rng);
+    *file->add_networks() = nn::ExportNetwork("estimator", estimator);
+    ASSERT_TRUE(nn::WriteModelFile(path, *file).ok());
   }
 
   static constexpr const char* kPython = "/usr/bin/python3";
@@ -113,6 +138,7 @@ TEST_F(PythonReaderTest, TinyModelGivesTheSameOutputsAsModelForward) {
   if (const std::string why = Missing(); !why.empty()) GTEST_SKIP() << why;
   // The tiny nets: 10 x 10 grid, window 5, one conv of 4 filters, max-pool 2, FC 16.
   const std::string model = MakeModel("tiny", kTinyConfigText);
+  AddEstimator(model);
   ExpectSameOutputs(model, MakeInput(9 * 25, 11 * 25, 100, 4));
 }
 
