@@ -38,6 +38,24 @@ nlohmann::json DecisionStats::ToJson() const {
   return out;
 }
 
+nlohmann::json LocalizationStats::ToJson(double cell_size_m) const {
+  if (errors_m.empty()) return nlohmann::json::object();
+  std::vector<double> e = errors_m;
+  std::sort(e.begin(), e.end());
+  double sum = 0;
+  int64_t close = 0;
+  for (double x : e) {
+    sum += x;
+    close += x <= cell_size_m ? 1 : 0;
+  }
+  const size_t n = e.size();
+  return {{"flags", n},
+          {"mean_error_m", sum / static_cast<double>(n)},
+          {"median_error_m", e[n / 2]},
+          {"p90_error_m", e[std::min(n - 1, n * 9 / 10)]},
+          {"within_one_cell", static_cast<double>(close) / static_cast<double>(n)}};
+}
+
 GreedyModelPolicy::GreedyModelPolicy(nn::ModelBundle* model, std::string name,
                                      std::optional<uint64_t> sample_seed)
     : model_(model), name_(std::move(name)) {
@@ -80,6 +98,26 @@ void GreedyModelPolicy::Act(const env::State& state, std::span<int> actions) {
     for (int i = 0; i < A; ++i) probs_[i] = std::exp(lp[i]);
     decisions_.Add(actions[a], probs_.data());
   }
+  Localize(state, actions);
+}
+
+void GreedyModelPolicy::Localize(const env::State& state, std::span<const int> actions) {
+  nn::PolicyNet<float>* net = model_->estimate_net();
+  const int n = state.num_agents();
+  const auto flags = std::count(actions.begin(), actions.end(), env::kActionFlagUnreachable);
+  if (net == nullptr || 2 * flags <= n || state.scenario() != env::Scenario::kUnreachable) return;
+  if (net != model_->actor.get()) net->Forward(obs_.data(), embedding_.data(), n);
+  const float* e = net->head_output(net->head_index("estimate"));
+  double x = 0, y = 0;
+  for (int a = 0; a < n; ++a) {
+    x += e[2 * a];
+    y += e[2 * a + 1];
+  }
+  const env::Board& board = state.board();
+  const double cell = state.game().config().cell_size_m();
+  localization_.errors_m.push_back(
+      std::hypot((x / n * board.width - (board.source.x + 0.5)) * cell,
+                 (y / n * board.height - (board.source.y + 0.5)) * cell));
 }
 
 EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Game> game,

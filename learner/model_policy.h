@@ -35,6 +35,16 @@ struct DecisionStats {
   nlohmann::json ToJson() const;
 };
 
+// The team's source estimate when it flags "unreachable" (a strict majority) on a board whose
+// source is unreachable, for models that estimate (an estimate head or a separate estimator):
+// the error of the mean of the agents' estimates, in metres.
+struct LocalizationStats {
+  std::vector<double> errors_m;
+  // {"flags", "mean_error_m", "median_error_m", "p90_error_m", "within_one_cell"}; empty
+  // without flags.
+  nlohmann::json ToJson(double cell_size_m) const;
+};
+
 class GreedyModelPolicy : public TeamPolicy {
  public:
   // `model` needs an actor and (if the actor takes an embedding) an encoder; not owned. With
@@ -46,9 +56,14 @@ class GreedyModelPolicy : public TeamPolicy {
   void BeginEpisode(const env::State& state) override;
   void Act(const env::State& state, std::span<int> actions) override;
   const DecisionStats& decisions() const { return decisions_; }
+  const LocalizationStats& localization() const { return localization_; }
 
  private:
+  // Records the team's estimate error when this joint action flags "unreachable".
+  void Localize(const env::State& state, std::span<const int> actions);
+
   DecisionStats decisions_;
+  LocalizationStats localization_;
   nn::ModelBundle* model_;
   std::string name_;
   std::optional<Rng> sampler_;

@@ -1,7 +1,9 @@
 // The transfer-learned estimator: data at the flag step, the frozen trunk and action head, the
-// head's training, the deployed two-head model, and the error for a policy that never flags.
+// head's training and its comparisons, the deployed model, the evaluation's localization error,
+// and the error for a policy that never flags.
 #include "learner/estimator.h"
 
+#include <cmath>
 #include <map>
 #include <string>
 
@@ -11,6 +13,10 @@
 #include "actor/model_factory.h"
 #include "common/nn/model_bundle.h"
 #include "common/rng.h"
+#include "env/game.h"
+#include "env/state.h"
+#include "learner/evaluate.h"
+#include "learner/model_policy.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -151,6 +157,62 @@ TEST(EstimatorTest, TheTransferHeadJoinsTheActorAndKeepsThePolicy) {
   std::vector<float> b(two.head_output(two.head_index("action")),
                        two.head_output(two.head_index("action")) + 44);
   EXPECT_EQ(a, b);
+}
+
+// locus-eval's localization: at each right "unreachable" flag, the error of the team's mean
+// estimate, here recomputed by hand for the first episode; a model without an estimate has none.
+TEST(EstimatorTest, EvaluationMeasuresTheDeployedEstimateAtEachUnreachableFlag) {
+  const model::ModelFile file = PolicyThatAlways(10);  // flags at its first step
+  EstimatorOptions options = Small();
+  options.comparisons = false;
+  auto result = FitEstimator(file, TinyConfig(), options);
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  auto deployed = nn::ModelBundle::FromFile(result->deployed, "deployed");
+  ASSERT_TRUE(deployed.ok());
+  config::LocusConfig config = TinyConfig();
+  auto* w = config.mutable_env()->mutable_scenario_weights();
+  w->set_reachable(0);
+  w->set_absent(0);
+  w->set_unreachable(1);
+  auto game = env::Game::Create(config.env());
+  ASSERT_TRUE(game.ok());
+  EvalOptions eval;
+  eval.episodes = 12;
+  eval.seed = 5;
+  GreedyModelPolicy with(&*deployed);
+  Evaluate(*game, with, eval);
+  const std::vector<double>& errors = with.localization().errors_m;
+  ASSERT_EQ(errors.size(), 12u);
+  env::State state(*game);
+  state.Reset(DeriveSeed(eval.seed, {0}));
+  std::vector<float> layout((*game)->layout_size()), obs((*game)->actor_obs_size());
+  state.LayoutTensor(layout);
+  const float* e = deployed->encoder->Forward(layout.data(), 1);
+  const std::vector<float> emb(e, e + deployed->actor->spec().embedding_dim);
+  double x = 0, y = 0;
+  for (int a = 0; a < state.num_agents(); ++a) {
+    state.ObservationTensor(a, obs);
+    deployed->estimate_net()->Forward(obs.data(), emb.data(), 1);
+    const float* p =
+        deployed->estimate_net()->head_output(deployed->estimate_net()->head_index("estimate"));
+    x += p[0];
+    y += p[1];
+  }
+  const auto& env_cfg = config.env();
+  const env::Cell s = state.board().source;
+  const double expected =
+      std::hypot((x / state.num_agents() * env_cfg.width() - (s.x + 0.5)) * env_cfg.cell_size_m(),
+                 (y / state.num_agents() * env_cfg.height() - (s.y + 0.5)) * env_cfg.cell_size_m());
+  EXPECT_NEAR(errors[0], expected, 1e-3);
+  const nlohmann::json j = with.localization().ToJson(env_cfg.cell_size_m());
+  EXPECT_EQ(j["flags"], 12);
+  EXPECT_LE(j["median_error_m"].get<double>(), j["p90_error_m"].get<double>());
+  auto policy = nn::ModelBundle::FromFile(file, "policy");
+  ASSERT_TRUE(policy.ok());
+  GreedyModelPolicy without(&*policy);
+  Evaluate(*game, without, eval);
+  EXPECT_TRUE(without.localization().errors_m.empty());
+  EXPECT_TRUE(without.localization().ToJson(50).empty());
 }
 
 TEST(EstimatorTest, APolicyThatNeverFlagsIsAClearError) {
