@@ -108,6 +108,7 @@ std::vector<std::string> Game::ActorChannelNames(const config::EnvConfig& config
   if (config.observe_team_flags())
     names.insert(names.end(), {"flags_no_target", "flags_unreachable"});
   if (config.observe_time()) names.push_back("time");
+  if (config.observe_team_reading()) names.push_back("team_best_reading");
   LOCUS_CHECK(names.size() == static_cast<size_t>(ActorChannels(config)));
   return names;
 }

@@ -29,6 +29,7 @@
 //   playable_size          int     0        side of a centred playable square (0: whole grid)
 //   observe_team_flags     bool    false    two more actor planes: teammates' last flags
 //   observe_time           bool    false    one more actor plane: step / max_steps
+//   observe_team_reading   bool    false    one more actor plane: the teammates' strongest reading
 #pragma once
 
 #include <memory>
@@ -59,14 +60,16 @@ class Game {
   const std::vector<double>& strengths() const { return strengths_; }
 
   // Channels of ObservationTensor (9; 2 more with env.observe_pockets, 2 more with
-  // env.observe_team_flags, 1 more with env.observe_time) and CriticObservationTensor (2 more:
+  // env.observe_team_flags, 1 more with env.observe_time, 1 more with env.observe_team_reading)
+  // and CriticObservationTensor (2 more:
   // source_local, source_global; 4 more after those with env.critic_state_channels).
   int actor_channels() const { return ActorChannels(config_); }
   int critic_channels() const { return CriticChannels(config_); }
   static int ActorChannels(const config::EnvConfig& config) {
     return kActorChannels + (config.observe_pockets() ? kPocketChannels : 0) +
            (config.observe_team_flags() ? kTeamFlagChannels : 0) +
-           (config.observe_time() ? kTimeChannels : 0);
+           (config.observe_time() ? kTimeChannels : 0) +
+           (config.observe_team_reading() ? kTeamReadingChannels : 0);
   }
   static int CriticChannels(const config::EnvConfig& config) {
     return ActorChannels(config) + 2 + (config.critic_state_channels() ? kCriticStateChannels : 0);

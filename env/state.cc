@@ -332,6 +332,14 @@ void State::WriteActorChannels(int agent, float* out) const {
   }
   if (game_->config().observe_time())
     fill(static_cast<float>(step_) / static_cast<float>(game_->max_steps()));
+  if (game_->config().observe_team_reading()) {
+    // The strongest latest reading of a teammate: the level its cell holds now (it read there
+    // this step; two agents on one cell read the same level).
+    float best = 0.0f;
+    for (int b = 0; b < num_agents(); ++b)
+      if (b != agent) best = std::max(best, readings_[Index(agents_[b])]);
+    fill(best);
+  }
 }
 
 void State::WritePocketChannels(Cell c, float* out) const {

@@ -59,6 +59,7 @@ inline constexpr int kCriticStateChannels = 4;
 // env.observe_time one more after those: step / max_steps. The critic's channels follow.
 inline constexpr int kTeamFlagChannels = 2;
 inline constexpr int kTimeChannels = 1;
+inline constexpr int kTeamReadingChannels = 1;
 
 enum class Scenario : uint8_t { kReachable = 0, kUnreachable = 1, kAbsent = 2 };
 inline constexpr int kNumScenarios = 3;

@@ -1052,5 +1052,42 @@ TEST(TeamFlagChannelsTest, ShowTheTeammatesLastFlagsAndTheClockAfterThePockets) 
   for (int a = 0; a < 4; ++a) EXPECT_EQ(planes(a), (std::array<float, 3>{0, 0, 0}));
 }
 
+// env.observe_team_reading: one constant plane after the clock, the strongest latest reading
+// level among the agent's teammates (its own does not count).
+TEST(TeamReadingChannelTest, IsTheStrongestTeammateReadingWithoutTheAgentsOwn) {
+  config::EnvConfig cfg = SmallConfig(5, 3);
+  cfg.set_observe_team_flags(true);
+  cfg.set_observe_time(true);
+  cfg.set_observe_team_reading(true);
+  Board board = MustBoard(kCornerBoard, Scenario::kReachable, 1e9);
+  board.agents = {{0, 0}, {8, 8}, {7, 9}};  // two of them near the source, one far
+  auto state = MustState(cfg, board, 3);
+  ASSERT_EQ(state->game().actor_channels(), 13);
+  const std::vector<std::string> names = Game::ActorChannelNames(cfg);
+  EXPECT_EQ(names.back(), "team_best_reading");
+  EXPECT_EQ(Game::CriticChannelNames(cfg)[13], "source_local");
+  const auto plane = [&](int agent) {
+    const std::vector<float> p = Plane(Actor(*state, agent), 12, 5);
+    for (float x : p) EXPECT_EQ(x, p.front());
+    return p.front();
+  };
+  const auto level = [&](int agent) {  // the readings map at the agent's own cell
+    const Cell c = state->agent_cell(agent);
+    return Full(*state, agent)[kMapReadings * 100 + c.y * 10 + c.x];
+  };
+  for (int step = 0; step < 3; ++step) {
+    for (int a = 0; a < 3; ++a) {
+      float best = 0.0f;
+      for (int b = 0; b < 3; ++b)
+        if (b != a) best = std::max(best, level(b));
+      EXPECT_EQ(plane(a), best) << "agent " << a << " step " << step;
+    }
+    state->ApplyActions(std::vector<int>{kActionIdle, kActionIdle, kActionIdle});
+  }
+  // The far agent sees the strong reading of a teammate by the source, stronger than its own.
+  EXPECT_GT(plane(0), level(0));
+  EXPECT_GT(plane(0), 0.0f);
+}
+
 }  // namespace
 }  // namespace locus::env
