@@ -197,6 +197,24 @@ TEST(ModelForwardTest, ProbabilitiesRespectTheMask) {
   EXPECT_NE(r["greedy_action"], 2);
   EXPECT_TRUE(r.contains("value"));
   EXPECT_EQ(r["embedding"].size(), 16u);
+  EXPECT_FALSE(r.contains("estimate"));  // no estimate head, no estimator
+  // A separate estimator gives the estimate, from the same observation and embedding.
+  nn::PolicyNetSpec spec = model.actor->spec();
+  spec.heads = {nn::EstimateHead()};
+  model.estimator = std::make_unique<nn::PolicyNet<float>>(spec);
+  Rng rng(4);
+  model.estimator->Init(rng);
+  auto with = ModelForward(model, json{{"observations", {o}}});
+  ASSERT_TRUE(with.ok()) << with.status().ToString();
+  const json& e = (*with)["outputs"][0];
+  ASSERT_TRUE(e.contains("estimate"));
+  const std::vector<float> obs_in(obs, 0.25f);
+  std::vector<float> emb;
+  for (double x : r["embedding"]) emb.push_back(static_cast<float>(x));
+  model.estimator->Forward(obs_in.data(), emb.data(), 1);
+  EXPECT_NEAR(e["estimate"][0].get<double>(), model.estimator->head_output(0)[0], 1e-6);
+  EXPECT_NEAR(e["estimate"][1].get<double>(), model.estimator->head_output(0)[1], 1e-6);
+  EXPECT_EQ(e["probs"], r["probs"]);  // the actor is untouched
 }
 
 TEST(ModelForwardTest, BadInputNamesTheField) {
