@@ -10,16 +10,18 @@ out="${2:-${csv%.csv}.png}"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
 variants=$(tail -n +2 "$csv" | cut -d, -f1 | sort -u)
 plot=""
-for v in $variants; do
+color=0
+for v in $variants; do  # one colour per variant: train solid, validation dashed
+  color=$((color + 1))
   grep "^$v," "$csv" > "$tmp/$v.dat"
-  plot+="'$tmp/$v.dat' using 2:3 with lines lw 2 title '$v train', '$tmp/$v.dat' using 2:4 with lines dt 2 lw 2 title '$v validation', "
+  plot+="'$tmp/$v.dat' using 2:3 with lines lc $color lw 2 title '$v train', '$tmp/$v.dat' using 2:4 with lines lc $color dt 2 lw 2 title '$v validation', "
 done
 gnuplot <<GP
-set terminal pngcairo size 900,560 noenhanced
+set terminal pngcairo size 1200,600 noenhanced
 set output '$out'
 set datafile separator ','
 set title 'Estimator: MSE of the source position (fraction of the area) per epoch'
-set xlabel 'epoch'; set ylabel 'MSE'; set logscale y; set grid; set key top right
+set xlabel 'epoch'; set ylabel 'MSE'; set logscale y; set grid; set key outside right top
 plot ${plot%, }
 GP
 echo "$out"
