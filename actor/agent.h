@@ -29,7 +29,7 @@ class AgentPolicy {
   int64_t version() const { return version_; }
   const std::string& run_id() const { return run_id_; }
   // The model gives source estimates (an estimate head on the actor, or a separate estimator).
-  bool has_estimate_head() const { return bundle_.estimate_net() != nullptr; }
+  bool has_estimate_head() const { return estimate_head_ >= 0; }
   // One decision. A malformed observation gets action -1 and the reason in `error`.
   idl::AgentAction Decide(const idl::AgentObservation& observation);
 

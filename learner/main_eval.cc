@@ -238,12 +238,15 @@ int main(int argc, char** argv) {
     out["rendered"] = nlohmann::json::array();
     for (const auto& path : rendered) out["rendered"].push_back(path.string());
   }
-  if (model) {
-    const auto& greedy = static_cast<const locus::learner::GreedyModelPolicy&>(*policy);
-    out["decisions"] = greedy.decisions().ToJson();
-    const nlohmann::json where = greedy.localization().ToJson(env_config.cell_size_m());
-    if (!where.empty()) out["localization"] = where;
-  }
+  // The localization error at the right "unreachable" flags (models that estimate), or empty.
+  const nlohmann::json where =
+      model ? static_cast<const locus::learner::GreedyModelPolicy&>(*policy).localization().ToJson(
+                  env_config.cell_size_m())
+            : nlohmann::json::object();
+  if (model)
+    out["decisions"] =
+        static_cast<const locus::learner::GreedyModelPolicy&>(*policy).decisions().ToJson();
+  if (!where.empty()) out["localization"] = where;
   out["policy"] = policy->name();
   if (model) out["model"] = eval_model_path;
   out["seed"] = options.seed;
@@ -283,18 +286,13 @@ int main(int argc, char** argv) {
         total, share(d.chosen[0]), share(d.chosen[1]), share(d.chosen[2]), share(d.chosen[3]),
         d.idle_outweighed, d.chosen[1] > 0 ? 100.0 * d.idle_outweighed / d.chosen[1] : 0.0);
   }
-  if (model) {
-    const nlohmann::json where =
-        static_cast<const locus::learner::GreedyModelPolicy&>(*policy).localization().ToJson(
-            env_config.cell_size_m());
-    if (!where.empty())
-      std::cout << fmt::format(
-          "source estimate at {} right 'unreachable' flags: mean error {:.1f} m, median {:.1f} "
-          "m, 90% within {:.1f} m, {:.1f}% within one cell\n",
-          where["flags"].get<int64_t>(), where["mean_error_m"].get<double>(),
-          where["median_error_m"].get<double>(), where["p90_error_m"].get<double>(),
-          100.0 * where["within_one_cell"].get<double>());
-  }
+  if (!where.empty())
+    std::cout << fmt::format(
+        "source estimate at {} right 'unreachable' flags: mean error {:.1f} m, median {:.1f} "
+        "m, 90% within {:.1f} m, {:.1f}% within one cell\n",
+        where["flags"].get<int64_t>(), where["mean_error_m"].get<double>(),
+        where["median_error_m"].get<double>(), where["p90_error_m"].get<double>(),
+        100.0 * where["within_one_cell"].get<double>());
   if (!rendered.empty()) {
     std::cout << fmt::format("rendered {} files into {}:\n", rendered.size(), render_dir);
     for (const auto& path : rendered) std::cout << "  " << path.filename().string() << "\n";

@@ -102,10 +102,11 @@ void GreedyModelPolicy::Act(const env::State& state, std::span<int> actions) {
 }
 
 void GreedyModelPolicy::Localize(const env::State& state, std::span<const int> actions) {
-  nn::PolicyNet<float>* net = model_->estimate_net();
   const int n = state.num_agents();
   const auto flags = std::count(actions.begin(), actions.end(), env::kActionFlagUnreachable);
-  if (net == nullptr || 2 * flags <= n || state.scenario() != env::Scenario::kUnreachable) return;
+  if (2 * flags <= n || state.scenario() != env::Scenario::kUnreachable) return;
+  nn::PolicyNet<float>* net = model_->estimate_net();
+  if (net == nullptr) return;
   if (net != model_->actor.get()) net->Forward(obs_.data(), embedding_.data(), n);
   const float* e = net->head_output(net->head_index("estimate"));
   double x = 0, y = 0;

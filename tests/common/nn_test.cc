@@ -345,29 +345,25 @@ TEST(ModelFileTest, ASeparateEstimatorRoundTripsAndMustFitTheActor) {
   while (estimator < file.networks_size() && file.networks(estimator).name() != "estimator")
     ++estimator;
   ASSERT_LT(estimator, file.networks_size());
-  {
-    PolicyNetSpec two = SmallSpec();  // an action head beside the estimate
-    two.heads = {ActionHead(), EstimateHead()};
-    PolicyNet<float> wrong(two);
+  // The file with its estimator replaced by a network of `spec`, loaded.
+  const auto load_with = [&](const PolicyNetSpec& spec) {
+    PolicyNet<float> wrong(spec);
     wrong.Init(rng);
     model::ModelFile bad = file;
     *bad.mutable_networks(estimator) = ExportNetwork("estimator", wrong);
-    auto r = ModelBundle::FromFile(bad, "m.pb");
-    ASSERT_FALSE(r.ok());
-    EXPECT_THAT(r.status().message(), HasSubstr("the estimator needs exactly one head"));
-  }
-  {
-    PolicyNetSpec other = SmallSpec();  // another observation than the actor's
-    other.in_channels = 11;
-    other.heads = {EstimateHead()};
-    PolicyNet<float> wrong(other);
-    wrong.Init(rng);
-    model::ModelFile bad = file;
-    *bad.mutable_networks(estimator) = ExportNetwork("estimator", wrong);
-    auto r = ModelBundle::FromFile(bad, "m.pb");
-    ASSERT_FALSE(r.ok());
-    EXPECT_THAT(r.status().message(), HasSubstr("does not match the actor"));
-  }
+    return ModelBundle::FromFile(bad, "m.pb");
+  };
+  PolicyNetSpec two = SmallSpec();  // an action head beside the estimate
+  two.heads = {ActionHead(), EstimateHead()};
+  auto r = load_with(two);
+  ASSERT_FALSE(r.ok());
+  EXPECT_THAT(r.status().message(), HasSubstr("the estimator needs exactly one head"));
+  PolicyNetSpec other = SmallSpec();  // another observation than the actor's
+  other.in_channels = 11;
+  other.heads = {EstimateHead()};
+  r = load_with(other);
+  ASSERT_FALSE(r.ok());
+  EXPECT_THAT(r.status().message(), HasSubstr("does not match the actor"));
 }
 
 TEST(ModelFileTest, APocketDecoderRoundTripsWithItsTwoOutputMaps) {
