@@ -98,6 +98,13 @@ function(locus_warnings target)
   target_compile_options(${target} PRIVATE "$<$<COMPILE_LANGUAGE:CXX>:${LOCUS_WARNINGS}>")
 endfunction()
 
+# Unity builds: both presets set CMAKE_UNITY_BUILD, so each target compiles its sources in
+# batches of 8 per translation unit and parses the heavy headers (Fast DDS, Protobuf, Eigen,
+# GoogleTest) once per batch instead of once per file. On the 2-core CI machine's kind, from
+# scratch: the release build 419 s -> 265 s, the sanitizer build 654 s -> 400 s. So a source's
+# file-local names (anonymous namespaces) must not clash with another source's of the same
+# target; helpers shared by tests live in headers (tests/process_util.h, tests/env/...).
+# -DCMAKE_UNITY_BUILD=OFF compiles file by file (faster to rebuild one changed file).
 # Precompiled headers: CLI11, nlohmann/json, Eigen, spdlog, fmt, the standard library and the
 # generated config schema cost 1-10 s each to parse. One precompiled header of them serves the
 # programs (the mains and locus-bench) and one, with GoogleTest, the learner and distributed test

@@ -109,6 +109,9 @@ std::vector<std::string> Game::ActorChannelNames(const config::EnvConfig& config
     names.insert(names.end(), {"flags_no_target", "flags_unreachable"});
   if (config.observe_time()) names.push_back("time");
   if (config.observe_team_reading()) names.push_back("team_best_reading");
+  if (config.observe_source_belief())
+    names.insert(names.end(),
+                 {"belief_local", "belief_global", "belief_absent", "belief_unreachable"});
   LOCUS_CHECK(names.size() == static_cast<size_t>(ActorChannels(config)));
   return names;
 }

@@ -30,6 +30,7 @@
 //   observe_team_flags     bool    false    two more actor planes: teammates' last flags
 //   observe_time           bool    false    one more actor plane: step / max_steps
 //   observe_team_reading   bool    false    one more actor plane: the teammates' strongest reading
+//   observe_source_belief  bool    false    four more actor channels: the posterior of the source
 #pragma once
 
 #include <memory>
@@ -60,7 +61,8 @@ class Game {
   const std::vector<double>& strengths() const { return strengths_; }
 
   // Channels of ObservationTensor (9; 2 more with env.observe_pockets, 2 more with
-  // env.observe_team_flags, 1 more with env.observe_time, 1 more with env.observe_team_reading)
+  // env.observe_team_flags, 1 more with env.observe_time, 1 more with env.observe_team_reading,
+  // 4 more with env.observe_source_belief)
   // and CriticObservationTensor (2 more:
   // source_local, source_global; 4 more after those with env.critic_state_channels).
   int actor_channels() const { return ActorChannels(config_); }
@@ -69,7 +71,8 @@ class Game {
     return kActorChannels + (config.observe_pockets() ? kPocketChannels : 0) +
            (config.observe_team_flags() ? kTeamFlagChannels : 0) +
            (config.observe_time() ? kTimeChannels : 0) +
-           (config.observe_team_reading() ? kTeamReadingChannels : 0);
+           (config.observe_team_reading() ? kTeamReadingChannels : 0) +
+           (config.observe_source_belief() ? kBeliefChannels : 0);
   }
   static int CriticChannels(const config::EnvConfig& config) {
     return ActorChannels(config) + 2 + (config.critic_state_channels() ? kCriticStateChannels : 0);

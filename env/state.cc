@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "common/check.h"
 #include "env/grid.h"
@@ -24,9 +25,26 @@ State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
   visits_global_.resize(nn);
   readings_global_.resize(nn);
   source_global_.resize(nn);
-  if (game_->config().observe_pockets()) {
+  if (game_->config().observe_pockets() || game_->config().observe_source_belief()) {
     pockets_.resize(cells);
     pockets_global_.resize(nn);
+  }
+  if (game_->config().observe_source_belief()) {
+    const auto& cfg = game_->config();
+    if (cfg.has_strength_range()) {
+      const double lo = std::log(cfg.strength_range().min());
+      const double hi = std::log(cfg.strength_range().max());
+      constexpr int kPoints = 8;
+      for (int j = 0; j < kPoints; ++j)
+        belief_strengths_.push_back(std::exp(lo + (hi - lo) * (j + 0.5) / kPoints));
+    } else {
+      belief_strengths_ = game_->strengths();
+    }
+    belief_loglik_.resize(belief_strengths_.size() * cells);
+    belief_region_.resize(cells);
+    belief_post_.resize(cells);
+    belief_.resize(cells);
+    belief_global_.resize(nn);
   }
   scratch_.resize(static_cast<size_t>(game_->window()) * game_->width());
   if (game_->config().readings_above_background()) {
@@ -95,6 +113,12 @@ void State::StartEpisode() {
               generator_scratch_.stack);
     Downsample(pockets_, 1.0f, pockets_global_.data());
   }
+  if (!belief_region_.empty()) {
+    for (int i = 0; i < cells; ++i)
+      belief_region_[i] = board_.obstacle[i] ? 0 : (pockets_[i] > 0.0f ? 2 : 1);
+    std::fill(belief_loglik_.begin(), belief_loglik_.end(), 0.0);
+    belief_absent_loglik_ = 0.0;
+  }
   // The agents take a first reading where they start, so the first observation has data.
   TakeReadings();
   min_dist_ = MinDistance();
@@ -125,6 +149,7 @@ void State::TakeReadings(const uint8_t* moved) {
     const Cell c = agents_[a];
     const int64_t cpm = rng_.Poisson(MeanReading(c));
     last_reading_[a] = cpm;
+    if (!belief_region_.empty()) AddReadingToBelief(c, cpm);
     const int i = Index(c);
     const double level = (std::log1p(static_cast<double>(cpm)) - log_background_) * inv_log_ref_;
     readings_[i] = static_cast<float>(std::clamp(level, 0.0, 1.0));
@@ -186,6 +211,7 @@ void State::UpdateGlobalMaps() {
       for (int j = 0; j < n; ++j) agents_global_[i * n + j] += wy * game_->col_weight(j, c.x);
     }
   }
+  if (!belief_region_.empty()) UpdateBelief();
 }
 
 bool State::IsLegal(int agent, int action) const {
@@ -315,7 +341,7 @@ void State::WriteActorChannels(int agent, float* out) const {
   std::copy(visits_global_.begin(), visits_global_.end(), visits_global);
   std::copy(readings_global_.begin(), readings_global_.end(), readings_global);
   float* plane = out + kActorChannels * nn;
-  if (!pockets_.empty()) {
+  if (game_->config().observe_pockets()) {
     WritePocketChannels(c, plane);
     plane += kPocketChannels * nn;
   }
@@ -340,6 +366,111 @@ void State::WriteActorChannels(int agent, float* out) const {
       if (b != agent) best = std::max(best, readings_[Index(agents_[b])]);
     fill(best);
   }
+  if (!belief_region_.empty()) WriteBeliefChannels(c, plane);
+}
+
+void State::AddReadingToBelief(Cell at, int64_t cpm) {
+  const auto& cfg = game_->config();
+  const int w = game_->width(), cells = game_->num_cells();
+  const GridView grid(game_->height(), w, board_.obstacle);
+  const double k = static_cast<double>(cpm), b = cfg.background_cpm();
+  const double d_min2 = cfg.min_distance_m() * cfg.min_distance_m();
+  const double cell2 = cfg.cell_size_m() * cfg.cell_size_m();
+  const size_t n_strengths = belief_strengths_.size();
+  belief_absent_loglik_ += k * std::log(b) - b;
+  for (int i = 0; i < cells; ++i) {
+    if (belief_region_[i] == 0) continue;
+    const Cell c{i % w, i / w};
+    const double dx = c.x - at.x, dy = c.y - at.y;
+    const double r2 = std::max(cell2 * (dx * dx + dy * dy), d_min2);
+    // The same mean reading as MeanReading's for a source of strength S at c: lambda = B + S g.
+    const double g =
+        cfg.detector_k() * std::exp(-cfg.attenuation_mu() * ObstaclesOnSegment(grid, at, c)) / r2;
+    double* loglik = belief_loglik_.data() + i;
+    for (size_t j = 0; j < n_strengths; ++j) {
+      const double lambda = b + belief_strengths_[j] * g;
+      loglik[j * cells] += k * std::log(lambda) - lambda;
+    }
+  }
+}
+
+void State::UpdateBelief() {
+  const auto& weights = game_->config().scenario_weights();
+  const int cells = game_->num_cells();
+  const size_t n_strengths = belief_strengths_.size();
+  int n_reachable = 0, n_pocket = 0;
+  for (int i = 0; i < cells; ++i) {
+    if (belief_region_[i] == 1 && visits_[i] == 0) ++n_reachable;
+    if (belief_region_[i] == 2) ++n_pocket;
+  }
+  constexpr double kNone = -std::numeric_limits<double>::infinity();
+  // Log prior of one (cell, strength) hypothesis in each region; an unreachable source needs a
+  // pocket, a reachable one is not on a cell an agent has stood on (the episode would have ended).
+  const auto log_prior = [&](double weight, int count) {
+    return weight > 0.0 && count > 0 ? std::log(weight / (static_cast<double>(count) * n_strengths))
+                                     : kNone;
+  };
+  const double prior_reachable = log_prior(weights.reachable(), n_reachable);
+  const double prior_pocket = log_prior(weights.unreachable(), n_pocket);
+  const double log_absent =
+      weights.absent() > 0.0 ? std::log(weights.absent()) + belief_absent_loglik_ : kNone;
+  double best_cell = kNone;
+  for (int i = 0; i < cells; ++i) {
+    const double prior = belief_region_[i] == 2                      ? prior_pocket
+                         : belief_region_[i] == 1 && visits_[i] == 0 ? prior_reachable
+                                                                     : kNone;
+    double value = kNone;
+    if (prior != kNone) {
+      const double* loglik = belief_loglik_.data() + i;
+      double top = kNone;
+      for (size_t j = 0; j < n_strengths; ++j) top = std::max(top, loglik[j * cells]);
+      double sum = 0.0;
+      for (size_t j = 0; j < n_strengths; ++j) sum += std::exp(loglik[j * cells] - top);
+      value = prior + top + std::log(sum);
+    }
+    belief_post_[i] = value;
+    best_cell = std::max(best_cell, value);
+  }
+  const double best = std::max(best_cell, log_absent);
+  if (best == kNone) {  // no hypothesis has weight: nothing to believe
+    std::fill(belief_.begin(), belief_.end(), 0.0f);
+    std::fill(belief_global_.begin(), belief_global_.end(), 0.0f);
+    belief_absent_ = belief_unreachable_ = 0.0f;
+    return;
+  }
+  double total = log_absent == kNone ? 0.0 : std::exp(log_absent - best), pocket = 0.0;
+  for (int i = 0; i < cells; ++i) {
+    const double value = belief_post_[i];
+    if (value == kNone) {
+      belief_[i] = 0.0f;
+      continue;
+    }
+    const double p = std::exp(value - best);
+    total += p;
+    if (belief_region_[i] == 2) pocket += p;
+    // The map's shape whatever the mass of "no source": scaled to its own peak.
+    belief_[i] = static_cast<float>(std::exp(value - best_cell));
+  }
+  belief_absent_ =
+      log_absent == kNone ? 0.0f : static_cast<float>(std::exp(log_absent - best) / total);
+  belief_unreachable_ = static_cast<float>(pocket / total);
+  Downsample(belief_, 1.0f, belief_global_.data());
+}
+
+void State::WriteBeliefChannels(Cell c, float* out) const {
+  const int n = game_->window(), r = n / 2, nn = n * n;
+  const int w = game_->width(), h = game_->height();
+  for (int a = 0; a < n; ++a) {
+    const int y = c.y - r + a;
+    for (int b = 0; b < n; ++b) {
+      const int x = c.x - r + b;
+      const bool on_grid = y >= 0 && y < h && x >= 0 && x < w;
+      out[a * n + b] = on_grid ? belief_[y * w + x] : 0.0f;
+    }
+  }
+  std::copy(belief_global_.begin(), belief_global_.end(), out + nn);
+  std::fill(out + 2 * nn, out + 3 * nn, belief_absent_);
+  std::fill(out + 3 * nn, out + 4 * nn, belief_unreachable_);
 }
 
 void State::WritePocketChannels(Cell c, float* out) const {

@@ -100,6 +100,14 @@ class State {
   void WriteActorChannels(int agent, float* out) const;
   // pockets_local, pockets_global of an agent at `c` into out[0 .. 2 n n).
   void WritePocketChannels(Cell c, float* out) const;
+  // env.observe_source_belief: adds the log-likelihood of `agent`'s latest reading (`cpm` at its
+  // cell) under every hypothesis (a source of each strength at each free cell, no source).
+  void AddReadingToBelief(Cell at, int64_t cpm);
+  // The posterior from the log-likelihoods and the generator's prior: belief_, belief_global_,
+  // belief_absent_, belief_unreachable_.
+  void UpdateBelief();
+  // belief_local, belief_global of an agent at `c` and the two constant planes into out.
+  void WriteBeliefChannels(Cell c, float* out) const;
 
   std::shared_ptr<const Game> game_;
   Board board_;
@@ -123,6 +131,17 @@ class State {
   std::vector<float> source_global_;
   // env.observe_pockets only: the layout's pocket map (h w) and its resampled n x n map.
   std::vector<float> pockets_, pockets_global_;
+  // env.observe_source_belief only: the strengths the belief weighs (the game's set, or 8
+  // log-spaced points of strength_range), the summed log-likelihood k log(lambda) - lambda of
+  // every reading of the episode for a source of strength j at cell c (j * cells + c) and for no
+  // source, the layout's regions (1 = the largest free region, 2 = a pocket, 0 = an obstacle),
+  // and the posterior: per cell scaled to a peak of 1, resampled, P(no source), P(in a pocket).
+  std::vector<double> belief_strengths_, belief_loglik_;
+  double belief_absent_loglik_ = 0.0;
+  std::vector<uint8_t> belief_region_;
+  std::vector<double> belief_post_;
+  std::vector<float> belief_, belief_global_;
+  float belief_absent_ = 0.0f, belief_unreachable_ = 0.0f;
   std::vector<float> scratch_;  // n x w, resampling intermediate
   double inv_log_ref_ = 0.0;
   double log_background_ = 0.0;   // log(1+B) with env.readings_above_background, else 0

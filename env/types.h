@@ -60,6 +60,9 @@ inline constexpr int kCriticStateChannels = 4;
 inline constexpr int kTeamFlagChannels = 2;
 inline constexpr int kTimeChannels = 1;
 inline constexpr int kTeamReadingChannels = 1;
+// With env.observe_source_belief four more after those: belief_local, belief_global,
+// belief_absent, belief_unreachable (State::UpdateBelief).
+inline constexpr int kBeliefChannels = 4;
 
 enum class Scenario : uint8_t { kReachable = 0, kUnreachable = 1, kAbsent = 2 };
 inline constexpr int kNumScenarios = 3;

@@ -8,13 +8,6 @@
 #include "idl/topics.h"
 
 namespace locus::learner {
-namespace {
-
-double Seconds(std::chrono::steady_clock::duration d) {
-  return std::chrono::duration<double>(d).count();
-}
-
-}  // namespace
 
 ChunkIngest::ChunkIngest(spdlog::logger* log, const config::LocusConfig& config,
                          ChunkExpectation expect, int first_update_actors)

@@ -34,6 +34,11 @@
 
 namespace locus::learner {
 
+// A steady-clock duration in seconds (the ingest's and the distributed learner's timers).
+inline double Seconds(std::chrono::steady_clock::duration d) {
+  return std::chrono::duration<double>(d).count();
+}
+
 class ChunkIngest {
  public:
   using Clock = std::chrono::steady_clock;

@@ -17,10 +17,6 @@ namespace {
 
 using Clock = ChunkIngest::Clock;
 
-double Seconds(std::chrono::steady_clock::duration d) {
-  return std::chrono::duration<double>(d).count();
-}
-
 // The locus-actor next to this program.
 std::string DefaultActorBinary() {
   std::error_code ec;

@@ -65,6 +65,13 @@ inline Child Spawn(const std::vector<std::string>& args, const fs::path& dir,
 }
 
 // Polls `done` until it holds (true) or `timeout` passes (false).
+// How often `what` occurs in `text` (overlaps counted).
+inline int CountOccurrences(const std::string& text, const std::string& what) {
+  int n = 0;
+  for (size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
 inline bool WaitFor(const std::function<bool()>& done, std::chrono::duration<double> timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   while (!done()) {

@@ -4,8 +4,11 @@ add_executable(locus-bench locus_bench.cc bench_nn.cc bench_train.cc bench_trans
                            alloc_counter.cc)
 locus_warnings(locus-bench)
 locus_pch(locus-bench programs)
-# It replaces operator new and delete: no precompiled standard library in it.
-set_source_files_properties(alloc_counter.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+# It replaces operator new and delete: no precompiled standard library in it, and a translation
+# unit of its own (in a unity batch the compiler sees its operator new beside other sources'
+# frees and warns of a mismatch).
+set_source_files_properties(alloc_counter.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON
+                                                        SKIP_UNITY_BUILD_INCLUSION ON)
 target_link_libraries(locus-bench PRIVATE locus_cpu_check locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
   nlohmann_json::nlohmann_json)
 # `transport` spawns actors for its end-to-end case.

@@ -38,7 +38,7 @@ void ExpectGradient(std::vector<double>& x, const std::vector<double>& analytic,
   SUCCEED() << what << " worst relative error " << worst;
 }
 
-std::vector<double> Random(size_t n, Rng& rng, double scale = 1.0) {
+std::vector<double> RandomDoubles(size_t n, Rng& rng, double scale = 1.0) {
   std::vector<double> v(n);
   for (double& x : v) x = scale * rng.Normal();
   return v;
@@ -47,11 +47,11 @@ std::vector<double> Random(size_t n, Rng& rng, double scale = 1.0) {
 // Checks a layer: loss = sum(out * weights), gradients w.r.t. input and parameters.
 void CheckLayer(Layer<double>& layer, int batch, Rng& rng, const char* what) {
   const size_t in_n = batch * layer.in_shape().size(), out_n = batch * layer.out_shape().size();
-  std::vector<double> params = Random(layer.num_params(), rng, 0.5);
+  std::vector<double> params = RandomDoubles(layer.num_params(), rng, 0.5);
   std::vector<double> grads(params.size(), 0.0);
   layer.Bind(params.data(), grads.data());
-  std::vector<double> x = Random(in_n, rng);
-  const std::vector<double> w = Random(out_n, rng);
+  std::vector<double> x = RandomDoubles(in_n, rng);
+  const std::vector<double> w = RandomDoubles(out_n, rng);
   std::vector<double> out(out_n), d_in(in_n);
   auto loss = [&] {
     layer.Forward(x.data(), out.data(), batch);
@@ -123,7 +123,7 @@ TEST(GradientTest, FlattenAndReshape) {
 
 TEST(GradientTest, MseLoss) {
   Rng rng(9);
-  std::vector<double> p = Random(12, rng), t = Random(12, rng), d(12), scratch(12);
+  std::vector<double> p = RandomDoubles(12, rng), t = RandomDoubles(12, rng), d(12), scratch(12);
   MseLoss(p.data(), t.data(), 12, d.data());
   ExpectGradient(
       p, d, [&] { return MseLoss(p.data(), t.data(), 12, scratch.data()); }, "mse");
@@ -131,7 +131,7 @@ TEST(GradientTest, MseLoss) {
 
 TEST(GradientTest, BceWithLogits) {
   Rng rng(10);
-  std::vector<double> z = Random(12, rng, 3.0), t(12), d(12), scratch(12);
+  std::vector<double> z = RandomDoubles(12, rng, 3.0), t(12), d(12), scratch(12);
   for (size_t i = 0; i < t.size(); ++i) t[i] = rng.Uniform();
   BceWithLogitsLoss(z.data(), t.data(), 12, d.data());
   ExpectGradient(
@@ -142,11 +142,11 @@ TEST(GradientTest, PpoLossAllTerms) {
   for (bool clip_value : {false, true}) {
     Rng rng(11);
     const int n = 16, k = 11;
-    std::vector<double> logits = Random(n * k, rng), values = Random(n, rng);
+    std::vector<double> logits = RandomDoubles(n * k, rng), values = RandomDoubles(n, rng);
     std::vector<uint8_t> masks(n * k, 1);
     std::vector<int32_t> taken(n);
-    std::vector<double> old_logp(n), adv = Random(n, rng), ret = Random(n, rng),
-                                     old_v = Random(n, rng);
+    std::vector<double> old_logp(n), adv = RandomDoubles(n, rng), ret = RandomDoubles(n, rng),
+                                     old_v = RandomDoubles(n, rng);
     std::vector<double> logp(n * k);
     for (int i = 0; i < n; ++i) {
       masks[i * k + (i % 8)] = 0;
@@ -187,8 +187,9 @@ TEST(GradientTest, PolicyNetEndToEnd) {
   net.Init(rng);
   for (double& p : net.params()) p += 0.1 * rng.Normal();  // non-zero biases
   const int batch = 3;
-  std::vector<double> obs = Random(batch * net.obs_size(), rng), emb = Random(batch * 4, rng);
-  const std::vector<double> w0 = Random(batch * 4, rng), w1 = Random(batch, rng);
+  std::vector<double> obs = RandomDoubles(batch * net.obs_size(), rng),
+                      emb = RandomDoubles(batch * 4, rng);
+  const std::vector<double> w0 = RandomDoubles(batch * 4, rng), w1 = RandomDoubles(batch, rng);
   auto loss = [&] {
     net.Forward(obs.data(), emb.data(), batch);
     double s = 0.0;
@@ -224,7 +225,7 @@ TEST(GradientTest, FrozenTrunkLeavesTrunkGradientsZero) {
   net.Init(rng);
   net.SetTrunkFrozen(true);
   net.SetHeadFrozen(0, true);
-  std::vector<double> obs = Random(2 * net.obs_size(), rng), w = Random(4, rng);
+  std::vector<double> obs = RandomDoubles(2 * net.obs_size(), rng), w = RandomDoubles(4, rng);
   net.ZeroGrad();
   net.Forward(obs.data(), nullptr, 2);
   const double* d[] = {nullptr, w.data()};

@@ -16,6 +16,7 @@
 #include "common/rng.h"
 #include "idl/topics.h"
 #include "tests/dist/test_buffers.h"
+#include "tests/process_util.h"
 
 namespace locus::learner {
 namespace {
@@ -26,8 +27,8 @@ using Clock = ChunkIngest::Clock;
 // rollout's worth is 8 env steps, two chunks.
 constexpr int kSteps = 4, kStreams = 2;
 
-idl::TrajectoryChunk MakeChunk(uint32_t actor, uint64_t seq, int64_t version,
-                               const std::string& run_id = "run-a") {
+idl::TrajectoryChunk MakeIngestChunk(uint32_t actor, uint64_t seq, int64_t version,
+                                     const std::string& run_id = "run-a") {
   idl::TrajectoryChunk c;
   actor::ToChunk(locus::testing::MakeBuffer(kSteps, kStreams, actor * 1000 + seq), {},
                  actor::ChunkMeta{actor, run_id, seq, version}, &c);
@@ -46,12 +47,6 @@ idl::ActorHeartbeat MakeHeartbeat(uint32_t actor, const std::string& run_id = "r
 
 Clock::duration Secs(double s) {
   return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
-}
-
-int Count(const std::string& text, const std::string& what) {
-  int n = 0;
-  for (size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
-  return n;
 }
 
 class ChunkIngestTest : public ::testing::Test {
@@ -87,25 +82,27 @@ class ChunkIngestTest : public ::testing::Test {
 TEST_F(ChunkIngestTest, AnotherRunsChunkIsRejectedAsRunIdAndKeepsNoActorLive) {
   ChunkIngest ingest = Make(config::SYNC);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0, "run-b"), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 0, "run-b"), t0_);
   EXPECT_EQ(ingest.rejected(ChunkReject::kRunId), 1);
   EXPECT_EQ(ingest.rejected(), 1);
   EXPECT_EQ(ingest.pending_chunks(), 0);
   EXPECT_EQ(ingest.live_actors(), 0);
   EXPECT_FALSE(ingest.Ready(t0_ + Secs(100)));
-  EXPECT_EQ(Count(logged_.str(), "rejected chunk from actor 1 (seq 0, policy v0): run_id:"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(
+                logged_.str(), "rejected chunk from actor 1 (seq 0, policy v0): run_id:"),
+            1);
 }
 
 TEST_F(ChunkIngestTest, MalformedChunksAreRejectedByReason) {
   ChunkIngest ingest = Make(config::SYNC);
   ingest.BeginCollect(0, t0_);
-  idl::TrajectoryChunk nan = MakeChunk(1, 0, 0);
+  idl::TrajectoryChunk nan = MakeIngestChunk(1, 0, 0);
   nan.rewards()[3] = std::numeric_limits<float>::quiet_NaN();
   ingest.Accept(nan, t0_);
-  idl::TrajectoryChunk shape = MakeChunk(1, 0, 0);
+  idl::TrajectoryChunk shape = MakeIngestChunk(1, 0, 0);
   shape.steps(kSteps + 1);
   ingest.Accept(shape, t0_);
-  idl::TrajectoryChunk masked = MakeChunk(1, 0, 0);
+  idl::TrajectoryChunk masked = MakeIngestChunk(1, 0, 0);
   masked.taken()[2] = 1;
   ingest.Accept(masked, t0_);
   EXPECT_EQ(ingest.rejected(ChunkReject::kNonFinite), 1);
@@ -114,7 +111,7 @@ TEST_F(ChunkIngestTest, MalformedChunksAreRejectedByReason) {
   EXPECT_EQ(ingest.rejected(), 3);
   EXPECT_EQ(ingest.pending_chunks(), 0);
   // A rejected chunk does not take its actor's sequence number: seq 0 is still the first.
-  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_);
   EXPECT_EQ(ingest.pending_chunks(), 1);
   EXPECT_EQ(ingest.rejected(), 3);
 }
@@ -122,17 +119,17 @@ TEST_F(ChunkIngestTest, MalformedChunksAreRejectedByReason) {
 TEST_F(ChunkIngestTest, RejectLogsAreRateLimitedPerReason) {
   ChunkIngest ingest = Make(config::SYNC);
   ingest.BeginCollect(0, t0_);
-  for (int i = 0; i < 100; ++i) ingest.Accept(MakeChunk(1, 0, 0, "run-b"), t0_);
+  for (int i = 0; i < 100; ++i) ingest.Accept(MakeIngestChunk(1, 0, 0, "run-b"), t0_);
   EXPECT_EQ(ingest.rejected(ChunkReject::kRunId), 100);
   // The first five, then every hundredth.
-  EXPECT_EQ(Count(logged_.str(), "rejected chunk from actor 1"), 6);
-  EXPECT_EQ(Count(logged_.str(), "(100 of this kind so far)"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "rejected chunk from actor 1"), 6);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "(100 of this kind so far)"), 1);
 }
 
 TEST_F(ChunkIngestTest, SequenceZeroRestartsAnActor) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 100);
   ingest.BeginCollect(0, t0_);
-  for (uint64_t seq : {0, 1, 2, 0, 1}) ingest.Accept(MakeChunk(1, seq, 0), t0_);
+  for (uint64_t seq : {0, 1, 2, 0, 1}) ingest.Accept(MakeIngestChunk(1, seq, 0), t0_);
   EXPECT_EQ(ingest.pending_chunks(), 5);
   EXPECT_EQ(ingest.rejected(), 0);
   EXPECT_EQ(ingest.lost(), 0);
@@ -141,67 +138,74 @@ TEST_F(ChunkIngestTest, SequenceZeroRestartsAnActor) {
 TEST_F(ChunkIngestTest, ALowerSequenceNumberIsRejectedOutOfOrderAndARepeatIsADuplicate) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 100);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_);
-  ingest.Accept(MakeChunk(1, 1, 0), t0_);
-  ingest.Accept(MakeChunk(1, 1, 0), t0_);  // repeated: a retransmission, dropped
-  ingest.Accept(MakeChunk(1, 2, 0), t0_);
-  ingest.Accept(MakeChunk(1, 1, 0), t0_);  // lower
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 1, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 1, 0), t0_);  // repeated: a retransmission, dropped
+  ingest.Accept(MakeIngestChunk(1, 2, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 1, 0), t0_);  // lower
   EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 1);
   EXPECT_EQ(ingest.duplicates(), 1);
   EXPECT_EQ(ingest.pending_chunks(), 3);
-  EXPECT_EQ(Count(logged_.str(), "out_of_order: chunk_seq 1 after 2"), 1);
-  EXPECT_EQ(Count(logged_.str(), "chunk 1 arrived again (a retransmission)"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "out_of_order: chunk_seq 1 after 2"),
+            1);
+  EXPECT_EQ(
+      locus::testing::CountOccurrences(logged_.str(), "chunk 1 arrived again (a retransmission)"),
+      1);
   EXPECT_THAT(ingest.Summary(),
               ::testing::HasSubstr("lost 0; duplicates 1; rejected: out_of_order 1"));
   // Another actor's numbers are its own.
-  ingest.Accept(MakeChunk(2, 1, 0), t0_);
+  ingest.Accept(MakeIngestChunk(2, 1, 0), t0_);
   EXPECT_EQ(ingest.rejected(), 1);
 }
 
 TEST_F(ChunkIngestTest, AWriterThatClaimsAnotherActorsIdCannotPutItsChunksOutOfOrder) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 100);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_, "writer-a");
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_, "writer-a");
   // A forger says it is actor 1 and jumps far ahead in its sequence numbers.
-  ingest.Accept(MakeChunk(1, 1000, 0), t0_, "writer-forged");
+  ingest.Accept(MakeIngestChunk(1, 1000, 0), t0_, "writer-forged");
   // The real actor 1 goes on from its own numbers: nothing rejected, nothing lost.
-  ingest.Accept(MakeChunk(1, 1, 0), t0_, "writer-a");
-  ingest.Accept(MakeChunk(1, 2, 0), t0_, "writer-a");
+  ingest.Accept(MakeIngestChunk(1, 1, 0), t0_, "writer-a");
+  ingest.Accept(MakeIngestChunk(1, 2, 0), t0_, "writer-a");
   EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 0);
   EXPECT_EQ(ingest.lost(), 0);
   EXPECT_EQ(ingest.pending_chunks(), 4);
   // Keyed by actor id alone (no writer identity), the forger would have: 1 and 2 out of order.
   ChunkIngest by_id = Make(config::ASYNC, 0, 100);
   by_id.BeginCollect(0, t0_);
-  for (uint64_t seq : {0, 1000, 1, 2}) by_id.Accept(MakeChunk(1, seq, 0), t0_);
+  for (uint64_t seq : {0, 1000, 1, 2}) by_id.Accept(MakeIngestChunk(1, seq, 0), t0_);
   EXPECT_EQ(by_id.rejected(ChunkReject::kOutOfOrder), 2);
 }
 
 TEST_F(ChunkIngestTest, SequenceGapCountsLostChunks) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 100);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_);
-  ingest.Accept(MakeChunk(1, 4, 0), t0_);
-  ingest.Accept(MakeChunk(1, 6, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 4, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 6, 0), t0_);
   EXPECT_EQ(ingest.lost(), 4);
   EXPECT_EQ(ingest.pending_chunks(), 3);  // the chunks after a gap are still good
-  EXPECT_EQ(Count(logged_.str(), "actor 1: chunks 1..3 never arrived"), 1);
-  EXPECT_EQ(Count(logged_.str(), "actor 1: chunks 5..5 never arrived"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "actor 1: chunks 1..3 never arrived"),
+            1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "actor 1: chunks 5..5 never arrived"),
+            1);
   EXPECT_NE(ingest.Summary().find("lost 4"), std::string::npos) << ingest.Summary();
 }
 
 TEST_F(ChunkIngestTest, FutureVersionIsRejectedButItsActorIsHeardOf) {
   ChunkIngest ingest = Make(config::ASYNC);
   ingest.BeginCollect(5, t0_);
-  ingest.Accept(MakeChunk(1, 0, 6), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 6), t0_);
   EXPECT_EQ(ingest.rejected(ChunkReject::kFutureVersion), 1);
   EXPECT_EQ(ingest.pending_chunks(), 0);
   EXPECT_EQ(ingest.live_actors(), 1);
-  EXPECT_EQ(Count(logged_.str(), "policy v6 is newer than the learner's v5"), 1);
+  EXPECT_EQ(
+      locus::testing::CountOccurrences(logged_.str(), "policy v6 is newer than the learner's v5"),
+      1);
   // Its sequence number counted: the same number again is a duplicate, a lower one out of order.
-  ingest.Accept(MakeChunk(1, 2, 5), t0_);
-  ingest.Accept(MakeChunk(1, 2, 5), t0_);
-  ingest.Accept(MakeChunk(1, 1, 5), t0_);
+  ingest.Accept(MakeIngestChunk(1, 2, 5), t0_);
+  ingest.Accept(MakeIngestChunk(1, 2, 5), t0_);
+  ingest.Accept(MakeIngestChunk(1, 1, 5), t0_);
   EXPECT_EQ(ingest.duplicates(), 1);
   EXPECT_EQ(ingest.rejected(ChunkReject::kOutOfOrder), 1);
 }
@@ -210,12 +214,12 @@ TEST_F(ChunkIngestTest, SyncCountsAnOlderVersionAsStaleAndDoesNotUseIt) {
   ChunkIngest ingest = Make(config::SYNC);
   ingest.Heartbeat(MakeHeartbeat(1), t0_);
   ingest.BeginCollect(5, t0_);
-  ingest.Accept(MakeChunk(1, 0, 4), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 4), t0_);
   EXPECT_EQ(ingest.stale(), 1);
   EXPECT_EQ(ingest.rejected(), 0);
   EXPECT_EQ(ingest.pending_chunks(), 0);
   EXPECT_FALSE(ingest.Ready(t0_));
-  ingest.Accept(MakeChunk(1, 1, 5), t0_);
+  ingest.Accept(MakeIngestChunk(1, 1, 5), t0_);
   ASSERT_TRUE(ingest.Ready(t0_));
   CollectStats stats;
   ingest.Take(out_, episodes_, stats);
@@ -227,12 +231,12 @@ TEST_F(ChunkIngestTest, SyncCountsAnOlderVersionAsStaleAndDoesNotUseIt) {
 TEST_F(ChunkIngestTest, AsyncCountsAVersionBeyondTheLagAsStaleAndUsesTheRest) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 1);
   ingest.BeginCollect(5, t0_);
-  ingest.Accept(MakeChunk(1, 0, 3), t0_);  // lag 2 > 1
-  ingest.Accept(MakeChunk(1, 1, 4), t0_);  // lag 1
+  ingest.Accept(MakeIngestChunk(1, 0, 3), t0_);  // lag 2 > 1
+  ingest.Accept(MakeIngestChunk(1, 1, 4), t0_);  // lag 1
   EXPECT_EQ(ingest.stale(), 1);
   EXPECT_EQ(ingest.pending_chunks(), 1);
   EXPECT_FALSE(ingest.Ready(t0_));  // 4 of 8 env steps
-  ingest.Accept(MakeChunk(2, 0, 5), t0_);
+  ingest.Accept(MakeIngestChunk(2, 0, 5), t0_);
   ASSERT_TRUE(ingest.Ready(t0_));
   CollectStats stats;
   ingest.Take(out_, episodes_, stats);
@@ -248,9 +252,9 @@ TEST_F(ChunkIngestTest, AsyncCountsAVersionBeyondTheLagAsStaleAndUsesTheRest) {
 TEST_F(ChunkIngestTest, AsyncDropsPendingChunksThatAgedPastTheLag) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 1);
   ingest.BeginCollect(5, t0_);
-  ingest.Accept(MakeChunk(1, 0, 4), t0_);
-  ingest.Accept(MakeChunk(1, 1, 5), t0_);
-  ingest.Accept(MakeChunk(1, 2, 5), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 4), t0_);
+  ingest.Accept(MakeIngestChunk(1, 1, 5), t0_);
+  ingest.Accept(MakeIngestChunk(1, 2, 5), t0_);
   ASSERT_TRUE(ingest.Ready(t0_));
   CollectStats stats;
   ingest.Take(out_, episodes_, stats);
@@ -262,8 +266,8 @@ TEST_F(ChunkIngestTest, AsyncDropsPendingChunksThatAgedPastTheLag) {
   ingest.BeginCollect(7, t0_);  // lag 2: dropped as stale
   EXPECT_EQ(ingest.pending_chunks(), 0);
   EXPECT_EQ(ingest.stale(), 1);
-  ingest.Accept(MakeChunk(1, 3, 7), t0_);
-  ingest.Accept(MakeChunk(1, 4, 7), t0_);
+  ingest.Accept(MakeIngestChunk(1, 3, 7), t0_);
+  ingest.Accept(MakeIngestChunk(1, 4, 7), t0_);
   ASSERT_TRUE(ingest.Ready(t0_));
   CollectStats next;
   ingest.Take(out_, episodes_, next);
@@ -276,9 +280,9 @@ TEST_F(ChunkIngestTest, SyncWaitsForEveryLiveActorThenGivesUpAfterThePatience) {
   for (uint32_t id : {1, 2, 3}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
   ingest.BeginCollect(0, t0_);
   EXPECT_FALSE(ingest.Ready(t0_));  // nothing in hand: the patience has not started
-  ingest.Accept(MakeChunk(1, 0, 0), t0_ + Secs(10));
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_ + Secs(10));
   EXPECT_FALSE(ingest.Ready(t0_ + Secs(10)));  // the patience starts here
-  ingest.Accept(MakeChunk(2, 0, 0), t0_ + Secs(20));
+  ingest.Accept(MakeIngestChunk(2, 0, 0), t0_ + Secs(20));
   EXPECT_FALSE(ingest.Ready(t0_ + Secs(20)));
   EXPECT_FALSE(ingest.Ready(t0_ + Secs(69)));  // 59 s of 60: actor 3 is still awaited
   EXPECT_TRUE(ingest.Ready(t0_ + Secs(71)));
@@ -289,10 +293,10 @@ TEST_F(ChunkIngestTest, SyncWaitsForEveryLiveActorThenGivesUpAfterThePatience) {
 
   // The next update: as soon as every live actor has delivered.
   ingest.BeginCollect(1, t0_ + Secs(80));
-  ingest.Accept(MakeChunk(1, 1, 1), t0_ + Secs(80));
-  ingest.Accept(MakeChunk(3, 0, 1), t0_ + Secs(80));
+  ingest.Accept(MakeIngestChunk(1, 1, 1), t0_ + Secs(80));
+  ingest.Accept(MakeIngestChunk(3, 0, 1), t0_ + Secs(80));
   EXPECT_FALSE(ingest.Ready(t0_ + Secs(80)));
-  ingest.Accept(MakeChunk(2, 1, 1), t0_ + Secs(81));
+  ingest.Accept(MakeIngestChunk(2, 1, 1), t0_ + Secs(81));
   EXPECT_TRUE(ingest.Ready(t0_ + Secs(81)));
   ingest.Take(out_, episodes_, stats);
   EXPECT_EQ(stats.chunks, 3);
@@ -304,13 +308,13 @@ TEST_F(ChunkIngestTest, SyncStartsOnARolloutsWorthWithoutWaitingForEveryLiveActo
   ChunkIngest ingest = Make(config::SYNC);
   for (uint32_t id : {1, 2, 3}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_);
   EXPECT_FALSE(ingest.Ready(t0_));
-  ingest.Accept(MakeChunk(2, 0, 0), t0_ + Secs(1));
+  ingest.Accept(MakeIngestChunk(2, 0, 0), t0_ + Secs(1));
   EXPECT_TRUE(ingest.Ready(t0_ + Secs(1)));  // not waiting for actor 3
   // A third chunk before the update starts: a rollout's worth already waits, so it could not be
   // used before its version passed: stale at once (the bound on pending memory).
-  ingest.Accept(MakeChunk(1, 1, 0), t0_ + Secs(1));
+  ingest.Accept(MakeIngestChunk(1, 1, 0), t0_ + Secs(1));
   EXPECT_EQ(ingest.pending_chunks(), 2);
   EXPECT_EQ(ingest.stale(), 1);
   EXPECT_EQ(ingest.excess(), 1);
@@ -331,7 +335,7 @@ TEST_F(ChunkIngestTest, PendingChunksNeverExceedARolloutsWorthPerUsableVersion) 
   ChunkIngest ingest = Make(config::ASYNC, 0, 2);
   ingest.BeginCollect(5, t0_);
   for (uint32_t actor = 1; actor <= 40; ++actor)
-    ingest.Accept(MakeChunk(actor, 0, 3 + actor % 3), t0_);
+    ingest.Accept(MakeIngestChunk(actor, 0, 3 + actor % 3), t0_);
   EXPECT_EQ(ingest.pending_chunks(), 6);
   EXPECT_EQ(ingest.stale(), 34);
   EXPECT_EQ(ingest.excess(), 34);
@@ -341,7 +345,7 @@ TEST_F(ChunkIngestTest, PendingChunksNeverExceedARolloutsWorthPerUsableVersion) 
   CollectStats stats;
   ingest.Take(out_, episodes_, stats);
   EXPECT_EQ(stats.chunks, 2);
-  for (uint32_t actor = 41; actor <= 45; ++actor) ingest.Accept(MakeChunk(actor, 0, 5), t0_);
+  for (uint32_t actor = 41; actor <= 45; ++actor) ingest.Accept(MakeIngestChunk(actor, 0, 5), t0_);
   EXPECT_EQ(ingest.pending_chunks(), 6);
   EXPECT_EQ(ingest.excess(), 37);
 }
@@ -355,7 +359,7 @@ TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {
   ingest.Heartbeat(one, t0_);
   ingest.Heartbeat(two, t0_);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_ + Secs(1));
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_ + Secs(1));
   // Actor 2 holds v0, owes its chunk, and its heartbeats show the same env steps.
   for (double t = 1; t <= 59; t += 1) {
     ingest.Heartbeat(one, t0_ + Secs(t));
@@ -367,7 +371,7 @@ TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {
   ingest.Heartbeat(two, t0_ + Secs(60.5));
   ingest.ExpireActors(t0_ + Secs(60.5));  // 60.5 s of standing still, dist.hung_actor_s = 60
   EXPECT_EQ(ingest.live_actors(), 1);
-  EXPECT_EQ(Count(logged_.str(), "actor 2 hung: it holds policy v0"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "actor 2 hung: it holds policy v0"), 1);
   EXPECT_TRUE(ingest.Ready(t0_ + Secs(60.5)));  // every live actor has delivered
   // Its heartbeats alone do not make it live again; advancing env steps do.
   ingest.Heartbeat(two, t0_ + Secs(61));
@@ -375,7 +379,7 @@ TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {
   two.env_steps(600);
   ingest.Heartbeat(two, t0_ + Secs(62));
   EXPECT_EQ(ingest.live_actors(), 2);
-  EXPECT_EQ(Count(logged_.str(), "actor 2 advances again"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "actor 2 advances again"), 1);
   // Actor 1 delivered v0: standing still since then, it is not hung.
   ingest.Heartbeat(one, t0_ + Secs(62));
   ingest.ExpireActors(t0_ + Secs(62.1));
@@ -388,9 +392,10 @@ TEST_F(ChunkIngestTest, ActorsWhoseEnvsDoNotFitARolloutAreReported) {
   idl::ActorHeartbeat hb = MakeHeartbeat(1);
   hb.envs(1);
   ingest.Heartbeat(hb, t0_);  // 4 env steps per version
-  EXPECT_EQ(Count(logged_.str(),
-                  "the 1 live actors run 1 envs: 4 env steps per version, less "
-                  "than a rollout's 8"),
+  EXPECT_EQ(locus::testing::CountOccurrences(
+                logged_.str(),
+                "the 1 live actors run 1 envs: 4 env steps per version, less "
+                "than a rollout's 8"),
             1);
   hb = MakeHeartbeat(2);
   hb.envs(1);
@@ -398,21 +403,22 @@ TEST_F(ChunkIngestTest, ActorsWhoseEnvsDoNotFitARolloutAreReported) {
   hb = MakeHeartbeat(3);
   hb.envs(2);
   ingest.Heartbeat(hb, t0_);  // 16
-  EXPECT_EQ(Count(logged_.str(),
-                  "the 3 live actors run 4 envs: 16 env steps per version, more "
-                  "than a rollout's 8 (ppo.horizon_env_steps): each sync update "
-                  "uses 8 and the rest goes stale; give the actors fewer envs "
-                  "(about 2 in all)"),
+  EXPECT_EQ(locus::testing::CountOccurrences(
+                logged_.str(),
+                "the 3 live actors run 4 envs: 16 env steps per version, more "
+                "than a rollout's 8 (ppo.horizon_env_steps): each sync update "
+                "uses 8 and the rest goes stale; give the actors fewer envs "
+                "(about 2 in all)"),
             1);
   ingest.Heartbeat(hb, t0_);  // no change, no new line
-  EXPECT_EQ(Count(logged_.str(), "live actors run"), 2);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "live actors run"), 2);
 }
 
 TEST_F(ChunkIngestTest, SyncDoesNotWaitForADeadActor) {
   ChunkIngest ingest = Make(config::SYNC);
   for (uint32_t id : {1, 2}) ingest.Heartbeat(MakeHeartbeat(id), t0_);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_);
   EXPECT_FALSE(ingest.Ready(t0_));
   ingest.ActorDied(2);
   EXPECT_EQ(ingest.live_actors(), 1);
@@ -422,8 +428,8 @@ TEST_F(ChunkIngestTest, SyncDoesNotWaitForADeadActor) {
 TEST_F(ChunkIngestTest, FirstUpdateWaitsForTheSpawnedActorsOnly) {
   ChunkIngest ingest = Make(config::ASYNC, /*first_update_actors=*/2);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_);
-  ingest.Accept(MakeChunk(1, 1, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 1, 0), t0_);
   EXPECT_EQ(ingest.live_actors(), 1);
   EXPECT_FALSE(ingest.Ready(t0_));  // a rollout's worth, but only one of two actors
   EXPECT_FALSE(ingest.Ready(t0_ + Secs(30)));
@@ -434,15 +440,15 @@ TEST_F(ChunkIngestTest, FirstUpdateWaitsForTheSpawnedActorsOnly) {
   // Later updates do not wait for the count again.
   ingest.ActorDied(2);
   ingest.BeginCollect(1, t0_ + Secs(40));
-  ingest.Accept(MakeChunk(1, 2, 1), t0_ + Secs(40));
-  ingest.Accept(MakeChunk(1, 3, 1), t0_ + Secs(40));
+  ingest.Accept(MakeIngestChunk(1, 2, 1), t0_ + Secs(40));
+  ingest.Accept(MakeIngestChunk(1, 3, 1), t0_ + Secs(40));
   EXPECT_TRUE(ingest.Ready(t0_ + Secs(40)));
 }
 
 TEST_F(ChunkIngestTest, FirstUpdateStopsWaitingForMinActorsAfterThePatience) {
   ChunkIngest ingest = Make(config::SYNC, /*first_update_actors=*/3);
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(1, 0, 0), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 0), t0_);
   EXPECT_FALSE(ingest.Ready(t0_));
   EXPECT_FALSE(ingest.Ready(t0_ + Secs(59)));
   // The one live actor has delivered: once the patience is over the update goes ahead.
@@ -452,10 +458,10 @@ TEST_F(ChunkIngestTest, FirstUpdateStopsWaitingForMinActorsAfterThePatience) {
 TEST_F(ChunkIngestTest, AsyncTakesTheOldestVersionsFirstUpToARolloutsWorth) {
   ChunkIngest ingest = Make(config::ASYNC, 0, 2);
   ingest.BeginCollect(5, t0_);
-  ingest.Accept(MakeChunk(1, 0, 5), t0_);
-  ingest.Accept(MakeChunk(2, 0, 3), t0_);
-  ingest.Accept(MakeChunk(3, 0, 4), t0_);
-  ingest.Accept(MakeChunk(4, 0, 5), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 5), t0_);
+  ingest.Accept(MakeIngestChunk(2, 0, 3), t0_);
+  ingest.Accept(MakeIngestChunk(3, 0, 4), t0_);
+  ingest.Accept(MakeIngestChunk(4, 0, 5), t0_);
   ASSERT_TRUE(ingest.Ready(t0_));
   CollectStats stats;
   ingest.Take(out_, episodes_, stats);
@@ -490,17 +496,21 @@ TEST_F(ChunkIngestTest, HeartbeatsOfAnotherRunAreIgnored) {
   ingest.Heartbeat(MakeHeartbeat(1, "run-b"), t0_);
   ingest.Heartbeat(MakeHeartbeat(1, "run-b"), t0_);
   EXPECT_EQ(ingest.live_actors(), 0);
-  EXPECT_EQ(Count(logged_.str(), "ignoring actor 1 (pid 101): it follows run 'run-b'"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(),
+                                             "ignoring actor 1 (pid 101): it follows run 'run-b'"),
+            1);
   // An actor without weights yet (an empty run id proves nothing) is not live until it reports
   // this run; one that moves to another run leaves it.
   ingest.Heartbeat(MakeHeartbeat(2, ""), t0_);
   EXPECT_EQ(ingest.live_actors(), 0);
   ingest.Heartbeat(MakeHeartbeat(2), t0_);
   EXPECT_EQ(ingest.live_actors(), 1);
-  EXPECT_EQ(Count(logged_.str(), "actor 2 is live (pid 102, 2 envs, policy v0)"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(),
+                                             "actor 2 is live (pid 102, 2 envs, policy v0)"),
+            1);
   ingest.Heartbeat(MakeHeartbeat(2, "run-b"), t0_);
   EXPECT_EQ(ingest.live_actors(), 0);
-  EXPECT_EQ(Count(logged_.str(), "actor 2 left this run"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "actor 2 left this run"), 1);
   // An unknown schema counts for nothing.
   idl::ActorHeartbeat other_schema = MakeHeartbeat(3);
   other_schema.schema_version(idl::kSchemaVersion + 1);
@@ -516,13 +526,14 @@ TEST_F(ChunkIngestTest, ActorIsLostAfterTheTimeoutWithoutHeartbeatOrChunk) {
   EXPECT_EQ(ingest.live_actors(), 2);
   ingest.Heartbeat(MakeHeartbeat(1), t0_ + Secs(2));
   ingest.BeginCollect(0, t0_);
-  ingest.Accept(MakeChunk(2, 0, 0), t0_ + Secs(2.5));  // an accepted chunk is news too
+  ingest.Accept(MakeIngestChunk(2, 0, 0), t0_ + Secs(2.5));  // an accepted chunk is news too
   ingest.ExpireActors(t0_ + Secs(4.9));
   EXPECT_EQ(ingest.live_actors(), 2);
   ingest.Heartbeat(MakeHeartbeat(2), t0_ + Secs(5));
   ingest.ExpireActors(t0_ + Secs(5.1));
   EXPECT_EQ(ingest.live_actors(), 1);
-  EXPECT_EQ(Count(logged_.str(), "actor 1 lost: no heartbeat for 3.1 s"), 1);
+  EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "actor 1 lost: no heartbeat for 3.1 s"),
+            1);
   // Heard of again: live again.
   ingest.Heartbeat(MakeHeartbeat(1), t0_ + Secs(6));
   EXPECT_EQ(ingest.live_actors(), 2);
@@ -532,10 +543,10 @@ TEST_F(ChunkIngestTest, StatsCountSinceTheLastUpdate) {
   ChunkIngest ingest = Make(config::SYNC);
   ingest.Heartbeat(MakeHeartbeat(1), t0_);
   ingest.BeginCollect(3, t0_);
-  ingest.Accept(MakeChunk(1, 0, 3, "run-b"), t0_);
-  ingest.Accept(MakeChunk(1, 0, 9), t0_);  // future
-  ingest.Accept(MakeChunk(1, 1, 2), t0_);  // stale
-  ingest.Accept(MakeChunk(1, 2, 3), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 3, "run-b"), t0_);
+  ingest.Accept(MakeIngestChunk(1, 0, 9), t0_);  // future
+  ingest.Accept(MakeIngestChunk(1, 1, 2), t0_);  // stale
+  ingest.Accept(MakeIngestChunk(1, 2, 3), t0_);
   ASSERT_TRUE(ingest.Ready(t0_));
   CollectStats stats;
   ingest.Take(out_, episodes_, stats);
@@ -548,8 +559,8 @@ TEST_F(ChunkIngestTest, StatsCountSinceTheLastUpdate) {
   EXPECT_DOUBLE_EQ(stats.lag_mean, 0.0);
 
   ingest.BeginCollect(4, t0_);
-  ingest.Accept(MakeChunk(1, 3, 3), t0_);  // stale
-  ingest.Accept(MakeChunk(1, 4, 4), t0_);
+  ingest.Accept(MakeIngestChunk(1, 3, 3), t0_);  // stale
+  ingest.Accept(MakeIngestChunk(1, 4, 4), t0_);
   ASSERT_TRUE(ingest.Ready(t0_));
   CollectStats next;
   ingest.Take(out_, episodes_, next);

@@ -67,12 +67,6 @@ pid_t ActorPid(const fs::path& log, int id) {
   return at == std::string::npos ? 0 : std::stoi(text.substr(at + key.size()));
 }
 
-int Count(const std::string& text, const std::string& what) {
-  int n = 0;
-  for (size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
-  return n;
-}
-
 class DistTest : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -290,7 +284,8 @@ TEST_F(DistTest, KilledActorIsRestartedGetsTheLatestWeightsAndTrainingGoesOn) {
               HasSubstr("actor 1 (pid " + std::to_string(victim) + ") died: signal 9"));
   // The restarted actor's first weights: "got weights vN of run R X s after start".
   const fs::path actor_log = run / "actors" / "actor-1.log";
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor_log), "got weights") >= 2; }, 30s))
+  ASSERT_TRUE(WaitFor(
+      [&] { return locus::testing::CountOccurrences(Slurp(actor_log), "got weights") >= 2; }, 30s))
       << Slurp(actor_log);
   const std::string text = Slurp(actor_log);
   // "got weights vN of run R X s after start"
@@ -334,7 +329,11 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   const int64_t rows_before = CsvRows(run / "train.csv");
   for (auto* chunk : {&shape, &nan, &version}) ASSERT_TRUE(hostile_writer_->write(chunk));
   const fs::path log = run / "learner.log";
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(log), "rejected chunk from actor 50") >= 3; }, 30s))
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        return locus::testing::CountOccurrences(Slurp(log), "rejected chunk from actor 50") >= 3;
+      },
+      30s))
       << Slurp(log);
   const std::string text = Slurp(log);
   EXPECT_THAT(text,
@@ -551,14 +550,18 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   garbage.policy_version(1 << 30);
   garbage.model().assign(5000, 0x5A);
   ASSERT_TRUE((*writer)->write(&garbage));
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 1; }, 30s))
+  ASSERT_TRUE(WaitFor(
+      [&] { return locus::testing::CountOccurrences(Slurp(actor.err), "ignoring weights") >= 1; },
+      30s))
       << Slurp(actor.err);
   EXPECT_THAT(Slurp(actor.err), HasSubstr("of run 'evil'"));
   idl::Weights future = v1;
   future.schema_version(idl::kSchemaVersion + 9);
   future.policy_version(5);
   ASSERT_TRUE((*writer)->write(&future));
-  ASSERT_TRUE(WaitFor([&] { return Count(Slurp(actor.err), "ignoring weights") >= 2; }, 30s))
+  ASSERT_TRUE(WaitFor(
+      [&] { return locus::testing::CountOccurrences(Slurp(actor.err), "ignoring weights") >= 2; },
+      30s))
       << Slurp(actor.err);
   EXPECT_THAT(Slurp(actor.err), HasSubstr("schema_version 10"));
   EXPECT_TRUE(version_is(1)) << "the actor dropped its policy";

@@ -16,6 +16,7 @@
 #include "env/game.h"
 #include "env/state.h"
 #include "env/types.h"
+#include "tests/env/env_test_util.h"
 
 namespace locus::env {
 namespace {
@@ -38,25 +39,9 @@ config::EnvConfig SmallConfig(int window = 3, int num_agents = 2) {
   return cfg;
 }
 
-std::shared_ptr<const Game> MustGame(const config::EnvConfig& cfg) {
-  StatusOr<std::shared_ptr<const Game>> game = Game::Create(cfg);
-  EXPECT_TRUE(game.ok()) << game.status().ToString();
-  return game.value();
-}
-
-Board MustBoard(const std::string& drawing, Scenario scenario, double strength) {
-  StatusOr<Board> board = BoardFromAscii(drawing, scenario, strength);
-  EXPECT_TRUE(board.ok()) << board.status().ToString();
-  return board.ok() ? *board : Board();
-}
-
-std::unique_ptr<State> MustState(const config::EnvConfig& cfg, const Board& board,
-                                 uint64_t seed = 1) {
-  auto state = std::make_unique<State>(MustGame(cfg));
-  const Status s = state->ResetFromBoard(board, seed);
-  EXPECT_TRUE(s.ok()) << s.ToString();
-  return state;
-}
+using test_util::MustBoard;
+using test_util::MustGame;
+using test_util::MustState;
 
 std::vector<float> Actor(const State& state, int agent) {
   std::vector<float> out(state.game().actor_obs_size(), -7.0f);
@@ -1087,6 +1072,140 @@ TEST(TeamReadingChannelTest, IsTheStrongestTeammateReadingWithoutTheAgentsOwn) {
   // The far agent sees the strong reading of a teammate by the source, stronger than its own.
   EXPECT_GT(plane(0), level(0));
   EXPECT_GT(plane(0), 0.0f);
+}
+
+// env.observe_source_belief: four channels after the others, the team's posterior of the source
+// from every reading of the episode. The ring of kRingBoard with an agent in each corner.
+constexpr const char* kRingFourBoard = R"(
+      0........1
+      ..........
+      ..###.....
+      ..#S#.....
+      ..###.....
+      ..........
+      ..........
+      ..........
+      ..........
+      2........3
+  )";
+
+struct BeliefPlanes {
+  std::vector<float> local, global;
+  float absent = -1.0f, unreachable = -1.0f;
+};
+
+BeliefPlanes Belief(const State& state, int agent) {
+  const int n = state.game().window(), first = state.game().actor_channels() - kBeliefChannels;
+  const std::vector<float> obs = Actor(state, agent);
+  BeliefPlanes out{Plane(obs, first, n), Plane(obs, first + 1, n)};
+  const std::vector<float> absent = Plane(obs, first + 2, n), pocket = Plane(obs, first + 3, n);
+  for (float x : absent) EXPECT_EQ(x, absent.front());
+  for (float x : pocket) EXPECT_EQ(x, pocket.front());
+  out.absent = absent.front();
+  out.unreachable = pocket.front();
+  return out;
+}
+
+void Idle(State& state, int steps) {
+  for (int t = 0; t < steps; ++t)
+    state.ApplyActions(std::vector<int>(state.num_agents(), kActionIdle));
+}
+
+config::EnvConfig BeliefConfig() {
+  config::EnvConfig cfg = SmallConfig(7, 4);
+  cfg.set_observe_time(true);
+  cfg.set_observe_source_belief(true);
+  return cfg;
+}
+
+TEST(BeliefChannelsTest, ComeLastWithTheirNamesAndLeaveTheOtherChannelsAlone) {
+  config::EnvConfig cfg = BeliefConfig();
+  const Board board = MustBoard(kRingFourBoard, Scenario::kUnreachable, 1e9);
+  auto state = MustState(cfg, board, 5);
+  ASSERT_EQ(state->game().actor_channels(), 14);
+  const std::vector<std::string> names = Game::ActorChannelNames(cfg);
+  EXPECT_EQ(std::vector<std::string>(names.end() - 4, names.end()),
+            (std::vector<std::string>{"belief_local", "belief_global", "belief_absent",
+                                      "belief_unreachable"}));
+  EXPECT_EQ(Game::CriticChannelNames(cfg)[14], "source_local");
+  cfg.set_observe_source_belief(false);
+  auto plain = MustState(cfg, board, 5);
+  for (int t = 0; t < 3; ++t) {
+    for (int a = 0; a < 4; ++a) {
+      const std::vector<float> with = Actor(*state, a), without = Actor(*plain, a);
+      EXPECT_TRUE(std::equal(without.begin(), without.end(), with.begin())) << "agent " << a;
+      const std::vector<float> critic = Critic(*state, a), plain_critic = Critic(*plain, a);
+      // The critic's own channels follow the actor's, the belief included.
+      EXPECT_TRUE(std::equal(with.begin(), with.end(), critic.begin()));
+      EXPECT_TRUE(std::equal(plain_critic.begin() + without.size(), plain_critic.end(),
+                             critic.begin() + with.size()));
+    }
+    Idle(*state, 1);
+    Idle(*plain, 1);
+  }
+}
+
+TEST(BeliefChannelsTest, ASourceShutInTheRingIsBelievedUnreachableAtItsCell) {
+  const Board board = MustBoard(kRingFourBoard, Scenario::kUnreachable, 1e9);
+  auto state = MustState(BeliefConfig(), board, 5);
+  Idle(*state, 5);
+  const BeliefPlanes b = Belief(*state, 0);
+  EXPECT_GT(b.unreachable, 0.99f);
+  EXPECT_LT(b.absent, 1e-3f);
+  // Agent 0 at (0, 0): the source's cell (3, 3) is window cell (6, 6), and it is the peak.
+  EXPECT_EQ(b.local[6 * 7 + 6], 1.0f);
+  for (int k = 0; k < 48; ++k) EXPECT_LT(b.local[k], 1.0f) << "window cell " << k;
+  // Off the grid the local window is 0, and obstacles hold no source.
+  EXPECT_EQ(b.local[0], 0.0f);
+  EXPECT_EQ(b.local[5 * 7 + 5], 0.0f);  // (2, 2), the ring
+  // The same source with 8 strengths of a range instead of the set: the same verdict.
+  config::EnvConfig range = BeliefConfig();
+  range.mutable_strength_range()->set_min(1e8);
+  range.mutable_strength_range()->set_max(1e9);
+  auto ranged = MustState(range, board, 5);
+  Idle(*ranged, 5);
+  EXPECT_GT(Belief(*ranged, 0).unreachable, 0.99f);
+}
+
+TEST(BeliefChannelsTest, AnOpenRingHasNoPocketAndTheVisitedCellsHoldNoReachableSource) {
+  Board board = MustBoard(kRingFourBoard, Scenario::kUnreachable, 1e9);
+  board.obstacle[4 * 10 + 3] = 0;  // a door below the source
+  board.scenario = Scenario::kReachable;
+  auto state = MustState(BeliefConfig(), board, 5);
+  Idle(*state, 3);
+  BeliefPlanes b = Belief(*state, 0);
+  EXPECT_EQ(b.unreachable, 0.0f);  // no pocket: no unreachable source can be believed
+  EXPECT_LT(b.absent, 1e-3f);
+  EXPECT_EQ(b.local[6 * 7 + 6], 1.0f);
+  EXPECT_EQ(b.local[3 * 7 + 3], 0.0f);  // the agent's own cell: it stands there, no source
+  // Agent 0 walks right along row 0: every cell it has stood on drops out of the belief.
+  for (int t = 0; t < 3; ++t)
+    state->ApplyActions(std::vector<int>{0, kActionIdle, kActionIdle, kActionIdle});
+  b = Belief(*state, 0);  // now at (3, 0): window x 0..6, the path is window row 3, x 0..3
+  for (int x = 0; x <= 3; ++x) EXPECT_EQ(b.local[3 * 7 + x], 0.0f) << "x " << x;
+  EXPECT_EQ(b.local[6 * 7 + 3], 1.0f);  // the source (3, 3), still the peak
+}
+
+TEST(BeliefChannelsTest, BackgroundReadingsMakeNoSourceLikelyAndTheWeightsAreThePrior) {
+  std::string drawing = kRingFourBoard;
+  drawing[drawing.find('S')] = '.';
+  const Board board = MustBoard(drawing, Scenario::kAbsent, 0.0);
+  config::EnvConfig cfg = BeliefConfig();
+  auto state = MustState(cfg, board, 5);
+  // At the start one background reading each: a strong source near an agent is ruled out, a
+  // weak one far off not yet; the first planes follow the prior of 1:1:1.
+  const float first = Belief(*state, 0).absent;
+  EXPECT_GT(first, 0.05f);
+  Idle(*state, 30);
+  const BeliefPlanes b = Belief(*state, 0);
+  EXPECT_GT(b.absent, 0.95f);
+  EXPECT_GT(b.absent, first);
+  EXPECT_LT(b.unreachable, 0.05f);
+  // No weight on "absent": the same readings cannot make it likely.
+  cfg.mutable_scenario_weights()->set_absent(0.0);
+  auto no_absent = MustState(cfg, board, 5);
+  Idle(*no_absent, 30);
+  EXPECT_EQ(Belief(*no_absent, 0).absent, 0.0f);
 }
 
 }  // namespace

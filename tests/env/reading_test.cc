@@ -13,11 +13,12 @@
 #include "env/grid.h"
 #include "env/state.h"
 #include "env/types.h"
+#include "tests/env/env_test_util.h"
 
 namespace locus::env {
 namespace {
 
-config::EnvConfig SmallConfig(int num_agents = 2) {
+config::EnvConfig ReadingConfig(int num_agents = 2) {
   config::EnvConfig cfg;
   cfg.set_height(10);
   cfg.set_width(10);
@@ -26,21 +27,8 @@ config::EnvConfig SmallConfig(int num_agents = 2) {
   return cfg;
 }
 
-Board MustBoard(const std::string& drawing, Scenario scenario, double strength) {
-  StatusOr<Board> board = BoardFromAscii(drawing, scenario, strength);
-  EXPECT_TRUE(board.ok()) << board.status().ToString();
-  return board.ok() ? *board : Board();
-}
-
-std::unique_ptr<State> MustState(const config::EnvConfig& cfg, const Board& board,
-                                 uint64_t seed = 1) {
-  StatusOr<std::shared_ptr<const Game>> game = Game::Create(cfg);
-  EXPECT_TRUE(game.ok()) << game.status().ToString();
-  auto state = std::make_unique<State>(game.value());
-  const Status s = state->ResetFromBoard(board, seed);
-  EXPECT_TRUE(s.ok()) << s.ToString();
-  return state;
-}
+using test_util::MustBoard;
+using test_util::MustState;
 
 // The SPEC formula, with the obstacle count k given by hand.
 double Lambda(const config::EnvConfig& cfg, double strength, Cell source, Cell p, int k) {
@@ -86,7 +74,7 @@ const LineCase kLineCases[] = {
 };
 
 TEST(MeanReadingTest, MatchesFormulaOnHandDrawnBoard) {
-  const config::EnvConfig cfg = SmallConfig();
+  const config::EnvConfig cfg = ReadingConfig();
   const Board board = MustBoard(kBoard, Scenario::kReachable, 1e8);
   ASSERT_EQ(board.source, (Cell{2, 2}));
   auto state = MustState(cfg, board);
@@ -99,7 +87,7 @@ TEST(MeanReadingTest, MatchesFormulaOnHandDrawnBoard) {
 TEST(MeanReadingTest, HandComputedNumbers) {
   // Defaults: B = 50, K = 0.015, mu = 0.1, d_min = 10 m, 50 m cells; S = 1e8, K S = 1.5e6.
   const Board board = MustBoard(kBoard, Scenario::kReachable, 1e8);
-  auto state = MustState(SmallConfig(), board);
+  auto state = MustState(ReadingConfig(), board);
   EXPECT_NEAR(state->MeanReading({2, 2}), 50.0 + 1.5e6 / 100.0, 1e-6);   // 15050
   EXPECT_NEAR(state->MeanReading({1, 2}), 50.0 + 1.5e6 / 2500.0, 1e-6);  // 650
   EXPECT_NEAR(state->MeanReading({1, 1}), 50.0 + 1.5e6 / 5000.0, 1e-6);  // 350
@@ -108,7 +96,7 @@ TEST(MeanReadingTest, HandComputedNumbers) {
 }
 
 TEST(MeanReadingTest, UsesEveryConfigParameter) {
-  config::EnvConfig cfg = SmallConfig();
+  config::EnvConfig cfg = ReadingConfig();
   cfg.set_cell_size_m(30.0);
   cfg.set_attenuation_mu(0.5);
   cfg.set_detector_k(0.02);
@@ -127,7 +115,7 @@ TEST(MeanReadingTest, UsesEveryConfigParameter) {
 TEST(MeanReadingTest, DistanceBelowMinimumIsClamped) {
   // 5 m cells: the neighbours (5 m and 7.07 m) are closer than d_min = 10 m and read as the
   // source cell does; (0, 2) at 10 m is exactly d_min; (0, 0) at 14.1 m is not clamped.
-  config::EnvConfig cfg = SmallConfig();
+  config::EnvConfig cfg = ReadingConfig();
   cfg.set_cell_size_m(5.0);
   const Board board = MustBoard(kBoard, Scenario::kReachable, 1e8);
   auto state = MustState(cfg, board);
@@ -155,13 +143,13 @@ TEST(MeanReadingTest, AbsentIsBackgroundOnly) {
       0........1
   )";
   const Board board = MustBoard(drawing, Scenario::kAbsent, 0.0);
-  auto state = MustState(SmallConfig(), board);
+  auto state = MustState(ReadingConfig(), board);
   for (int y = 0; y < 10; ++y)
     for (int x = 0; x < 10; ++x)
       if (!board.is_obstacle(x, y)) {
         EXPECT_DOUBLE_EQ(state->MeanReading({x, y}), 50.0);
       }
-  config::EnvConfig cfg = SmallConfig();
+  config::EnvConfig cfg = ReadingConfig();
   cfg.set_background_cpm(7.5);
   auto other = MustState(cfg, board);
   EXPECT_DOUBLE_EQ(other->MeanReading({5, 5}), 7.5);
@@ -180,7 +168,7 @@ TEST(MeanReadingTest, EnclosedSourceIsAttenuatedByItsRing) {
       ..........
       .........1
   )";
-  const config::EnvConfig cfg = SmallConfig();
+  const config::EnvConfig cfg = ReadingConfig();
   const Board board = MustBoard(drawing, Scenario::kUnreachable, 1e9);
   auto state = MustState(cfg, board);
   const Cell s{1, 1};
@@ -199,7 +187,7 @@ TEST(MeanReadingTest, EnclosedSourceIsAttenuatedByItsRing) {
 }
 
 TEST(MeanReadingTest, NewBoardReplacesCachedValues) {
-  const config::EnvConfig cfg = SmallConfig();
+  const config::EnvConfig cfg = ReadingConfig();
   auto state = MustState(cfg, MustBoard(kBoard, Scenario::kReachable, 1e8));
   EXPECT_NEAR(state->MeanReading({1, 2}), 650.0, 1e-6);
   ASSERT_TRUE(state->ResetFromBoard(MustBoard(kBoard, Scenario::kReachable, 1e9), 2).ok());
@@ -289,7 +277,7 @@ TEST(SampledReadingTest, IdleAgentsReadPoissonOfTheMean) {
       ..........
       .........1
   )";
-  const config::EnvConfig cfg = SmallConfig();
+  const config::EnvConfig cfg = ReadingConfig();
   const Board board = MustBoard(drawing, Scenario::kReachable, 1e8);
   auto state = MustState(cfg, board);
   // Agent 0 at (0,4): d = 50 sqrt(8) m, lambda = 50 + 1.5e6 / 20000 = 125.
@@ -320,7 +308,7 @@ TEST(SampledReadingTest, BehindObstaclesAndAbsent) {
       ..........
       .........1
   )";
-  const config::EnvConfig cfg = SmallConfig();
+  const config::EnvConfig cfg = ReadingConfig();
   const Board board = MustBoard(reachable, Scenario::kReachable, 1e9);
   auto state = MustState(cfg, board);
   const Samples s = CollectIdle(*state, board, 20000, 5000);
@@ -363,7 +351,7 @@ TEST(SampledReadingTest, AgentOnTheSourceReadsTheClampedPeak) {
   Board board = MustBoard(drawing, Scenario::kReachable, 1e9);
   ASSERT_EQ(board.agents.size(), 1u);
   board.agents = {board.source, Cell{9, 9}};  // agent 0 on the source, agent 1 in the corner
-  const config::EnvConfig cfg = SmallConfig();
+  const config::EnvConfig cfg = ReadingConfig();
   auto state = MustState(cfg, board);
   EXPECT_NEAR(state->MeanReading(board.source), 150050.0, 1e-6);
   const Samples s = CollectIdle(*state, board, 20000, 20000);
@@ -372,7 +360,7 @@ TEST(SampledReadingTest, AgentOnTheSourceReadsTheClampedPeak) {
 }
 
 TEST(SampledReadingTest, SameSeedSameReadings) {
-  const config::EnvConfig cfg = SmallConfig();
+  const config::EnvConfig cfg = ReadingConfig();
   const Board board = MustBoard(kBoard, Scenario::kReachable, 5e8);
   auto a = MustState(cfg, board, 77);
   auto b = MustState(cfg, board, 77);

@@ -19,7 +19,7 @@
 namespace locus::env {
 namespace {
 
-config::EnvConfig MakeConfig(int height, int width, int num_agents, int max_steps) {
+config::EnvConfig UniformConfig(int height, int width, int num_agents, int max_steps) {
   config::EnvConfig cfg;
   cfg.set_height(height);
   cfg.set_width(width);
@@ -32,8 +32,8 @@ config::EnvConfig MakeConfig(int height, int width, int num_agents, int max_step
 State StartDrawn(std::string_view drawing, Scenario scenario, int max_steps) {
   auto board = BoardFromAscii(drawing, scenario, 1e9);
   EXPECT_TRUE(board.ok()) << board.status().ToString();
-  auto game = Game::Create(MakeConfig(board->height, board->width,
-                                      static_cast<int>(board->agents.size()), max_steps))
+  auto game = Game::Create(UniformConfig(board->height, board->width,
+                                         static_cast<int>(board->agents.size()), max_steps))
                   .value();
   State s(game);
   const Status status = s.ResetFromBoard(board.value(), 1);
@@ -186,7 +186,7 @@ TEST(UniformSweepTest, FindsTheSourceOnAnEmptyReachableBoard) {
 }
 
 TEST(UniformSweepTest, FindsEveryReachableSourceGivenEnoughSteps) {
-  config::EnvConfig cfg = MakeConfig(20, 20, 4, /*max_steps=*/5000);
+  config::EnvConfig cfg = UniformConfig(20, 20, 4, /*max_steps=*/5000);
   cfg.mutable_scenario_weights()->set_unreachable(0.0);
   cfg.mutable_scenario_weights()->set_absent(0.0);
   cfg.set_max_obstacles(10);
@@ -209,7 +209,7 @@ TEST(UniformSweepTest, LegalAndFlagFreeOnRandomBoards) {
   };
   for (const Shape& shape :
        {Shape{20, 20, 4, 6}, Shape{12, 30, 3, 8}, Shape{10, 10, 2, 20}, Shape{30, 15, 5, 10}}) {
-    config::EnvConfig cfg = MakeConfig(shape.h, shape.w, shape.n, /*max_steps=*/120);
+    config::EnvConfig cfg = UniformConfig(shape.h, shape.w, shape.n, /*max_steps=*/120);
     cfg.set_max_obstacles(shape.max_obstacles);
     auto game = Game::Create(cfg).value();
     State s(game);
@@ -229,7 +229,7 @@ TEST(UniformSweepTest, LegalAndFlagFreeOnRandomBoards) {
 
 TEST(UniformSweepTest, NeverSucceedsOnAbsentOrUnreachable) {
   for (Scenario scenario : {Scenario::kAbsent, Scenario::kUnreachable}) {
-    config::EnvConfig cfg = MakeConfig(15, 15, 3, /*max_steps=*/300);
+    config::EnvConfig cfg = UniformConfig(15, 15, 3, /*max_steps=*/300);
     cfg.mutable_scenario_weights()->set_reachable(0.0);
     cfg.mutable_scenario_weights()->set_unreachable(scenario == Scenario::kUnreachable ? 1.0 : 0.0);
     cfg.mutable_scenario_weights()->set_absent(scenario == Scenario::kAbsent ? 1.0 : 0.0);

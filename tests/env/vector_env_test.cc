@@ -21,7 +21,7 @@
 namespace locus::env {
 namespace {
 
-config::EnvConfig SmallConfig() {
+config::EnvConfig VectorConfig() {
   config::EnvConfig cfg;
   cfg.set_height(12);
   cfg.set_width(14);  // non-square: catches h/w mix-ups in the buffer strides
@@ -83,29 +83,29 @@ void ExpectStatsEqual(const EpisodeStats& a, const EpisodeStats& b) {
 }
 
 TEST(VectorEnvTest, BuffersHaveTheDocumentedSizes) {
-  auto game = Game::Create(SmallConfig()).value();
-  const int E = 5;
-  VectorEnv venv(game, E, 1, 0);
-  EXPECT_EQ(venv.num_envs(), E);
+  auto game = Game::Create(VectorConfig()).value();
+  const int kEnvs = 5;
+  VectorEnv venv(game, kEnvs, 1, 0);
+  EXPECT_EQ(venv.num_envs(), kEnvs);
   EXPECT_EQ(venv.num_agents(), 3);
-  EXPECT_EQ(venv.rows(), E * 3);
-  const size_t rows = E * 3, nn = 5 * 5, hw = 12 * 14;
+  EXPECT_EQ(venv.rows(), kEnvs * 3);
+  const size_t rows = kEnvs * 3, nn = 5 * 5, hw = 12 * 14;
   venv.Reset();
   EXPECT_EQ(venv.actor_obs().size(), rows * 9 * nn);
   EXPECT_EQ(venv.critic_obs().size(), rows * 11 * nn);
   EXPECT_EQ(venv.masks().size(), rows * kNumActions);
-  EXPECT_EQ(venv.layouts().size(), E * hw);
-  EXPECT_EQ(venv.rewards().size(), static_cast<size_t>(E));
-  EXPECT_EQ(venv.terminals().size(), static_cast<size_t>(E));
-  EXPECT_EQ(venv.timeouts().size(), static_cast<size_t>(E));
-  EXPECT_EQ(venv.resets().size(), static_cast<size_t>(E));
+  EXPECT_EQ(venv.layouts().size(), kEnvs * hw);
+  EXPECT_EQ(venv.rewards().size(), static_cast<size_t>(kEnvs));
+  EXPECT_EQ(venv.terminals().size(), static_cast<size_t>(kEnvs));
+  EXPECT_EQ(venv.timeouts().size(), static_cast<size_t>(kEnvs));
+  EXPECT_EQ(venv.resets().size(), static_cast<size_t>(kEnvs));
   EXPECT_EQ(venv.final_critic_obs().size(), rows * 11 * nn);
-  EXPECT_EQ(venv.final_layouts().size(), E * hw);
+  EXPECT_EQ(venv.final_layouts().size(), kEnvs * hw);
   EXPECT_TRUE(venv.finished().empty());
 }
 
 TEST(VectorEnvTest, ResetWritesEveryEnvsFirstObservation) {
-  auto game = Game::Create(SmallConfig()).value();
+  auto game = Game::Create(VectorConfig()).value();
   const uint64_t seed = 11, stream = 4;
   VectorEnv venv(game, 4, seed, stream);
   venv.Reset();
@@ -128,19 +128,19 @@ TEST(VectorEnvTest, ResetWritesEveryEnvsFirstObservation) {
 }
 
 TEST(VectorEnvTest, StepAgreesWithShadowStatesAcrossEpisodeEnds) {
-  auto game = Game::Create(SmallConfig()).value();
-  const int E = 4, N = 3;
+  auto game = Game::Create(VectorConfig()).value();
+  const int kEnvs = 4, kAgents = 3;
   const uint64_t seed = 17, stream = 3;
-  VectorEnv venv(game, E, seed, stream);
+  VectorEnv venv(game, kEnvs, seed, stream);
   std::vector<State> shadows;
   std::vector<Rng> seed_streams;
-  for (int e = 0; e < E; ++e) {
+  for (int e = 0; e < kEnvs; ++e) {
     shadows.emplace_back(game);
     seed_streams.emplace_back(DeriveSeed(seed, {stream, static_cast<uint64_t>(e)}));
     shadows[e].Reset(seed_streams[e].Next());
   }
   venv.Reset();
-  for (int e = 0; e < E; ++e) {
+  for (int e = 0; e < kEnvs; ++e) {
     EXPECT_EQ(venv.env(e).ToAscii(), shadows[e].ToAscii()) << "env " << e;
     ExpectRowsMatch(venv, e, shadows[e]);
   }
@@ -154,17 +154,17 @@ TEST(VectorEnvTest, StepAgreesWithShadowStatesAcrossEpisodeEnds) {
     const std::vector<int> actions = RandomActions(venv.masks(), venv.rows(), rng);
     venv.Step(actions);
     std::vector<EpisodeStats> expected_finished;
-    for (int e = 0; e < E; ++e) {
+    for (int e = 0; e < kEnvs; ++e) {
       State& s = shadows[e];
-      s.ApplyActions(std::span<const int>(actions).subspan(e * N, N));
+      s.ApplyActions(std::span<const int>(actions).subspan(e * kAgents, kAgents));
       EXPECT_EQ(venv.rewards()[e], static_cast<float>(s.reward())) << "t " << t << " env " << e;
       EXPECT_EQ(venv.terminals()[e], s.terminal() ? 1 : 0) << "t " << t << " env " << e;
       EXPECT_EQ(venv.timeouts()[e], s.timeout() ? 1 : 0) << "t " << t << " env " << e;
       EXPECT_EQ(venv.resets()[e], s.done() ? 1 : 0) << "t " << t << " env " << e;
       if (s.done()) {
         // The final observation of the episode that ended ...
-        for (int a = 0; a < N; ++a) {
-          const size_t row = static_cast<size_t>(e) * N + a;
+        for (int a = 0; a < kAgents; ++a) {
+          const size_t row = static_cast<size_t>(e) * kAgents + a;
           s.CriticObservationTensor(a, c_buf);
           EXPECT_TRUE(BitEqual<float>(venv.final_critic_obs().subspan(row * critic, critic), c_buf))
               << "final critic row " << row << " t " << t;
@@ -204,7 +204,7 @@ TEST(VectorEnvTest, StepAgreesWithShadowStatesAcrossEpisodeEnds) {
   EXPECT_GT(terminals, 0);
   // A reset brings a new board (and with it a new first observation).
   EXPECT_GE(layout_changes, finished_total * 3 / 4);
-  EXPECT_GE(obs_changes, finished_total * N * 3 / 4);
+  EXPECT_GE(obs_changes, finished_total * kAgents * 3 / 4);
 }
 
 // Runs `steps` random steps and returns everything the VectorEnv wrote, in order.
@@ -247,7 +247,7 @@ Trace RunTrace(VectorEnv& venv, int steps, uint64_t action_seed) {
 }
 
 TEST(VectorEnvTest, SameSeedAndStreamAreIdentical) {
-  auto game = Game::Create(SmallConfig()).value();
+  auto game = Game::Create(VectorConfig()).value();
   VectorEnv a(game, 3, 5, 2), b(game, 3, 5, 2);
   const Trace ta = RunTrace(a, 60, 8), tb = RunTrace(b, 60, 8);
   ASSERT_EQ(ta.floats.size(), tb.floats.size());
@@ -258,32 +258,32 @@ TEST(VectorEnvTest, SameSeedAndStreamAreIdentical) {
 }
 
 TEST(VectorEnvTest, DifferentStreamIdsAndSeedsDiffer) {
-  auto game = Game::Create(SmallConfig()).value();
-  const int E = 3;
-  VectorEnv base(game, E, 5, 0), other_stream(game, E, 5, 1), other_seed(game, E, 6, 0);
+  auto game = Game::Create(VectorConfig()).value();
+  const int kEnvs = 3;
+  VectorEnv base(game, kEnvs, 5, 0), other_stream(game, kEnvs, 5, 1), other_seed(game, kEnvs, 6, 0);
   base.Reset();
   other_stream.Reset();
   other_seed.Reset();
   std::set<uint64_t> seeds;
-  for (int e = 0; e < E; ++e) {
+  for (int e = 0; e < kEnvs; ++e) {
     seeds.insert(base.env(e).stats().seed);
     seeds.insert(other_stream.env(e).stats().seed);
     seeds.insert(other_seed.env(e).stats().seed);
   }
-  EXPECT_EQ(seeds.size(), static_cast<size_t>(3 * E)) << "episode seeds collide";
+  EXPECT_EQ(seeds.size(), static_cast<size_t>(3 * kEnvs)) << "episode seeds collide";
   EXPECT_FALSE(BitEqual<float>(base.critic_obs(), other_stream.critic_obs()));
   EXPECT_FALSE(BitEqual<float>(base.critic_obs(), other_seed.critic_obs()));
   // The boards differ too (not only the readings).
   int same_boards = 0;
-  for (int e = 0; e < E; ++e)
+  for (int e = 0; e < kEnvs; ++e)
     if (base.env(e).ToAscii() == other_stream.env(e).ToAscii()) ++same_boards;
-  EXPECT_LT(same_boards, E);
+  EXPECT_LT(same_boards, kEnvs);
   // And the envs of one VectorEnv differ from each other.
   EXPECT_NE(base.env(0).ToAscii(), base.env(1).ToAscii());
 }
 
 TEST(VectorEnvTest, ResetAgainStartsTheNextEpisodes) {
-  auto game = Game::Create(SmallConfig()).value();
+  auto game = Game::Create(VectorConfig()).value();
   VectorEnv venv(game, 2, 21, 0);
   venv.Reset();
   const uint64_t first = venv.env(0).stats().seed;
@@ -302,18 +302,18 @@ TEST(VectorEnvTest, ResetAgainStartsTheNextEpisodes) {
 }
 
 TEST(VectorEnvTest, SnapshotRestoreContinuesBitForBit) {
-  auto game = Game::Create(SmallConfig()).value();
-  const int E = 3;
-  VectorEnv a(game, E, 9, 4);
+  auto game = Game::Create(VectorConfig()).value();
+  const int kEnvs = 3;
+  VectorEnv a(game, kEnvs, 9, 4);
   a.Reset();
   Rng rng(3);
   for (int t = 0; t < 17; ++t)
     a.Step(RandomActions(a.masks(), a.rows(), rng));  // past episode ends
   const std::vector<EnvSnapshot> snap = a.Snapshot();
-  VectorEnv b(game, E, 123, 77);  // other seed and stream: everything comes from the snapshot
+  VectorEnv b(game, kEnvs, 123, 77);  // other seed and stream: everything comes from the snapshot
   b.Reset();
   ASSERT_TRUE(b.Restore(snap).ok());
-  for (int e = 0; e < E; ++e) {
+  for (int e = 0; e < kEnvs; ++e) {
     ExpectRowsMatch(b, e, a.env(e));
     EXPECT_EQ(b.resets()[e], 1);
   }
@@ -331,7 +331,7 @@ TEST(VectorEnvTest, SnapshotRestoreContinuesBitForBit) {
 }
 
 TEST(VectorEnvTest, RestoreRejectsBadSnapshotsAndChangesNothing) {
-  auto game = Game::Create(SmallConfig()).value();
+  auto game = Game::Create(VectorConfig()).value();
   VectorEnv venv(game, 2, 9, 4);
   venv.Reset();
   Rng rng(3);

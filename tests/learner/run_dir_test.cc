@@ -28,7 +28,7 @@ namespace fs = std::filesystem;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
-std::string TempRunDir(const std::string& name) {
+std::string FreshRunDir(const std::string& name) {
   const fs::path dir =
       fs::path(::testing::TempDir()) / ("locus_run_dir_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(dir);
@@ -174,8 +174,8 @@ TEST(RunDirTest, EvalRowHasAColumnPerHeaderName) {
   const CsvRow row = EvalRow(10, 20480, e);
   EXPECT_EQ(row.header(), EvalHeader());
   EXPECT_EQ(Split(row.header()).size(), 7u + 5u * env::kNumScenarios);
-  EXPECT_THAT(Split(row.header()),
-              testing::IsSupersetOf({"reachable_episodes", "unreachable_success", "absent_cost"}));
+  EXPECT_THAT(Split(row.header()), ::testing::IsSupersetOf({"reachable_episodes",
+                                                            "unreachable_success", "absent_cost"}));
   auto f = ByName(row);
   EXPECT_EQ(f["update"], "10");
   EXPECT_EQ(f["env_steps"], "20480");
@@ -191,7 +191,7 @@ TEST(RunDirTest, EvalRowHasAColumnPerHeaderName) {
 }
 
 TEST(RunDirTest, RetentionKeepsTheNewestCheckpoints) {
-  const std::string dir = TempRunDir("keep");
+  const std::string dir = FreshRunDir("keep");
   auto run = RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false);
   ASSERT_TRUE(run.ok()) << run.status().ToString();
   config::LocusConfig config = TinyConfig();
@@ -214,7 +214,7 @@ TEST(RunDirTest, RetentionKeepsTheNewestCheckpoints) {
 }
 
 TEST(RunDirTest, TruncateCsvKeepsRowsUpToTheUpdateAndDropsATornLine) {
-  const std::string dir = TempRunDir("truncate");
+  const std::string dir = FreshRunDir("truncate");
   fs::create_directories(dir);
   const fs::path csv = fs::path(dir) / "train.csv";
   ASSERT_TRUE(WriteFileAtomic(csv.string(), "old,header\n1,a\n2,b\n3,c\n4,d\n5").ok());
@@ -232,7 +232,7 @@ TEST(RunDirTest, TruncateCsvKeepsRowsUpToTheUpdateAndDropsATornLine) {
 }
 
 TEST(RunDirTest, ASecondNewRunIsRefusedNamingResume) {
-  const std::string dir = TempRunDir("second");
+  const std::string dir = FreshRunDir("second");
   // Nothing to resume: refused, and the directory is not created.
   auto none = RunDirectory::Open(dir, /*resume=*/true, /*log_to_stderr=*/false);
   ASSERT_FALSE(none.ok());
@@ -249,7 +249,7 @@ TEST(RunDirTest, ASecondNewRunIsRefusedNamingResume) {
     ASSERT_TRUE(first->WriteCheckpoint(file).ok());
   }
   // Without a checkpoint the directory holds no run yet: a new run may still start there.
-  const std::string empty = TempRunDir("second_empty");
+  const std::string empty = FreshRunDir("second_empty");
   {
     auto run = RunDirectory::Open(empty, /*resume=*/false, /*log_to_stderr=*/false);
     ASSERT_TRUE(run.ok()) << run.status().ToString();
@@ -267,7 +267,7 @@ TEST(RunDirTest, ASecondNewRunIsRefusedNamingResume) {
 }
 
 TEST(RunDirTest, ASecondLearnerOnTheDirectoryIsRefusedNamingTheHolder) {
-  const std::string dir = TempRunDir("lock");
+  const std::string dir = FreshRunDir("lock");
   {
     auto first = RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false);
     ASSERT_TRUE(first.ok()) << first.status().ToString();
@@ -293,7 +293,7 @@ TEST(RunDirTest, ASecondLearnerOnTheDirectoryIsRefusedNamingTheHolder) {
 }
 
 TEST(RunDirTest, RunIdSurvivesARestart) {
-  const std::string dir = TempRunDir("run_id");
+  const std::string dir = FreshRunDir("run_id");
   std::string id;
   {
     auto run = RunDirectory::Open(dir, /*resume=*/false, /*log_to_stderr=*/false);
