@@ -154,6 +154,7 @@ class FollowedRun {
     venv_->Reset();
     worker_ = std::make_unique<RolloutWorker>(&policy_->bundle, venv_.get());
     worker_->set_stop(options_.stop);
+    worker_->set_flag_belief_threshold(cfg.model().flag_belief_threshold());
     rng_ = std::make_unique<Rng>(DeriveSeed(cfg.seed(), {kActorActionStream, id_, incarnation_}));
     seq_ = 0;
     quota_.emplace(cfg.dist());

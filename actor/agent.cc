@@ -2,6 +2,8 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 
@@ -97,8 +99,14 @@ idl::AgentAction AgentPolicy::Decide(const idl::AgentObservation& o) {
     }
   }
   bundle_.actor->Forward(o.obs().data(), embedding_.data(), 1);
+  // The controller's mask, less the flags the observation's belief rules out
+  // (model.flag_belief_threshold): the same choice as in training and evaluation.
+  std::array<uint8_t, env::kNumActions> mask;
+  std::copy_n(o.mask().begin(), env::kNumActions, mask.begin());
+  env::Game::MaskFlagsByBelief(config_.env(), o.obs().data(), mask.data(),
+                               config_.model().flag_belief_threshold());
   const int action =
-      nn::MaskedArgmax(bundle_.actor->head_output(action_head_), o.mask().data(), env::kNumActions);
+      nn::MaskedArgmax(bundle_.actor->head_output(action_head_), mask.data(), env::kNumActions);
   a.action(action);
   if (estimate_head_ >= 0 && (action == env::kActionFlagUnreachable || o.estimate_requested())) {
     nn::PolicyNet<float>* net = bundle_.estimate_net();

@@ -94,6 +94,10 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
     std::copy(env_->actor_obs().begin(), env_->actor_obs().end(), aobs);
     std::copy(env_->critic_obs().begin(), env_->critic_obs().end(), cobs);
     std::copy(env_->masks().begin(), env_->masks().end(), masks);
+    if (flag_belief_threshold_ > 0.0)
+      for (int r = 0; r < rows_; ++r)
+        env::Game::MaskFlagsByBelief(game.config(), aobs + static_cast<size_t>(r) * actor_size,
+                                     masks + r * A, flag_belief_threshold_);
     nn::RunConcurrently([&] { actor.Forward(aobs, emb, rows_); },
                         [&] { critic.Forward(cobs, emb, rows_); });
     const float* logits = actor.head_output(action_head);

@@ -65,6 +65,9 @@ class RolloutWorker {
   void InvalidateEmbeddings();
   // A flag checked between steps (may be null).
   void set_stop(const std::atomic<bool>* stop) { stop_ = stop; }
+  // model.flag_belief_threshold: the flags the observation's belief rules out are masked out
+  // of the sampled actions and of the stored masks (so the update sees the same choice).
+  void set_flag_belief_threshold(double threshold) { flag_belief_threshold_ = threshold; }
 
  private:
   void RefreshEmbeddings();
@@ -72,6 +75,7 @@ class RolloutWorker {
   nn::ModelBundle* model_;
   env::VectorEnv* env_;
   const std::atomic<bool>* stop_ = nullptr;
+  double flag_belief_threshold_ = 0.0;
   int n_, rows_, dim_;
   std::vector<float> env_embedding_;  // E x D, embedding of each env's current layout
   std::vector<uint8_t> stale_;        // per env: layout changed since the last embedding

@@ -167,6 +167,12 @@ Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(CheckRange("model", "threads", model.threads(), 1, 64));
   LOCUS_RETURN_IF_ERROR(
       CheckRange("model", "flag_logit_bias", model.flag_logit_bias(), -20.0, 0.0));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange("model", "flag_belief_threshold", model.flag_belief_threshold(), 0.0, 0.5));
+  if (model.flag_belief_threshold() > 0.0 && !config.env().observe_source_belief())
+    return InvalidArgument(
+        "model.flag_belief_threshold needs env.observe_source_belief: the flags are masked by "
+        "the observation's belief channels");
   const auto& ae = model.autoencoder();
   LOCUS_RETURN_IF_ERROR(
       CheckRange("model.autoencoder", "embedding_dim", ae.embedding_dim(), 1, 4096));

@@ -116,6 +116,15 @@ std::vector<std::string> Game::ActorChannelNames(const config::EnvConfig& config
   return names;
 }
 
+void Game::MaskFlagsByBelief(const config::EnvConfig& config, const float* obs, uint8_t* mask,
+                             double threshold) {
+  if (threshold <= 0.0 || !config.observe_source_belief()) return;
+  // The belief's two constant planes are the actor's last channels (ActorChannelNames).
+  const int nn = config.window() * config.window(), channels = ActorChannels(config);
+  if (obs[static_cast<size_t>(channels - 2) * nn] < threshold) mask[kActionFlagNoTarget] = 0;
+  if (obs[static_cast<size_t>(channels - 1) * nn] < threshold) mask[kActionFlagUnreachable] = 0;
+}
+
 std::vector<std::string> Game::CriticChannelNames(const config::EnvConfig& config) {
   std::vector<std::string> names = ActorChannelNames(config);
   names.insert(names.end(), {"source_local", "source_global"});

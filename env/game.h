@@ -89,6 +89,13 @@ class Game {
   // (train.init_from) matches a network's input channels by.
   static std::vector<std::string> ActorChannelNames(const config::EnvConfig& config);
   static std::vector<std::string> CriticChannelNames(const config::EnvConfig& config);
+  // The policy's own flag rule (model.flag_belief_threshold; needs env.observe_source_belief):
+  // clears mask[9] ("no target") when the belief_absent plane of `obs`, one agent's
+  // ObservationTensor, is below `threshold`, and mask[10] ("unreachable") when its
+  // belief_unreachable plane is. The environment's own masks are untouched; a threshold of 0
+  // clears nothing.
+  static void MaskFlagsByBelief(const config::EnvConfig& config, const float* obs, uint8_t* mask,
+                                double threshold);
   // Floats per agent in ObservationTensor, CriticObservationTensor and LayoutTensor (h w).
   int actor_obs_size() const { return actor_channels() * window() * window(); }
   int critic_obs_size() const { return critic_channels() * window() * window(); }

@@ -127,6 +127,7 @@ StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy,
         "the policy's actor takes {} observation values, the config's environment gives {}",
         policy.actor->obs_size(), (*game)->actor_obs_size()));
   GreedyModelPolicy greedy(&policy);
+  greedy.set_flag_belief_threshold(c.model().flag_belief_threshold());
   env::State state(*game);
   const int n = state.num_agents(), size = (*game)->actor_obs_size();
   const int dim = policy.actor->spec().embedding_dim;

@@ -216,6 +216,8 @@ int main(int argc, char** argv) {
         &*model, fmt::format("model v{}{}", model->policy_version, sample ? " (sampled)" : ""),
         sample ? std::optional<uint64_t>(locus::DeriveSeed(options.seed, {0x5A3B1E}))
                : std::nullopt);
+    static_cast<locus::learner::GreedyModelPolicy&>(*policy).set_flag_belief_threshold(
+        config->model().flag_belief_threshold());
   } else {
     policy = std::make_unique<locus::learner::UniformPolicy>();
   }

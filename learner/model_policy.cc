@@ -83,6 +83,9 @@ void GreedyModelPolicy::Act(const env::State& state, std::span<int> actions) {
   for (int a = 0; a < n; ++a) {
     state.ObservationTensor(a, std::span<float>(obs_).subspan(static_cast<size_t>(a) * size, size));
     state.LegalActionMask(a, std::span<uint8_t>(masks_).subspan(static_cast<size_t>(a) * A, A));
+    env::Game::MaskFlagsByBelief(state.game().config(), obs_.data() + static_cast<size_t>(a) * size,
+                                 masks_.data() + static_cast<size_t>(a) * A,
+                                 flag_belief_threshold_);
   }
   nn::PolicyNet<float>& actor = *model_->actor;
   actor.Forward(obs_.data(), embedding_.data(), n);
@@ -122,7 +125,8 @@ void GreedyModelPolicy::Localize(const env::State& state, std::span<const int> a
 }
 
 EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Game> game,
-                           int64_t env_steps, uint64_t seed, int num_envs) {
+                           int64_t env_steps, uint64_t seed, int num_envs,
+                           double flag_belief_threshold) {
   env::VectorEnv venv(game, num_envs, seed, /*stream_id=*/0);
   venv.Reset();
   nn::PolicyNet<float>& actor = *model.actor;
@@ -133,6 +137,8 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
   std::vector<float> env_emb(static_cast<size_t>(num_envs) * dim),
       row_emb(static_cast<size_t>(rows) * dim);
   std::vector<int> actions(rows);
+  std::vector<uint8_t> masks(static_cast<size_t>(rows) * A);
+  const size_t obs_size = game->actor_obs_size();
   EvalSummary summary;
   // Each env has a budget of `steps`. Every episode that starts within it counts and runs to
   // its end; the ones that start after it do not. (Dropping the episodes in flight when the
@@ -154,9 +160,14 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
     }
     actor.Forward(venv.actor_obs().data(), row_emb.data(), rows);
     const float* logits = actor.head_output(action_head);
-    for (int r = 0; r < rows; ++r)
-      actions[r] =
-          nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, venv.masks().data() + r * A, A);
+    std::copy(venv.masks().begin(), venv.masks().end(), masks.begin());
+    for (int r = 0; r < rows; ++r) {
+      uint8_t* mask = masks.data() + static_cast<size_t>(r) * A;
+      env::Game::MaskFlagsByBelief(game->config(),
+                                   venv.actor_obs().data() + static_cast<size_t>(r) * obs_size,
+                                   mask, flag_belief_threshold);
+      actions[r] = nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, mask, A);
+    }
     venv.Step(actions);
     // finished() holds one episode per env with resets() set, in env order.
     size_t f = 0;

@@ -57,6 +57,8 @@ class GreedyModelPolicy : public TeamPolicy {
   void Act(const env::State& state, std::span<int> actions) override;
   const DecisionStats& decisions() const { return decisions_; }
   const LocalizationStats& localization() const { return localization_; }
+  // model.flag_belief_threshold of the model's config (env::Game::MaskFlagsByBelief).
+  void set_flag_belief_threshold(double threshold) { flag_belief_threshold_ = threshold; }
 
  private:
   // Records the team's estimate error when this joint action flags "unreachable".
@@ -67,6 +69,7 @@ class GreedyModelPolicy : public TeamPolicy {
   nn::ModelBundle* model_;
   std::string name_;
   std::optional<Rng> sampler_;
+  double flag_belief_threshold_ = 0.0;
   std::vector<float> log_probs_, probs_;
   std::vector<float> layout_, embedding_, obs_;
   std::vector<uint8_t> masks_;
@@ -76,8 +79,9 @@ class GreedyModelPolicy : public TeamPolicy {
 // `env_steps` steps in all (env_steps / num_envs per env, rounded up): every episode that starts
 // within its env's budget counts and runs to its end, so the summary is not biased toward short
 // episodes; the ones that start after it do not count. The same seed gives the same boards,
-// so successive evaluations compare.
+// so successive evaluations compare. `flag_belief_threshold`: model.flag_belief_threshold.
 EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Game> game,
-                           int64_t env_steps, uint64_t seed, int num_envs = 16);
+                           int64_t env_steps, uint64_t seed, int num_envs = 16,
+                           double flag_belief_threshold = 0.0);
 
 }  // namespace locus::learner

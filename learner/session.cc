@@ -31,6 +31,7 @@ Session::Session(const config::LocusConfig& config, std::shared_ptr<const env::G
     venv_ = std::make_unique<env::VectorEnv>(StageGame(stage_), config.ppo().num_envs(),
                                              config.seed(), kTrainEnvStream);
     worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
+    worker_->set_flag_belief_threshold(config_.model().flag_belief_threshold());
     venv_->Reset();
   }
 }
@@ -97,6 +98,7 @@ void Session::ShardEnvs(int rank, int ranks) {
   venv_ = std::make_unique<env::VectorEnv>(StageGame(stage_), count, config_.seed(),
                                            kTrainEnvStream, first);
   worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
+  worker_->set_flag_belief_threshold(config_.model().flag_belief_threshold());
   venv_->Reset();
 }
 

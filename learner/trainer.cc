@@ -453,8 +453,8 @@ Status Trainer::CheckRanks() const {
 std::string Trainer::Evaluate() {
   if (!Leader()) return std::string();  // rank 0 evaluates for the run
   const auto start = Clock::now();
-  const EvalSummary e =
-      EvaluateGreedy(s_.bundle_, s_.game_, config_.eval().test_env_steps(), eval_seed_);
+  const EvalSummary e = EvaluateGreedy(s_.bundle_, s_.game_, config_.eval().test_env_steps(),
+                                       eval_seed_, 16, config_.model().flag_belief_threshold());
   run_.AppendEval(EvalRow(s_.update_, s_.env_steps_, e).row());
   progress_.eval_success = e.overall.success_rate();
   progress_.eval_return = e.overall.mean_return();

@@ -1208,5 +1208,45 @@ TEST(BeliefChannelsTest, BackgroundReadingsMakeNoSourceLikelyAndTheWeightsAreThe
   EXPECT_EQ(Belief(*no_absent, 0).absent, 0.0f);
 }
 
+// model.flag_belief_threshold: the policy masks the flags its belief rules out, and only those.
+TEST(BeliefChannelsTest, TheFlagRuleMasksTheFlagsTheBeliefRulesOut) {
+  const config::EnvConfig cfg = BeliefConfig();
+  const Board shut = MustBoard(kRingFourBoard, Scenario::kUnreachable, 1e9);
+  Board open = shut;
+  open.obstacle[4 * 10 + 3] = 0;
+  open.scenario = Scenario::kReachable;
+  const auto mask_of = [&](const State& state, double threshold, const config::EnvConfig& c) {
+    std::array<uint8_t, kNumActions> mask;
+    state.LegalActionMask(0, mask);
+    const std::vector<float> obs = Actor(state, 0);
+    Game::MaskFlagsByBelief(c, obs.data(), mask.data(), threshold);
+    return mask;
+  };
+  auto in_ring = MustState(cfg, shut, 5);
+  auto by_door = MustState(cfg, open, 5);
+  Idle(*in_ring, 5);
+  Idle(*by_door, 5);
+  // Shut in: "unreachable" stays, "no target" goes; in the open both go; the moves stay.
+  std::array<uint8_t, kNumActions> m = mask_of(*in_ring, 0.01, cfg);
+  EXPECT_EQ(m[kActionFlagUnreachable], 1);
+  EXPECT_EQ(m[kActionFlagNoTarget], 0);
+  EXPECT_EQ(m[kActionIdle], 1);
+  m = mask_of(*by_door, 0.01, cfg);
+  EXPECT_EQ(m[kActionFlagUnreachable], 0);
+  EXPECT_EQ(m[kActionFlagNoTarget], 0);
+  // A threshold of 0 masks nothing.
+  m = mask_of(*by_door, 0.0, cfg);
+  EXPECT_EQ(m[kActionFlagUnreachable], 1);
+  EXPECT_EQ(m[kActionFlagNoTarget], 1);
+  // No source on the board: after enough background readings "no target" stays.
+  std::string drawing = kRingFourBoard;
+  drawing[drawing.find('S')] = '.';
+  auto empty = MustState(cfg, MustBoard(drawing, Scenario::kAbsent, 0.0), 5);
+  Idle(*empty, 30);
+  m = mask_of(*empty, 0.01, cfg);
+  EXPECT_EQ(m[kActionFlagNoTarget], 1);
+  EXPECT_EQ(m[kActionFlagUnreachable], 0);
+}
+
 }  // namespace
 }  // namespace locus::env

@@ -176,6 +176,37 @@ TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
   (void)terminals;
 }
 
+// model.flag_belief_threshold: the worker masks a flag exactly where the observation's belief
+// plane for it is below the threshold, samples only what is left, and stores that mask.
+TEST_F(RolloutTest, TheFlagRuleMasksTheFlagsTheBeliefRulesOutInTheSamples) {
+  config::LocusConfig cfg = config_;
+  cfg.mutable_env()->set_observe_source_belief(true);
+  cfg.mutable_model()->set_flag_belief_threshold(0.05);
+  auto game = env::Game::Create(cfg.env()).value();
+  nn::ModelBundle bundle = actor::NewModelBundle(cfg, nullptr);
+  env::VectorEnv venv(game, 4, 11, 1);
+  venv.Reset();
+  actor::RolloutWorker worker(&bundle, &venv);
+  worker.set_flag_belief_threshold(0.05);
+  Rng rng(5);
+  actor::RolloutBuffer ro;
+  ASSERT_TRUE(worker.Collect(40, rng, {}, ro, {}));
+  const int nn = cfg.env().window() * cfg.env().window(), channels = game->actor_channels();
+  int masked = 0, kept = 0;
+  for (int64_t i = 0; i < ro.size(); ++i) {
+    const float* obs = ro.actor_obs.data() + i * ro.actor_obs_size;
+    const uint8_t* mask = ro.masks.data() + i * env::kNumActions;
+    ASSERT_TRUE(mask[ro.taken[i]]) << "a masked action was sampled";
+    const float absent = obs[(channels - 2) * nn], unreachable = obs[(channels - 1) * nn];
+    EXPECT_EQ(mask[env::kActionFlagNoTarget], absent >= 0.05f ? 1 : 0) << i;
+    EXPECT_EQ(mask[env::kActionFlagUnreachable], unreachable >= 0.05f ? 1 : 0) << i;
+    masked += (absent < 0.05f) + (unreachable < 0.05f);
+    kept += (absent >= 0.05f) + (unreachable >= 0.05f);
+  }
+  EXPECT_GT(masked, 0);
+  EXPECT_GT(kept, 0);
+}
+
 TEST_F(RolloutTest, RaisedStopFlagEndsCollection) {
   env::VectorEnv venv(game_, 2, 11, 1);
   venv.Reset();
