@@ -9,7 +9,10 @@
 
 namespace locus {
 
-// Installs the handlers (idempotent) and returns the flag they set.
+// Installs the handlers (once; later calls return the same flag) and returns the flag they set.
+// The signals are taken by a thread of their own: the calling thread and the threads it starts
+// afterwards block them, and so do the children it forks (a child that execs must unblock them,
+// as learner::ActorSpawner does).
 const std::atomic<bool>& InstallStopSignals();
 
 }  // namespace locus

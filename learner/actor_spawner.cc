@@ -43,7 +43,11 @@ StatusOr<pid_t> ActorSpawner::Spawn(int i) {
   const pid_t pid = ::fork();
   if (pid < 0) return Internal(fmt::format("fork for actor {}: {}", i, std::strerror(errno)));
   if (pid == 0) {
-    // The child: only async-signal-safe calls until exec.
+    // The child: only async-signal-safe calls until exec. It inherits this thread's signal
+    // mask, which blocks the stop signals (InstallStopSignals): the actor must take them.
+    sigset_t none;
+    sigemptyset(&none);
+    ::sigprocmask(SIG_SETMASK, &none, nullptr);
     ::prctl(PR_SET_PDEATHSIG, SIGTERM);
     if (::getppid() != parent) ::_exit(127);
     const int fd = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
