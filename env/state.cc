@@ -457,35 +457,31 @@ void State::UpdateBelief() {
   Downsample(belief_, 1.0f, belief_global_.data());
 }
 
-void State::WriteBeliefChannels(Cell c, float* out) const {
-  const int n = game_->window(), r = n / 2, nn = n * n;
+void State::WriteWindow(Cell c, std::span<const float> map, float* out) const {
+  const int n = game_->window(), r = n / 2;
   const int w = game_->width(), h = game_->height();
   for (int a = 0; a < n; ++a) {
     const int y = c.y - r + a;
     for (int b = 0; b < n; ++b) {
       const int x = c.x - r + b;
       const bool on_grid = y >= 0 && y < h && x >= 0 && x < w;
-      out[a * n + b] = on_grid ? belief_[y * w + x] : 0.0f;
+      out[a * n + b] = on_grid ? map[y * w + x] : 0.0f;
     }
   }
+}
+
+void State::WriteBeliefChannels(Cell c, float* out) const {
+  const int nn = game_->window() * game_->window();
+  WriteWindow(c, belief_, out);
   std::copy(belief_global_.begin(), belief_global_.end(), out + nn);
   std::fill(out + 2 * nn, out + 3 * nn, belief_absent_);
   std::fill(out + 3 * nn, out + 4 * nn, belief_unreachable_);
 }
 
 void State::WritePocketChannels(Cell c, float* out) const {
-  const int n = game_->window(), r = n / 2, nn = n * n;
-  const int w = game_->width(), h = game_->height();
-  float* pockets_local = out;
-  for (int a = 0; a < n; ++a) {
-    const int y = c.y - r + a;
-    for (int b = 0; b < n; ++b) {
-      const int x = c.x - r + b;
-      const bool on_grid = y >= 0 && y < h && x >= 0 && x < w;
-      pockets_local[a * n + b] = on_grid ? pockets_[y * w + x] : 0.0f;
-    }
-  }
-  std::copy(pockets_global_.begin(), pockets_global_.end(), out + nn);
+  WriteWindow(c, pockets_, out);
+  std::copy(pockets_global_.begin(), pockets_global_.end(),
+            out + game_->window() * game_->window());
 }
 
 void State::ObservationTensor(int agent, std::span<float> out) const {

@@ -98,6 +98,8 @@ class State {
   // out (n x n) = resample of map (h x w), scaled by `scale`.
   void Downsample(std::span<const float> map, float scale, float* out);
   void WriteActorChannels(int agent, float* out) const;
+  // The n x n window of the h x w `map` around `c` into out[0 .. n n), 0 off the grid.
+  void WriteWindow(Cell c, std::span<const float> map, float* out) const;
   // pockets_local, pockets_global of an agent at `c` into out[0 .. 2 n n).
   void WritePocketChannels(Cell c, float* out) const;
   // env.observe_source_belief: adds the log-likelihood of `agent`'s latest reading (`cpm` at its
