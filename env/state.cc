@@ -8,6 +8,19 @@
 #include "env/grid.h"
 
 namespace locus::env {
+namespace {
+
+// The SPEC's reading model: a source of strength S at `source` adds S g to the mean reading
+// (CPM) at `reader`, g = k exp(-mu n) / max(d, d_min)^2 with d the distance in metres and n the
+// obstacle cells the segment crosses. MeanReading and the belief's likelihood both use it.
+double SourceGain(const config::EnvConfig& cfg, const GridView& grid, Cell reader, Cell source) {
+  const double d = cfg.cell_size_m() * std::hypot(reader.x - source.x, reader.y - source.y);
+  const double r = std::max(d, cfg.min_distance_m());
+  return cfg.detector_k() *
+         std::exp(-cfg.attenuation_mu() * ObstaclesOnSegment(grid, reader, source)) / (r * r);
+}
+
+}  // namespace
 
 State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
   LOCUS_CHECK(game_ != nullptr);
@@ -131,13 +144,8 @@ double State::MeanReading(Cell cell) const {
   const auto& cfg = game_->config();
   double lambda = cfg.background_cpm();
   if (board_.has_source()) {
-    const Cell s = board_.source;
-    const double d = cfg.cell_size_m() * std::hypot(cell.x - s.x, cell.y - s.y);
-    const int crossed =
-        ObstaclesOnSegment(GridView(game_->height(), game_->width(), board_.obstacle), cell, s);
-    const double r = std::max(d, cfg.min_distance_m());
-    lambda +=
-        cfg.detector_k() * board_.strength * std::exp(-cfg.attenuation_mu() * crossed) / (r * r);
+    const GridView grid(game_->height(), game_->width(), board_.obstacle);
+    lambda += board_.strength * SourceGain(cfg, grid, cell, board_.source);
   }
   cached = lambda;
   return lambda;
@@ -374,18 +382,12 @@ void State::AddReadingToBelief(Cell at, int64_t cpm) {
   const int w = game_->width(), cells = game_->num_cells();
   const GridView grid(game_->height(), w, board_.obstacle);
   const double k = static_cast<double>(cpm), b = cfg.background_cpm();
-  const double d_min2 = cfg.min_distance_m() * cfg.min_distance_m();
-  const double cell2 = cfg.cell_size_m() * cfg.cell_size_m();
   const size_t n_strengths = belief_strengths_.size();
   belief_absent_loglik_ += k * std::log(b) - b;
   for (int i = 0; i < cells; ++i) {
     if (belief_region_[i] == 0) continue;
-    const Cell c{i % w, i / w};
-    const double dx = c.x - at.x, dy = c.y - at.y;
-    const double r2 = std::max(cell2 * (dx * dx + dy * dy), d_min2);
-    // The same mean reading as MeanReading's for a source of strength S at c: lambda = B + S g.
-    const double g =
-        cfg.detector_k() * std::exp(-cfg.attenuation_mu() * ObstaclesOnSegment(grid, at, c)) / r2;
+    // MeanReading's lambda = B + S g for a source of strength S at cell i.
+    const double g = SourceGain(cfg, grid, at, Cell{i % w, i / w});
     double* loglik = belief_loglik_.data() + i;
     for (size_t j = 0; j < n_strengths; ++j) {
       const double lambda = b + belief_strengths_[j] * g;
