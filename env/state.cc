@@ -55,6 +55,7 @@ State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
     }
     belief_loglik_.resize(belief_strengths_.size() * cells);
     belief_region_.resize(cells);
+    belief_gain_row_.resize(cells, -1);
     belief_post_.resize(cells);
     belief_.resize(cells);
     belief_global_.resize(nn);
@@ -131,6 +132,8 @@ void State::StartEpisode() {
       belief_region_[i] = board_.obstacle[i] ? 0 : (pockets_[i] > 0.0f ? 2 : 1);
     std::fill(belief_loglik_.begin(), belief_loglik_.end(), 0.0);
     belief_absent_loglik_ = 0.0;
+    std::fill(belief_gain_row_.begin(), belief_gain_row_.end(), -1);
+    belief_gain_rows_ = 0;
   }
   // The agents take a first reading where they start, so the first observation has data.
   TakeReadings();
@@ -384,10 +387,22 @@ void State::AddReadingToBelief(Cell at, int64_t cpm) {
   const double k = static_cast<double>(cpm), b = cfg.background_cpm();
   const size_t n_strengths = belief_strengths_.size();
   belief_absent_loglik_ += k * std::log(b) - b;
+  // The gains depend on the layout and the two cells only: an agent that stays, or comes back,
+  // reads at a cell whose row is made.
+  int& row = belief_gain_row_[Index(at)];
+  if (row < 0 && belief_gain_rows_ < kBeliefGainRows) {
+    const size_t begin = static_cast<size_t>(belief_gain_rows_) * cells;
+    if (belief_gain_.size() < begin + cells) belief_gain_.resize(begin + cells);
+    for (int i = 0; i < cells; ++i)
+      belief_gain_[begin + i] =
+          belief_region_[i] == 0 ? 0.0 : SourceGain(cfg, grid, at, Cell{i % w, i / w});
+    row = belief_gain_rows_++;
+  }
+  const double* gains = row >= 0 ? belief_gain_.data() + static_cast<size_t>(row) * cells : nullptr;
   for (int i = 0; i < cells; ++i) {
     if (belief_region_[i] == 0) continue;
     // MeanReading's lambda = B + S g for a source of strength S at cell i.
-    const double g = SourceGain(cfg, grid, at, Cell{i % w, i / w});
+    const double g = gains != nullptr ? gains[i] : SourceGain(cfg, grid, at, Cell{i % w, i / w});
     double* loglik = belief_loglik_.data() + i;
     for (size_t j = 0; j < n_strengths; ++j) {
       const double lambda = b + belief_strengths_[j] * g;

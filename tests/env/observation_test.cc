@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <ostream>
 #include <string>
@@ -14,6 +15,7 @@
 #include "common/rng.h"
 #include "env/ascii.h"
 #include "env/game.h"
+#include "env/grid.h"
 #include "env/state.h"
 #include "env/types.h"
 #include "tests/env/env_test_util.h"
@@ -1206,6 +1208,142 @@ TEST(BeliefChannelsTest, BackgroundReadingsMakeNoSourceLikelyAndTheWeightsAreThe
   auto no_absent = MustState(cfg, board, 5);
   Idle(*no_absent, 30);
   EXPECT_EQ(Belief(*no_absent, 0).absent, 0.0f);
+}
+
+// The belief after a long walk equals the posterior computed here from the walk's readings, by
+// the SPEC's reading model written out afresh: the agents idle at times and come back (readings
+// at a cell read at before) and read at more cells than the state keeps gain rows for (64).
+TEST(BeliefChannelsTest, ALongWalkGivesThePosteriorOfItsReadings) {
+  constexpr const char* kDrawing = R"(
+      0........1
+      ..........
+      ..##......
+      ..........
+      .....#....
+      .....#....
+      ..........
+      .......##.
+      ..........
+      2........3
+  )";
+  const Board board = MustBoard(kDrawing, Scenario::kAbsent, 0.0);
+  config::EnvConfig cfg = BeliefConfig();
+  cfg.set_max_steps(200);
+  // Weak sources, so that the background readings leave many cells in doubt.
+  cfg.clear_strength_values();
+  cfg.add_strength_values(1e6);
+  cfg.add_strength_values(4e6);
+  // An episode on another layout first: what the state keeps of it must not leak into this one.
+  std::string ring = kRingFourBoard;
+  ring[ring.find('S')] = '.';
+  auto state = MustState(cfg, MustBoard(ring, Scenario::kAbsent, 0.0), 11);
+  for (int step = 0; step < 6; ++step)
+    state->ApplyActions(
+        std::vector<int>{2, 2, 6, 6});  // +y from the top corners, -y from the bottom
+  ASSERT_TRUE(state->ResetFromBoard(board, 11).ok());
+  const Game& game = state->game();
+  const int w = game.width(), cells = game.num_cells();
+  struct Reading {
+    Cell at;
+    double cpm;
+  };
+  std::vector<Reading> readings;
+  std::vector<bool> stood(cells, false);
+  std::vector<int> read_at(cells, 0);
+  const auto record = [&] {
+    for (int a = 0; a < state->num_agents(); ++a) {
+      const Cell c = state->agent_cell(a);
+      readings.push_back({c, static_cast<double>(state->last_reading(a))});
+      stood[c.y * w + c.x] = true;
+      ++read_at[c.y * w + c.x];
+    }
+  };
+  record();
+  Rng rng(3);
+  std::vector<uint8_t> legal(kNumActions);
+  for (int step = 0; step < 120; ++step) {
+    std::vector<int> actions;
+    for (int a = 0; a < state->num_agents(); ++a) {
+      state->LegalActionMask(a, legal);
+      int action = kActionIdle;
+      if (rng.Uniform() > 0.3) {
+        do action = static_cast<int>(rng.Uniform() * 8.0);
+        while (legal[action] == 0);
+      }
+      actions.push_back(action);
+    }
+    state->ApplyActions(actions);
+    ASSERT_FALSE(state->done()) << "step " << step;
+    record();
+  }
+  const auto distinct = std::count_if(read_at.begin(), read_at.end(), [](int n) { return n > 0; });
+  const auto again = std::count_if(read_at.begin(), read_at.end(), [](int n) { return n > 1; });
+  ASSERT_GT(distinct, 64);
+  ASSERT_GT(again, 20);
+  ASSERT_LT(distinct, 90);  // cells are left to hold the source
+
+  // Log-likelihood of no source and of a source of each strength at each cell, then the prior:
+  // the weights 1:1:1, a reachable source uniform over the free cells nobody stood on (no
+  // pocket on this board), each strength alike.
+  const GridView grid(game.height(), w, board.obstacle);
+  const std::vector<double>& strengths = game.strengths();
+  const double bg = cfg.background_cpm();
+  double log_absent = std::log(1.0);
+  for (const Reading& r : readings) log_absent += r.cpm * std::log(bg) - bg;
+  const double kNone = -std::numeric_limits<double>::infinity();
+  std::vector<double> value(cells, kNone);
+  int open = 0;
+  for (int i = 0; i < cells; ++i) open += board.obstacle[i] == 0 && !stood[i] ? 1 : 0;
+  double best_cell = kNone;
+  for (int i = 0; i < cells; ++i) {
+    if (board.obstacle[i] != 0 || stood[i]) continue;
+    const Cell c{i % w, i / w};
+    std::vector<double> loglik(strengths.size(), 0.0);
+    for (const Reading& r : readings) {
+      const double d = cfg.cell_size_m() * std::hypot(r.at.x - c.x, r.at.y - c.y);
+      const double r_m = std::max(d, cfg.min_distance_m());
+      const double g = cfg.detector_k() *
+                       std::exp(-cfg.attenuation_mu() * ObstaclesOnSegment(grid, r.at, c)) /
+                       (r_m * r_m);
+      for (size_t j = 0; j < strengths.size(); ++j) {
+        const double lambda = bg + strengths[j] * g;
+        loglik[j] += r.cpm * std::log(lambda) - lambda;
+      }
+    }
+    double top = kNone;
+    for (double l : loglik) top = std::max(top, l);
+    double sum = 0.0;
+    for (double l : loglik) sum += std::exp(l - top);
+    value[i] = std::log(1.0 / (open * static_cast<double>(strengths.size()))) + top + std::log(sum);
+    best_cell = std::max(best_cell, value[i]);
+  }
+  const double best = std::max(best_cell, log_absent);
+  double total = std::exp(log_absent - best);
+  for (double v : value) total += v == kNone ? 0.0 : std::exp(v - best);
+  // So many background readings make "no source" all but certain; the map's shape is the test.
+  const double p_absent = std::exp(log_absent - best) / total;
+
+  const int n = game.window(), half = n / 2;
+  int compared = 0, lit = 0;
+  for (int a = 0; a < state->num_agents(); ++a) {
+    const BeliefPlanes b = Belief(*state, a);
+    EXPECT_NEAR(b.absent, p_absent, 1e-5) << "agent " << a;
+    const Cell at = state->agent_cell(a);
+    for (int y = 0; y < n; ++y)
+      for (int x = 0; x < n; ++x) {
+        const int gx = at.x - half + x, gy = at.y - half + y;
+        if (gx < 0 || gy < 0 || gx >= w || gy >= game.height()) continue;
+        const double v = value[gy * w + gx];
+        const double expected = v == kNone ? 0.0 : std::exp(v - best_cell);
+        // Relative: the map's values span many orders of magnitude below its peak of 1.
+        EXPECT_NEAR(b.local[y * n + x], expected, 1e-5 * expected + 1e-37)
+            << "agent " << a << " cell (" << gx << ", " << gy << ")";
+        ++compared;
+        lit += expected > 1e-30 && expected < 0.999 ? 1 : 0;
+      }
+  }
+  EXPECT_GT(compared, 100);
+  EXPECT_GT(lit, 3);
 }
 
 // model.flag_belief_threshold: the policy masks the flags its belief rules out, and only those.
