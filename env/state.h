@@ -139,18 +139,19 @@ class State {
   // source, the layout's regions (1 = the largest free region, 2 = a pocket, 0 = an obstacle),
   // and the posterior: per cell scaled to a peak of 1, resampled, P(no source), P(in a pocket).
   std::vector<double> belief_strengths_, belief_loglik_;
-  // SourceGain from a cell an agent read at this episode to every cell (0 on obstacles): row
-  // belief_gain_row_[cell] (-1: none yet) of belief_gain_, num_cells wide, for the first
-  // kBeliefGainRows cells read at; readings at other cells compute their gains afresh.
-  static constexpr int kBeliefGainRows = 64;
-  std::vector<double> belief_gain_;
-  std::vector<int> belief_gain_row_;
-  int belief_gain_rows_ = 0;
   double belief_absent_loglik_ = 0.0;
   std::vector<uint8_t> belief_region_;
   std::vector<double> belief_post_;
   std::vector<float> belief_, belief_global_;
   float belief_absent_ = 0.0f, belief_unreachable_ = 0.0f;
+  // env.observe_source_belief only: SourceGain from a cell an agent read at this episode to
+  // every cell (0 on obstacles), row belief_gain_row_[cell] (-1: none yet) of belief_gain_,
+  // num_cells wide, for the first kBeliefGainRows cells read at; readings at other cells
+  // compute their gains afresh.
+  static constexpr int kBeliefGainRows = 64;
+  std::vector<double> belief_gain_;
+  std::vector<int> belief_gain_row_;
+  int belief_gain_rows_ = 0;
   std::vector<float> scratch_;  // n x w, resampling intermediate
   double inv_log_ref_ = 0.0;
   double log_background_ = 0.0;   // log(1+B) with env.readings_above_background, else 0

@@ -75,32 +75,42 @@ void VectorEnv::SetGame(std::shared_ptr<const Game> game) {
   for (State& s : envs_) s = State(game_);
 }
 
-void VectorEnv::Step(std::span<const int> actions) {
+void VectorEnv::Step(std::span<const int> actions, const ParallelFor& parallel_for) {
   LOCUS_CHECK(actions.size() == static_cast<size_t>(rows()));
   finished_.clear();
+  finished_by_env_.resize(envs_.size());
   const size_t critic = game_->critic_obs_size(), hw = game_->layout_size();
   const int n = num_agents();
-  for (int e = 0; e < num_envs(); ++e) {
-    State& s = envs_[e];
-    const auto team = actions.subspan(static_cast<size_t>(e) * n, n);
-    s.ApplyActions(team);
-    episode_actions_[e].insert(episode_actions_[e].end(), team.begin(), team.end());
-    rewards_[e] = static_cast<float>(s.reward());
-    terminals_[e] = s.terminal() ? 1 : 0;
-    timeouts_[e] = s.timeout() ? 1 : 0;
-    resets_[e] = s.done() ? 1 : 0;
-    if (s.done()) {
-      for (int a = 0; a < n; ++a) {
-        const size_t row = static_cast<size_t>(e) * n + a;
-        s.CriticObservationTensor(
-            a, std::span<float>(final_critic_obs_).subspan(row * critic, critic));
+  const auto step_range = [&](int begin, int end) {
+    for (int e = begin; e < end; ++e) {
+      State& s = envs_[e];
+      const auto team = actions.subspan(static_cast<size_t>(e) * n, n);
+      s.ApplyActions(team);
+      episode_actions_[e].insert(episode_actions_[e].end(), team.begin(), team.end());
+      rewards_[e] = static_cast<float>(s.reward());
+      terminals_[e] = s.terminal() ? 1 : 0;
+      timeouts_[e] = s.timeout() ? 1 : 0;
+      resets_[e] = s.done() ? 1 : 0;
+      if (s.done()) {
+        for (int a = 0; a < n; ++a) {
+          const size_t row = static_cast<size_t>(e) * n + a;
+          s.CriticObservationTensor(
+              a, std::span<float>(final_critic_obs_).subspan(row * critic, critic));
+        }
+        std::copy_n(layouts_.begin() + e * hw, hw, final_layouts_.begin() + e * hw);
+        finished_by_env_[e] = s.stats();
+        ResetEnv(e);
       }
-      std::copy_n(layouts_.begin() + e * hw, hw, final_layouts_.begin() + e * hw);
-      finished_.push_back(s.stats());
-      ResetEnv(e);
+      WriteObservations(e);
     }
-    WriteObservations(e);
+  };
+  if (parallel_for) {
+    parallel_for(num_envs(), step_range);
+  } else {
+    step_range(0, num_envs());
   }
+  for (int e = 0; e < num_envs(); ++e)
+    if (resets_[e]) finished_.push_back(finished_by_env_[e]);
 }
 
 std::vector<EnvSnapshot> VectorEnv::Snapshot() const {

@@ -10,6 +10,7 @@
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <span>
 #include <vector>
@@ -53,9 +54,14 @@ class VectorEnv {
   // are dropped: call Reset (a fresh episode in every env, from the same seed streams) or
   // Restore (episodes played on `game`) next.
   void SetGame(std::shared_ptr<const Game> game);
+  // Runs body(begin, end) over ranges that cover [0, count) once, possibly on other threads
+  // concurrently, and returns when all have run.
+  using ParallelFor = std::function<void(int count, const std::function<void(int, int)>& body)>;
   // Applies actions[e * N + a] (legal under mask()) to every environment, then writes rewards,
-  // flags and observations; finished episodes are reported in finished() and reset.
-  void Step(std::span<const int> actions);
+  // flags and observations; finished episodes are reported in finished() and reset. With
+  // `parallel_for` the envs are stepped over its ranges: each env touches only its own state and
+  // rows, so the outcome is the same bits however they are split.
+  void Step(std::span<const int> actions, const ParallelFor& parallel_for = nullptr);
 
   std::span<const float> actor_obs() const { return actor_obs_; }    // rows x 9 n n
   std::span<const float> critic_obs() const { return critic_obs_; }  // rows x 11 n n
@@ -96,6 +102,7 @@ class VectorEnv {
   std::vector<uint8_t> masks_, terminals_, timeouts_, resets_;
   std::vector<float> rewards_;
   std::vector<EpisodeStats> finished_;
+  std::vector<EpisodeStats> finished_by_env_;  // Step's per-env slots, gathered into finished_
 };
 
 }  // namespace locus::env

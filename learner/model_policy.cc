@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 
 #include "common/check.h"
 #include "common/nn/losses.h"
+#include "common/nn/threads.h"
 #include "env/types.h"
 #include "env/vector_env.h"
 
@@ -168,7 +170,9 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
                                    mask, flag_belief_threshold);
       actions[r] = nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, mask, A);
     }
-    venv.Step(actions);
+    venv.Step(actions, [](int count, const std::function<void(int, int)>& body) {
+      nn::RunHalves(count, body);
+    });
     // finished() holds one episode per env with resets() set, in env order.
     size_t f = 0;
     for (int e = 0; e < num_envs; ++e) {

@@ -28,4 +28,11 @@ void RunConcurrently(A&& a, B&& b) {
   }
 }
 
+// Runs body(0, count / 2) and body(count / 2, count) the way RunConcurrently runs two tasks.
+template <typename Body>
+void RunHalves(int count, Body&& body) {
+  const int mid = count / 2;
+  RunConcurrently([&] { body(0, mid); }, [&] { body(mid, count); });
+}
+
 }  // namespace locus::nn

@@ -5,8 +5,11 @@
 
 #include <array>
 #include <cstring>
+#include <functional>
 #include <memory>
 #include <set>
+#include <thread>
+#include <utility>
 #include <vector>
 
 #include <gmock/gmock.h>
@@ -214,7 +217,8 @@ struct Trace {
   std::vector<uint64_t> finished_seeds;
 };
 
-Trace RunTrace(VectorEnv& venv, int steps, uint64_t action_seed) {
+Trace RunTrace(VectorEnv& venv, int steps, uint64_t action_seed,
+               const VectorEnv::ParallelFor& parallel_for = nullptr) {
   const VectorEnv& venv_const = venv;
   Trace trace;
   Rng rng(action_seed);
@@ -240,7 +244,7 @@ Trace RunTrace(VectorEnv& venv, int steps, uint64_t action_seed) {
   venv.Reset();
   trace.floats.insert(trace.floats.end(), venv.actor_obs().begin(), venv.actor_obs().end());
   for (int t = 0; t < steps; ++t) {
-    venv.Step(RandomActions(venv.masks(), venv.rows(), rng));
+    venv.Step(RandomActions(venv.masks(), venv.rows(), rng), parallel_for);
     record();
   }
   return trace;
@@ -255,6 +259,37 @@ TEST(VectorEnvTest, SameSeedAndStreamAreIdentical) {
   EXPECT_EQ(ta.bytes, tb.bytes);
   EXPECT_EQ(ta.finished_seeds, tb.finished_seeds);
   EXPECT_FALSE(ta.finished_seeds.empty());
+}
+
+// Step over ranges (on threads, or out of order) gives what the serial Step gives, bit for bit,
+// with the pockets and the belief (the state's costliest and most cached paths) on.
+TEST(VectorEnvTest, SteppingInRangesGivesTheSameBits) {
+  config::EnvConfig cfg = VectorConfig();
+  cfg.set_observe_pockets(true);
+  cfg.set_observe_source_belief(true);
+  auto game = Game::Create(cfg).value();
+  VectorEnv serial(game, 7, 5, 2), threads(game, 7, 5, 2), reversed(game, 7, 5, 2);
+  const Trace want = RunTrace(serial, 80, 8);
+  const Trace on_threads =
+      RunTrace(threads, 80, 8, [&](int count, const std::function<void(int, int)>& body) {
+        EXPECT_EQ(count, 7);
+        std::vector<std::thread> pool;
+        for (const auto& [begin, end] : {std::pair{0, 1}, std::pair{1, 4}, std::pair{4, 7}})
+          pool.emplace_back([&body, begin, end] { body(begin, end); });
+        for (std::thread& t : pool) t.join();
+      });
+  const Trace out_of_order =
+      RunTrace(reversed, 80, 8, [&](int count, const std::function<void(int, int)>& body) {
+        for (int e = count - 1; e >= 0; --e) body(e, e + 1);
+      });
+  for (const Trace* got : {&on_threads, &out_of_order}) {
+    ASSERT_EQ(got->floats.size(), want.floats.size());
+    EXPECT_EQ(
+        std::memcmp(got->floats.data(), want.floats.data(), want.floats.size() * sizeof(float)), 0);
+    EXPECT_EQ(got->bytes, want.bytes);
+    EXPECT_EQ(got->finished_seeds, want.finished_seeds);
+  }
+  EXPECT_GT(want.finished_seeds.size(), 20u);
 }
 
 TEST(VectorEnvTest, DifferentStreamIdsAndSeedsDiffer) {
