@@ -345,9 +345,9 @@ TEST(ModelFileTest, ASeparateEstimatorRoundTripsAndMustFitTheActor) {
   while (estimator < file.networks_size() && file.networks(estimator).name() != "estimator")
     ++estimator;
   ASSERT_LT(estimator, file.networks_size());
-  // The file with its estimator replaced by a network of `spec`, loaded.
-  const auto load_with = [&](const PolicyNetSpec& spec) {
-    PolicyNet<float> wrong(spec);
+  // The file with its estimator replaced by a network of `wrong_spec`, loaded.
+  const auto load_with = [&](const PolicyNetSpec& wrong_spec) {
+    PolicyNet<float> wrong(wrong_spec);
     wrong.Init(rng);
     model::ModelFile bad = file;
     *bad.mutable_networks(estimator) = ExportNetwork("estimator", wrong);

@@ -424,7 +424,9 @@ TEST(CurriculumGameTest, AStageKeepsTheFullProblemsReadingsAndPlaysItsOwnArea) {
     (*first)->GenerateBoard(rng, &board, &scratch);
     for (int y = 0; y < 12; ++y)
       for (int x = 0; x < 12; ++x)
-        if (y < 2 || y >= 10 || x < 2 || x >= 10) EXPECT_EQ(board.obstacle[y * 12 + x], 1);
+        if (y < 2 || y >= 10 || x < 2 || x >= 10) {
+          EXPECT_EQ(board.obstacle[y * 12 + x], 1);
+        }
   }
 }
 

@@ -111,8 +111,9 @@ TEST(EstimatorTest, EachVariantTrainsWhatItShouldAndTheBestDeployableOneIsDeploy
   // The deployed estimate is the deployable variant (no correction to the centroid) of the
   // lowest mean error.
   for (const auto& v : result->variants)
-    if (v.trained_params > 0 && !v.variant.ends_with("_on_centroid"))
+    if (v.trained_params > 0 && !v.variant.ends_with("_on_centroid")) {
       EXPECT_LE(by[result->deployed_variant].mean_error_m, v.mean_error_m) << v.variant;
+    }
   EXPECT_FALSE(result->deployed_variant.ends_with("_on_centroid"));
   auto deployed = nn::ModelBundle::FromFile(result->deployed, "deployed");
   auto policy = nn::ModelBundle::FromFile(file, "policy");

@@ -106,9 +106,10 @@ class PythonReaderTest : public ::testing::Test {
       }
       EXPECT_NEAR(a["value"].get<double>(), b["value"].get<double>(), 1e-4);
       ASSERT_EQ(a.contains("estimate"), b.contains("estimate"));
-      if (a.contains("estimate"))
+      if (a.contains("estimate")) {
         for (size_t k = 0; k < 2; ++k)
           EXPECT_NEAR(a["estimate"][k].get<double>(), b["estimate"][k].get<double>(), 1e-4);
+      }
     }
   }
 
