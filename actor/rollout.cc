@@ -1,7 +1,6 @@
 #include "actor/rollout.h"
 
 #include <algorithm>
-#include <functional>
 
 #include "common/check.h"
 #include "common/nn/losses.h"
@@ -120,9 +119,7 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
       std::fill_n(out.scenario.begin() + base + static_cast<size_t>(e) * n_, n_,
                   static_cast<uint8_t>(env_->env(e).scenario()));
     // The envs in two halves on the two threads (with one, serially): the same bits either way.
-    env_->Step(actions_, [](int count, const std::function<void(int, int)>& body) {
-      nn::RunHalves(count, body);
-    });
+    env_->Step(actions_, nn::RunHalves);
 
     bootstrap_rows_.clear();
     for (int e = 0; e < env_->num_envs(); ++e) {

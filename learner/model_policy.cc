@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <functional>
 
 #include "common/check.h"
 #include "common/nn/losses.h"
@@ -170,9 +169,7 @@ EvalSummary EvaluateGreedy(nn::ModelBundle& model, std::shared_ptr<const env::Ga
                                    mask, flag_belief_threshold);
       actions[r] = nn::MaskedArgmax(logits + static_cast<size_t>(r) * A, mask, A);
     }
-    venv.Step(actions, [](int count, const std::function<void(int, int)>& body) {
-      nn::RunHalves(count, body);
-    });
+    venv.Step(actions, nn::RunHalves);  // the envs in two halves on the two threads
     // finished() holds one episode per env with resets() set, in env order.
     size_t f = 0;
     for (int e = 0; e < num_envs; ++e) {

@@ -1,6 +1,8 @@
 // Thread count of the NN kernels (Eigen's GEMM, parallelised with OpenMP).
 #pragma once
 
+#include <functional>
+
 namespace locus::nn {
 // Sets the number of threads the matrix products may use (>= 1). Process-wide.
 void SetNumThreads(int threads);
@@ -28,9 +30,9 @@ void RunConcurrently(A&& a, B&& b) {
   }
 }
 
-// Runs body(0, count / 2) and body(count / 2, count) the way RunConcurrently runs two tasks.
-template <typename Body>
-void RunHalves(int count, Body&& body) {
+// Runs body(0, count / 2) and body(count / 2, count) the way RunConcurrently runs two tasks
+// (the shape of env::VectorEnv::ParallelFor, so that it can be passed as one).
+inline void RunHalves(int count, const std::function<void(int, int)>& body) {
   const int mid = count / 2;
   RunConcurrently([&] { body(0, mid); }, [&] { body(mid, count); });
 }
