@@ -228,6 +228,14 @@ StatusOr<fdds::DomainParticipantQos> ParticipantQos(const TransportOptions& opti
   qos.name(options.name);
   LOCUS_RETURN_IF_ERROR(AddTcpTransport(options, qos));
   if (!options.discovery_server.empty()) {
+    if (!options.security_dir.empty())
+      // Tried (docs/DISTRIBUTED.md, "Security"): a secured server and secured clients never
+      // match, whatever GUID prefix the clients are given.
+      return InvalidArgument(
+          "--discovery-server with --security: Fast DDS 2.9 cannot authenticate participants "
+          "through a discovery server (the secure discovery server came with Fast DDS 2.10). "
+          "Run a secured multi-host run over TCP: --profile locus_tcp, the learner (or "
+          "serve-weights) with --tcp-listen PORT, actors and agents with --tcp-peer IP:PORT");
     eprosima::fastrtps::rtps::RemoteServerAttributes server;
     LOCUS_RETURN_IF_ERROR(ParseServer(options.discovery_server, &server));
     auto& discovery = qos.wire_protocol().builtin.discovery_config;

@@ -1,7 +1,10 @@
 // The distributed learner with real processes over shared-memory DDS (no network): runs with
 // spawned actors in both modes, an actor killed with SIGKILL mid-run, malformed chunks from a
 // hostile writer, and a learner that restarts while its actors carry on.
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -253,6 +256,56 @@ TEST_F(DistTest, SecuredRunTrainsWithSpawnedActorsAndBadSecurityFilesAreNamed) {
     EXPECT_EQ(Wait(b, 60s), 2) << k.dir;
     EXPECT_THAT(Slurp(b.err), HasSubstr(k.message)) << k.dir;
   }
+}
+
+// A TCP port of the loopback that nothing listens on now.
+int FreeTcpPort() {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t len = sizeof addr;
+  int port = 0;
+  if (fd >= 0 && bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0 &&
+      getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len) == 0)
+    port = ntohs(addr.sin_port);
+  if (fd >= 0) close(fd);
+  return port;
+}
+
+TEST_F(DistTest, SecuredMultiHostRunTrainsOverTcpAndASecuredDiscoveryServerIsRefused) {
+  if (std::system("command -v openssl >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "openssl is not installed";
+  const fs::path sec = dir_ / "sec";
+  ASSERT_EQ(std::system(("bash " + std::string(LOCUS_SOURCE_DIR) +
+                         "/deploy/security/make-certs.sh " + sec.string() + " >/dev/null 2>&1")
+                            .c_str()),
+            0);
+  // The multi-host layout, secured, on the loopback: the learner listens on TCP and its actors
+  // connect to it (--tcp-peer 127.0.0.1:PORT), each authenticated.
+  const int port = FreeTcpPort();
+  ASSERT_GT(port, 0);
+  const fs::path run = dir_ / "run";
+  Child& c = Start(
+      Learner(run, {"--spawn-actors", "2", "--security", sec.string(), "--profile", "locus_tcp",
+                    "--tcp-listen", std::to_string(port), "--stop-after-updates", "2"}),
+      "learner");
+  ASSERT_EQ(Wait(c, 120s), 0) << Slurp(c.err) << Slurp(run / "actors" / "actor-0.log");
+  ASSERT_EQ(CsvRows(run / "train.csv"), 2);
+  for (double v : Column(run / "train.csv", "chunks")) EXPECT_EQ(v, 2);
+  EXPECT_THAT(Slurp(run / "learner.log"),
+              HasSubstr("chunks used per actor: actor 0: 2, actor 1: 2; stale 0; lost 0; "
+                        "rejected: none"));
+  // A secured discovery-server run cannot work on Fast DDS 2.9: refused at start, saying what to
+  // do instead, before anything is spawned.
+  Child d = Start(
+      Learner(dir_ / "run_ds", {"--spawn-actors", "1", "--security", sec.string(), "--profile",
+                                "locus_udp", "--discovery-server", "127.0.0.1:11811"}),
+      "ds");
+  EXPECT_EQ(Wait(d, 60s), 2);
+  EXPECT_THAT(Slurp(d.err), HasSubstr("--discovery-server with --security: Fast DDS 2.9 cannot"));
+  EXPECT_THAT(Slurp(d.err), HasSubstr("--profile locus_tcp"));
+  EXPECT_FALSE(fs::exists(dir_ / "run_ds" / "actors" / "actor-0.log"));
 }
 
 TEST_F(DistTest, AsyncRunKeepsThePolicyLagWithinTheBound) {
