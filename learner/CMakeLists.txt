@@ -24,7 +24,7 @@ target_link_libraries(locus_pretrain PUBLIC locus_eval locus_env locus_common)
 # CSV rows (metrics.h); serial mode collects with the acting side's rollout library.
 add_library(locus_training STATIC
   gae.cc ppo.cc collective.cc trainer.cc session.cc checkpoint.cc run_dir.cc metrics.cc
-  warm_start.cc)
+  warm_start.cc rank_share.cc)
 locus_warnings(locus_training)
 target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
 

@@ -44,6 +44,7 @@
 #include "learner/distributed.h"
 #include "learner/estimator.h"
 #include "learner/learner_transport.h"
+#include "learner/rank_share.h"
 #include "learner/run_dir.h"
 #include "learner/trainer.h"
 #if LOCUS_MPI
@@ -262,10 +263,6 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     auto created = locus::learner::MpiCollective::Create(nullptr, nullptr);
     if (!created.ok()) return Fail(created.status().message());
     mpi = std::move(created).value();
-    if (mpi->size() > 1 && !dist.serial)
-      return Fail(
-          "learner ranks (mpirun -np R) run the serial learner only so far: add --serial (the "
-          "distributed learner takes one process; its actors scale over DDS)");
     if (mpi->size() > 1) {
       options.ranks = mpi.get();
       leader = mpi->rank() == 0;
@@ -290,7 +287,8 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
   options.stop_after_updates = stop_after_updates;
   options.stop = &stop;
   std::unique_ptr<locus::learner::DistributedSource> source;
-  if (!dist.serial) {
+  std::unique_ptr<locus::learner::RankShareSource> share;
+  if (!dist.serial && leader) {  // with learner ranks, rank 0 alone talks to the actors
     locus::learner::DistributedOptions dopt;
     dopt.domain = dist.domain;
     dopt.transport.participant_profile = dist.profile;
@@ -318,7 +316,13 @@ int Train(const std::string& config_path, const std::string& out_dir, const std:
     source = std::move(created).value();
     options.source = source.get();
   }
+  if (!dist.serial && options.ranks != nullptr) {
+    // Learner ranks with actors: rank 0's source shares out every update's rollout.
+    share = std::make_unique<locus::learner::RankShareSource>(options.ranks, source.get());
+    options.source = share.get();
+  }
   auto result = locus::learner::TrainSerial(config_path.empty() ? nullptr : &config, options);
+  share.reset();
   source.reset();  // stops the spawned actors
   if (!result.ok() && abort_ranks) {
     // The other ranks may wait in a collective for this one: end them all.

@@ -272,11 +272,17 @@ Status Trainer::Start() {
   s_.updater_.set_stop(options_.stop);
   s_.updater_.set_collective(ranks_);
   const auto& ppo = config_.ppo();
-  if (ranks_ != nullptr)
+  if (ranks_ != nullptr && options_.source == nullptr)
     log_.info(
         "data-parallel learner: {}; each rank runs about {} of the {} envs and computes "
         "the gradients of its share of every minibatch",
         ranks_->Describe(), ppo.num_envs() / ranks_->size(), ppo.num_envs());
+  if (ranks_ != nullptr && options_.source != nullptr)
+    log_.info(
+        "data-parallel learner: {}; rank 0 takes the actors' chunks and each rank trains on "
+        "its share of every update's streams and computes the gradients of its share of every "
+        "minibatch",
+        ranks_->Describe());
   if (options_.source) {
     LOCUS_RETURN_IF_ERROR(options_.source->Attach(&log_, run_.run_id(), config_));
     log_.info(
@@ -598,10 +604,6 @@ TrainResult Trainer::Finish(bool interrupted) {
 StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const TrainerOptions& options) {
   Collective* ranks =
       options.ranks != nullptr && options.ranks->size() > 1 ? options.ranks : nullptr;
-  if (ranks != nullptr && options.source != nullptr)
-    return InvalidArgument(
-        "data-parallel learner ranks (mpirun -np R) run the serial learner (--serial) only so "
-        "far");
   const bool leader = ranks == nullptr || ranks->rank() == 0;
   std::optional<RunDirectory> run;
   std::unique_ptr<Session> session;
@@ -651,11 +653,14 @@ StatusOr<TrainResult> TrainSerial(const config::LocusConfig* given, const Traine
   Session& s = *session;
   nn::SetNumThreads(s.config_.model().threads());
   if (ranks != nullptr) {
-    if (s.config_.ppo().num_envs() < ranks->size())
-      return InvalidArgument(fmt::format("ppo.num_envs = {} is fewer than the {} learner ranks",
-                                         s.config_.ppo().num_envs(), ranks->size()));
-    // A resumed run's environments were rank 0's alone: every rank starts fresh episodes.
-    s.ShardEnvs(ranks->rank(), ranks->size());
+    if (options.source == nullptr) {
+      if (s.config_.ppo().num_envs() < ranks->size())
+        return InvalidArgument(fmt::format("ppo.num_envs = {} is fewer than the {} learner ranks",
+                                           s.config_.ppo().num_envs(), ranks->size()));
+      // A resumed run's environments were rank 0's alone: every rank starts fresh episodes.
+      // (With actors, rank 0's source shares out each update's rollout: learner/rank_share.h.)
+      s.ShardEnvs(ranks->rank(), ranks->size());
+    }
     ranks->Broadcast(s.bundle_.actor->params(), 0);
     ranks->Broadcast(s.bundle_.critic->params(), 0);
   }

@@ -50,7 +50,8 @@ locus_pch(dist_test tests)
 target_compile_definitions(dist_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                              LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"
                                              LOCUS_AGENT_BIN="$<TARGET_FILE:locus-agent>"
-                                             LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>")
+                                             LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>"
+                                             LOCUS_MPIEXEC="$<$<BOOL:${LOCUS_MPI}>:${MPIEXEC_EXECUTABLE}>")
 add_dependencies(dist_test locus-learner locus-actor locus-agent locus-eval)
 # The learner tests also run the command-line programs as real processes.
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
@@ -117,7 +118,7 @@ gtest_discover_tests(interop_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 EN
 if(LOCUS_MPI)
   add_executable(mpi_test mpi/ppo_ranks_test.cc)
   locus_warnings(mpi_test)
-  target_link_libraries(mpi_test PRIVATE locus_training locus_mpi GTest::gtest)
+  target_link_libraries(mpi_test PRIVATE locus_training locus_mpi GTest::gmock GTest::gtest)
   add_test(NAME MpiPpoTest.TwoRanks
            COMMAND ${MPIEXEC_EXECUTABLE} --allow-run-as-root --oversubscribe -np 2
                    --mca btl self,vader --mca oob_tcp_if_include lo $<TARGET_FILE:mpi_test>)

@@ -308,6 +308,43 @@ TEST_F(DistTest, SecuredMultiHostRunTrainsOverTcpAndASecuredDiscoveryServerIsRef
   EXPECT_FALSE(fs::exists(dir_ / "run_ds" / "actors" / "actor-0.log"));
 }
 
+// Data-parallel learner ranks with actors: `mpirun -np 2 locus-learner ... --spawn-actors 2`.
+// Rank 0 alone spawns and hears the actors and writes the run directory; every update's chunks
+// reach both ranks (learner/rank_share.h), which train in step (the hash check at update 10
+// passes) on every chunk.
+TEST_F(DistTest, TwoLearnerRanksTrainOnTheActorsChunks) {
+  const std::string mpirun = LOCUS_MPIEXEC;
+  if (mpirun.empty()) GTEST_SKIP() << "built without MPI (LOCUS_MPI=OFF)";
+  const fs::path run = dir_ / "run";
+  std::vector<std::string> a = {mpirun,
+                                "--allow-run-as-root",
+                                "--oversubscribe",
+                                "-np",
+                                "2",
+                                "--mca",
+                                "btl",
+                                "self,vader",
+                                "--mca",
+                                "oob_tcp_if_include",
+                                "lo",
+                                "-x",
+                                "ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0"};
+  for (const std::string& arg : Learner(run, {"--spawn-actors", "2", "--stop-after-updates", "10"}))
+    a.push_back(arg);
+  Child& c = Start(a, "ranks");
+  ASSERT_EQ(Wait(c, 300s), 0) << Slurp(c.err);
+  EXPECT_EQ(CsvRows(run / "train.csv"), 10);
+  for (double v : Column(run / "train.csv", "chunks")) EXPECT_EQ(v, 2);
+  const std::string log = Slurp(run / "learner.log");
+  EXPECT_THAT(log, HasSubstr("2 ranks; rank 0 takes the actors' chunks"));
+  EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: 10, actor 1: 10;"));
+  EXPECT_THAT(log, HasSubstr("rejected: none"));
+  // Two actors (rank 0's), not four.
+  EXPECT_TRUE(fs::exists(run / "actors" / "actor-1.log"));
+  EXPECT_FALSE(fs::exists(run / "actors" / "actor-2.log"));
+  EXPECT_EQ(Slurp(c.err).find("diverged"), std::string::npos) << Slurp(c.err);
+}
+
 TEST_F(DistTest, AsyncRunKeepsThePolicyLagWithinTheBound) {
   WriteConfig("dist { mode: ASYNC max_policy_lag: 1 }");
   const fs::path run = dir_ / "run";

@@ -9,6 +9,7 @@
 #include <memory>
 #include <vector>
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include "actor/model_factory.h"
@@ -19,6 +20,8 @@
 #include "learner/collective.h"
 #include "learner/mpi_collective.h"
 #include "learner/ppo.h"
+#include "learner/rank_share.h"
+#include "learner/trainer.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -152,6 +155,101 @@ TEST(MpiPpoTest, SumsAndBroadcastsGiveEveryRankTheSameValues) {
   g_ranks->Broadcast(b, 1);
   EXPECT_EQ(b[3], 6.0f);
   EXPECT_EQ(g_ranks->AllGather(g_ranks->rank() * 10), (std::vector<int64_t>{0, 10}));
+}
+
+// Rank 0's source for the distributed learner's ranks: one fixed rollout, or a stop, or a
+// failure.
+class FixedSource : public ExperienceSource {
+ public:
+  explicit FixedSource(actor::RolloutBuffer ro) : ro_(std::move(ro)) {}
+  Status Attach(spdlog::logger*, const std::string&, const config::LocusConfig&) override {
+    return Status::Ok();
+  }
+  StatusOr<bool> Collect(const model::ModelFile&, actor::RolloutBuffer& out, ScenarioSummary& e,
+                         CollectStats& st) override {
+    if (fail) return Internal("the actors are gone");
+    if (stop) return false;
+    out = ro_;
+    e.episodes = 7;
+    e.successes = 3;
+    e.total_length = 81.5;
+    e.timeouts = 2;
+    st.env_steps = 192;
+    st.actors = 2;
+    st.chunks = 2;
+    st.lag_mean = 0.5;
+    st.lag_max = 1;
+    return true;
+  }
+  Status Publish(const model::ModelFile&) override {
+    ++published;
+    return Status::Ok();
+  }
+  void Report(const LearnerProgress&) override {}
+  std::string Summary() const override { return "fixed"; }
+  bool stop = false, fail = false;
+  int published = 0;
+
+ private:
+  actor::RolloutBuffer ro_;
+};
+
+// The distributed learner's ranks: rank 0's update (from its actors) reaches every rank, each
+// keeping its half of the streams (what ExpectRanksMatchOneProcess trains on), with rank 0's
+// collect statistics and episodes; a stop or a failure on rank 0 reaches them all.
+TEST(MpiPpoTest, RankZerosExperienceIsSharedOutByStreams) {
+  const config::LocusConfig config = TinyConfig();
+  const actor::RolloutBuffer whole = MakeRollout(config);  // 32 streams
+  ASSERT_EQ(whole.streams, 32);
+  const int rank = g_ranks->rank();
+  FixedSource fixed(whole);
+  RankShareSource share(g_ranks, rank == 0 ? &fixed : nullptr);
+  model::ModelFile weights;
+  actor::RolloutBuffer mine;
+  ScenarioSummary e;
+  CollectStats st;
+  auto got = share.Collect(weights, mine, e, st);
+  ASSERT_TRUE(got.ok()) << got.status().ToString();
+  EXPECT_TRUE(*got);
+  const actor::RolloutBuffer expect = SliceStreams(whole, 16 * rank, 16);
+  EXPECT_EQ(mine.steps, whole.steps);
+  EXPECT_EQ(mine.streams, 16);
+  EXPECT_EQ(mine.actor_obs_size, whole.actor_obs_size);
+  EXPECT_EQ(mine.actor_obs, expect.actor_obs);
+  EXPECT_EQ(mine.critic_obs, expect.critic_obs);
+  EXPECT_EQ(mine.embedding, expect.embedding);
+  EXPECT_EQ(mine.masks, expect.masks);
+  EXPECT_EQ(mine.taken, expect.taken);
+  EXPECT_EQ(mine.log_probs, expect.log_probs);
+  EXPECT_EQ(mine.values, expect.values);
+  EXPECT_EQ(mine.rewards, expect.rewards);
+  EXPECT_EQ(mine.next_values, expect.next_values);
+  EXPECT_EQ(mine.terminal, expect.terminal);
+  EXPECT_EQ(mine.episode_end, expect.episode_end);
+  EXPECT_EQ(mine.scenario, expect.scenario);
+  EXPECT_NE(mine.actor_obs, SliceStreams(whole, 16 * (1 - rank), 16).actor_obs);
+  EXPECT_EQ(st.env_steps, 192);
+  EXPECT_EQ(st.chunks, 2);
+  EXPECT_DOUBLE_EQ(st.lag_mean, 0.5);
+  EXPECT_EQ(st.lag_max, 1);
+  EXPECT_EQ(e.episodes, 7);
+  EXPECT_EQ(e.successes, 3);
+  EXPECT_DOUBLE_EQ(e.total_length, 81.5);
+  EXPECT_EQ(e.timeouts, 2);
+  // Rank 0 alone publishes.
+  ASSERT_TRUE(share.Publish(weights).ok());
+  EXPECT_EQ(fixed.published, rank == 0 ? 1 : 0);
+  EXPECT_EQ(share.Summary(), rank == 0 ? "fixed" : "");
+  // A stop on rank 0 stops every rank; its failure is every rank's error.
+  fixed.stop = true;
+  got = share.Collect(weights, mine, e, st);
+  ASSERT_TRUE(got.ok());
+  EXPECT_FALSE(*got);
+  fixed.fail = true;
+  got = share.Collect(weights, mine, e, st);
+  ASSERT_FALSE(got.ok());
+  EXPECT_THAT(got.status().message(),
+              ::testing::HasSubstr(rank == 0 ? "the actors are gone" : "learner rank 0 could not"));
 }
 
 }  // namespace
