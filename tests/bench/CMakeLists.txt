@@ -1,6 +1,6 @@
 # locus-bench: measurement programs that print JSON (numbers never come from timed tests).
 add_executable(locus-bench locus_bench.cc bench_nn.cc bench_train.cc bench_transport.cc bench_agent.cc
-                           bench_soak.cc
+                           bench_soak.cc bench_isolation.cc
                            alloc_counter.cc)
 locus_warnings(locus-bench)
 locus_pch(locus-bench programs)

@@ -14,6 +14,9 @@
 //   locus-bench soak [--config FILE] [--minutes M] [--actors K] [--kill-every S] [--json]
 //     A distributed run whose actors are killed at random and restarted, with every process's
 //     resident memory over time (bench_soak.h).
+//   locus-bench isolation [--config FILE] [--updates N] [--json]
+//     A sync run's updates per minute alone and with another run's learner and actor on the same
+//     DDS domain, each run pinned to a core of its own (bench_isolation.h).
 //   locus-bench env [--config FILE] [--seconds S] [--json]
 //     Single-thread env steps per second with every agent's actor and critic observations and
 //     masks built each step (N = 4, 20 x 20 by default), and heap allocations per step.
@@ -41,6 +44,7 @@
 #include "tests/bench/bench_allreduce.h"
 #endif
 #include "tests/bench/bench_agent.h"
+#include "tests/bench/bench_isolation.h"
 #include "tests/bench/bench_nn.h"
 #include "tests/bench/bench_soak.h"
 #include "tests/bench/bench_train.h"
@@ -245,6 +249,15 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0.5, 600.0));
   soak_cmd->add_option("--domain", soak.domain, "DDS domain id")->check(CLI::Range(0, 232));
   soak_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* iso_cmd = app.add_subcommand(
+      "isolation", "a sync run's pace alone and with another run on the same DDS domain");
+  locus::bench::IsolationBenchOptions iso;
+  iso.config_path = std::string(LOCUS_SOURCE_DIR) + "/deploy/configs/quick.textproto";
+  iso_cmd->add_option("--config", iso.config_path, "Both runs' config")->check(CLI::ExistingFile);
+  iso_cmd->add_option("--updates", iso.updates, "Updates of each timed run (2 untimed)")
+      ->check(CLI::Range(4, 10000));
+  iso_cmd->add_option("--domain", iso.domain, "DDS domain id")->check(CLI::Range(0, 232));
+  iso_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* peer_cmd = app.add_subcommand("transport-peer", "(internal) a peer process of `transport`");
   peer_cmd->group("");
   std::string peer_role, peer_out;
@@ -290,6 +303,14 @@ int main(int argc, char** argv) {
     const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
     if (n > 0) tr.self.assign(buf, static_cast<size_t>(n));
     std::cout << locus::bench::BenchTransport(tr).dump(2) << std::endl;
+    return 0;
+  }
+  if (iso_cmd->parsed()) {
+    if (sysconf(_SC_NPROCESSORS_ONLN) < 2)
+      return Fail("isolation pins each run to a core of its own: it needs 2 cores");
+    auto out = locus::bench::BenchIsolation(iso);
+    if (!out.ok()) return Fail(out.status().message());
+    std::cout << out->dump(2) << std::endl;
     return 0;
   }
   if (soak_cmd->parsed()) {
