@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -114,5 +115,33 @@ inline std::string Slurp(const fs::path& path) {
   auto text = ReadFile(path.string());
   return text.ok() ? *text : std::string();
 }
+
+// `mpirun` starting `ranks` ranks on this host only (shared memory and the loopback), as root
+// too, with no leak detection in the ranks under the sanitizer build (Open MPI's unloaded
+// plugins: tests/CMakeLists.txt); the program and its arguments follow.
+inline std::vector<std::string> MpirunArgs(const std::string& mpirun, int ranks) {
+  return {mpirun,
+          "--allow-run-as-root",
+          "--oversubscribe",
+          "-np",
+          std::to_string(ranks),
+          "--mca",
+          "btl",
+          "self,vader",
+          "--mca",
+          "oob_tcp_if_include",
+          "lo",
+          "-x",
+          "ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0"};
+}
+
+#ifdef LOCUS_SOURCE_DIR
+// The security material of deploy/security/make-certs.sh in `dir`; false when the script failed.
+inline bool MakeCerts(const fs::path& dir) {
+  return std::system(("bash " + std::string(LOCUS_SOURCE_DIR) + "/deploy/security/make-certs.sh " +
+                      dir.string() + " >/dev/null 2>&1")
+                         .c_str()) == 0;
+}
+#endif
 
 }  // namespace locus::testing

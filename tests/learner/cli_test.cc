@@ -252,23 +252,8 @@ TEST_F(CliTest, TwoLearnerRanksTrainAndOneResumes) {
   text.replace(text.find("total_env_steps: 192"), 20, "total_env_steps: 480");
   const std::string config = (dir_ / "ten_updates.textproto").string();
   ASSERT_TRUE(WriteFileAtomic(config, text).ok());
-  // Shared memory and loopback only; no leak detection in the ranks under the sanitizer build
-  // (Open MPI's unloaded plugins: tests/CMakeLists.txt).
-  const std::vector<std::string> ranks = {mpirun,
-                                          "--allow-run-as-root",
-                                          "--oversubscribe",
-                                          "-np",
-                                          "2",
-                                          "--mca",
-                                          "btl",
-                                          "self,vader",
-                                          "--mca",
-                                          "oob_tcp_if_include",
-                                          "lo",
-                                          "-x",
-                                          "ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0",
-                                          learner_,
-                                          "--serial"};
+  std::vector<std::string> ranks = MpirunArgs(mpirun, 2);
+  ranks.insert(ranks.end(), {learner_, "--serial"});
   const fs::path run = dir_ / "ranks";
   std::vector<std::string> train = ranks;
   train.insert(train.end(), {"--config", config, "--out", run.string()});
