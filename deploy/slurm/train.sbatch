@@ -9,9 +9,13 @@
 #
 # - Learner and actors (LOCUS_ACTORS=K): a Fast DDS discovery server and the learner on the
 #   job's first node, and K actor tasks (one job step, `srun`) on the allocated nodes, over UDP
-#   (the locus_udp profile). Ask for K + 1 tasks: the learner's and the actors'.
+#   (the locus_udp profile). Ask for K + 1 tasks: the learner's and the actors'. With
+#   LOCUS_LEARNER_RANKS=R the learner is R data-parallel ranks on the first node (rank 0 hears
+#   the actors and shares each update out to the others): ask for K + R tasks.
 #
 #     LOCUS_ACTORS=31 LOCUS_CONFIG=... LOCUS_RUN_DIR=... \
+#       sbatch --ntasks=32 --time=24:00:00 deploy/slurm/train.sbatch
+#     LOCUS_ACTORS=28 LOCUS_LEARNER_RANKS=4 LOCUS_CONFIG=... LOCUS_RUN_DIR=... \
 #       sbatch --ntasks=32 --time=24:00:00 deploy/slurm/train.sbatch
 #
 # Either way the learner checkpoints before the time limit and requeues the job; the requeued job
@@ -25,6 +29,7 @@
 #   LOCUS_ACTORS       actor tasks (default 0: serial learner ranks, no actors)
 #   LOCUS_ACTOR        the locus-actor binary (default: the one on PATH)
 #   LOCUS_ACTOR_ARGS   more locus-actor arguments (e.g. "--envs 16")
+#   LOCUS_LEARNER_RANKS with actors: learner ranks on the first node (default 1)
 #   LOCUS_LEARNER_ARGS more locus-learner arguments (e.g. "--min-actors 8")
 #   LOCUS_DISCOVERY    the discovery server's IP:PORT (default: the first node's first address
 #                      from `hostname -I`, port 11811 + the job id mod 1000)
@@ -80,9 +85,14 @@ if [ "$actors" -eq 0 ]; then
   child=$!
   stop_signal=USR1
 else
-  if [ "$actors" -ge "${SLURM_NTASKS:-1}" ]; then
-    echo "locus: LOCUS_ACTORS=$actors needs $((actors + 1)) tasks (the learner's and the" \
-         "actors'); the job has ${SLURM_NTASKS:-1}: sbatch --ntasks=$((actors + 1))" >&2
+  ranks=${LOCUS_LEARNER_RANKS:-1}
+  if ! [[ "$ranks" =~ ^[1-9][0-9]*$ ]]; then
+    echo "locus: LOCUS_LEARNER_RANKS='$ranks' is not a number of learner ranks (1 or more)" >&2
+    exit 2
+  fi
+  if [ $((actors + ranks)) -gt "${SLURM_NTASKS:-1}" ]; then
+    echo "locus: LOCUS_ACTORS=$actors needs $((actors + ranks)) tasks (the learner's ($ranks) and" \
+         "the actors'); the job has ${SLURM_NTASKS:-1}: sbatch --ntasks=$((actors + ranks))" >&2
     exit 2
   fi
   actor=${LOCUS_ACTOR:-locus-actor}
@@ -93,8 +103,8 @@ else
     server="${addr:?no address from hostname -I: set LOCUS_DISCOVERY}:$((11811 + job % 1000))"
   fi
   echo "locus: job $job (restart ${SLURM_RESTART_COUNT:-0}) on ${SLURM_JOB_NODELIST:-?}: the" \
-       "learner, $actors actor tasks, discovery server $server, domain $domain, run directory" \
-       "$run_dir"
+       "learner ($ranks ranks), $actors actor tasks, discovery server $server, domain $domain," \
+       "run directory $run_dir"
   fast-discovery-server -i 0 -l "${server%:*}" -p "${server##*:}" > "$run_dir.discovery.log" 2>&1 &
   helpers+=($!)
   run_name=${LOCUS_RUN:-$(basename "$run_dir" | tr -c 'A-Za-z0-9._\n-' '_' | cut -c1-64)}
@@ -104,10 +114,21 @@ else
   srun --exact --ntasks="$actors" --kill-on-bad-exit=0 --output="$run_dir.actor-%t.log" \
     "$actor" "${dds[@]}" ${LOCUS_ACTOR_ARGS:-} &
   helpers+=($!)
-  # shellcheck disable=SC2086  # LOCUS_LEARNER_ARGS is a list of words
-  "$learner" --out "$run_dir" "${config_args[@]}" "${dds[@]}" ${LOCUS_LEARNER_ARGS:-} &
-  child=$!
-  stop_signal=TERM
+  if [ "$ranks" -gt 1 ]; then
+    as_root=()
+    if [ "$(id -u)" -eq 0 ]; then as_root=(--allow-run-as-root); fi
+    # The ranks on this node, started by mpirun itself (the actors' step holds the other tasks).
+    # shellcheck disable=SC2086  # LOCUS_MPIRUN_ARGS and LOCUS_LEARNER_ARGS are lists of words
+    mpirun "${as_root[@]}" -np "$ranks" --host "localhost:$ranks" ${LOCUS_MPIRUN_ARGS:-} \
+      "$learner" --out "$run_dir" "${config_args[@]}" "${dds[@]}" ${LOCUS_LEARNER_ARGS:-} &
+    child=$!
+    stop_signal=USR1
+  else
+    # shellcheck disable=SC2086  # LOCUS_LEARNER_ARGS is a list of words
+    "$learner" --out "$run_dir" "${config_args[@]}" "${dds[@]}" ${LOCUS_LEARNER_ARGS:-} &
+    child=$!
+    stop_signal=TERM
+  fi
 fi
 
 signalled=0

@@ -71,7 +71,9 @@ class SlurmTest : public ::testing::Test {
         "SelectType=select/cons_tres\nSelectTypeParameters=CR_Core\nReturnToService=2\n"
         // The scheduler looks at pending jobs every second (default: every minute).
         "SchedulerParameters=sched_interval=1\n"
-        "NodeName={0} NodeAddr=127.0.0.1 CPUs=2 RealMemory=1000 State=UNKNOWN\n"
+        // 4 CPUs whatever the machine has (a job of 2 learner ranks and an actor takes 3 tasks).
+        "SlurmdParameters=config_overrides\n"
+        "NodeName={0} NodeAddr=127.0.0.1 CPUs=4 RealMemory=1000 State=UNKNOWN\n"
         "PartitionName=test Nodes={0} Default=YES MaxTime=INFINITE State=UP\n",
         host, port, port + 1, d);
     setenv("SLURM_CONF", conf_.c_str(), 1);
@@ -101,12 +103,12 @@ class SlurmTest : public ::testing::Test {
       }
     }
     // Ranks of a job that the daemons left behind.
-    Shell(fmt::format("pkill -f -- '--out {}/run'", dir_.string()));
+    Shell(fmt::format("pkill -f -- '--out {}/r'", dir_.string()));
     unsetenv("SLURM_CONF");
     // What a test passed to its jobs (sbatch --export=ALL) must not reach the next test's.
-    for (const char* name :
-         {"LOCUS_RUN_DIR", "LOCUS_CONFIG", "LOCUS_LEARNER", "LOCUS_MPIRUN_ARGS", "LOCUS_ACTOR",
-          "LOCUS_ACTORS", "LOCUS_ACTOR_ARGS", "LOCUS_DISCOVERY", "LOCUS_DOMAIN"})
+    for (const char* name : {"LOCUS_RUN_DIR", "LOCUS_CONFIG", "LOCUS_LEARNER", "LOCUS_MPIRUN_ARGS",
+                             "LOCUS_ACTOR", "LOCUS_ACTORS", "LOCUS_ACTOR_ARGS", "LOCUS_DISCOVERY",
+                             "LOCUS_DOMAIN", "LOCUS_LEARNER_RANKS"})
       unsetenv(name);
     fs::remove_all(dir_);
   }
@@ -237,6 +239,35 @@ TEST_F(SlurmTest, LearnerAndActorTasksTrainTheRunOverUdpAndTheJobStopsItsActorsA
                   server.substr(server.find(':') + 1) + "'")
                 .second,
             0);
+
+  // LOCUS_LEARNER_RANKS=2: the learner is two data-parallel ranks on the node (mpirun in the
+  // batch step; rank 0 hears the actor and shares every update out), beside the actor task.
+  const fs::path ranked = dir_ / "ranked";
+  setenv("LOCUS_RUN_DIR", ranked.c_str(), 1);
+  setenv("LOCUS_LEARNER_RANKS", "2", 1);
+  setenv("LOCUS_MPIRUN_ARGS",
+         "--oversubscribe --mca btl self,vader --mca oob_tcp_if_include lo "
+         "-x ASAN_OPTIONS=detect_leaks=0:new_delete_type_mismatch=0:verify_asan_link_order=0",
+         1);
+  const std::string few = Submit(2, "few.out");
+  ASSERT_FALSE(few.empty());
+  ASSERT_TRUE(WaitFor([&] { return JobState(few) == "FAILED"; }, std::chrono::seconds(60)))
+      << JobState(few) << Slurp(dir_ / "few.out");
+  EXPECT_THAT(Slurp(dir_ / "few.out"), HasSubstr("LOCUS_ACTORS=1 needs 3 tasks"));
+  const std::string job2 = Submit(3, "ranked.out");
+  ASSERT_FALSE(job2.empty());
+  ASSERT_TRUE(WaitFor([&] { return JobState(job2) == "COMPLETED"; }, std::chrono::seconds(240)))
+      << JobState(job2) << "\n"
+      << Slurp(dir_ / "ranked.out") << Slurp(fs::path(ranked.string() + ".actor-0.log"))
+      << Slurp(ranked / "learner.log") << Slurp(dir_ / "slurmd.log");
+  const std::string out2 = Slurp(dir_ / "ranked.out");
+  EXPECT_THAT(out2, HasSubstr("learner (2 ranks), 1 actor tasks"));
+  EXPECT_THAT(out2, HasSubstr("the run is done"));
+  EXPECT_GE(CsvRows(ranked / "train.csv"), 4);
+  EXPECT_TRUE(fs::exists(ranked / "policy.pb"));
+  EXPECT_THAT(Slurp(ranked / "learner.log"), HasSubstr("2 ranks; rank 0 takes the actors' chunks"));
+  EXPECT_THAT(Slurp(ranked / "learner.log"), HasSubstr("chunks used per actor: actor "));
+  EXPECT_THAT(Slurp(ranked / "learner.log"), HasSubstr("rejected: none"));
 }
 
 }  // namespace
