@@ -327,6 +327,13 @@ TEST_F(DistTest, TwoLearnerRanksTrainOnTheActorsChunks) {
   EXPECT_TRUE(fs::exists(run / "actors" / "actor-1.log"));
   EXPECT_FALSE(fs::exists(run / "actors" / "actor-2.log"));
   EXPECT_EQ(Slurp(c.err).find("diverged"), std::string::npos) << Slurp(c.err);
+  // One learner process resumes the ranks' run (any R may resume it) with its own actors.
+  Child& one = Start({learner_, "--resume", run.string(), "--domain", domain_, "--spawn-actors",
+                      "2", "--stop-after-updates", "12"},
+                     "one");
+  ASSERT_EQ(Wait(one, 300s), 0) << Slurp(one.err);
+  EXPECT_EQ(CsvRows(run / "train.csv"), 12);
+  EXPECT_THAT(Slurp(run / "learner.log"), HasSubstr("paused after update 12"));
 }
 
 TEST_F(DistTest, AsyncRunKeepsThePolicyLagWithinTheBound) {
