@@ -563,16 +563,27 @@ TEST_F(DistTest, ActorsOfAnotherRunOnTheDomainDoNotCountAsLive) {
   hb.envs(2);
   hb.pid(1);
   const int64_t rows_before = CsvRows(run / "train.csv");
-  // Heartbeats every 20 ms (the waits' poll period) while the run makes 4 more updates.
+  // Heartbeats every 20 ms (the waits' poll period) until the learner has seen one and ignored
+  // it, and the run has made 4 more updates meanwhile (a tiny update takes a few ms: it may make
+  // them before the first heartbeat is taken).
+  const std::string ignored = "ignoring actor 900 (pid 1): it follows run 'another-learners-run'";
   ASSERT_TRUE(WaitFor(
       [&] {
         EXPECT_TRUE((*writer)->write(&hb));
-        return CsvRows(run / "train.csv") >= rows_before + 4;
+        return CsvRows(run / "train.csv") >= rows_before + 4 &&
+               Slurp(run / "learner.log").find(ignored) != std::string::npos;
       },
       30s))
       << Slurp(run / "learner.log");
-  EXPECT_THAT(Slurp(run / "learner.log"),
-              HasSubstr("ignoring actor 900 (pid 1): it follows run 'another-learners-run'"));
+  const int64_t rows_seen = CsvRows(run / "train.csv");
+  // ... and goes on at its pace with the foreign heartbeats still coming.
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        EXPECT_TRUE((*writer)->write(&hb));
+        return CsvRows(run / "train.csv") >= rows_seen + 4;
+      },
+      30s))
+      << Slurp(run / "learner.log");
   for (double v : Column(run / "train.csv", "actors")) EXPECT_EQ(v, 1);
   ASSERT_EQ(kill(c.pid, SIGINT), 0);
   EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
