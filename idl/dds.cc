@@ -288,12 +288,31 @@ std::string RunNameFrom(std::string_view text) {
   return name.empty() ? "run" : name;
 }
 
+void Participant::Listener::on_participant_discovery(
+    fdds::DomainParticipant*, eprosima::fastrtps::rtps::ParticipantDiscoveryInfo&& info) {
+  using Status = eprosima::fastrtps::rtps::ParticipantDiscoveryInfo;
+  std::ostringstream prefix;
+  prefix << info.info.m_guid.guidPrefix;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (info.status == Status::DISCOVERED_PARTICIPANT) {
+    participants_.insert(prefix.str());
+  } else if (info.status == Status::REMOVED_PARTICIPANT ||
+             info.status == Status::DROPPED_PARTICIPANT) {
+    participants_.erase(prefix.str());
+    participants_with_writers_.erase(prefix.str());
+  }
+}
+
 void Participant::Listener::on_publisher_discovery(
     fdds::DomainParticipant*, eprosima::fastrtps::rtps::WriterDiscoveryInfo&& info) {
+  std::ostringstream prefix;
+  prefix << info.info.guid().guidPrefix;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (info.status != eprosima::fastrtps::rtps::WriterDiscoveryInfo::REMOVED_WRITER)
+    participants_with_writers_.insert(prefix.str());
   if (info.info.topicName().to_string() != idl::kWeightsTopic) return;
   std::ostringstream guid;
   guid << info.info.guid();
-  std::lock_guard<std::mutex> lock(mu_);
   if (info.status == eprosima::fastrtps::rtps::WriterDiscoveryInfo::REMOVED_WRITER)
     weights_writers_.erase(guid.str());
   else
@@ -307,6 +326,13 @@ std::set<std::string> Participant::Listener::Runs() const {
     for (const std::string& p : partitions)
       if (!p.empty()) runs.insert(p);
   return runs;
+}
+
+bool Participant::Listener::EndpointsSettled() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  for (const std::string& p : participants_)
+    if (!participants_with_writers_.count(p)) return false;
+  return true;
 }
 
 std::set<std::string> Participant::DiscoveredRuns() const { return listener_.Runs(); }
@@ -336,6 +362,8 @@ StatusOr<bool> Participant::TryJoinTheOnlyRun() {
   }
   if (first_run_seen_ == std::chrono::steady_clock::time_point{}) first_run_seen_ = now;
   if (now - first_run_seen_ < std::chrono::seconds(1)) return false;
+  if (!listener_.EndpointsSettled() && now - first_run_seen_ < std::chrono::seconds(10))
+    return false;
   if (runs.size() > 1)
     return InvalidArgument(
         fmt::format("DDS domain {} holds {} runs ({}): choose one with --run NAME", options_.domain,

@@ -148,9 +148,12 @@ class Participant {
   // Puts the run topics' endpoints, made before or after, in the partition of run `name`.
   Status JoinRun(const std::string& name);
   // For a participant made without a run (an actor or agent not told --run): true once it has
-  // joined one. It joins the domain's only run once one has been known for a second (so that
-  // learners that started together are all seen); false while none is known; an error naming
-  // them all when there are several.
+  // joined one. It decides once a run has been known for a second and discovery has settled:
+  // every participant it has discovered has had its writers announced (so that a learner whose
+  // participant is known but whose weights writer is still in flight is not missed), or 10 s
+  // have passed (a participant with no writers of its own, a monitor, holds nothing up for
+  // longer). False while undecided; the only run joined; an error naming them all when there
+  // are several.
   StatusOr<bool> TryJoinTheOnlyRun();
   bool joined() const { return !options_.run.empty(); }
 
@@ -158,13 +161,20 @@ class Participant {
   // Collects the partitions of the domain's weights writers from discovery.
   class Listener : public fdds::DomainParticipantListener {
    public:
+    void on_participant_discovery(
+        fdds::DomainParticipant* participant,
+        eprosima::fastrtps::rtps::ParticipantDiscoveryInfo&& info) override;
     void on_publisher_discovery(fdds::DomainParticipant* participant,
                                 eprosima::fastrtps::rtps::WriterDiscoveryInfo&& info) override;
     std::set<std::string> Runs() const;
+    // Every discovered participant has had at least one writer announced.
+    bool EndpointsSettled() const;
 
    private:
     mutable std::mutex mu_;
     std::map<std::string, std::vector<std::string>> weights_writers_;  // GUID -> partitions
+    std::set<std::string> participants_;               // GUID prefixes of remote participants
+    std::set<std::string> participants_with_writers_;  // ... of which a writer was discovered
   };
 
   Participant() = default;
