@@ -28,6 +28,12 @@ add_library(locus_training STATIC
 locus_warnings(locus_training)
 target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
 
+# locus_report: the paper's comparisons as REPORT.md with figures (report.h), for `locus-report`;
+# it evaluates, times and trains with the libraries above, and draws with gnuplot.
+add_library(locus_report STATIC report.cc)
+locus_warnings(locus_report)
+target_link_libraries(locus_report PUBLIC locus_training PRIVATE nlohmann_json::nlohmann_json)
+
 # locus_dist: the distributed learner role: chunk validation and combination (chunk.h), the
 # learner's DDS transport, the experience source over DDS and the actor spawner.
 add_library(locus_dist STATIC
@@ -47,6 +53,11 @@ add_executable(locus-eval main_eval.cc)
 locus_warnings(locus-eval)
 locus_pch(locus-eval programs)
 target_link_libraries(locus-eval PRIVATE locus_eval locus_replay locus_cpu_check CLI11::CLI11)
+
+add_executable(locus-report main_report.cc)
+locus_warnings(locus-report)
+locus_pch(locus-report programs)
+target_link_libraries(locus-report PRIVATE locus_report locus_cpu_check CLI11::CLI11)
 
 add_executable(locus-learner main_learner.cc)
 locus_warnings(locus-learner)

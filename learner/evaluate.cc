@@ -4,6 +4,7 @@
 
 #include "common/check.h"
 #include "common/rng.h"
+#include "env/game.h"
 
 namespace locus::learner {
 
@@ -49,6 +50,27 @@ json EvalSummary::ToJson() const {
           {"env_steps", env_steps},
           {"overall", overall.ToJson()},
           {"scenarios", scenarios}};
+}
+
+StatusOr<config::EnvConfig> RestrictEnv(const config::EnvConfig& env,
+                                        std::optional<env::Scenario> scenario,
+                                        std::optional<double> strength) {
+  config::EnvConfig out = env;
+  if (scenario) {
+    auto* weights = out.mutable_scenario_weights();
+    weights->set_reachable(*scenario == env::Scenario::kReachable ? 1.0 : 0.0);
+    weights->set_unreachable(*scenario == env::Scenario::kUnreachable ? 1.0 : 0.0);
+    weights->set_absent(*scenario == env::Scenario::kAbsent ? 1.0 : 0.0);
+  }
+  if (strength) {
+    auto full = env::Game::Create(env);
+    if (!full.ok()) return full.status();
+    out.set_reading_ref_cpm((*full)->cpm_ref());
+    out.clear_strength_range();
+    out.clear_strength_values();
+    out.add_strength_values(*strength);
+  }
+  return out;
 }
 
 namespace {

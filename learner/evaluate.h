@@ -14,6 +14,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "common/proto/config.pb.h"
+#include "common/status.h"
 #include "env/state.h"
 #include "env/uniform_policy.h"
 
@@ -66,6 +68,13 @@ struct EvalOptions {
   uint64_t seed = 1;
   std::ostream* episode_log = nullptr;  // JSON Lines, one object per step, when set
 };
+
+// `env` restricted to one scenario and/or every source of one strength S. With a strength, the
+// readings keep `env`'s normalisation (its reference count rate), so that a reading means what it
+// meant in training (the automatic one follows the largest strength).
+StatusOr<config::EnvConfig> RestrictEnv(const config::EnvConfig& env,
+                                        std::optional<env::Scenario> scenario,
+                                        std::optional<double> strength);
 
 // Runs `options.episodes` episodes of `policy` on `game`.
 EvalSummary Evaluate(std::shared_ptr<const env::Game> game, TeamPolicy& policy,

@@ -162,26 +162,15 @@ int main(int argc, char** argv) {
   if (!config_path.empty()) config = locus::LoadConfigFile(config_path);
   if (!config.ok()) return Fail(config.status().message());
   if (config_path.empty()) config_path = eval_model_path + " (saved config)";
-  locus::config::EnvConfig env_config = config->env();
+  std::optional<locus::env::Scenario> scenario;
   if (!scenario_name.empty()) {
-    locus::env::Scenario scenario;
-    if (!locus::env::ParseScenario(scenario_name, &scenario))
+    scenario.emplace();
+    if (!locus::env::ParseScenario(scenario_name, &*scenario))
       return Fail("unknown scenario " + scenario_name);
-    auto* weights = env_config.mutable_scenario_weights();
-    weights->set_reachable(scenario == locus::env::Scenario::kReachable ? 1.0 : 0.0);
-    weights->set_unreachable(scenario == locus::env::Scenario::kUnreachable ? 1.0 : 0.0);
-    weights->set_absent(scenario == locus::env::Scenario::kAbsent ? 1.0 : 0.0);
   }
-  if (strength) {
-    // One strength; cpm_ref stays the config's, so that a reading means what it meant in
-    // training (the automatic one follows the largest strength).
-    auto full = locus::env::Game::Create(env_config);
-    if (!full.ok()) return Fail(full.status().message());
-    env_config.set_reading_ref_cpm((*full)->cpm_ref());
-    env_config.clear_strength_range();
-    env_config.clear_strength_values();
-    env_config.add_strength_values(*strength);
-  }
+  auto restricted = locus::learner::RestrictEnv(config->env(), scenario, strength);
+  if (!restricted.ok()) return Fail(restricted.status().message());
+  const locus::config::EnvConfig& env_config = *restricted;
   auto game = locus::env::Game::Create(env_config);
   if (!game.ok()) return Fail(game.status().message());
 
@@ -197,19 +186,9 @@ int main(int argc, char** argv) {
 
   std::unique_ptr<locus::learner::TeamPolicy> policy;
   if (model) {
-    const auto& actor = *model->actor;
-    if (actor.obs_size() != (*game)->actor_obs_size())
-      return Fail(fmt::format(
-          "{}: the actor takes {} x {} x {} observations, the config's env gives "
-          "{} channels of {} x {}",
-          eval_model_path, actor.spec().in_channels, actor.spec().window, actor.spec().window,
-          (*game)->actor_channels(), config->env().window(), config->env().window()));
-    if (model->encoder && (model->encoder->spec().height != config->env().height() ||
-                           model->encoder->spec().width != config->env().width()))
-      return Fail(
-          fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid is {} x {}",
-                      eval_model_path, model->encoder->spec().height, model->encoder->spec().width,
-                      config->env().height(), config->env().width()));
+    locus::Status fits =
+        locus::learner::CheckModelFitsGame(*model, **game, env_config, eval_model_path);
+    if (!fits.ok()) return Fail(fits.message());
     locus::nn::SetNumThreads(1);  // batch-N decisions: one thread is fastest
     // --sample: the stochastic policy, from its own stream of the evaluation seed.
     policy = std::make_unique<locus::learner::GreedyModelPolicy>(

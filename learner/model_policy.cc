@@ -3,13 +3,35 @@
 #include <algorithm>
 #include <cmath>
 
+#include <fmt/format.h>
+
 #include "common/check.h"
 #include "common/nn/losses.h"
 #include "common/nn/threads.h"
+#include "env/game.h"
 #include "env/types.h"
 #include "env/vector_env.h"
 
 namespace locus::learner {
+
+Status CheckModelFitsGame(const nn::ModelBundle& model, const env::Game& game,
+                          const config::EnvConfig& env, const std::string& model_path) {
+  const auto& actor = *model.actor;
+  if (actor.obs_size() != game.actor_obs_size())
+    return InvalidArgument(
+        fmt::format("{}: the actor takes {} x {} x {} observations, the config's env gives "
+                    "{} channels of {} x {}",
+                    model_path, actor.spec().in_channels, actor.spec().window, actor.spec().window,
+                    game.actor_channels(), env.window(), env.window()));
+  if (model.encoder &&
+      (model.encoder->spec().height != env.height() || model.encoder->spec().width != env.width()))
+    return InvalidArgument(
+        fmt::format("{}: the encoder embeds {} x {} layouts, the config's grid "
+                    "is {} x {}",
+                    model_path, model.encoder->spec().height, model.encoder->spec().width,
+                    env.height(), env.width()));
+  return Status::Ok();
+}
 
 void DecisionStats::Add(int action, const float* probs) {
   std::array<double, kKinds> mass{};

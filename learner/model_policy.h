@@ -45,6 +45,11 @@ struct LocalizationStats {
   nlohmann::json ToJson(double cell_size_m) const;
 };
 
+// OK when `model` can play the observations of `game` (made from `env`): the actor's input
+// shape and the encoder's grid; otherwise an error naming `model_path` and what differs.
+Status CheckModelFitsGame(const nn::ModelBundle& model, const env::Game& game,
+                          const config::EnvConfig& env, const std::string& model_path);
+
 class GreedyModelPolicy : public TeamPolicy {
  public:
   // `model` needs an actor and (if the actor takes an embedding) an encoder; not owned. With

@@ -36,7 +36,7 @@ locus_test(learner_test learner ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismat
            ENVIRONMENT_MODIFICATION
            "LSAN_OPTIONS=set:suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
 target_link_libraries(learner_test PRIVATE locus_training locus_pretrain locus_eval locus_replay
-                                           PkgConfig::CAIRO GIF::GIF)
+                                           locus_report PkgConfig::CAIRO GIF::GIF)
 locus_pch(learner_test tests)
 # libfastrtps 2.9.1 itself deletes its statistics readers through a base pointer of another size
 # (StatisticsReaderImpl, found by ASan's new-delete-type-mismatch in ~RTPSReader); that one check
@@ -57,10 +57,11 @@ add_dependencies(dist_test locus-learner locus-actor locus-agent locus-eval)
 target_compile_definitions(learner_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                                 LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"
                                                 LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>"
+                                                LOCUS_REPORT_BIN="$<TARGET_FILE:locus-report>"
                                                 LOCUS_BINARY_DIR="${PROJECT_BINARY_DIR}"
                                                 LOCUS_CMAKE="${CMAKE_COMMAND}"
                                                 LOCUS_MPIEXEC="$<$<BOOL:${LOCUS_MPI}>:${MPIEXEC_EXECUTABLE}>")
-add_dependencies(learner_test locus-learner locus-eval locus-actor locus-agent)
+add_dependencies(learner_test locus-learner locus-eval locus-report locus-actor locus-agent)
 # The Slurm test preloads it into the learner ranks: each fsync(2) is slow, as on a busy shared
 # file system (a last checkpoint then takes longer than mpirun's one second after SIGTERM).
 add_library(locus_slow_fsync MODULE learner/slow_fsync.cc)

@@ -34,10 +34,10 @@ TEST(InstallTest, InstalledProgramsRunFromTheInstalledFiles) {
   ASSERT_EQ(Wait(install, std::chrono::seconds(120)), 0) << Slurp(install.err);
   for (const char* file :
        {"bin/locus-learner", "bin/locus-actor", "bin/locus-agent", "bin/locus-eval",
-        "share/locus/dds/locus_profiles.xml", "share/locus/configs/quick.textproto",
-        "share/locus/configs/default.textproto", "share/locus/configs/paper.textproto",
-        "share/locus/scripts/make-certs.sh", "share/locus/proto/common/proto/model.proto",
-        "share/locus/idl/locus.idl"})
+        "bin/locus-report", "share/locus/dds/locus_profiles.xml",
+        "share/locus/configs/quick.textproto", "share/locus/configs/default.textproto",
+        "share/locus/configs/paper.textproto", "share/locus/scripts/make-certs.sh",
+        "share/locus/proto/common/proto/model.proto", "share/locus/idl/locus.idl"})
     EXPECT_TRUE(fs::exists(prefix / file)) << file;
 
   // locus-eval on an installed config.

@@ -1,0 +1,754 @@
+#include "learner/report.h"
+
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+
+#include <fmt/format.h>
+#include <fmt/ranges.h>
+#include <nlohmann/json.hpp>
+
+#include "actor/model_factory.h"
+#include "common/config.h"
+#include "common/file_util.h"
+#include "common/nn/model_bundle.h"
+#include "common/nn/threads.h"
+#include "common/rng.h"
+#include "env/game.h"
+#include "learner/evaluate.h"
+#include "learner/model_policy.h"
+#include "learner/trainer.h"
+
+extern char** environ;
+
+namespace locus::learner {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+StatusOr<std::vector<CurvePoint>> ReadEvalCurve(const fs::path& eval_csv) {
+  auto text = ReadFile(eval_csv.string());
+  if (!text.ok()) return text.status();
+  std::istringstream in(*text);
+  std::string line;
+  if (!std::getline(in, line)) return InvalidArgument(eval_csv.string() + ": empty, no header");
+  // The overall columns by name, so that columns added later do not move them.
+  std::map<std::string, int> index;
+  {
+    std::istringstream header(line);
+    std::string name;
+    for (int i = 0; std::getline(header, name, ','); ++i) index[name] = i;
+  }
+  const std::array<const char*, 5> wanted = {"env_steps", "return", "length", "cost", "success"};
+  std::array<int, 5> col{};
+  for (size_t i = 0; i < wanted.size(); ++i) {
+    auto it = index.find(wanted[i]);
+    if (it == index.end())
+      return InvalidArgument(
+          fmt::format("{}: no column '{}' in the header", eval_csv.string(), wanted[i]));
+    col[i] = it->second;
+  }
+  std::vector<CurvePoint> curve;
+  for (int row = 2; std::getline(in, line); ++row) {
+    if (line.empty()) continue;
+    std::vector<std::string> cells;
+    std::istringstream cs(line);
+    for (std::string cell; std::getline(cs, cell, ',');) cells.push_back(cell);
+    std::array<double, 5> v{};
+    for (size_t i = 0; i < wanted.size(); ++i) {
+      const size_t c = static_cast<size_t>(col[i]);
+      char* end = nullptr;
+      if (c < cells.size()) v[i] = std::strtod(cells[c].c_str(), &end);
+      if (c >= cells.size() || end == cells[c].c_str() || *end != '\0' || !std::isfinite(v[i]))
+        return InvalidArgument(fmt::format("{}: line {}: column '{}' is not a number",
+                                           eval_csv.string(), row, wanted[i]));
+    }
+    curve.push_back({static_cast<int64_t>(v[0]), v[1], v[2], v[3], v[4]});
+  }
+  if (curve.empty()) return InvalidArgument(eval_csv.string() + ": no evaluation rows");
+  return curve;
+}
+
+std::optional<int64_t> EnvStepsToReach(const std::vector<CurvePoint>& curve, double target) {
+  for (const CurvePoint& p : curve)
+    if (p.success >= target) return p.env_steps;
+  return std::nullopt;
+}
+
+namespace {
+
+constexpr std::array<env::Scenario, env::kNumScenarios> kScenarios = {
+    env::Scenario::kReachable, env::Scenario::kUnreachable, env::Scenario::kAbsent};
+
+// Times the team decisions of the policy it wraps.
+class TimedPolicy : public TeamPolicy {
+ public:
+  explicit TimedPolicy(TeamPolicy* inner) : inner_(inner) {}
+  std::string name() const override { return inner_->name(); }
+  void BeginEpisode(const env::State& state) override { inner_->BeginEpisode(state); }
+  void Act(const env::State& state, std::span<int> actions) override {
+    const auto t0 = Clock::now();
+    inner_->Act(state, actions);
+    seconds_ += std::chrono::duration<double>(Clock::now() - t0).count();
+    ++decisions_;
+  }
+  int64_t decisions() const { return decisions_; }
+  double mean_us() const { return decisions_ ? 1e6 * seconds_ / decisions_ : 0.0; }
+
+ private:
+  TeamPolicy* inner_;
+  double seconds_ = 0;
+  int64_t decisions_ = 0;
+};
+
+// A method of the benchmark, loaded: uniform (no model) or a model file's networks.
+struct Method {
+  std::string name;
+  std::string model_path;
+  std::optional<nn::ModelBundle> model;
+  config::LocusConfig config;  // the model's saved config (its architecture)
+
+  std::unique_ptr<TeamPolicy> MakePolicy(nn::ModelBundle* bundle, double threshold) const {
+    if (bundle == nullptr) return std::make_unique<UniformPolicy>();
+    auto p = std::make_unique<GreedyModelPolicy>(bundle, name);
+    p->set_flag_belief_threshold(threshold);
+    return p;
+  }
+};
+
+void Merge(ScenarioSummary& into, const ScenarioSummary& s) {
+  into.episodes += s.episodes;
+  into.successes += s.successes;
+  into.total_length += s.total_length;
+  into.total_cost += s.total_cost;
+  into.total_return += s.total_return;
+  into.wrong_absent_flags += s.wrong_absent_flags;
+  into.wrong_unreachable_flags += s.wrong_unreachable_flags;
+  into.timeouts += s.timeouts;
+}
+
+struct BenchRow {
+  std::string method;
+  double strength = 0;
+  std::string scenario;  // or "overall"
+  ScenarioSummary summary;
+};
+
+struct ComplexityRow {
+  std::string method;
+  int agents = 0;
+  int64_t actor_params = 0, critic_params = 0, encoder_params = 0;
+  double mflops_per_decision = 0;  // the team's: N actor passes (multiply-add = 2 FLOPs)
+  double decision_us = 0;
+  int64_t decisions = 0;
+};
+
+std::string Sci(double s) { return fmt::format("{:.0e}", s); }
+
+// Runs `gnuplot script`, its output into script.log; an error with the log's tail.
+Status RunGnuplot(const std::string& gnuplot, const fs::path& script) {
+  const fs::path log = fs::path(script).replace_extension(".log");
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  std::string script_arg = script.string();
+  std::string program = gnuplot;
+  char* argv[] = {program.data(), script_arg.data(), nullptr};
+  pid_t pid = 0;
+  const int rc = posix_spawnp(&pid, gnuplot.c_str(), &actions, nullptr, argv, environ);
+  posix_spawn_file_actions_destroy(&actions);
+  if (rc != 0)
+    return FailedPrecondition(
+        fmt::format("cannot run '{}' ({}): the figures need gnuplot "
+                    "(deploy/install-deps.sh installs gnuplot-nox)",
+                    gnuplot, std::strerror(rc)));
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+    auto text = ReadFile(log.string());
+    std::string tail = text.ok() ? *text : "";
+    if (tail.size() > 600) tail = tail.substr(tail.size() - 600);
+    return Internal(fmt::format("gnuplot failed on {}: {}", script.string(), tail));
+  }
+  return Status::Ok();
+}
+
+std::string Quoted(const fs::path& p) {
+  std::string s = p.string(), out = "'";
+  for (char c : s) out += c == '\'' ? std::string("''") : std::string(1, c);
+  return out + "'";
+}
+
+class Report {
+ public:
+  explicit Report(const ReportOptions& options) : o_(options) {}
+
+  StatusOr<ReportResult> Write() {
+    LOCUS_RETURN_IF_ERROR(Check());
+    LOCUS_RETURN_IF_ERROR(Train());
+    LOCUS_RETURN_IF_ERROR(Benchmark());
+    LOCUS_RETURN_IF_ERROR(Curves());
+    LOCUS_RETURN_IF_ERROR(Complexity());
+    LOCUS_RETURN_IF_ERROR(Estimator());
+    const fs::path report = o_.out / "REPORT.md";
+    LOCUS_RETURN_IF_ERROR(WriteFileAtomic(report.string(), Markdown()));
+    return ReportResult{report, files_};
+  }
+
+ private:
+  void Log(const std::string& line) const {
+    if (o_.log_progress) std::fprintf(stderr, "locus-report: %s\n", line.c_str());
+  }
+
+  Status Put(const std::string& name, const std::string& text) {
+    const fs::path p = o_.out / name;
+    LOCUS_RETURN_IF_ERROR(WriteFileAtomic(p.string(), text));
+    files_.push_back(p);
+    return Status::Ok();
+  }
+
+  // Writes NAME.gp and runs it; the PNG it draws is NAME.png.
+  Status Plot(const std::string& name, int height, const std::string& body) {
+    const std::string script = fmt::format(
+        "set datafile separator ','\nset terminal pngcairo noenhanced size 1400,{} font "
+        "'sans,10'\nset output {}\nset grid\n{}",
+        height, Quoted(o_.out / (name + ".png")), body);
+    LOCUS_RETURN_IF_ERROR(Put(name + ".gp", script));
+    LOCUS_RETURN_IF_ERROR(RunGnuplot(o_.gnuplot, o_.out / (name + ".gp")));
+    files_.push_back(o_.out / (name + ".png"));
+    return Status::Ok();
+  }
+
+  Status Check() {
+    std::error_code ec;
+    fs::create_directories(o_.out, ec);
+    if (ec) return InvalidArgument(fmt::format("--out {}: {}", o_.out.string(), ec.message()));
+    if (o_.episodes < 1) return InvalidArgument("episodes must be >= 1");
+    if (o_.strengths.empty()) return InvalidArgument("no source strength to benchmark");
+    for (double s : o_.strengths)
+      if (!(s > 0)) return InvalidArgument(fmt::format("strength {} is not > 0", s));
+    for (int n : o_.team_sizes)
+      if (n < 1 || n > 64) return InvalidArgument(fmt::format("team size {} is not 1..64", n));
+    if (!(o_.target_success > 0 && o_.target_success <= 1))
+      return InvalidArgument(fmt::format("target success {} is not in (0, 1]", o_.target_success));
+    // gnuplot first: everything else takes time.
+    LOCUS_RETURN_IF_ERROR(Put("gnuplot_check.gp", "print 'ok'\n"));
+    LOCUS_RETURN_IF_ERROR(RunGnuplot(o_.gnuplot, o_.out / "gnuplot_check.gp"));
+    methods_.push_back({"uniform", "", std::nullopt, {}});
+    std::set<std::string> names = {"uniform"};
+    for (const ReportMethod& m : o_.methods) {
+      if (m.name.empty() || m.name.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQR"
+                                                     "STUVWXYZ0123456789_-") != std::string::npos)
+        return InvalidArgument(
+            fmt::format("method name '{}': use letters, digits, _ and -", m.name));
+      if (!names.insert(m.name).second)
+        return InvalidArgument(
+            fmt::format("method '{}' is given twice (uniform is built in)", m.name));
+      auto file = nn::ReadModelFile(m.model_path);
+      if (!file.ok()) return InvalidArgument("method " + m.name + ": " + file.status().message());
+      auto bundle = nn::ModelBundle::FromFile(*file, m.model_path);
+      if (!bundle.ok())
+        return InvalidArgument("method " + m.name + ": " + bundle.status().message());
+      if (!file->has_config())
+        return InvalidArgument(
+            fmt::format("method {}: {} carries no config", m.name, m.model_path));
+      methods_.push_back({m.name, m.model_path, std::move(bundle).value(), file->config()});
+    }
+    if (o_.config) {
+      config_ = *o_.config;
+      config_source_ = o_.config_source;
+    } else if (methods_.size() > 1) {
+      config_ = methods_[1].config;
+      config_source_ = methods_[1].model_path + " (its saved config)";
+    } else {
+      return InvalidArgument("give a config, or a method whose model file carries one");
+    }
+    for (Method& m : methods_) {
+      if (!m.model) continue;
+      auto game = env::Game::Create(config_.env());
+      if (!game.ok()) return game.status();
+      LOCUS_RETURN_IF_ERROR(CheckModelFitsGame(*m.model, **game, config_.env(), m.model_path));
+    }
+    for (const ReportRun& r : o_.runs) {
+      auto curve = ReadEvalCurve(r.dir / "eval.csv");
+      if (!curve.ok()) return InvalidArgument("run " + r.label + ": " + curve.status().message());
+      runs_.push_back({r.label, r.dir.string(), std::move(curve).value()});
+    }
+    if (o_.train_env_steps > 0) {
+      if (!o_.train_config) return InvalidArgument("training the curves needs a training config");
+      for (int n : o_.train_agents)
+        if (n < 1 || n > 64) return InvalidArgument(fmt::format("team size {} is not 1..64", n));
+    }
+    if (!o_.estimator_json.empty()) {
+      auto text = ReadFile(o_.estimator_json.string());
+      if (!text.ok()) return InvalidArgument("estimator: " + text.status().message());
+      estimator_ = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
+      // models/*/estimator.json keeps fit-estimator's output under "fit_estimator".
+      if (estimator_.is_object() && estimator_.contains("fit_estimator"))
+        estimator_ = nlohmann::json(estimator_["fit_estimator"]);
+      if (estimator_.is_discarded() || !estimator_.is_object() ||
+          !estimator_.contains("variants") || !estimator_["variants"].is_array())
+        return InvalidArgument(o_.estimator_json.string() +
+                               ": not fit-estimator's JSON output (no \"variants\" array)");
+      for (const auto& v : estimator_["variants"])
+        if (!v.is_object() || !v.contains("variant") || !v["variant"].is_string() ||
+            !v.contains("mean_error_m") || !v["mean_error_m"].is_number())
+          return InvalidArgument(o_.estimator_json.string() +
+                                 ": a variant without \"variant\" and \"mean_error_m\"");
+    }
+    return Status::Ok();
+  }
+
+  // One serial run per team size, S = 1e9, trained or resumed into DIR/train/nN.
+  Status Train() {
+    if (o_.train_env_steps <= 0) return Status::Ok();
+    for (int n : o_.train_agents) {
+      config::LocusConfig c = *o_.train_config;
+      c.mutable_env()->set_num_agents(n);
+      c.mutable_env()->clear_strength_range();
+      c.mutable_env()->clear_strength_values();
+      c.mutable_env()->add_strength_values(1e9);
+      for (auto& stage : *c.mutable_train()->mutable_curriculum())
+        if (stage.strength_values_size() > 0) {
+          stage.clear_strength_values();
+          stage.add_strength_values(1e9);
+        }
+      c.mutable_train()->set_total_env_steps(o_.train_env_steps);
+      // A curriculum cut to the budget: the stage the budget ends in lasts to the end.
+      auto* stages = c.mutable_train()->mutable_curriculum();
+      for (int i = 0; i < stages->size(); ++i)
+        if (stages->Get(i).until_env_steps() >= o_.train_env_steps) {
+          stages->Mutable(i)->set_until_env_steps(o_.train_env_steps);
+          while (stages->size() > i + 1) stages->RemoveLast();
+          curriculum_cut_ = true;
+          break;
+        }
+      // The layout encoder: the config's, else the first method's (frozen, as in training), so
+      // that no run pre-trains its own.
+      if (c.train().encoder_file().empty() && c.train().init_from().empty() &&
+          methods_.size() > 1 && methods_[1].model->encoder &&
+          actor::LoadLayoutEncoder(methods_[1].model_path, c).ok()) {
+        c.mutable_train()->set_encoder_file(methods_[1].model_path);
+        train_encoder_ = methods_[1].model_path;
+      }
+      LOCUS_RETURN_IF_ERROR(ValidateConfig(c));
+      const fs::path dir = o_.out / "train" / fmt::format("n{}", n);
+      TrainerOptions t;
+      t.run_dir = dir.string();
+      t.resume = FindLatestCheckpoint(t.run_dir).ok();
+      t.log_to_stderr = false;
+      Log(fmt::format("training N = {} to {} env steps in {}{}", n, o_.train_env_steps,
+                      dir.string(), t.resume ? " (resumed)" : ""));
+      auto result = TrainSerial(&c, t);
+      if (!result.ok())
+        return Internal(fmt::format("training N = {}: {}", n, result.status().message()));
+      auto curve = ReadEvalCurve(dir / "eval.csv");
+      if (!curve.ok()) return curve.status();
+      runs_.push_back({fmt::format("N={}", n), dir.string(), std::move(curve).value()});
+      trained_.push_back(n);
+    }
+    return Status::Ok();
+  }
+
+  Status Benchmark() {
+    const double threshold = config_.model().flag_belief_threshold();
+    std::string csv =
+        "method,strength,scenario,episodes,success,mean_length,mean_cost,mean_return,timeouts,"
+        "wrong_absent_flags,wrong_unreachable_flags\n";
+    for (Method& m : methods_) {
+      nn::SetNumThreads(1);  // batch-N decisions: one thread is fastest
+      for (double s : o_.strengths) {
+        ScenarioSummary overall;
+        for (env::Scenario sc : kScenarios) {
+          auto env_config = RestrictEnv(config_.env(), sc, s);
+          if (!env_config.ok()) return env_config.status();
+          auto game = env::Game::Create(*env_config);
+          if (!game.ok()) return game.status();
+          auto policy = m.MakePolicy(m.model ? &*m.model : nullptr, threshold);
+          EvalOptions eo;
+          eo.episodes = o_.episodes;
+          eo.seed = o_.seed;
+          const EvalSummary summary = Evaluate(*game, *policy, eo);
+          const ScenarioSummary& ss = summary.per_scenario[static_cast<int>(sc)];
+          if (m.model && m.model->estimate_net() != nullptr && sc == env::Scenario::kUnreachable)
+            localization_.push_back(
+                {m.name, s,
+                 static_cast<const GreedyModelPolicy&>(*policy).localization().ToJson(
+                     config_.env().cell_size_m())});
+          Merge(overall, ss);
+          bench_.push_back({m.name, s, std::string(env::ScenarioName(sc)), ss});
+        }
+        bench_.push_back({m.name, s, "overall", overall});
+        Log(fmt::format("benchmark {} S = {}: success {:.1f}%, length {:.2f}, cost {:.2f}", m.name,
+                        Sci(s), 100 * overall.success_rate(), overall.mean_length(),
+                        overall.mean_cost()));
+      }
+    }
+    for (const BenchRow& r : bench_)
+      csv += fmt::format("{},{},{},{},{:.6g},{:.6g},{:.6g},{:.6g},{},{},{}\n", r.method,
+                         Sci(r.strength), r.scenario, r.summary.episodes, r.summary.success_rate(),
+                         r.summary.mean_length(), r.summary.mean_cost(), r.summary.mean_return(),
+                         r.summary.timeouts, r.summary.wrong_absent_flags,
+                         r.summary.wrong_unreachable_flags);
+    LOCUS_RETURN_IF_ERROR(Put("benchmark.csv", csv));
+    // The figure's data: a block per method and scenario (gnuplot's `index`), S ascending.
+    const std::array<const char*, 4> panels = {"overall", "reachable", "unreachable", "absent"};
+    std::string blocks;
+    for (const Method& m : methods_)
+      for (const char* sc : panels) {
+        blocks += fmt::format("# {} {}\n", m.name, sc);
+        std::vector<const BenchRow*> rows;
+        for (const BenchRow& r : bench_)
+          if (r.method == m.name && r.scenario == sc) rows.push_back(&r);
+        std::sort(rows.begin(), rows.end(),
+                  [](const BenchRow* a, const BenchRow* b) { return a->strength < b->strength; });
+        for (const BenchRow* r : rows)
+          blocks += fmt::format("{},{:.6g},{:.6g},{:.6g}\n", r->strength, r->summary.mean_length(),
+                                r->summary.mean_cost(), r->summary.success_rate());
+        blocks += "\n\n";
+      }
+    LOCUS_RETURN_IF_ERROR(Put("benchmark_plot.csv", blocks));
+    // Length and cost (rows) against S, one panel per scenario and overall (columns).
+    std::string gp = "set multiplot layout 2,4 title 'benchmark: greedy team, " +
+                     std::to_string(config_.env().num_agents()) + " agents, " +
+                     std::to_string(o_.episodes) +
+                     " episodes per method, S and scenario'\nset logscale x\nset xrange [" +
+                     Sci(o_.strengths.front() / 2) + ":" + Sci(o_.strengths.back() * 2) +
+                     "]\nset xlabel 'source strength S'\nset key center right\n";
+    const std::array<std::pair<const char*, int>, 2> rows = {
+        {{"mean episode length", 2}, {"mean cost (agent moves)", 3}}};
+    for (const auto& [label, col] : rows)
+      for (size_t j = 0; j < panels.size(); ++j) {
+        gp += fmt::format("set title '{}: {}'\nset ylabel '{}'\nplot ", panels[j], label, label);
+        for (size_t i = 0; i < methods_.size(); ++i)
+          gp += fmt::format("{}{} index {} using 1:{} with linespoints lw 2 pt 7 title '{}'",
+                            i ? ", " : "", i ? "''" : Quoted(o_.out / "benchmark_plot.csv"),
+                            i * panels.size() + j, col, methods_[i].name);
+        gp += "\n";
+      }
+    gp += "unset multiplot\n";
+    return Plot("benchmark", 800, gp);
+  }
+
+  Status Curves() {
+    if (runs_.empty()) return Status::Ok();
+    // Each run's curve beside the figure (the report does not depend on the run directories).
+    std::string gp =
+        "set multiplot layout 2,2 title 'training curves: greedy evaluations during "
+        "training'\nset xlabel 'training env steps'\nset format x '%.1s%c'\n"
+        "set key bottom right\n";
+    for (size_t i = 0; i < runs_.size(); ++i) {
+      std::string csv = "env_steps,return,length,cost,success\n";
+      for (const CurvePoint& p : runs_[i].curve)
+        csv += fmt::format("{},{:.6g},{:.6g},{:.6g},{:.6g}\n", p.env_steps, p.ret, p.length, p.cost,
+                           p.success);
+      LOCUS_RETURN_IF_ERROR(Put(fmt::format("curve_{}.csv", i + 1), csv));
+    }
+    const std::array<std::pair<const char*, int>, 4> panels = {
+        {{"return", 2}, {"episode length", 3}, {"cost", 4}, {"success", 5}}};
+    for (const auto& [label, col] : panels) {
+      gp += fmt::format("set title 'mean {}'\n", label);
+      gp += std::string(label) == "success" ? "set yrange [0:1]\n" : "set autoscale y\n";
+      gp += "plot ";
+      for (size_t i = 0; i < runs_.size(); ++i)
+        gp += fmt::format("{}{} using 1:{} skip 1 with lines lw 2 title '{}'", i ? ", " : "",
+                          Quoted(o_.out / fmt::format("curve_{}.csv", i + 1)), col, runs_[i].label);
+      gp += "\n";
+    }
+    gp += "unset multiplot\n";
+    return Plot("curves", 900, gp);
+  }
+
+  Status Complexity() {
+    const int64_t per_batch = 8;  // episodes
+    for (Method& m : methods_) {
+      for (int n : o_.team_sizes) {
+        config::LocusConfig c = m.model ? m.config : config_;
+        c.mutable_env()->set_num_agents(n);
+        auto game = env::Game::Create(c.env());
+        if (!game.ok())
+          return InvalidArgument(
+              fmt::format("complexity of {} at N = {}: {}", m.name, n, game.status().message()));
+        ComplexityRow row{m.name, n};
+        std::optional<nn::ModelBundle> fresh;
+        if (m.model) {
+          fresh = actor::NewModelBundle(c, nullptr);
+          row.actor_params = fresh->actor->num_params();
+          row.critic_params = fresh->critic ? fresh->critic->num_params() : 0;
+          row.encoder_params = fresh->encoder ? fresh->encoder->num_params() : 0;
+          row.mflops_per_decision = 2.0 * n * fresh->actor->MacsPerSample() / 1e6;
+        }
+        auto policy = m.MakePolicy(fresh ? &*fresh : nullptr, c.model().flag_belief_threshold());
+        TimedPolicy timed(policy.get());
+        nn::SetNumThreads(1);
+        EvalOptions eo;
+        eo.episodes = per_batch;
+        for (uint64_t batch = 0; timed.decisions() < o_.timed_decisions; ++batch) {
+          eo.seed = DeriveSeed(o_.seed, {0xC0, batch});
+          Evaluate(*game, timed, eo);
+        }
+        row.decision_us = timed.mean_us();
+        row.decisions = timed.decisions();
+        complexity_.push_back(row);
+      }
+      Log(fmt::format("complexity of {} timed at N = {}", m.name, fmt::join(o_.team_sizes, ", ")));
+    }
+    std::string csv =
+        "method,agents,actor_params,critic_params,encoder_params,mflops_per_team_decision,"
+        "decision_us,decisions_timed\n";
+    for (const ComplexityRow& r : complexity_)
+      csv += fmt::format("{},{},{},{},{},{:.4f},{:.2f},{}\n", r.method, r.agents, r.actor_params,
+                         r.critic_params, r.encoder_params, r.mflops_per_decision, r.decision_us,
+                         r.decisions);
+    return Put("complexity.csv", csv);
+  }
+
+  Status Estimator() {
+    if (estimator_.is_null()) return Status::Ok();
+    // The loss curve, when fit-estimator's CSV is where its JSON says (or beside the JSON).
+    if (estimator_.contains("curve_csv") && estimator_["curve_csv"].is_string()) {
+      const fs::path named = estimator_["curve_csv"].get<std::string>();
+      for (const fs::path& p : {named, o_.estimator_json.parent_path() / named.filename()}) {
+        if (!fs::is_regular_file(p)) continue;
+        auto text = ReadFile(p.string());
+        if (!text.ok()) return text.status();
+        if (text->rfind("variant,epoch,train_mse,validation_mse", 0) != 0)
+          return InvalidArgument(p.string() +
+                                 ": not fit-estimator's curve CSV (its header is "
+                                 "variant,epoch,train_mse,validation_mse)");
+        LOCUS_RETURN_IF_ERROR(Put("estimator_curve.csv", *text));
+        estimator_curve_ = true;
+        break;
+      }
+    }
+    if (!estimator_curve_) return Status::Ok();
+    std::string gp =
+        "set multiplot layout 1,2 title 'estimator: mean squared error of the normalised "
+        "source position'\nset logscale y\nset xlabel 'epoch'\nset key top right\n";
+    std::set<std::string> variants;
+    for (const auto& v : estimator_["variants"]) variants.insert(v["variant"].get<std::string>());
+    for (const auto& [title, col] :
+         std::array<std::pair<const char*, int>, 2>{{{"training", 3}, {"validation", 4}}}) {
+      gp += fmt::format("set title '{} loss'\nplot ", title);
+      bool first = true;
+      for (const std::string& v : variants) {
+        gp += fmt::format(
+            "{}{} using (strcol(1) eq '{}' ? $2 : NaN):{} skip 1 with lines lw 2 "
+            "title '{}'",
+            first ? "" : ", ", first ? Quoted(o_.out / "estimator_curve.csv") : "''", v, col, v);
+        first = false;
+      }
+      gp += "\n";
+    }
+    gp += "unset multiplot\n";
+    return Plot("estimator", 500, gp);
+  }
+
+  std::string Markdown() const {
+    std::string md = "# locus report: the paper's comparisons\n\n";
+    if (!o_.command.empty()) md += fmt::format("```\n{}\n```\n\n", o_.command);
+    md += fmt::format(
+        "Written by `locus-report`. The benchmark's problem: `{}` ({} x {} cells of {} m, N = {} "
+        "agents, up to {} obstacle pieces, {} steps at most). Evaluation seed {}; every method "
+        "plays the same boards.\n\n",
+        config_source_, config_.env().height(), config_.env().width(), config_.env().cell_size_m(),
+        config_.env().num_agents(), config_.env().max_obstacles(), config_.env().max_steps(),
+        o_.seed);
+    md += "Methods:\n";
+    for (const Method& m : methods_)
+      md += m.model ? fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax)\n",
+                                  m.name, m.model_path, m.model->policy_version)
+                    : "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
+    std::set<std::string> given;
+    for (const Method& m : methods_) given.insert(m.name);
+    std::vector<std::string> missing;
+    for (const char* paper : {"odmtl", "ddqn"})
+      if (!given.count(paper)) missing.push_back(paper);
+    if (!missing.empty())
+      md += fmt::format(
+          "\nThe paper's {} {} not in this report: no model was given for {} (`--method "
+          "NAME=MODEL_FILE`).\n",
+          fmt::join(missing, " and "), missing.size() > 1 ? "are" : "is",
+          missing.size() > 1 ? "them" : "it");
+
+    md += fmt::format(
+        "\n## Benchmark\n\nGreedy episodes per method, strength S and scenario: {}. Mean episode "
+        "length in steps, mean cost in agent moves, success rate; `overall` pools the three "
+        "scenarios equally. Data: `benchmark.csv`.\n\n![benchmark](benchmark.png)\n\n",
+        o_.episodes);
+    md +=
+        "| method | S | scenario | success | length | cost | time-outs | wrong flags |\n"
+        "|---|---|---|---|---|---|---|---|\n";
+    for (const BenchRow& r : bench_)
+      md += fmt::format("| {} | {} | {} | {:.1f}% | {:.2f} | {:.2f} | {} | {} |\n", r.method,
+                        Sci(r.strength), r.scenario, 100 * r.summary.success_rate(),
+                        r.summary.mean_length(), r.summary.mean_cost(), r.summary.timeouts,
+                        r.summary.wrong_absent_flags + r.summary.wrong_unreachable_flags);
+
+    md += "\n## Training curves\n\n";
+    if (runs_.empty()) {
+      md +=
+          "No run was given or trained (`--run LABEL=RUN_DIR`, or `--train-env-steps B` to "
+          "train one run per team size).\n";
+    } else {
+      if (!trained_.empty())
+        md += fmt::format(
+            "Trained by this report from `{}` with S = 1e9 and {} env steps each, for N = {} "
+            "(serial, `DIR/train/nN`){}.\n\n",
+            o_.train_config_source, o_.train_env_steps, fmt::join(trained_, ", "),
+            train_encoder_.empty()
+                ? std::string()
+                : fmt::format(", with the layout encoder of `{}`", train_encoder_));
+      if (curriculum_cut_)
+        md +=
+            "The config's curriculum was cut to the budget: the stage the budget ends in "
+            "lasts to the end of each run (evaluations always play the full problem).\n\n";
+      md += fmt::format(
+          "Greedy evaluations during training (`eval.csv` of each run; copied as `curve_K.csv` in "
+          "the "
+          "table's order). \"To {:.0f}%\": the env steps of the first evaluation with at least "
+          "that "
+          "overall success.\n\n"
+          "![curves](curves.png)\n\n",
+          100 * o_.target_success);
+      md += fmt::format(
+          "| run | evaluations | env steps | last success | best success | to {:.0f}% "
+          "|\n|---|---|---|---|---|---|\n",
+          100 * o_.target_success);
+      for (const auto& r : runs_) {
+        double best = 0;
+        for (const CurvePoint& p : r.curve) best = std::max(best, p.success);
+        const auto reach = EnvStepsToReach(r.curve, o_.target_success);
+        md += fmt::format("| {} (`{}`) | {} | {} | {:.1f}% | {:.1f}% | {} |\n", r.label, r.dir,
+                          r.curve.size(), r.curve.back().env_steps, 100 * r.curve.back().success,
+                          100 * best, reach ? std::to_string(*reach) : "not reached");
+      }
+    }
+
+    md += fmt::format(
+        "\n## Complexity\n\nPer team size N: the parameters of each network (the actor is what "
+        "every agent runs; the critic trains only; the layout encoder runs once per episode), the "
+        "MFLOPs of one team decision (N actor passes, a multiply-add counted as 2 FLOPs; the "
+        "encoder's once-per-episode pass is not in it), and the measured time of one team "
+        "decision on this machine (1 thread, mean of at least {} decisions, networks of the "
+        "method's architecture). Data: `complexity.csv`.\n\n",
+        o_.timed_decisions);
+    md +=
+        "| method | N | actor params | critic params | encoder params | MFLOPs / agent "
+        "decision | MFLOPs / team decision | team decision time (us) |\n"
+        "|---|---|---|---|---|---|---|---|\n";
+    for (const ComplexityRow& r : complexity_)
+      md += fmt::format("| {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.1f} |\n", r.method,
+                        r.agents, r.actor_params, r.critic_params, r.encoder_params,
+                        r.mflops_per_decision / r.agents, r.mflops_per_decision, r.decision_us);
+    md +=
+        "\nThe paper's figures (its Table of trainable parameters and its FLOPs text): the "
+        "proposed method and ODMTL about 350k trainable parameters and about 1 MFLOP whatever "
+        "N, and under 1 ms per agent decision on the paper's machine; the centralized DDQN "
+        "359k, 442k, 1195k and 7966k parameters for N = 2, 3, 4, 5, from about 1 MFLOP at N = 2 "
+        "to 41 MFLOPs at N = 5.\n";
+
+    md += "\n## Estimator\n\n";
+    if (!localization_.empty()) {
+      md +=
+          "The source estimate of the methods whose model estimates (an estimate head or a "
+          "separate estimator), measured in the benchmark's unreachable episodes: the error "
+          "of the team's estimate (the mean of its agents') when a strict majority rightly "
+          "flags \"unreachable\".\n\n| method | S | right flags | mean error (m) | median (m) "
+          "| 90% within (m) | within one cell |\n|---|---|---|---|---|---|---|\n";
+      for (const Localization& l : localization_) {
+        if (l.stats.empty()) {
+          md += fmt::format("| {} | {} | 0 | - | - | - | - |\n", l.method, Sci(l.strength));
+          continue;
+        }
+        md += fmt::format(
+            "| {} | {} | {} | {:.1f} | {:.1f} | {:.1f} | {:.1f}% |\n", l.method, Sci(l.strength),
+            l.stats["flags"].get<int64_t>(), l.stats["mean_error_m"].get<double>(),
+            l.stats["median_error_m"].get<double>(), l.stats["p90_error_m"].get<double>(),
+            100 * l.stats["within_one_cell"].get<double>());
+      }
+      md += "\n";
+    }
+    if (estimator_.is_null()) {
+      md +=
+          "No estimator fit was given (`--estimator FILE.json`, the JSON `locus-learner "
+          "fit-estimator` prints).\n";
+    } else {
+      md += fmt::format("From `{}`", o_.estimator_json.string());
+      if (estimator_.contains("model") && estimator_["model"].is_string())
+        md += fmt::format(" (policy `{}`", estimator_["model"].get<std::string>()) +
+              (estimator_.contains("episodes") && estimator_["episodes"].is_number()
+                   ? fmt::format(", {} episodes", estimator_["episodes"].dump())
+                   : std::string()) +
+              ")";
+      md +=
+          ". The localization error is the distance in metres between the team's estimate "
+          "and the source on held-out episodes.\n\n";
+      if (estimator_curve_)
+        md += "![estimator](estimator.png)\n\nData: `estimator_curve.csv`.\n\n";
+      else
+        md += "Its loss curve CSV was not found, so there is no figure.\n\n";
+      md +=
+          "| variant | trained params | train MSE | validation MSE | mean error (m) | median "
+          "error (m) |\n|---|---|---|---|---|---|\n";
+      auto num = [](const nlohmann::json& v, const char* k, const char* f) {
+        return v.contains(k) && v[k].is_number() ? fmt::format(fmt::runtime(f), v[k].get<double>())
+                                                 : std::string("-");
+      };
+      for (const auto& v : estimator_["variants"])
+        md += fmt::format("| {} | {} | {} | {} | {} | {} |\n", v["variant"].get<std::string>(),
+                          num(v, "trained_params", "{:.0f}"), num(v, "train_mse", "{:.4g}"),
+                          num(v, "validation_mse", "{:.4g}"), num(v, "mean_error_m", "{:.1f}"),
+                          num(v, "median_error_m", "{:.1f}"));
+      if (estimator_.contains("deployed_variant") && estimator_["deployed_variant"].is_string())
+        md += fmt::format("\nDeployed variant: `{}`.\n",
+                          estimator_["deployed_variant"].get<std::string>());
+    }
+    return md;
+  }
+
+  struct Run {
+    std::string label, dir;
+    std::vector<CurvePoint> curve;
+  };
+
+  const ReportOptions& o_;
+  std::vector<Method> methods_;
+  config::LocusConfig config_;
+  std::string config_source_;
+  std::vector<Run> runs_;
+  std::vector<int> trained_;
+  bool curriculum_cut_ = false;  // the training config's curriculum ended at the budget
+  std::string train_encoder_;    // the method model whose encoder the trained runs use, if any
+  std::vector<BenchRow> bench_;
+  std::vector<ComplexityRow> complexity_;
+  struct Localization {
+    std::string method;
+    double strength;
+    nlohmann::json stats;  // LocalizationStats::ToJson
+  };
+  std::vector<Localization> localization_;
+  nlohmann::json estimator_;
+  bool estimator_curve_ = false;
+  std::vector<fs::path> files_;
+};
+
+}  // namespace
+
+StatusOr<ReportResult> WriteReport(const ReportOptions& options) { return Report(options).Write(); }
+
+}  // namespace locus::learner

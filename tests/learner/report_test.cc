@@ -1,0 +1,236 @@
+// locus-report (learner/report.h): the eval.csv reader, the env steps to a success, a whole
+// report of a tiny problem (its benchmark equal to a direct evaluation, its figures PNGs, its
+// training runs trained and then resumed rather than retrained), and clear errors for bad input.
+#include "learner/report.h"
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include <fmt/format.h>
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "actor/model_factory.h"
+#include "common/file_util.h"
+#include "common/nn/model_io.h"
+#include "env/game.h"
+#include "learner/evaluate.h"
+#include "learner/model_policy.h"
+#include "tests/learner/tiny_config.h"
+#include "tests/process_util.h"
+
+namespace locus::learner {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+// gnuplot draws the figures; without it (not installed by the set-up) the tests that need them
+// skip, with the reason.
+bool HaveGnuplot() { return std::system("gnuplot --version > /dev/null 2>&1") == 0; }
+
+class ReportTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) / ("locus_report_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  // A freshly initialised model of the tiny config, with the config saved in it.
+  std::string TinyModel() {
+    const config::LocusConfig config = TinyConfig();
+    nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
+    model::ModelFile file = bundle.ToFile();
+    *file.mutable_config() = config;
+    const std::string path = (dir_ / "tiny_model.pb").string();
+    EXPECT_TRUE(nn::WriteModelFile(path, file).ok());
+    return path;
+  }
+  void WriteEvalCsv(const fs::path& run, const std::string& rows) {
+    fs::create_directories(run);
+    ASSERT_TRUE(WriteFileAtomic((run / "eval.csv").string(),
+                                "update,env_steps,episodes,return,length,cost,success\n" + rows)
+                    .ok());
+  }
+  ReportOptions Options(const std::string& model) {
+    ReportOptions o;
+    o.out = dir_ / "report";
+    o.methods = {{"tiny", model}};
+    o.episodes = 6;
+    o.timed_decisions = 50;
+    o.team_sizes = {2, 3};
+    o.log_progress = false;
+    return o;
+  }
+  fs::path dir_;
+};
+
+TEST_F(ReportTest, ReadsTheEvalCurveByColumnNameAndNamesABadLine) {
+  // Columns in another order, and one more: found by name.
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "a.csv").string(),
+                              "success,extra,env_steps,cost,length,return\n"
+                              "0.25,9,100,3,4,-5\n0.5,9,200,2,3,-4\n")
+                  .ok());
+  auto curve = ReadEvalCurve(dir_ / "a.csv");
+  ASSERT_TRUE(curve.ok()) << curve.status().ToString();
+  ASSERT_EQ(curve->size(), 2u);
+  EXPECT_EQ((*curve)[1].env_steps, 200);
+  EXPECT_DOUBLE_EQ((*curve)[1].success, 0.5);
+  EXPECT_DOUBLE_EQ((*curve)[0].ret, -5);
+  EXPECT_DOUBLE_EQ((*curve)[0].length, 4);
+  EXPECT_DOUBLE_EQ((*curve)[0].cost, 3);
+  EXPECT_EQ(EnvStepsToReach(*curve, 0.5), 200);
+  EXPECT_EQ(EnvStepsToReach(*curve, 0.2), 100);
+  EXPECT_EQ(EnvStepsToReach(*curve, 0.6), std::nullopt);
+
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "b.csv").string(),
+                              "env_steps,return,length,cost,success\n1,2,3,4,5\n7,x,3,4,5\n")
+                  .ok());
+  auto bad = ReadEvalCurve(dir_ / "b.csv");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), HasSubstr("b.csv: line 3: column 'return' is not a number"));
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "c.csv").string(), "env_steps,return,length,cost\n").ok());
+  auto missing = ReadEvalCurve(dir_ / "c.csv");
+  ASSERT_FALSE(missing.ok());
+  EXPECT_THAT(missing.status().message(), HasSubstr("no column 'success'"));
+  ASSERT_TRUE(
+      WriteFileAtomic((dir_ / "d.csv").string(), "env_steps,return,length,cost,success\n").ok());
+  EXPECT_THAT(ReadEvalCurve(dir_ / "d.csv").status().message(), HasSubstr("no evaluation rows"));
+}
+
+TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem) {
+  if (!HaveGnuplot()) GTEST_SKIP() << "gnuplot is not installed (deploy/install-deps.sh)";
+  const std::string model = TinyModel();
+  ReportOptions o = Options(model);
+  o.train_config = TinyConfig();
+  o.train_config_source = "tiny";
+  o.train_agents = {2, 3};
+  o.train_env_steps = 192;
+  WriteEvalCsv(dir_ / "given", "0,0,10,-3,12,4,0.1\n1,96,10,-2,11,3,0.6\n");
+  o.runs = {{"given", dir_ / "given"}};
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "fit.json").string(),
+                              R"({"model": "m.pb", "curve_csv": "elsewhere/fit.pb.estimator.csv",
+                                  "variants": [{"variant": "transfer", "mean_error_m": 47.5},
+                                               {"variant": "scratch", "mean_error_m": 34.31}]})")
+                  .ok());
+  // Found beside the JSON when it is not where the JSON says.
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "fit.pb.estimator.csv").string(),
+                              "variant,epoch,train_mse,validation_mse\ntransfer,1,0.5,0.6\n"
+                              "transfer,2,0.4,0.5\nscratch,1,0.3,0.4\nscratch,2,0.2,0.3\n")
+                  .ok());
+  o.estimator_json = dir_ / "fit.json";
+  auto result = WriteReport(o);
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  const std::string md = locus::testing::Slurp(result->report);
+  for (const char* section :
+       {"## Benchmark", "## Training curves", "## Complexity", "## Estimator"})
+    EXPECT_THAT(md, HasSubstr(section));
+  EXPECT_THAT(md, HasSubstr("The paper's odmtl and ddqn are not in this report"));
+  EXPECT_THAT(md, HasSubstr("| scratch | - | - | - | 34.3 | - |"));
+  for (const char* png : {"benchmark.png", "curves.png", "estimator.png"}) {
+    const std::string bytes = locus::testing::Slurp(o.out / png);
+    ASSERT_GT(bytes.size(), 1000u) << png;
+    EXPECT_EQ(bytes.substr(1, 3), "PNG") << png;
+  }
+
+  // The benchmark's uniform rows are what a direct evaluation of the same boards gives.
+  const config::LocusConfig config = TinyConfig();
+  auto env = RestrictEnv(config.env(), env::Scenario::kReachable, 5e8);
+  ASSERT_TRUE(env.ok());
+  auto game = env::Game::Create(*env);
+  ASSERT_TRUE(game.ok());
+  UniformPolicy uniform;
+  EvalOptions eo;
+  eo.episodes = o.episodes;
+  eo.seed = o.seed;
+  const ScenarioSummary direct = Evaluate(*game, uniform, eo).per_scenario[0];
+  const std::string bench = locus::testing::Slurp(o.out / "benchmark.csv");
+  EXPECT_THAT(bench, HasSubstr(fmt::format("uniform,5e+08,reachable,6,{:.6g},{:.6g},{:.6g},",
+                                           direct.success_rate(), direct.mean_length(),
+                                           direct.mean_cost())));
+  // 2 methods x 3 strengths x (3 scenarios + overall), and the header.
+  EXPECT_EQ(std::count(bench.begin(), bench.end(), '\n'), 1 + 2 * 3 * 4);
+
+  // The complexity rows: the model's networks at each team size, with timed decisions.
+  const std::string complexity = locus::testing::Slurp(o.out / "complexity.csv");
+  const nn::ModelBundle tiny = actor::NewModelBundle(config, nullptr);
+  const double mflops3 = 2.0 * 3 * tiny.actor->MacsPerSample() / 1e6;
+  EXPECT_THAT(complexity, HasSubstr(fmt::format("tiny,3,{},{},{},{:.4f},", tiny.actor->num_params(),
+                                                tiny.critic->num_params(),
+                                                tiny.encoder->num_params(), mflops3)));
+  EXPECT_THAT(complexity, HasSubstr("uniform,2,0,0,0,0.0000,"));
+
+  // The two trained runs (N = 2, 3) and the given one, each in the curves table.
+  EXPECT_THAT(md, HasSubstr("| given ("));
+  EXPECT_THAT(md, HasSubstr("| 2 | 96 | 60.0% | 60.0% | not reached |"));  // 0.6 < 0.9
+  for (int n : {2, 3}) {
+    const fs::path run = o.out / "train" / fmt::format("n{}", n);
+    EXPECT_TRUE(fs::exists(run / "policy.pb")) << run;
+    EXPECT_THAT(md, HasSubstr(fmt::format("| N={} (", n)));
+  }
+  // A second report resumes the finished runs instead of training them again.
+  const int64_t rows = locus::testing::CsvRows(o.out / "train" / "n2" / "train.csv");
+  auto again = WriteReport(o);
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_EQ(locus::testing::CsvRows(o.out / "train" / "n2" / "train.csv"), rows);
+}
+
+TEST_F(ReportTest, BadInputGetsAnErrorNamingIt) {
+  const std::string model = TinyModel();
+  {
+    ReportOptions o = Options(model);
+    o.gnuplot = (dir_ / "no-gnuplot").string();
+    auto r = WriteReport(o);
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("the figures need gnuplot"));
+  }
+  if (!HaveGnuplot()) GTEST_SKIP() << "gnuplot is not installed (deploy/install-deps.sh)";
+  {
+    ReportOptions o = Options((dir_ / "missing.pb").string());
+    auto r = WriteReport(o);
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("method tiny:"));
+    EXPECT_THAT(r.status().message(), HasSubstr("missing.pb"));
+  }
+  {
+    ReportOptions o = Options(model);
+    o.methods.push_back({"uniform", model});
+    EXPECT_THAT(WriteReport(o).status().message(), HasSubstr("'uniform' is given twice"));
+  }
+  {
+    ReportOptions o = Options(model);
+    o.runs = {{"nowhere", dir_ / "nowhere"}};
+    auto r = WriteReport(o);
+    ASSERT_FALSE(r.ok());
+    EXPECT_THAT(r.status().message(), HasSubstr("run nowhere:"));
+    EXPECT_THAT(r.status().message(), HasSubstr("eval.csv"));
+  }
+  {
+    ReportOptions o = Options(model);
+    ASSERT_TRUE(WriteFileAtomic((dir_ / "bad.json").string(), R"({"variants": 3})").ok());
+    o.estimator_json = dir_ / "bad.json";
+    EXPECT_THAT(WriteReport(o).status().message(), HasSubstr("not fit-estimator's JSON output"));
+  }
+  {
+    // A model of another grid than the benchmark's config.
+    ReportOptions o = Options(model);
+    config::LocusConfig other = TinyConfig();
+    other.mutable_env()->set_height(12);
+    other.mutable_env()->set_width(12);
+    o.config = other;
+    EXPECT_THAT(WriteReport(o).status().message(), HasSubstr("the encoder embeds 10 x 10"));
+  }
+  // The command line: a method without its model file.
+  locus::testing::Child c = locus::testing::Spawn(
+      {LOCUS_REPORT_BIN, "--out", (dir_ / "r").string(), "--method", "tiny"}, dir_, "cli");
+  EXPECT_EQ(locus::testing::Wait(c), 2);
+  EXPECT_THAT(locus::testing::Slurp(c.err), HasSubstr("--method tiny: give NAME=MODEL_FILE"));
+}
+
+}  // namespace
+}  // namespace locus::learner
