@@ -186,6 +186,7 @@ Status ValidateConfig(const config::LocusConfig& config) {
     LOCUS_RETURN_IF_ERROR(CheckRange("model.net", fmt::format("hidden[{}]", i).c_str(),
                                      model.net().hidden(i), 1, 16384));
   LOCUS_RETURN_IF_ERROR(ValidatePpoConfig(config.ppo()));
+  LOCUS_RETURN_IF_ERROR(ValidateDdqnConfig(config.ddqn()));
   const auto& train = config.train();
   LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>("train", "total_env_steps", train.total_env_steps(), 1,
                                             1'000'000'000'000));
@@ -241,6 +242,32 @@ Status ValidatePpoConfig(const config::PpoConfig& ppo) {
   LOCUS_RETURN_IF_ERROR(CheckPositive(p, "value_clip", ppo.value_clip()));
   LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "target_kl", ppo.target_kl()));
   LOCUS_RETURN_IF_ERROR(CheckPositive(p, "adam_epsilon", ppo.adam_epsilon()));
+  return Status::Ok();
+}
+
+Status ValidateDdqnConfig(const config::DdqnConfig& d) {
+  const std::string_view p = "ddqn";
+  for (int i = 0; i < d.net().hidden_size(); ++i)
+    LOCUS_RETURN_IF_ERROR(
+        CheckRange("ddqn.net", fmt::format("hidden[{}]", i).c_str(), d.net().hidden(i), 1, 16384));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "num_envs", d.num_envs(), 1, 4096));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "replay_capacity", d.replay_capacity(), 1, 10'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "batch_size", d.batch_size(), 1, 65536));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "learning_rate", d.learning_rate()));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "gamma", d.gamma(), 0.0, 1.0));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange(p, "train_every_env_steps", d.train_every_env_steps(), 1, 1'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>(p, "learning_starts_env_steps",
+                                            d.learning_starts_env_steps(), 0, 1'000'000'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>(p, "target_update_env_steps",
+                                            d.target_update_env_steps(), 1, 1'000'000'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "epsilon_start", d.epsilon_start(), 0.0, 1.0));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "epsilon_end", d.epsilon_end(), 0.0, 1.0));
+  LOCUS_RETURN_IF_ERROR(
+      CheckRange(p, "epsilon_decay_fraction", d.epsilon_decay_fraction(), 0.0, 1.0));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "reward_scale", d.reward_scale()));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "huber_delta", d.huber_delta()));
+  LOCUS_RETURN_IF_ERROR(CheckPositive(p, "max_grad_norm", d.max_grad_norm()));
   return Status::Ok();
 }
 

@@ -26,6 +26,7 @@ Status ValidateConfig(const config::LocusConfig& config);
 Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view prefix = "env");
 // The `ppo` section alone (part of ValidateConfig).
 Status ValidatePpoConfig(const config::PpoConfig& ppo);
+Status ValidateDdqnConfig(const config::DdqnConfig& ddqn);
 
 // train.curriculum: the stage a run with `env_steps` env steps trains in (0-based), or
 // curriculum_size() once past every stage (env itself).

@@ -1,8 +1,9 @@
 # The learner side: one library per concern. Only locus_dist links Fast DDS.
 
 # locus_eval: evaluation of a team policy (evaluate.h), the greedy model policy and the batched
-# in-training evaluation (model_policy.h), and `model-forward` (model_forward.h).
-add_library(locus_eval STATIC evaluate.cc model_policy.cc model_forward.cc)
+# in-training evaluation (model_policy.h), `model-forward` (model_forward.h), and the DDQN
+# baseline's policy (ddqn_policy.h).
+add_library(locus_eval STATIC evaluate.cc model_policy.cc model_forward.cc ddqn_policy.cc)
 locus_warnings(locus_eval)
 target_link_libraries(locus_eval PUBLIC locus_env locus_common nlohmann_json::nlohmann_json)
 
@@ -27,6 +28,11 @@ add_library(locus_training STATIC
   warm_start.cc rank_share.cc)
 locus_warnings(locus_training)
 target_link_libraries(locus_training PUBLIC locus_rollout locus_eval locus_pretrain)
+
+# locus_ddqn: the centralized double-DQN baseline's training (ddqn.h), `locus-learner train-ddqn`.
+add_library(locus_ddqn STATIC ddqn.cc)
+locus_warnings(locus_ddqn)
+target_link_libraries(locus_ddqn PUBLIC locus_training)
 
 # locus_report: the paper's comparisons as REPORT.md with figures (report.h), for `locus-report`;
 # it evaluates, times and trains with the libraries above, and draws with gnuplot.
@@ -62,7 +68,8 @@ target_link_libraries(locus-report PRIVATE locus_report locus_cpu_check CLI11::C
 add_executable(locus-learner main_learner.cc)
 locus_warnings(locus-learner)
 locus_pch(locus-learner programs)
-target_link_libraries(locus-learner PRIVATE locus_dist locus_training locus_pretrain locus_cpu_check
+target_link_libraries(locus-learner PRIVATE locus_dist locus_training locus_pretrain locus_ddqn
+                                            locus_cpu_check
                                             CLI11::CLI11)
 if(LOCUS_MPI)
   target_link_libraries(locus-learner PRIVATE locus_mpi)

@@ -18,6 +18,7 @@
 #include "common/nn/model_bundle.h"
 #include "common/nn/threads.h"
 #include "env/game.h"
+#include "learner/ddqn_policy.h"
 #include "learner/evaluate.h"
 #include "learner/model_forward.h"
 #include "learner/model_policy.h"
@@ -143,18 +144,26 @@ int main(int argc, char** argv) {
     return 0;
   }
   std::optional<locus::nn::ModelBundle> model;
+  std::optional<locus::learner::DdqnModel> ddqn;  // a DDQN baseline's model file
   locus::config::LocusConfig model_config;
   if (!eval_model_path.empty()) {
     if (app.count("--policy") > 0 && policy_name != "model")
       return Fail("give either --policy or --model, not both");
     auto file = locus::nn::ReadModelFile(eval_model_path);
     if (!file.ok()) return Fail(file.status().message());
-    auto bundle = locus::nn::ModelBundle::FromFile(*file, eval_model_path);
-    if (!bundle.ok()) return Fail(bundle.status().message());
-    model = std::move(bundle).value();
-    model_config = file->config();
     if (config_path.empty() && !file->has_config())
       return Fail(eval_model_path + " carries no config: give --config");
+    model_config = file->config();
+    if (locus::learner::IsDdqnModelFile(*file)) {
+      if (sample) return Fail("--sample: a DDQN model has no stochastic policy (it is greedy)");
+      auto loaded = locus::learner::LoadDdqnModel(*file, eval_model_path);
+      if (!loaded.ok()) return Fail(loaded.status().message());
+      ddqn = std::move(loaded).value();
+    } else {
+      auto bundle = locus::nn::ModelBundle::FromFile(*file, eval_model_path);
+      if (!bundle.ok()) return Fail(bundle.status().message());
+      model = std::move(bundle).value();
+    }
   } else if (config_path.empty()) {
     return Fail("--config is required");
   }
@@ -185,7 +194,13 @@ int main(int argc, char** argv) {
   }
 
   std::unique_ptr<locus::learner::TeamPolicy> policy;
-  if (model) {
+  if (ddqn) {
+    locus::Status fits = locus::learner::CheckDdqnFitsEnv(*ddqn->net, env_config, eval_model_path);
+    if (!fits.ok()) return Fail(fits.message());
+    locus::nn::SetNumThreads(1);
+    policy = std::make_unique<locus::learner::DdqnPolicy>(
+        ddqn->net.get(), fmt::format("ddqn ({} env steps)", ddqn->env_steps));
+  } else if (model) {
     locus::Status fits =
         locus::learner::CheckModelFitsGame(*model, **game, env_config, eval_model_path);
     if (!fits.ok()) return Fail(fits.message());

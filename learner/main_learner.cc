@@ -7,6 +7,7 @@
 //   (--out RUN_DIR on a directory that holds a run resumes it too: start-or-resume)
 // Subcommands:
 //   pretrain-cae --config FILE --out FILE     train the layout autoencoder, save the encoder
+//   train-ddqn --config FILE --out DIR        train the DDQN baseline (learner/ddqn.h)
 //   init-model --config FILE --out FILE [--encoder FILE]
 //                                             a freshly initialised actor + critic model file
 //   fit-estimator --model POLICY [--config FILE] --out FILE
@@ -41,6 +42,7 @@
 #include "learner/cae_pretrain.h"
 #include "learner/checkpoint.h"
 #include "learner/collective.h"
+#include "learner/ddqn.h"
 #include "learner/distributed.h"
 #include "learner/estimator.h"
 #include "learner/learner_transport.h"
@@ -146,6 +148,26 @@ int InitModel(const std::string& config_path, const std::string& out_path,
                    .dump(2)
             << std::endl;
   return 0;
+}
+
+// Trains the DDQN baseline into a new run directory (learner/ddqn.h).
+int TrainDdqnCommand(const std::string& config_path, const std::string& out_path) {
+  auto config = locus::LoadConfigFile(config_path);
+  if (!config.ok()) return Fail(config.status().message());
+  locus::learner::DdqnOptions options;
+  options.run_dir = out_path;
+  options.stop = &locus::InstallStopSignals();
+  auto result = locus::learner::TrainDdqn(*config, options);
+  if (!result.ok()) return Fail(result.status().message());
+  std::cout << nlohmann::json({{"command", "train-ddqn"},
+                               {"run_dir", out_path},
+                               {"env_steps", result->env_steps},
+                               {"updates", result->updates},
+                               {"interrupted", result->interrupted},
+                               {"policy", result->policy_path}})
+                   .dump(2)
+            << std::endl;
+  return result->interrupted ? 130 : 0;
 }
 
 int FitEstimatorCommand(const std::string& model_path, const std::string& config_path,
@@ -397,6 +419,13 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   cae->add_option("--out", out_path, "Model file to write (the encoder)")->required();
   cae->add_flag("--keep-decoder", keep_decoder, "Also save the decoder (for inspection)");
+  auto* ddqn = app.add_subcommand(
+      "train-ddqn", "train the centralized double-DQN baseline (a new run directory)");
+  std::string ddqn_config, ddqn_out;
+  ddqn->add_option("--config", ddqn_config, "Run config with its ddqn section")
+      ->required()
+      ->check(CLI::ExistingFile);
+  ddqn->add_option("--out", ddqn_out, "Run directory to create")->required();
   auto* init = app.add_subcommand("init-model", "write a freshly initialised actor + critic model");
   std::string init_config, init_out, init_encoder;
   init->add_option("--config", init_config, "Run config")->required()->check(CLI::ExistingFile);
@@ -471,6 +500,7 @@ int main(int argc, char** argv) {
     return ServeWeights(serve_model, serve_transport);
   }
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);
+  if (ddqn->parsed()) return TrainDdqnCommand(ddqn_config, ddqn_out);
   if (init->parsed()) return InitModel(init_config, init_out, init_encoder);
   if (exp->parsed()) return ExportPolicy(exp_checkpoint, exp_out);
   return Train(train_config, train_out, resume_dir, stop_after, dist);

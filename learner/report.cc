@@ -27,6 +27,7 @@
 #include "common/nn/threads.h"
 #include "common/rng.h"
 #include "env/game.h"
+#include "learner/ddqn_policy.h"
 #include "learner/evaluate.h"
 #include "learner/model_policy.h"
 #include "learner/trainer.h"
@@ -113,14 +114,19 @@ class TimedPolicy : public TeamPolicy {
   int64_t decisions_ = 0;
 };
 
-// A method of the benchmark, loaded: uniform (no model) or a model file's networks.
+// A method of the benchmark, loaded: uniform (no model), a model file's networks (an actor), or
+// a DDQN baseline's network.
 struct Method {
   std::string name;
   std::string model_path;
   std::optional<nn::ModelBundle> model;
   config::LocusConfig config;  // the model's saved config (its architecture)
+  std::shared_ptr<nn::PolicyNet<float>> ddqn;
 
-  std::unique_ptr<TeamPolicy> MakePolicy(nn::ModelBundle* bundle, double threshold) const {
+  bool learned() const { return model || ddqn; }
+  std::unique_ptr<TeamPolicy> MakePolicy(nn::ModelBundle* bundle, double threshold,
+                                         nn::PolicyNet<float>* q = nullptr) const {
+    if (q != nullptr) return std::make_unique<DdqnPolicy>(q, name);
     if (bundle == nullptr) return std::make_unique<UniformPolicy>();
     auto p = std::make_unique<GreedyModelPolicy>(bundle, name);
     p->set_flag_belief_threshold(threshold);
@@ -248,7 +254,7 @@ class Report {
     // gnuplot first: everything else takes time.
     LOCUS_RETURN_IF_ERROR(Put("gnuplot_check.gp", "print 'ok'\n"));
     LOCUS_RETURN_IF_ERROR(RunGnuplot(o_.gnuplot, o_.out / "gnuplot_check.gp"));
-    methods_.push_back({"uniform", "", std::nullopt, {}});
+    methods_.push_back({"uniform", "", std::nullopt, {}, nullptr});
     std::set<std::string> names = {"uniform"};
     for (const ReportMethod& m : o_.methods) {
       if (m.name.empty() || m.name.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQR"
@@ -260,13 +266,23 @@ class Report {
             fmt::format("method '{}' is given twice (uniform is built in)", m.name));
       auto file = nn::ReadModelFile(m.model_path);
       if (!file.ok()) return InvalidArgument("method " + m.name + ": " + file.status().message());
+      if (IsDdqnModelFile(*file)) {
+        auto loaded = LoadDdqnModel(*file, m.model_path);
+        if (!loaded.ok())
+          return InvalidArgument("method " + m.name + ": " + loaded.status().message());
+        Method method{m.name, m.model_path, std::nullopt, loaded->config, nullptr};
+        method.ddqn = std::move(loaded->net);
+        methods_.push_back(std::move(method));
+        continue;
+      }
       auto bundle = nn::ModelBundle::FromFile(*file, m.model_path);
       if (!bundle.ok())
         return InvalidArgument("method " + m.name + ": " + bundle.status().message());
       if (!file->has_config())
         return InvalidArgument(
             fmt::format("method {}: {} carries no config", m.name, m.model_path));
-      methods_.push_back({m.name, m.model_path, std::move(bundle).value(), file->config()});
+      methods_.push_back(
+          {m.name, m.model_path, std::move(bundle).value(), file->config(), nullptr});
     }
     if (o_.config) {
       config_ = *o_.config;
@@ -278,6 +294,7 @@ class Report {
       return InvalidArgument("give a config, or a method whose model file carries one");
     }
     for (Method& m : methods_) {
+      if (m.ddqn) LOCUS_RETURN_IF_ERROR(CheckDdqnFitsEnv(*m.ddqn, config_.env(), m.model_path));
       if (!m.model) continue;
       auto game = env::Game::Create(config_.env());
       if (!game.ok()) return game.status();
@@ -340,7 +357,7 @@ class Report {
       // The layout encoder: the config's, else the first method's (frozen, as in training), so
       // that no run pre-trains its own.
       if (c.train().encoder_file().empty() && c.train().init_from().empty() &&
-          methods_.size() > 1 && methods_[1].model->encoder &&
+          methods_.size() > 1 && methods_[1].model && methods_[1].model->encoder &&
           actor::LoadLayoutEncoder(methods_[1].model_path, c).ok()) {
         c.mutable_train()->set_encoder_file(methods_[1].model_path);
         train_encoder_ = methods_[1].model_path;
@@ -378,7 +395,7 @@ class Report {
           if (!env_config.ok()) return env_config.status();
           auto game = env::Game::Create(*env_config);
           if (!game.ok()) return game.status();
-          auto policy = m.MakePolicy(m.model ? &*m.model : nullptr, threshold);
+          auto policy = m.MakePolicy(m.model ? &*m.model : nullptr, threshold, m.ddqn.get());
           EvalOptions eo;
           eo.episodes = o_.episodes;
           eo.seed = o_.seed;
@@ -477,7 +494,7 @@ class Report {
     const int64_t per_batch = 8;  // episodes
     for (Method& m : methods_) {
       for (int n : o_.team_sizes) {
-        config::LocusConfig c = m.model ? m.config : config_;
+        config::LocusConfig c = m.learned() ? m.config : config_;
         c.mutable_env()->set_num_agents(n);
         auto game = env::Game::Create(c.env());
         if (!game.ok())
@@ -492,7 +509,20 @@ class Report {
           row.encoder_params = fresh->encoder ? fresh->encoder->num_params() : 0;
           row.mflops_per_decision = 2.0 * n * fresh->actor->MacsPerSample() / 1e6;
         }
-        auto policy = m.MakePolicy(fresh ? &*fresh : nullptr, c.model().flag_belief_threshold());
+        std::unique_ptr<nn::PolicyNet<float>> q;
+        if (m.ddqn) {
+          auto spec = DdqnNetSpec(c);
+          if (!spec.ok())
+            return InvalidArgument(
+                fmt::format("complexity of {} at N = {}: {}", m.name, n, spec.status().message()));
+          q = std::make_unique<nn::PolicyNet<float>>(*spec);
+          Rng init(1);
+          q->Init(init);
+          row.actor_params = q->num_params();
+          row.mflops_per_decision = 2.0 * q->MacsPerSample() / 1e6;  // one pass for the team
+        }
+        auto policy =
+            m.MakePolicy(fresh ? &*fresh : nullptr, c.model().flag_belief_threshold(), q.get());
         TimedPolicy timed(policy.get());
         nn::SetNumThreads(1);
         EvalOptions eo;
@@ -508,7 +538,7 @@ class Report {
       Log(fmt::format("complexity of {} timed at N = {}", m.name, fmt::join(o_.team_sizes, ", ")));
     }
     std::string csv =
-        "method,agents,actor_params,critic_params,encoder_params,mflops_per_team_decision,"
+        "method,agents,policy_params,critic_params,encoder_params,mflops_per_team_decision,"
         "decision_us,decisions_timed\n";
     for (const ComplexityRow& r : complexity_)
       csv += fmt::format("{},{},{},{},{},{:.4f},{:.2f},{}\n", r.method, r.agents, r.actor_params,
@@ -570,9 +600,13 @@ class Report {
         o_.seed);
     md += "Methods:\n";
     for (const Method& m : methods_)
-      md += m.model ? fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax)\n",
-                                  m.name, m.model_path, m.model->policy_version)
-                    : "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
+      md += m.ddqn ? fmt::format(
+                         "- **{}**: `{}`, the centralized DDQN, greedy (the legal joint "
+                         "action of highest Q)\n",
+                         m.name, m.model_path)
+            : m.model ? fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax)\n",
+                                    m.name, m.model_path, m.model->policy_version)
+                      : "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
     std::set<std::string> given;
     for (const Method& m : methods_) given.insert(m.name);
     std::vector<std::string> missing;
@@ -640,9 +674,10 @@ class Report {
     }
 
     md += fmt::format(
-        "\n## Complexity\n\nPer team size N: the parameters of each network (the actor is what "
-        "every agent runs; the critic trains only; the layout encoder runs once per episode), the "
-        "MFLOPs of one team decision (N actor passes, a multiply-add counted as 2 FLOPs; the "
+        "\n## Complexity\n\nPer team size N: the parameters of each network (the policy network "
+        "is the actor every agent runs, or the DDQN's Q network that decides for the team; the "
+        "critic trains only; the layout encoder runs once per episode), the MFLOPs of one team "
+        "decision (N actor passes, or one Q pass; a multiply-add counted as 2 FLOPs; the "
         "encoder's once-per-episode pass is not in it), and the measured time of one team "
         "decision on this machine (1 thread, mean of at least {} decisions, networks of the "
         "method's architecture). Data: `complexity.csv`.\n\n",

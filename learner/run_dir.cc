@@ -24,9 +24,8 @@
 
 namespace locus::learner {
 namespace fs = std::filesystem;
-namespace {
 
-std::shared_ptr<spdlog::logger> MakeLogger(const std::string& run_dir, bool to_stderr) {
+std::shared_ptr<spdlog::logger> MakeRunLogger(const std::string& run_dir, bool to_stderr) {
   std::vector<spdlog::sink_ptr> sinks;
   if (to_stderr) sinks.push_back(std::make_shared<spdlog::sinks::stderr_color_sink_mt>());
   sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(
@@ -36,6 +35,8 @@ std::shared_ptr<spdlog::logger> MakeLogger(const std::string& run_dir, bool to_s
   logger->flush_on(spdlog::level::info);
   return logger;
 }
+
+namespace {
 
 // The saved run id, or a new one (saved).
 StatusOr<std::string> ReadOrCreateRunId(const std::string& path) {
@@ -153,7 +154,7 @@ StatusOr<RunDirectory> RunDirectory::Open(const std::string& path, bool resume,
   RunDirectory run;
   run.path_ = dir;
   run.lock_ = std::move(lock).value();
-  run.log_ = MakeLogger(path, log_to_stderr);
+  run.log_ = MakeRunLogger(path, log_to_stderr);
   return run;
 }
 

@@ -21,6 +21,9 @@ class logger;
 
 namespace locus::learner {
 
+// The log of a run: RUN_DIR/learner.log (appended), and stderr when `to_stderr`.
+std::shared_ptr<spdlog::logger> MakeRunLogger(const std::string& run_dir, bool to_stderr);
+
 // The file name of update `update`'s checkpoint: ckpt-UUUUUUUU.pb.
 std::string CheckpointName(int64_t update);
 // The checkpoint paths of run_dir (by name), newest first.

@@ -35,7 +35,7 @@ target_link_libraries(env_test PRIVATE locus_env)
 locus_test(learner_test learner ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0"
            ENVIRONMENT_MODIFICATION
            "LSAN_OPTIONS=set:suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
-target_link_libraries(learner_test PRIVATE locus_training locus_pretrain locus_eval locus_replay
+target_link_libraries(learner_test PRIVATE locus_training locus_pretrain locus_eval locus_replay locus_ddqn
                                            locus_report PkgConfig::CAIRO GIF::GIF)
 locus_pch(learner_test tests)
 # libfastrtps 2.9.1 itself deletes its statistics readers through a base pointer of another size

@@ -91,10 +91,11 @@ Status PolicyNetSpec::Validate() const {
           fmt::format("model.net.hidden[{}] = {} is out of range [1, 16384]", i, hidden[i]));
   if (heads.empty() || heads.size() > 8)
     return InvalidArgument(fmt::format("a policy net has 1..8 heads, not {}", heads.size()));
+  // Up to 11^5 outputs: the DDQN baseline's head scores every joint action of 5 agents.
   for (const HeadSpec& head : heads)
-    if (head.outputs < 1 || head.outputs > 4096)
+    if (head.outputs < 1 || head.outputs > 161051)
       return InvalidArgument(
-          fmt::format("head '{}' has {} outputs, allowed 1..4096", head.name, head.outputs));
+          fmt::format("head '{}' has {} outputs, allowed 1..161051", head.name, head.outputs));
   // Every size is bounded now, so the count cannot overflow int64.
   return CheckParams(ParamCount(), "the policy net");
 }

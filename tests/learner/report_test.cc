@@ -17,6 +17,8 @@
 #include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "env/game.h"
+#include "learner/ddqn.h"
+#include "learner/ddqn_policy.h"
 #include "learner/evaluate.h"
 #include "learner/model_policy.h"
 #include "tests/learner/tiny_config.h"
@@ -124,13 +126,24 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
                               "transfer,2,0.4,0.5\nscratch,1,0.3,0.4\nscratch,2,0.2,0.3\n")
                   .ok());
   o.estimator_json = dir_ / "fit.json";
+  // A DDQN baseline of the same problem, trained briefly.
+  config::LocusConfig dq = TinyConfig();
+  dq.mutable_train()->set_total_env_steps(400);
+  dq.mutable_ddqn()->set_learning_starts_env_steps(100);
+  dq.mutable_ddqn()->mutable_net()->add_hidden(16);
+  DdqnOptions dopt;
+  dopt.run_dir = (dir_ / "ddqn").string();
+  dopt.log_to_stderr = false;
+  ASSERT_TRUE(TrainDdqn(dq, dopt).ok());
+  o.methods.push_back({"ddqn", (dir_ / "ddqn" / "policy.pb").string()});
   auto result = WriteReport(o);
   ASSERT_TRUE(result.ok()) << result.status().ToString();
   const std::string md = locus::testing::Slurp(result->report);
   for (const char* section :
        {"## Benchmark", "## Training curves", "## Complexity", "## Estimator"})
     EXPECT_THAT(md, HasSubstr(section));
-  EXPECT_THAT(md, HasSubstr("The paper's odmtl and ddqn are not in this report"));
+  EXPECT_THAT(md, HasSubstr("The paper's odmtl is not in this report"));
+  EXPECT_THAT(md, HasSubstr("the centralized DDQN"));
   EXPECT_THAT(md, HasSubstr("| scratch | - | - | - | 34.3 | - |"));
   for (const char* png : {"benchmark.png", "curves.png", "estimator.png"}) {
     const std::string bytes = locus::testing::Slurp(o.out / png);
@@ -153,8 +166,8 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   EXPECT_THAT(bench, HasSubstr(fmt::format("uniform,5e+08,reachable,6,{:.6g},{:.6g},{:.6g},",
                                            direct.success_rate(), direct.mean_length(),
                                            direct.mean_cost())));
-  // 2 methods x 3 strengths x (3 scenarios + overall), and the header.
-  EXPECT_EQ(std::count(bench.begin(), bench.end(), '\n'), 1 + 2 * 3 * 4);
+  // 3 methods x 3 strengths x (3 scenarios + overall), and the header.
+  EXPECT_EQ(std::count(bench.begin(), bench.end(), '\n'), 1 + 3 * 3 * 4);
 
   // The complexity rows: the model's networks at each team size, with timed decisions.
   const std::string complexity = locus::testing::Slurp(o.out / "complexity.csv");
@@ -164,6 +177,14 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
                                                 tiny.critic->num_params(),
                                                 tiny.encoder->num_params(), mflops3)));
   EXPECT_THAT(complexity, HasSubstr("uniform,2,0,0,0,0.0000,"));
+  // The DDQN's one Q network per team size: 11^N outputs.
+  config::LocusConfig dq3 = dq;
+  dq3.mutable_env()->set_num_agents(3);
+  auto spec3 = DdqnNetSpec(dq3);
+  ASSERT_TRUE(spec3.ok());
+  const nn::PolicyNet<float> q3(*spec3);
+  EXPECT_THAT(complexity, HasSubstr(fmt::format("ddqn,3,{},0,0,{:.4f},", spec3->ParamCount(),
+                                                2.0 * q3.MacsPerSample() / 1e6)));
 
   // The two trained runs (N = 2, 3) and the given one, each in the curves table.
   EXPECT_THAT(md, HasSubstr("| given ("));

@@ -1,0 +1,334 @@
+#include "learner/ddqn.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <vector>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "common/check.h"
+#include "common/config.h"
+#include "common/file_util.h"
+#include "common/nn/model_io.h"
+#include "common/nn/optim.h"
+#include "common/nn/threads.h"
+#include "common/rng.h"
+#include "env/game.h"
+#include "env/types.h"
+#include "learner/ddqn_policy.h"
+#include "learner/evaluate.h"
+#include "learner/metrics.h"
+#include "learner/run_dir.h"
+
+namespace locus::learner {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+void DoubleQTargets(std::span<const float> q_online_next, std::span<const float> q_target_next,
+                    std::span<const uint8_t> next_masks, std::span<const float> rewards,
+                    std::span<const uint8_t> terminal, double gamma, int agents,
+                    std::span<float> out) {
+  const int64_t actions = JointActionCount(agents);
+  const size_t batch = rewards.size();
+  const size_t mask_size = static_cast<size_t>(agents) * env::kNumActions;
+  LOCUS_CHECK(q_online_next.size() == batch * actions && q_target_next.size() == batch * actions);
+  LOCUS_CHECK(next_masks.size() == batch * mask_size && terminal.size() == batch &&
+              out.size() == batch);
+  for (size_t b = 0; b < batch; ++b) {
+    if (terminal[b]) {
+      out[b] = rewards[b];
+      continue;
+    }
+    const int64_t best = MaskedJointArgmax(q_online_next.subspan(b * actions, actions),
+                                           next_masks.subspan(b * mask_size, mask_size), agents);
+    out[b] = static_cast<float>(rewards[b] + gamma * q_target_next[b * actions + best]);
+  }
+}
+
+namespace {
+
+// FIFO replay of transitions (s, a, r, s', legal actions of s', terminal).
+class Replay {
+ public:
+  Replay(int64_t capacity, int obs_size, int mask_size)
+      : capacity_(capacity),
+        obs_size_(obs_size),
+        mask_size_(mask_size),
+        obs_(capacity * obs_size),
+        next_obs_(capacity * obs_size),
+        next_masks_(capacity * mask_size),
+        actions_(capacity),
+        rewards_(capacity),
+        terminal_(capacity) {}
+
+  void Add(const float* obs, int64_t action, float reward, const float* next_obs,
+           const uint8_t* next_masks, bool terminal) {
+    const int64_t i = next_;
+    std::copy(obs, obs + obs_size_, obs_.begin() + i * obs_size_);
+    std::copy(next_obs, next_obs + obs_size_, next_obs_.begin() + i * obs_size_);
+    std::copy(next_masks, next_masks + mask_size_, next_masks_.begin() + i * mask_size_);
+    actions_[i] = action;
+    rewards_[i] = reward;
+    terminal_[i] = terminal ? 1 : 0;
+    next_ = (next_ + 1) % capacity_;
+    size_ = std::min(size_ + 1, capacity_);
+  }
+  int64_t size() const { return size_; }
+
+  // A uniform sample (with replacement) of `batch` transitions into the arrays given.
+  void Sample(Rng& rng, int batch, std::vector<float>& obs, std::vector<float>& next_obs,
+              std::vector<uint8_t>& next_masks, std::vector<int64_t>& actions,
+              std::vector<float>& rewards, std::vector<uint8_t>& terminal) const {
+    for (int b = 0; b < batch; ++b) {
+      const int64_t i = static_cast<int64_t>(rng.UniformInt(static_cast<uint64_t>(size_)));
+      std::copy_n(obs_.begin() + i * obs_size_, obs_size_, obs.begin() + b * obs_size_);
+      std::copy_n(next_obs_.begin() + i * obs_size_, obs_size_, next_obs.begin() + b * obs_size_);
+      std::copy_n(next_masks_.begin() + i * mask_size_, mask_size_,
+                  next_masks.begin() + b * mask_size_);
+      actions[b] = actions_[i];
+      rewards[b] = rewards_[i];
+      terminal[b] = terminal_[i];
+    }
+  }
+
+ private:
+  int64_t capacity_;
+  int obs_size_, mask_size_;
+  std::vector<float> obs_, next_obs_;
+  std::vector<uint8_t> next_masks_;
+  std::vector<int64_t> actions_;
+  std::vector<float> rewards_;
+  std::vector<uint8_t> terminal_;
+  int64_t next_ = 0, size_ = 0;
+};
+
+model::ModelFile PolicyFile(const nn::PolicyNet<float>& net, const config::LocusConfig& config,
+                            int64_t env_steps) {
+  model::ModelFile file;
+  file.set_format_version(nn::kModelFormatVersion);
+  file.set_policy_version(env_steps);
+  *file.add_networks() = nn::ExportNetwork(kDdqnNetwork, net);
+  *file.mutable_config() = config;
+  return file;
+}
+
+}  // namespace
+
+StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOptions& options) {
+  LOCUS_RETURN_IF_ERROR(ValidateConfig(config));
+  if (config.train().curriculum_size() > 0)
+    return InvalidArgument(
+        "train.curriculum: the DDQN baseline trains on env alone (remove the curriculum)");
+  auto spec = DdqnNetSpec(config);
+  if (!spec.ok()) return spec.status();
+  auto game_or = env::Game::Create(config.env());
+  if (!game_or.ok()) return game_or.status();
+  const std::shared_ptr<const env::Game> game = *game_or;
+  const fs::path dir = options.run_dir;
+  std::error_code ec;
+  if (fs::exists(dir) && !fs::is_empty(dir, ec))
+    return FailedPrecondition(fmt::format(
+        "{} exists and is not empty: a DDQN run does not resume (its replay buffer is not "
+        "saved); give a new --out",
+        dir.string()));
+  fs::create_directories(dir, ec);
+  if (ec) return InvalidArgument(fmt::format("--out {}: {}", dir.string(), ec.message()));
+  LOCUS_RETURN_IF_ERROR(WriteFileAtomic((dir / "config.textproto").string(), ConfigToText(config)));
+  auto log = MakeRunLogger(dir.string(), options.log_to_stderr);
+  nn::SetNumThreads(config.model().threads());
+
+  const config::DdqnConfig& d = config.ddqn();
+  const int agents = game->num_agents();
+  const int64_t actions = JointActionCount(agents);
+  const int obs_size = CentralChannels(agents) * game->window() * game->window();
+  const int mask_size = agents * env::kNumActions;
+  const int envs = d.num_envs();
+  const int batch = d.batch_size();
+  const int64_t total = config.train().total_env_steps();
+
+  nn::PolicyNet<float> online(*spec), target(*spec);
+  Rng rng(DeriveSeed(config.seed(), {0xDD0}));
+  online.Init(rng);
+  std::copy(online.params().begin(), online.params().end(), target.params().begin());
+  nn::AdamOptions adam_options;
+  adam_options.learning_rate = d.learning_rate();
+  nn::Adam<float> adam(online.num_params(), adam_options);
+  Replay replay(d.replay_capacity(), obs_size, mask_size);
+  log->info(
+      "DDQN: {} agents, {} joint actions, {} channels of {} x {}; network {} parameters, "
+      "{:.2f} M multiply-adds per decision; replay {} transitions; {} env steps",
+      agents, actions, CentralChannels(agents), game->window(), game->window(), online.num_params(),
+      online.MacsPerSample() / 1e6, d.replay_capacity(), total);
+
+  std::vector<env::State> states(envs, env::State(game));
+  std::vector<uint64_t> episode_of(envs, 0);
+  auto reset = [&](int e) {
+    states[e].Reset(DeriveSeed(config.seed(), {0xDD1, static_cast<uint64_t>(e), episode_of[e]++}));
+  };
+  for (int e = 0; e < envs; ++e) reset(e);
+
+  std::vector<float> obs(static_cast<size_t>(envs) * obs_size), next_obs(obs_size), scratch;
+  std::vector<uint8_t> masks(static_cast<size_t>(envs) * mask_size), next_masks(mask_size);
+  for (int e = 0; e < envs; ++e) {
+    CentralObservation(states[e], std::span<float>(obs).subspan(e * obs_size, obs_size), scratch);
+    for (int i = 0; i < agents; ++i)
+      states[e].LegalActionMask(i, std::span<uint8_t>(masks).subspan(
+                                       e * mask_size + i * env::kNumActions, env::kNumActions));
+  }
+  // Minibatch buffers.
+  std::vector<float> b_obs(static_cast<size_t>(batch) * obs_size), b_next(b_obs.size());
+  std::vector<uint8_t> b_masks(static_cast<size_t>(batch) * mask_size), b_terminal(batch);
+  std::vector<int64_t> b_actions(batch);
+  std::vector<float> b_rewards(batch), b_targets(batch), q_online_next(batch * actions),
+      q_target_next(batch * actions), d_q(batch * actions, 0.0f);
+  std::vector<int> joint(agents);
+  std::vector<float> q_now(static_cast<size_t>(envs) * actions);
+
+  std::ofstream eval_csv(dir / "eval.csv"), train_csv(dir / "train.csv");
+  eval_csv << EvalHeader() << "\n";
+  train_csv << "env_steps,updates,epsilon,loss,mean_q,train_episodes,train_success,train_return,"
+               "train_length,seconds,env_steps_per_s\n";
+  const config::EvalConfig& ev = config.eval();
+  const int64_t eval_episodes = std::max<int64_t>(
+      1, (ev.test_env_steps() + config.env().max_steps() - 1) / config.env().max_steps());
+  DdqnPolicy greedy(&online, "ddqn");
+  auto evaluate = [&](int64_t env_steps, int64_t updates) -> Status {
+    const auto t0 = Clock::now();
+    EvalOptions eo;
+    eo.episodes = eval_episodes;
+    eo.seed = DeriveSeed(config.seed(), {0xE7A1});
+    const EvalSummary summary = Evaluate(game, greedy, eo);
+    eval_csv << EvalRow(updates, env_steps, summary).row() << "\n";
+    eval_csv.flush();
+    log->info("{}", EvalLogLine(env_steps, summary,
+                                std::chrono::duration<double>(Clock::now() - t0).count()));
+    return nn::WriteModelFile((dir / "policy.pb").string(), PolicyFile(online, config, env_steps));
+  };
+  LOCUS_RETURN_IF_ERROR(evaluate(0, 0));
+
+  const auto start = Clock::now();
+  int64_t env_steps = 0, updates = 0, next_eval = ev.interval_env_steps(),
+          next_sync = d.target_update_env_steps(), update_credit = 0;
+  double loss_sum = 0, q_sum = 0;
+  int64_t loss_count = 0;
+  ScenarioSummary train_episodes;
+  bool interrupted = false;
+  while (env_steps < total) {
+    if (options.stop && options.stop->load()) {
+      interrupted = true;
+      break;
+    }
+    const double decay = std::max(1.0, d.epsilon_decay_fraction() * static_cast<double>(total));
+    const double epsilon =
+        d.epsilon_start() + (d.epsilon_end() - d.epsilon_start()) *
+                                std::min(1.0, static_cast<double>(env_steps) / decay);
+    online.Forward(obs.data(), nullptr, envs);
+    std::copy_n(online.head_output(0), envs * actions, q_now.begin());
+    for (int e = 0; e < envs; ++e) {
+      const std::span<const uint8_t> m(masks.data() + e * mask_size, mask_size);
+      if (rng.Uniform() < epsilon) {
+        for (int i = 0; i < agents; ++i) {
+          int legal[env::kNumActions], count = 0;
+          for (int a = 0; a < env::kNumActions; ++a)
+            if (m[i * env::kNumActions + a]) legal[count++] = a;
+          joint[i] = legal[rng.UniformInt(static_cast<uint64_t>(count))];
+        }
+      } else {
+        DecodeJointAction(
+            MaskedJointArgmax(std::span<const float>(q_now).subspan(e * actions, actions), m,
+                              agents),
+            joint);
+      }
+      env::State& s = states[e];
+      s.ApplyActions(joint);
+      CentralObservation(s, next_obs, scratch);
+      for (int i = 0; i < agents; ++i)
+        s.LegalActionMask(
+            i, std::span<uint8_t>(next_masks).subspan(i * env::kNumActions, env::kNumActions));
+      replay.Add(obs.data() + e * obs_size, EncodeJointAction(joint),
+                 static_cast<float>(s.reward() * d.reward_scale()), next_obs.data(),
+                 next_masks.data(), s.terminal());
+      if (s.done()) {
+        train_episodes.Add(s.stats());
+        reset(e);
+        CentralObservation(s, std::span<float>(obs).subspan(e * obs_size, obs_size), scratch);
+        for (int i = 0; i < agents; ++i)
+          s.LegalActionMask(i, std::span<uint8_t>(masks).subspan(
+                                   e * mask_size + i * env::kNumActions, env::kNumActions));
+      } else {
+        std::copy(next_obs.begin(), next_obs.end(), obs.begin() + e * obs_size);
+        std::copy(next_masks.begin(), next_masks.end(), masks.begin() + e * mask_size);
+      }
+    }
+    env_steps += envs;
+    if (env_steps >= d.learning_starts_env_steps() && replay.size() >= batch) update_credit += envs;
+    for (; update_credit >= d.train_every_env_steps(); update_credit -= d.train_every_env_steps()) {
+      replay.Sample(rng, batch, b_obs, b_next, b_masks, b_actions, b_rewards, b_terminal);
+      online.Forward(b_next.data(), nullptr, batch);
+      std::copy_n(online.head_output(0), batch * actions, q_online_next.begin());
+      target.Forward(b_next.data(), nullptr, batch);
+      std::copy_n(target.head_output(0), batch * actions, q_target_next.begin());
+      DoubleQTargets(q_online_next, q_target_next, b_masks, b_rewards, b_terminal, d.gamma(),
+                     agents, b_targets);
+      online.Forward(b_obs.data(), nullptr, batch);
+      const float* q = online.head_output(0);
+      std::fill(d_q.begin(), d_q.end(), 0.0f);
+      const double delta = d.huber_delta();
+      for (int b = 0; b < batch; ++b) {
+        const float qa = q[b * actions + b_actions[b]];
+        const double td = qa - b_targets[b];
+        loss_sum += std::abs(td) <= delta ? 0.5 * td * td : delta * (std::abs(td) - 0.5 * delta);
+        q_sum += qa;
+        ++loss_count;
+        d_q[b * actions + b_actions[b]] =
+            static_cast<float>(std::clamp(td, -delta, delta) / static_cast<double>(batch));
+      }
+      online.ZeroGrad();
+      const float* heads[1] = {d_q.data()};
+      online.Backward(heads, batch);
+      nn::ClipGradNorm(online.grads(), d.max_grad_norm());
+      adam.Step(online.params(), online.grads());
+      ++updates;
+    }
+    if (env_steps >= next_sync) {
+      std::copy(online.params().begin(), online.params().end(), target.params().begin());
+      next_sync += d.target_update_env_steps();
+    }
+    if (env_steps >= next_eval || env_steps >= total) {
+      const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+      train_csv << fmt::format(
+          "{},{},{:.4f},{:.6g},{:.6g},{},{:.4f},{:.6g},{:.4g},{:.1f},{:.1f}\n", env_steps, updates,
+          epsilon, loss_count ? loss_sum / loss_count : 0.0, loss_count ? q_sum / loss_count : 0.0,
+          train_episodes.episodes, train_episodes.success_rate(), train_episodes.mean_return(),
+          train_episodes.mean_length(), seconds, seconds > 0 ? env_steps / seconds : 0.0);
+      train_csv.flush();
+      log->info(
+          "DDQN {} env steps ({:.1f}%) | {} updates | epsilon {:.3f} | loss {:.4g} mean Q "
+          "{:.3g} | train episodes {} success {:.1f}% | {:.0f} env steps/s",
+          env_steps, 100.0 * env_steps / total, updates, epsilon,
+          loss_count ? loss_sum / loss_count : 0.0, loss_count ? q_sum / loss_count : 0.0,
+          train_episodes.episodes, 100 * train_episodes.success_rate(),
+          seconds > 0 ? env_steps / seconds : 0.0);
+      loss_sum = q_sum = 0;
+      loss_count = 0;
+      train_episodes = {};
+      LOCUS_RETURN_IF_ERROR(evaluate(env_steps, updates));
+      while (next_eval <= env_steps) next_eval += ev.interval_env_steps();
+    }
+  }
+  if (interrupted)
+    LOCUS_RETURN_IF_ERROR(
+        nn::WriteModelFile((dir / "policy.pb").string(), PolicyFile(online, config, env_steps)));
+  if (!eval_csv || !train_csv) return Internal("writing " + dir.string() + "'s CSV files failed");
+  log->info("DDQN done: {} env steps, {} updates; policy {}", env_steps, updates,
+            (dir / "policy.pb").string());
+  return DdqnResult{env_steps, updates, interrupted, (dir / "policy.pb").string()};
+}
+
+}  // namespace locus::learner

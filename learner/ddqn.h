@@ -1,0 +1,49 @@
+// Training of the centralized double-DQN baseline (`locus-learner train-ddqn`; the network,
+// observation and policy are learner/ddqn_policy.h). Standard DQN: epsilon-greedy joint actions
+// (with probability epsilon every agent takes a uniformly random legal action), a FIFO replay
+// buffer, one Adam step on a uniform minibatch every ddqn.train_every_env_steps env steps once
+// ddqn.learning_starts_env_steps have been taken, the double-DQN target
+//   y = r + gamma (1 - terminal) Q_target(s', argmax_a' Q_online(s', a')),
+// the argmax over the legal joint actions of s', a Huber loss on Q_online(s, a) - y, and the
+// target network copied from the online one every ddqn.target_update_env_steps. A time-out is not
+// terminal (it bootstraps), as in PPO's GAE. Rewards are the team's times ddqn.reward_scale.
+//
+// The run directory: config.textproto; eval.csv with PPO's columns (docs/TRAINING.md), every
+// eval.interval_env_steps; train.csv (env steps, updates, epsilon, mean loss and Q, the training
+// episodes); learner.log; policy.pb (network "ddqn" and the config; policy_version = env steps),
+// rewritten at each evaluation. A DDQN run does not resume: its replay buffer is not saved.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <span>
+#include <string>
+
+#include "common/proto/config.pb.h"
+#include "common/status.h"
+
+namespace locus::learner {
+
+// The double-DQN targets of a batch of B transitions: out[b] = rewards[b] + gamma (1 -
+// terminal[b]) q_target_next[b, a*] with a* the legal joint action of s'_b (next_masks: B x N x
+// 11 bytes) of highest q_online_next[b, .]. The q arrays are B x 11^N.
+void DoubleQTargets(std::span<const float> q_online_next, std::span<const float> q_target_next,
+                    std::span<const uint8_t> next_masks, std::span<const float> rewards,
+                    std::span<const uint8_t> terminal, double gamma, int agents,
+                    std::span<float> out);
+
+struct DdqnOptions {
+  std::string run_dir;
+  const std::atomic<bool>* stop = nullptr;  // set by a signal handler: write policy.pb and stop
+  bool log_to_stderr = true;
+};
+
+struct DdqnResult {
+  int64_t env_steps = 0, updates = 0;
+  bool interrupted = false;
+  std::string policy_path;
+};
+
+StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOptions& options);
+
+}  // namespace locus::learner

@@ -1,0 +1,222 @@
+// The DDQN baseline (learner/ddqn_policy.h, learner/ddqn.h): the joint action code, the masked
+// joint argmax, the team observation, the network's size per team size, the double-DQN target,
+// and a tiny training run whose policy file plays through Evaluate, with clear refusals.
+#include "learner/ddqn.h"
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "common/config.h"
+#include "common/nn/model_io.h"
+#include "common/rng.h"
+#include "env/game.h"
+#include "env/state.h"
+#include "learner/ddqn_policy.h"
+#include "learner/evaluate.h"
+#include "tests/learner/tiny_config.h"
+#include "tests/process_util.h"
+
+namespace locus::learner {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+TEST(DdqnTest, JointActionsEncodeAgentZeroAsTheLowDigitAndRoundTrip) {
+  EXPECT_EQ(JointActionCount(1), 11);
+  EXPECT_EQ(JointActionCount(4), 14641);
+  const std::vector<int> a = {3, 5};
+  EXPECT_EQ(EncodeJointAction(a), 3 + 5 * 11);
+  std::vector<int> back(3);
+  for (int64_t j = 0; j < JointActionCount(3); ++j) {
+    DecodeJointAction(j, back);
+    ASSERT_EQ(EncodeJointAction(back), j);
+    for (int x : back) ASSERT_TRUE(x >= 0 && x < 11);
+  }
+}
+
+TEST(DdqnTest, MaskedJointArgmaxIsTheBestJointActionWhoseEveryPartIsLegal) {
+  Rng rng(3);
+  const int agents = 3;
+  std::vector<float> q(JointActionCount(agents));
+  std::vector<uint8_t> masks(agents * 11);
+  std::vector<int> parts(agents);
+  for (int trial = 0; trial < 20; ++trial) {
+    for (float& v : q) v = static_cast<float>(rng.Uniform(-1, 1));
+    for (uint8_t& m : masks) m = rng.Bernoulli(0.5) ? 1 : 0;
+    for (int i = 0; i < agents; ++i) masks[i * 11 + 8] = 1;  // idle is always legal
+    int64_t want = -1;
+    for (int64_t j = 0; j < static_cast<int64_t>(q.size()); ++j) {
+      DecodeJointAction(j, parts);
+      bool legal = true;
+      for (int i = 0; i < agents; ++i) legal = legal && masks[i * 11 + parts[i]];
+      if (legal && (want < 0 || q[j] > q[want])) want = j;
+    }
+    ASSERT_EQ(MaskedJointArgmax(q, masks, agents), want) << "trial " << trial;
+  }
+}
+
+TEST(DdqnTest, TheTeamObservationIsAgentZerosMapsAndEveryAgentsLocation) {
+  config::LocusConfig config = TinyConfig();
+  config.mutable_env()->set_num_agents(3);
+  auto game = env::Game::Create(config.env());
+  ASSERT_TRUE(game.ok());
+  env::State state(*game);
+  state.Reset(11);
+  const int n = (*game)->window(), nn = n * n, agents = 3;
+  std::vector<float> out(CentralChannels(agents) * nn), scratch;
+  CentralObservation(state, out, scratch);
+  std::vector<float> obs((*game)->actor_obs_size());
+  state.ObservationTensor(0, obs);
+  for (int k = 0; k < 7 * nn; ++k) ASSERT_EQ(out[k], obs[2 * nn + k]) << k;
+  const env::Cell c0 = state.agent_cell(0);
+  for (int i = 0; i < agents; ++i) {
+    state.ObservationTensor(i, obs);
+    const float* local = out.data() + (7 + 2 * i) * nn;
+    for (int k = 0; k < nn; ++k) ASSERT_EQ(local[nn + k], obs[nn + k]) << "loc_global of " << i;
+    const env::Cell c = state.agent_cell(i);
+    const int a = c.y - c0.y + n / 2, b = c.x - c0.x + n / 2;
+    float sum = 0;
+    for (int k = 0; k < nn; ++k) sum += local[k];
+    if (a >= 0 && a < n && b >= 0 && b < n) {
+      EXPECT_EQ(local[a * n + b], 1.0f) << "agent " << i;
+      EXPECT_EQ(sum, 1.0f);
+    } else {
+      EXPECT_EQ(sum, 0.0f);
+    }
+  }
+  EXPECT_EQ(out[(7 + 0) * nn + (n / 2) * n + n / 2], 1.0f);  // agent 0 at the window's centre
+}
+
+TEST(DdqnTest, TheNetworkScoresEveryJointActionAndGrowsWithTheTeam) {
+  config::LocusConfig config;  // the SPEC problem
+  int64_t last = 0;
+  for (int agents = 2; agents <= 5; ++agents) {
+    config.mutable_env()->set_num_agents(agents);
+    auto spec = DdqnNetSpec(config);
+    ASSERT_TRUE(spec.ok()) << spec.status().ToString();
+    EXPECT_EQ(spec->in_channels, 2 * agents + 7);
+    EXPECT_EQ(spec->embedding_dim, 0);
+    EXPECT_EQ(spec->heads.at(0).outputs, JointActionCount(agents));
+    EXPECT_EQ(spec->hidden, (std::vector<int>{512, 48}));
+    EXPECT_GT(spec->ParamCount(), last);
+    last = spec->ParamCount();
+  }
+  EXPECT_GT(last, 7'800'000);  // N = 5: 161,051 x 49 in the head alone
+  config.mutable_env()->set_num_agents(6);
+  auto six = DdqnNetSpec(config);
+  ASSERT_FALSE(six.ok());
+  EXPECT_THAT(six.status().message(), HasSubstr("env.num_agents = 6"));
+}
+
+TEST(DdqnTest, TheDoubleTargetTakesTheOnlineArgmaxOverLegalActionsAndTheTargetsValue) {
+  // One agent (11 joint actions), two transitions.
+  std::vector<float> online(22, 0.0f), target(22, 0.0f);
+  online[0 * 11 + 2] = 5.0f;  // the best, but illegal in s'
+  online[0 * 11 + 4] = 3.0f;  // the best legal one
+  target[0 * 11 + 4] = 10.0f;
+  target[0 * 11 + 2] = 100.0f;
+  std::vector<uint8_t> masks(22, 1);
+  masks[2] = 0;
+  const std::vector<float> rewards = {1.0f, -2.0f};
+  const std::vector<uint8_t> terminal = {0, 1};
+  std::vector<float> out(2);
+  DoubleQTargets(online, target, masks, rewards, terminal, 0.5, 1, out);
+  EXPECT_FLOAT_EQ(out[0], 1.0f + 0.5f * 10.0f);
+  EXPECT_FLOAT_EQ(out[1], -2.0f);  // terminal: no bootstrap
+}
+
+class DdqnRunTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) / ("locus_ddqn_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    config_ = TinyConfig();
+    config_.mutable_train()->set_total_env_steps(2000);
+    config_.mutable_eval()->set_interval_env_steps(500);
+    auto* d = config_.mutable_ddqn();
+    d->set_num_envs(4);
+    d->set_replay_capacity(1000);
+    d->set_learning_starts_env_steps(200);
+    d->set_target_update_env_steps(400);
+    d->mutable_net()->add_hidden(32);
+    d->mutable_net()->add_hidden(16);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+  config::LocusConfig config_;
+};
+
+TEST_F(DdqnRunTest, ATinyRunWritesItsCurvesAndAPolicyThatPlays) {
+  DdqnOptions options;
+  options.run_dir = (dir_ / "run").string();
+  options.log_to_stderr = false;
+  auto result = TrainDdqn(config_, options);
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  EXPECT_EQ(result->env_steps, 2000);
+  // One update per 4 env steps from the batch of 4 envs that reaches 200 on: 1 + 1800 / 4.
+  EXPECT_EQ(result->updates, 451);
+  // The evaluation before training and one per 500 env steps.
+  EXPECT_EQ(locus::testing::CsvRows(dir_ / "run" / "eval.csv"), 5);
+  EXPECT_EQ(locus::testing::CsvRows(dir_ / "run" / "train.csv"), 4);
+  auto file = nn::ReadModelFile((dir_ / "run" / "policy.pb").string());
+  ASSERT_TRUE(file.ok());
+  ASSERT_TRUE(IsDdqnModelFile(*file));
+  auto model = LoadDdqnModel(*file, "policy.pb");
+  ASSERT_TRUE(model.ok()) << model.status().ToString();
+  EXPECT_EQ(model->env_steps, 2000);
+  auto game = env::Game::Create(model->config.env());
+  ASSERT_TRUE(game.ok());
+  DdqnPolicy policy(model->net.get());
+  EvalOptions eo;
+  eo.episodes = 10;
+  const EvalSummary summary = Evaluate(*game, policy, eo);  // every action legal, or it aborts
+  EXPECT_EQ(summary.overall.episodes, 10);
+  // Another team size does not fit the network.
+  config::EnvConfig three = model->config.env();
+  three.set_num_agents(3);
+  EXPECT_THAT(CheckDdqnFitsEnv(*model->net, three, "policy.pb").message(),
+              HasSubstr("the config's env has 3 agents"));
+
+  // locus-eval plays it like any model file; a DDQN has no stochastic policy to sample.
+  const std::string policy_path = (dir_ / "run" / "policy.pb").string();
+  locus::testing::Child eval = locus::testing::Spawn(
+      {LOCUS_EVAL_BIN, "--model", policy_path, "--episodes", "3", "--json"}, dir_, "eval");
+  EXPECT_EQ(locus::testing::Wait(eval), 0) << locus::testing::Slurp(eval.err);
+  EXPECT_THAT(locus::testing::Slurp(eval.out), HasSubstr("\"policy\": \"ddqn (2000 env steps)\""));
+  locus::testing::Child sampled = locus::testing::Spawn(
+      {LOCUS_EVAL_BIN, "--model", policy_path, "--episodes", "3", "--sample"}, dir_, "sampled");
+  EXPECT_EQ(locus::testing::Wait(sampled), 2);
+  EXPECT_THAT(locus::testing::Slurp(sampled.err), HasSubstr("no stochastic policy"));
+
+  // The run directory is not reused: a DDQN run does not resume.
+  auto again = TrainDdqn(config_, options);
+  ASSERT_FALSE(again.ok());
+  EXPECT_THAT(again.status().message(), HasSubstr("does not resume"));
+}
+
+TEST_F(DdqnRunTest, BadSettingsAreRefusedByName) {
+  DdqnOptions options;
+  options.run_dir = (dir_ / "bad").string();
+  options.log_to_stderr = false;
+  config::LocusConfig c = config_;
+  c.mutable_ddqn()->set_batch_size(0);
+  EXPECT_THAT(TrainDdqn(c, options).status().message(), HasSubstr("ddqn.batch_size = 0"));
+  c = config_;
+  c.mutable_ddqn()->set_epsilon_end(1.5);
+  EXPECT_THAT(ValidateConfig(c).message(), HasSubstr("ddqn.epsilon_end"));
+  c = config_;
+  auto* stage = c.mutable_train()->add_curriculum();
+  stage->set_until_env_steps(1000);
+  EXPECT_THAT(TrainDdqn(c, options).status().message(), HasSubstr("train.curriculum"));
+  EXPECT_FALSE(fs::exists(dir_ / "bad" / "policy.pb"));
+}
+
+}  // namespace
+}  // namespace locus::learner
