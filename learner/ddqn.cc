@@ -20,6 +20,7 @@
 #include "common/rng.h"
 #include "env/game.h"
 #include "env/types.h"
+#include "learner/checkpoint.h"
 #include "learner/ddqn_policy.h"
 #include "learner/evaluate.h"
 #include "learner/metrics.h"
@@ -108,8 +109,8 @@ class Replay {
   int64_t next_ = 0, size_ = 0;
 };
 
-model::ModelFile PolicyFile(const nn::PolicyNet<float>& net, const config::LocusConfig& config,
-                            int64_t env_steps) {
+model::ModelFile DdqnPolicyFile(const nn::PolicyNet<float>& net, const config::LocusConfig& config,
+                                int64_t env_steps) {
   model::ModelFile file;
   file.set_format_version(nn::kModelFormatVersion);
   file.set_policy_version(env_steps);
@@ -118,9 +119,43 @@ model::ModelFile PolicyFile(const nn::PolicyNet<float>& net, const config::Locus
   return file;
 }
 
+constexpr const char* kTargetNetwork = "ddqn_target";
+constexpr const char* kCheckpoint = "checkpoint.pb";
+
+// The config of a resumed run: the checkpoint's, with the given one's `train` section and
+// threads (PPO's rule, CheckResumeConfig: anything else that differs is refused by name).
+StatusOr<config::LocusConfig> ResumeConfig(const config::LocusConfig& saved,
+                                           const config::LocusConfig* given) {
+  if (given == nullptr) return saved;
+  LOCUS_RETURN_IF_ERROR(CheckResumeConfig(*given, saved));
+  config::LocusConfig out = saved;
+  *out.mutable_train() = given->train();
+  out.mutable_model()->set_threads(given->model().threads());
+  return out;
+}
+
 }  // namespace
 
-StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOptions& options) {
+StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptions& options) {
+  const fs::path dir = options.run_dir;
+  std::optional<model::ModelFile> checkpoint;
+  config::LocusConfig config;
+  if (options.resume) {
+    auto file = nn::ReadModelFile((dir / kCheckpoint).string());
+    if (!file.ok())
+      return FailedPrecondition(fmt::format("--resume {}: no valid {}: {}", dir.string(),
+                                            kCheckpoint, file.status().message()));
+    if (!file->has_training() || nn::FindNetwork(*file, kTargetNetwork) == nullptr)
+      return InvalidArgument(
+          fmt::format("{}: not a DDQN checkpoint", (dir / kCheckpoint).string()));
+    auto merged = ResumeConfig(file->config(), given);
+    if (!merged.ok()) return merged.status();
+    config = *merged;
+    checkpoint = std::move(file).value();
+  } else {
+    if (given == nullptr) return InvalidArgument("a new DDQN run needs a config");
+    config = *given;
+  }
   LOCUS_RETURN_IF_ERROR(ValidateConfig(config));
   if (config.train().curriculum_size() > 0)
     return InvalidArgument(
@@ -130,15 +165,14 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOpti
   auto game_or = env::Game::Create(config.env());
   if (!game_or.ok()) return game_or.status();
   const std::shared_ptr<const env::Game> game = *game_or;
-  const fs::path dir = options.run_dir;
   std::error_code ec;
-  if (fs::exists(dir) && !fs::is_empty(dir, ec))
-    return FailedPrecondition(fmt::format(
-        "{} exists and is not empty: a DDQN run does not resume (its replay buffer is not "
-        "saved); give a new --out",
-        dir.string()));
+  if (!options.resume && fs::exists(dir) && !fs::is_empty(dir, ec))
+    return FailedPrecondition(
+        fmt::format("{} exists and is not empty: give a new --out, or --resume it", dir.string()));
   fs::create_directories(dir, ec);
   if (ec) return InvalidArgument(fmt::format("--out {}: {}", dir.string(), ec.message()));
+  auto lock = RunLock::Acquire(dir);
+  if (!lock.ok()) return lock.status();
   LOCUS_RETURN_IF_ERROR(WriteFileAtomic((dir / "config.textproto").string(), ConfigToText(config)));
   auto log = MakeRunLogger(dir.string(), options.log_to_stderr);
   nn::SetNumThreads(config.model().threads());
@@ -160,6 +194,35 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOpti
   adam_options.learning_rate = d.learning_rate();
   nn::Adam<float> adam(online.num_params(), adam_options);
   Replay replay(d.replay_capacity(), obs_size, mask_size);
+  const config::EvalConfig& ev = config.eval();
+  int64_t env_steps = 0, updates = 0, next_eval = ev.interval_env_steps();
+  double elapsed_before = 0;
+  if (checkpoint) {
+    for (auto [name, net] : {std::pair<const char*, nn::PolicyNet<float>*>{kDdqnNetwork, &online},
+                             {kTargetNetwork, &target}}) {
+      const model::Network* saved = nn::FindNetwork(*checkpoint, name);
+      if (saved == nullptr)
+        return InvalidArgument(fmt::format("{}: no network '{}'", kCheckpoint, name));
+      auto loaded = nn::LoadPolicyNet(*saved);
+      if (!loaded.ok() || !((*loaded)->spec() == *spec))
+        return InvalidArgument(
+            fmt::format("{}: network '{}' is not the config's DDQN network", kCheckpoint, name));
+      std::copy((*loaded)->params().begin(), (*loaded)->params().end(), net->params().begin());
+    }
+    const model::Network* saved = nn::FindNetwork(*checkpoint, kDdqnNetwork);
+    if (!saved->has_adam())
+      return InvalidArgument(fmt::format("{}: no Adam state for 'ddqn'", kCheckpoint));
+    LOCUS_RETURN_IF_ERROR(AdamFromProto(saved->adam(), kDdqnNetwork, adam));
+    const model::TrainingState& t = checkpoint->training();
+    if (!rng.set_state(RngFromProto(t.action_rng())))
+      return InvalidArgument(fmt::format("{}: its RNG state is invalid", kCheckpoint));
+    env_steps = t.env_steps();
+    updates = t.update();
+    next_eval = t.next_eval_env_steps();
+    elapsed_before = t.elapsed_seconds();
+    log->info("resumed {} at {} env steps, {} updates; the replay buffer refills first",
+              dir.string(), env_steps, updates);
+  }
   log->info(
       "DDQN: {} agents, {} joint actions, {} channels of {} x {}; network {} parameters, "
       "{:.2f} M multiply-adds per decision; replay {} transitions; {} env steps",
@@ -168,8 +231,13 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOpti
 
   std::vector<env::State> states(envs, env::State(game));
   std::vector<uint64_t> episode_of(envs, 0);
+  // A resumed run's episodes come from a stream of its own (named by the env steps it resumed
+  // at), so that they are not the first run's again.
+  const uint64_t stream =
+      checkpoint ? static_cast<uint64_t>(checkpoint->training().env_steps()) : 0;
   auto reset = [&](int e) {
-    states[e].Reset(DeriveSeed(config.seed(), {0xDD1, static_cast<uint64_t>(e), episode_of[e]++}));
+    states[e].Reset(
+        DeriveSeed(config.seed(), {0xDD1, stream, static_cast<uint64_t>(e), episode_of[e]++}));
   };
   for (int e = 0; e < envs; ++e) reset(e);
 
@@ -190,31 +258,60 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOpti
   std::vector<int> joint(agents);
   std::vector<float> q_now(static_cast<size_t>(envs) * actions);
 
-  std::ofstream eval_csv(dir / "eval.csv"), train_csv(dir / "train.csv");
-  eval_csv << EvalHeader() << "\n";
-  train_csv << "env_steps,updates,epsilon,loss,mean_q,train_episodes,train_success,train_return,"
-               "train_length,seconds,env_steps_per_s\n";
-  const config::EvalConfig& ev = config.eval();
+  const std::string train_header =
+      "env_steps,updates,epsilon,loss,mean_q,train_episodes,train_success,train_return,"
+      "train_length,seconds,env_steps_per_s";
+  if (checkpoint) {  // the rows an interrupted run wrote after its checkpoint go
+    LOCUS_RETURN_IF_ERROR(TruncateCsv(dir / "eval.csv", EvalHeader(), updates));
+    LOCUS_RETURN_IF_ERROR(TruncateCsv(dir / "train.csv", train_header, env_steps));
+  }
+  std::ofstream eval_csv(dir / "eval.csv", std::ios::app),
+      train_csv(dir / "train.csv", std::ios::app);
+  if (!checkpoint) {
+    eval_csv << EvalHeader() << "\n";
+    train_csv << train_header << "\n";
+  }
   const int64_t eval_episodes = std::max<int64_t>(
       1, (ev.test_env_steps() + config.env().max_steps() - 1) / config.env().max_steps());
   DdqnPolicy greedy(&online, "ddqn");
-  auto evaluate = [&](int64_t env_steps, int64_t updates) -> Status {
+  auto evaluate = [&](int64_t at_env_steps, int64_t at_updates) -> Status {
     const auto t0 = Clock::now();
     EvalOptions eo;
     eo.episodes = eval_episodes;
     eo.seed = DeriveSeed(config.seed(), {0xE7A1});
     const EvalSummary summary = Evaluate(game, greedy, eo);
-    eval_csv << EvalRow(updates, env_steps, summary).row() << "\n";
+    eval_csv << EvalRow(at_updates, at_env_steps, summary).row() << "\n";
     eval_csv.flush();
-    log->info("{}", EvalLogLine(env_steps, summary,
+    log->info("{}", EvalLogLine(at_env_steps, summary,
                                 std::chrono::duration<double>(Clock::now() - t0).count()));
-    return nn::WriteModelFile((dir / "policy.pb").string(), PolicyFile(online, config, env_steps));
+    return nn::WriteModelFile((dir / "policy.pb").string(),
+                              DdqnPolicyFile(online, config, at_env_steps));
   };
-  LOCUS_RETURN_IF_ERROR(evaluate(0, 0));
-
   const auto start = Clock::now();
-  int64_t env_steps = 0, updates = 0, next_eval = ev.interval_env_steps(),
-          next_sync = d.target_update_env_steps(), update_credit = 0;
+  // checkpoint.pb: what a resumed run continues from (all but the replay buffer).
+  auto save_checkpoint = [&]() -> Status {
+    model::ModelFile file = DdqnPolicyFile(online, config, env_steps);
+    AdamToProto(adam, file.mutable_networks(0)->mutable_adam());
+    *file.add_networks() = nn::ExportNetwork(kTargetNetwork, target);
+    model::TrainingState& t = *file.mutable_training();
+    t.set_update(updates);
+    t.set_env_steps(env_steps);
+    t.set_next_eval_env_steps(next_eval);
+    *t.mutable_action_rng() = RngToProto(rng);
+    t.set_elapsed_seconds(elapsed_before +
+                          std::chrono::duration<double>(Clock::now() - start).count());
+    return nn::WriteModelFile((dir / kCheckpoint).string(), file);
+  };
+  if (!checkpoint) {
+    LOCUS_RETURN_IF_ERROR(evaluate(0, 0));
+    LOCUS_RETURN_IF_ERROR(save_checkpoint());
+  }
+
+  const int64_t target_every = d.target_update_env_steps();
+  int64_t next_sync = (env_steps / target_every + 1) * target_every, update_credit = 0;
+  // Updates start once the buffer holds learning_starts transitions (or all it can hold).
+  const int64_t min_replay = std::max<int64_t>(
+      batch, std::min<int64_t>(d.replay_capacity(), d.learning_starts_env_steps()));
   double loss_sum = 0, q_sum = 0;
   int64_t loss_count = 0;
   ScenarioSummary train_episodes;
@@ -267,7 +364,7 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOpti
       }
     }
     env_steps += envs;
-    if (env_steps >= d.learning_starts_env_steps() && replay.size() >= batch) update_credit += envs;
+    if (replay.size() >= min_replay) update_credit += envs;
     for (; update_credit >= d.train_every_env_steps(); update_credit -= d.train_every_env_steps()) {
       replay.Sample(rng, batch, b_obs, b_next, b_masks, b_actions, b_rewards, b_terminal);
       online.Forward(b_next.data(), nullptr, batch);
@@ -298,10 +395,11 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOpti
     }
     if (env_steps >= next_sync) {
       std::copy(online.params().begin(), online.params().end(), target.params().begin());
-      next_sync += d.target_update_env_steps();
+      next_sync += target_every;
     }
     if (env_steps >= next_eval || env_steps >= total) {
-      const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+      const double seconds =
+          elapsed_before + std::chrono::duration<double>(Clock::now() - start).count();
       train_csv << fmt::format(
           "{},{},{:.4f},{:.6g},{:.6g},{},{:.4f},{:.6g},{:.4g},{:.1f},{:.1f}\n", env_steps, updates,
           epsilon, loss_count ? loss_sum / loss_count : 0.0, loss_count ? q_sum / loss_count : 0.0,
@@ -320,11 +418,12 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOpti
       train_episodes = {};
       LOCUS_RETURN_IF_ERROR(evaluate(env_steps, updates));
       while (next_eval <= env_steps) next_eval += ev.interval_env_steps();
+      LOCUS_RETURN_IF_ERROR(save_checkpoint());
     }
   }
   if (interrupted)
-    LOCUS_RETURN_IF_ERROR(
-        nn::WriteModelFile((dir / "policy.pb").string(), PolicyFile(online, config, env_steps)));
+    LOCUS_RETURN_IF_ERROR(nn::WriteModelFile((dir / "policy.pb").string(),
+                                             DdqnPolicyFile(online, config, env_steps)));
   if (!eval_csv || !train_csv) return Internal("writing " + dir.string() + "'s CSV files failed");
   log->info("DDQN done: {} env steps, {} updates; policy {}", env_steps, updates,
             (dir / "policy.pb").string());

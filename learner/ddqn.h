@@ -8,10 +8,14 @@
 // target network copied from the online one every ddqn.target_update_env_steps. A time-out is not
 // terminal (it bootstraps), as in PPO's GAE. Rewards are the team's times ddqn.reward_scale.
 //
-// The run directory: config.textproto; eval.csv with PPO's columns (docs/TRAINING.md), every
-// eval.interval_env_steps; train.csv (env steps, updates, epsilon, mean loss and Q, the training
-// episodes); learner.log; policy.pb (network "ddqn" and the config; policy_version = env steps),
-// rewritten at each evaluation. A DDQN run does not resume: its replay buffer is not saved.
+// The run directory (locked, as PPO's: RunLock): config.textproto; eval.csv with PPO's columns
+// (docs/TRAINING.md), every eval.interval_env_steps; train.csv (env steps, updates, epsilon,
+// mean loss and Q, the training episodes); learner.log; policy.pb (network "ddqn" and the
+// config; policy_version = env steps) and checkpoint.pb (the online and target networks, Adam,
+// the RNG and the counters), both rewritten at each evaluation. A resumed run continues from
+// checkpoint.pb, but not bit for bit: the replay buffer (hundreds of MB) is not saved, so it
+// refills (ddqn.learning_starts_env_steps of new experience, or the whole buffer if smaller,
+// before the next update) and the environments start new episodes.
 #pragma once
 
 #include <atomic>
@@ -34,6 +38,7 @@ void DoubleQTargets(std::span<const float> q_online_next, std::span<const float>
 
 struct DdqnOptions {
   std::string run_dir;
+  bool resume = false;                      // continue the run in run_dir from its checkpoint.pb
   const std::atomic<bool>* stop = nullptr;  // set by a signal handler: write policy.pb and stop
   bool log_to_stderr = true;
 };
@@ -44,6 +49,8 @@ struct DdqnResult {
   std::string policy_path;
 };
 
-StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig& config, const DdqnOptions& options);
+// A new run needs `config`; a resumed one uses the checkpoint's, and `config` (if not null) may
+// change only its `train` section and model.threads (as a PPO run's).
+StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* config, const DdqnOptions& options);
 
 }  // namespace locus::learner

@@ -7,7 +7,8 @@
 //   (--out RUN_DIR on a directory that holds a run resumes it too: start-or-resume)
 // Subcommands:
 //   pretrain-cae --config FILE --out FILE     train the layout autoencoder, save the encoder
-//   train-ddqn --config FILE --out DIR        train the DDQN baseline (learner/ddqn.h)
+//   train-ddqn --config FILE --out DIR | --resume DIR [--config FILE]
+//                                             train the DDQN baseline (learner/ddqn.h)
 //   init-model --config FILE --out FILE [--encoder FILE]
 //                                             a freshly initialised actor + critic model file
 //   fit-estimator --model POLICY [--config FILE] --out FILE
@@ -151,16 +152,26 @@ int InitModel(const std::string& config_path, const std::string& out_path,
 }
 
 // Trains the DDQN baseline into a new run directory (learner/ddqn.h).
-int TrainDdqnCommand(const std::string& config_path, const std::string& out_path) {
-  auto config = locus::LoadConfigFile(config_path);
-  if (!config.ok()) return Fail(config.status().message());
+int TrainDdqnCommand(const std::string& config_path, const std::string& out_path,
+                     const std::string& resume_dir) {
+  if (out_path.empty() == resume_dir.empty())
+    return Fail("train-ddqn: give --out DIR (a new run) or --resume DIR");
+  if (resume_dir.empty() && config_path.empty())
+    return Fail("train-ddqn: a new run needs --config FILE");
+  std::optional<locus::config::LocusConfig> config;
+  if (!config_path.empty()) {
+    auto loaded = locus::LoadConfigFile(config_path);
+    if (!loaded.ok()) return Fail(loaded.status().message());
+    config = *loaded;
+  }
   locus::learner::DdqnOptions options;
-  options.run_dir = out_path;
+  options.run_dir = resume_dir.empty() ? out_path : resume_dir;
+  options.resume = !resume_dir.empty();
   options.stop = &locus::InstallStopSignals();
-  auto result = locus::learner::TrainDdqn(*config, options);
+  auto result = locus::learner::TrainDdqn(config ? &*config : nullptr, options);
   if (!result.ok()) return Fail(result.status().message());
   std::cout << nlohmann::json({{"command", "train-ddqn"},
-                               {"run_dir", out_path},
+                               {"run_dir", options.run_dir},
                                {"env_steps", result->env_steps},
                                {"updates", result->updates},
                                {"interrupted", result->interrupted},
@@ -421,11 +432,13 @@ int main(int argc, char** argv) {
   cae->add_flag("--keep-decoder", keep_decoder, "Also save the decoder (for inspection)");
   auto* ddqn = app.add_subcommand(
       "train-ddqn", "train the centralized double-DQN baseline (a new run directory)");
-  std::string ddqn_config, ddqn_out;
-  ddqn->add_option("--config", ddqn_config, "Run config with its ddqn section")
-      ->required()
+  std::string ddqn_config, ddqn_out, ddqn_resume;
+  ddqn->add_option("--config", ddqn_config,
+                   "Run config with its ddqn section (with --resume: a new train section)")
       ->check(CLI::ExistingFile);
-  ddqn->add_option("--out", ddqn_out, "Run directory to create")->required();
+  ddqn->add_option("--out", ddqn_out, "Run directory to create");
+  ddqn->add_option("--resume", ddqn_resume, "Continue this run from its checkpoint.pb")
+      ->check(CLI::ExistingDirectory);
   auto* init = app.add_subcommand("init-model", "write a freshly initialised actor + critic model");
   std::string init_config, init_out, init_encoder;
   init->add_option("--config", init_config, "Run config")->required()->check(CLI::ExistingFile);
@@ -500,7 +513,7 @@ int main(int argc, char** argv) {
     return ServeWeights(serve_model, serve_transport);
   }
   if (cae->parsed()) return PretrainCae(config_path, out_path, keep_decoder);
-  if (ddqn->parsed()) return TrainDdqnCommand(ddqn_config, ddqn_out);
+  if (ddqn->parsed()) return TrainDdqnCommand(ddqn_config, ddqn_out, ddqn_resume);
   if (init->parsed()) return InitModel(init_config, init_out, init_encoder);
   if (exp->parsed()) return ExportPolicy(exp_checkpoint, exp_out);
   return Train(train_config, train_out, resume_dir, stop_after, dist);

@@ -157,9 +157,10 @@ TEST_F(DdqnRunTest, ATinyRunWritesItsCurvesAndAPolicyThatPlays) {
   DdqnOptions options;
   options.run_dir = (dir_ / "run").string();
   options.log_to_stderr = false;
-  auto result = TrainDdqn(config_, options);
+  auto result = TrainDdqn(&config_, options);
   ASSERT_TRUE(result.ok()) << result.status().ToString();
   EXPECT_EQ(result->env_steps, 2000);
+  EXPECT_TRUE(fs::exists(dir_ / "run" / "checkpoint.pb"));
   // One update per 4 env steps from the batch of 4 envs that reaches 200 on: 1 + 1800 / 4.
   EXPECT_EQ(result->updates, 451);
   // The evaluation before training and one per 500 env steps.
@@ -195,10 +196,29 @@ TEST_F(DdqnRunTest, ATinyRunWritesItsCurvesAndAPolicyThatPlays) {
   EXPECT_EQ(locus::testing::Wait(sampled), 2);
   EXPECT_THAT(locus::testing::Slurp(sampled.err), HasSubstr("no stochastic policy"));
 
-  // The run directory is not reused: a DDQN run does not resume.
-  auto again = TrainDdqn(config_, options);
+  // A new run is not started on it; a resumed one continues from checkpoint.pb to a new budget,
+  // its replay buffer refilled first, and keeps its curves.
+  auto again = TrainDdqn(&config_, options);
   ASSERT_FALSE(again.ok());
-  EXPECT_THAT(again.status().message(), HasSubstr("does not resume"));
+  EXPECT_THAT(again.status().message(), HasSubstr("or --resume it"));
+  config::LocusConfig longer = config_;
+  longer.mutable_train()->set_total_env_steps(3000);
+  options.resume = true;
+  auto resumed = TrainDdqn(&longer, options);
+  ASSERT_TRUE(resumed.ok()) << resumed.status().ToString();
+  EXPECT_EQ(resumed->env_steps, 3000);
+  // 451 before; after the resume, none until 200 transitions are back, then one per 4.
+  EXPECT_EQ(resumed->updates, 451 + 1 + 800 / 4);
+  EXPECT_EQ(locus::testing::CsvRows(dir_ / "run" / "eval.csv"), 7);
+  auto policy_after = nn::ReadModelFile(policy_path);
+  ASSERT_TRUE(policy_after.ok());
+  EXPECT_EQ(policy_after->policy_version(), 3000);
+  // Another problem is refused by name.
+  config::LocusConfig other = longer;
+  other.mutable_env()->set_max_steps(30);
+  auto refused = TrainDdqn(&other, options);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_THAT(refused.status().message(), HasSubstr("outside `train`"));
 }
 
 TEST_F(DdqnRunTest, BadSettingsAreRefusedByName) {
@@ -207,14 +227,14 @@ TEST_F(DdqnRunTest, BadSettingsAreRefusedByName) {
   options.log_to_stderr = false;
   config::LocusConfig c = config_;
   c.mutable_ddqn()->set_batch_size(0);
-  EXPECT_THAT(TrainDdqn(c, options).status().message(), HasSubstr("ddqn.batch_size = 0"));
+  EXPECT_THAT(TrainDdqn(&c, options).status().message(), HasSubstr("ddqn.batch_size = 0"));
   c = config_;
   c.mutable_ddqn()->set_epsilon_end(1.5);
   EXPECT_THAT(ValidateConfig(c).message(), HasSubstr("ddqn.epsilon_end"));
   c = config_;
   auto* stage = c.mutable_train()->add_curriculum();
   stage->set_until_env_steps(1000);
-  EXPECT_THAT(TrainDdqn(c, options).status().message(), HasSubstr("train.curriculum"));
+  EXPECT_THAT(TrainDdqn(&c, options).status().message(), HasSubstr("train.curriculum"));
   EXPECT_FALSE(fs::exists(dir_ / "bad" / "policy.pb"));
 }
 

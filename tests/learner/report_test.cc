@@ -134,7 +134,7 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   DdqnOptions dopt;
   dopt.run_dir = (dir_ / "ddqn").string();
   dopt.log_to_stderr = false;
-  ASSERT_TRUE(TrainDdqn(dq, dopt).ok());
+  ASSERT_TRUE(TrainDdqn(&dq, dopt).ok());
   o.methods.push_back({"ddqn", (dir_ / "ddqn" / "policy.pb").string()});
   auto result = WriteReport(o);
   ASSERT_TRUE(result.ok()) << result.status().ToString();
