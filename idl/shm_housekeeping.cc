@@ -4,6 +4,7 @@
 #include <sys/file.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cctype>
 #include <filesystem>
 #include <system_error>
@@ -74,6 +75,33 @@ std::array<eprosima::fastrtps::rtps::Locator_t, 2> ShmPeerLocators(int domain, i
     return l;
   };
   return {locator(ShmDiscoveryPort(domain), 'M'), locator(peer_port, 'U')};
+}
+
+std::vector<int> LiveShmDiscoveryPorts(int domain, const std::string& shm_dir) {
+  const int first = ShmUnicastPorts(domain, 0)[0];
+  constexpr std::string_view kPrefix = "fastrtps_port", kSuffix = "_el";
+  std::vector<int> ports;
+  std::error_code ec;
+  for (fs::directory_iterator it(shm_dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.size() <= kPrefix.size() + kSuffix.size() ||
+        name.compare(0, kPrefix.size(), kPrefix) ||
+        name.compare(name.size() - kSuffix.size(), kSuffix.size(), kSuffix))
+      continue;
+    const std::string digits =
+        name.substr(kPrefix.size(), name.size() - kPrefix.size() - kSuffix.size());
+    if (digits.empty() || digits.size() > 5 ||
+        !std::all_of(digits.begin(), digits.end(), [](char ch) { return std::isdigit(ch); }))
+      continue;
+    const int port = std::stoi(digits);
+    // The domain's metatraffic unicast ports: first, first + 2, ... (user data is the odd one).
+    if (port < first || port > 65535 || (port - first) % 2 != 0 ||
+        port >= ShmDiscoveryPort(domain + 1))
+      continue;
+    if (!Unlocked(it->path())) ports.push_back(port);
+  }
+  std::sort(ports.begin(), ports.end());
+  return ports;
 }
 
 int UnusedShmParticipantId(int domain, const std::string& shm_dir) {

@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include <fastdds/rtps/common/Locator.h>
 
@@ -40,6 +41,11 @@ uint16_t ShmHostId();
 // participant's discovery port on this host: Fast DDS's SHM locators ('M' or 'U', then the host
 // id).
 std::array<eprosima::fastrtps::rtps::Locator_t, 2> ShmPeerLocators(int domain, int peer_port);
+
+// The metatraffic (discovery) unicast ports of the SHM participants of `domain` alive now,
+// ascending: Fast DDS opens a participant's own unicast ports exclusively and holds the port's
+// `fastrtps_port<N>_el` lock while the participant lives, so a held lock is a live peer.
+std::vector<int> LiveShmDiscoveryPorts(int domain, const std::string& shm_dir = kShmDir);
 
 // The lowest participant id whose unicast ports have no `fastrtps_port<N>` file in `shm_dir`
 // (no process, live or dead, has listened on them), or -1 when every id whose ports fit in 16

@@ -727,7 +727,9 @@ TEST_F(DistTest, KilledLearnerIsResumedWithoutReusingAVersionNumber) {
   Child& third = Start({learner_, "--resume", run.string(), "--domain", domain_,
                         "--stop-after-updates", "5", "--min-actors", "2"},
                        "learner3");
-  ASSERT_EQ(Wait(third), 0) << Slurp(third.err);
+  ASSERT_EQ(Wait(third), 0) << Slurp(third.err) << "\nactor 0:\n"
+                            << Slurp(children_[0].err) << "\nactor 1:\n"
+                            << Slurp(children_[1].err);
   const std::string log = Slurp(run / "learner.log");
   EXPECT_THAT(log, HasSubstr(fmt::format("versions up to v{} were published after checkpoint v2: "
                                          "the next update is v{}",

@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <filesystem>
@@ -68,6 +69,31 @@ TEST_F(ShmDirTest, TheFirstIdWhosePortsNoProcessUsedIsTaken) {
   EXPECT_EQ(UnusedShmParticipantId(151, dir_.string()), 2);
   // Another domain's ports do not count.
   EXPECT_EQ(UnusedShmParticipantId(150, dir_.string()), 0);
+}
+
+TEST_F(ShmDirTest, LivePeersAreTheDomainsDiscoveryPortsWhoseLockIsHeld) {
+  // Domain 151: shared port 45150; participant ids 0, 1, 2 have metatraffic ports 45160, 45162,
+  // 45164 (user data one above each).
+  const std::vector<fs::path> held = {
+      Make("fastrtps_port45164_el"),  // a live participant, id 2
+      Make("fastrtps_port45160_el"),  // and id 0
+      Make("fastrtps_port45161_el"),  // id 0's user-data port: not a discovery port
+      Make("fastrtps_port45400_el"),  // domain 152's shared port
+      Make("fastrtps_port45410_el"),  // a participant of domain 152
+  };
+  Make("fastrtps_port45162_el");  // dead: nobody holds its lock
+  Make("fastrtps_port45166");     // closed cleanly: no lock file
+  Make("fastrtps_port45150_sl");  // the shared port
+  std::vector<int> fds;
+  for (const fs::path& p : held) {
+    fds.push_back(::open(p.c_str(), O_RDWR));
+    ASSERT_GE(fds.back(), 0);
+    ASSERT_EQ(::flock(fds.back(), LOCK_EX | LOCK_NB), 0);
+  }
+  EXPECT_EQ(LiveShmDiscoveryPorts(151, dir_.string()), (std::vector<int>{45160, 45164}));
+  EXPECT_EQ(LiveShmDiscoveryPorts(152, dir_.string()), (std::vector<int>{45410}));
+  for (int fd : fds) ::close(fd);
+  EXPECT_TRUE(LiveShmDiscoveryPorts(151, dir_.string()).empty());
 }
 
 TEST_F(ShmDirTest, OnlyOldSegmentsWhoseLockNoProcessHoldsAreRemoved) {
@@ -234,13 +260,17 @@ class OffSharedPortLearner {
   int port_ = 0;
 };
 
-// An actor that announces itself only on the shared port never meets such a learner; one given
-// the learner's own discovery port (--shm-peer-port) gets its weights.
-TEST(ShmParticipantTest, AnActorGivenTheLearnersPortMeetsALearnerOffTheSharedPort) {
+// An actor meets such a learner through the learner's own discovery port: found on its own (the
+// port's lock is held, LiveShmDiscoveryPorts), as after a killed participant left the shared
+// port to be regenerated, or given (--shm-peer-port).
+TEST(ShmParticipantTest, AnActorMeetsALearnerOffTheSharedPortThroughItsOwnPort) {
   TransportOptions options;
   options.domain = TestDomain();
   OffSharedPortLearner learner(options.domain);
   ASSERT_FALSE(::testing::Test::HasFailure());
+  const std::vector<int> live = LiveShmDiscoveryPorts(options.domain);
+  EXPECT_NE(std::find(live.begin(), live.end(), learner.discovery_port()), live.end())
+      << "the learner's discovery port " << learner.discovery_port() << " is not among the live";
   auto got_weights = [&](const TransportOptions& actor_options, int seconds) {
     auto actor = Participant::Create(actor_options);
     EXPECT_TRUE(actor.ok()) << actor.status().ToString();
@@ -251,8 +281,7 @@ TEST(ShmParticipantTest, AnActorGivenTheLearnersPortMeetsALearnerOffTheSharedPor
     return reader.ok() &&
            (*reader)->wait_for_unread_message(eprosima::fastrtps::Duration_t(seconds, 0));
   };
-  // Without the learner's port there is no path between them (3 s: six announcement periods).
-  EXPECT_FALSE(got_weights(options, 3));
+  EXPECT_TRUE(got_weights(options, 20)) << "no weights within 20 s through the live ports";
   TransportOptions peered = options;
   peered.shm_peer_port = learner.discovery_port();
   EXPECT_TRUE(got_weights(peered, 20))
