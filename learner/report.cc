@@ -622,7 +622,8 @@ class Report {
     md += fmt::format(
         "\n## Benchmark\n\nGreedy episodes per method, strength S and scenario: {}. Mean episode "
         "length in steps, mean cost in agent moves, success rate; `overall` pools the three "
-        "scenarios equally. Data: `benchmark.csv`.\n\n![benchmark](benchmark.png)\n\n",
+        "scenarios equally. `uniform` never reads the detector, so its rows are the same at every "
+        "S. Data: `benchmark.csv`.\n\n![benchmark](benchmark.png)\n\n",
         o_.episodes);
     md +=
         "| method | S | scenario | success | length | cost | time-outs | wrong flags |\n"
@@ -683,7 +684,7 @@ class Report {
         "method's architecture). Data: `complexity.csv`.\n\n",
         o_.timed_decisions);
     md +=
-        "| method | N | actor params | critic params | encoder params | MFLOPs / agent "
+        "| method | N | policy network params | critic params | encoder params | MFLOPs / agent "
         "decision | MFLOPs / team decision | team decision time (us) |\n"
         "|---|---|---|---|---|---|---|---|\n";
     for (const ComplexityRow& r : complexity_)
