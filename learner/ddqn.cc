@@ -421,9 +421,11 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
       LOCUS_RETURN_IF_ERROR(save_checkpoint());
     }
   }
-  if (interrupted)
+  if (interrupted) {  // what was learned since the last evaluation is kept
     LOCUS_RETURN_IF_ERROR(nn::WriteModelFile((dir / "policy.pb").string(),
                                              DdqnPolicyFile(online, config, env_steps)));
+    LOCUS_RETURN_IF_ERROR(save_checkpoint());
+  }
   if (!eval_csv || !train_csv) return Internal("writing " + dir.string() + "'s CSV files failed");
   log->info("DDQN done: {} env steps, {} updates; policy {}", env_steps, updates,
             (dir / "policy.pb").string());

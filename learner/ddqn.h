@@ -38,8 +38,9 @@ void DoubleQTargets(std::span<const float> q_online_next, std::span<const float>
 
 struct DdqnOptions {
   std::string run_dir;
-  bool resume = false;                      // continue the run in run_dir from its checkpoint.pb
-  const std::atomic<bool>* stop = nullptr;  // set by a signal handler: write policy.pb and stop
+  bool resume = false;  // continue the run in run_dir from its checkpoint.pb
+  // Set by a signal handler: write policy.pb and checkpoint.pb, and stop.
+  const std::atomic<bool>* stop = nullptr;
   bool log_to_stderr = true;
 };
 

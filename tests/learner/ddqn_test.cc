@@ -5,8 +5,11 @@
 
 #include <unistd.h>
 
+#include <atomic>
+#include <chrono>
 #include <filesystem>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gmock/gmock.h>
@@ -219,6 +222,38 @@ TEST_F(DdqnRunTest, ATinyRunWritesItsCurvesAndAPolicyThatPlays) {
   auto refused = TrainDdqn(&other, options);
   ASSERT_FALSE(refused.ok());
   EXPECT_THAT(refused.status().message(), HasSubstr("outside `train`"));
+}
+
+TEST_F(DdqnRunTest, AStoppedRunCheckpointsWhereItStoppedAndResumesThere) {
+  // The stop comes once the evaluation at 500 env steps is in train.csv: the run stops then or a
+  // few steps later, and its checkpoint is where it stopped, not the evaluation's.
+  std::atomic<bool> stop{false};
+  DdqnOptions options;
+  options.run_dir = (dir_ / "stopped").string();
+  options.log_to_stderr = false;
+  options.stop = &stop;
+  config::LocusConfig c = config_;
+  std::thread stopper([&] {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (locus::testing::CsvRows(dir_ / "stopped" / "train.csv") < 1 &&
+           std::chrono::steady_clock::now() < deadline)
+      std::this_thread::yield();
+    stop = true;
+  });
+  auto result = TrainDdqn(&c, options);
+  stopper.join();
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  EXPECT_TRUE(result->interrupted);
+  auto file = nn::ReadModelFile((dir_ / "stopped" / "checkpoint.pb").string());
+  ASSERT_TRUE(file.ok());
+  EXPECT_EQ(file->training().env_steps(), result->env_steps);
+  EXPECT_EQ(file->training().update(), result->updates);
+  options.resume = true;
+  options.stop = nullptr;
+  auto resumed = TrainDdqn(nullptr, options);
+  ASSERT_TRUE(resumed.ok()) << resumed.status().ToString();
+  EXPECT_EQ(resumed->env_steps, 2000);
+  EXPECT_FALSE(resumed->interrupted);
 }
 
 TEST_F(DdqnRunTest, BadSettingsAreRefusedByName) {
