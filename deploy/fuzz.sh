@@ -14,7 +14,7 @@ case "$secs" in '' | *[!0-9]*) echo "fuzz.sh: SECONDS is '$secs'; it must be a w
 bash deploy/install-deps.sh clang libclang-rt-14-dev libomp-dev
 CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=Debug \
   -DLOCUS_SANITIZE=ON -DLOCUS_FUZZ=ON -DLOCUS_ARCH=x86-64 -DLOCUS_BUILD_TESTS=OFF -DLOCUS_PCH=OFF \
-  -DLOCUS_MPI=OFF "-DCMAKE_CXX_FLAGS_DEBUG=-g1 -O1" -DCMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link \
+  -DLOCUS_MPI=OFF -DCMAKE_UNITY_BUILD=ON "-DCMAKE_CXX_FLAGS_DEBUG=-g1 -O1" -DCMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link \
   >/dev/null
 targets=(fuzz_config fuzz_model_file fuzz_chunk fuzz_agent)
 cmake --build build/fuzz -j "$(nproc)" --target "${targets[@]}"
@@ -32,6 +32,7 @@ for t in "${targets[@]}"; do
   else
     result="FINDING (see $log and $findings/)"
     status=1
+    tail -n 60 "$log" >&2
   fi
   runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
   cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | grep -o '[0-9]*' || echo 0)
