@@ -19,8 +19,9 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev
   # tests and benchmarks; clang-format for the format check (deploy/check-format.sh)
   libgtest-dev libgmock-dev libbenchmark-dev clang-format
-  # network namespaces for the multi-host tests
-  iproute2
+  # network namespaces for the multi-host tests; nftables drops packets for the loss test where
+  # the kernel has no netem
+  iproute2 nftables
   # training curves as PNG (deploy/plot_run.sh)
   gnuplot-nox
   # episode replays as PNG and animated GIF (locus-eval --render)

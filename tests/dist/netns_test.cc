@@ -6,6 +6,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <sstream>
@@ -89,6 +90,13 @@ class NetnsTest : public ::testing::Test {
     const int rc = Wait(c, 30s);
     last_err_ = Slurp(c.err);
     return rc;
+  }
+  // Runs a command to completion; returns what it printed on stdout ("" if it failed).
+  std::string RunOut(const std::vector<std::string>& args) {
+    Child c = Spawn(args, dir_, "cmd" + std::to_string(commands_++));
+    const int rc = Wait(c, 30s);
+    last_err_ = Slurp(c.err);
+    return rc == 0 ? Slurp(c.out) : "";
   }
   // Sets up the two namespaces and the link; false (with the reason in skip_) if not permitted.
   bool MakeNamespaces() {
@@ -252,26 +260,65 @@ TEST_F(NetnsFaultTest, ALinkCutOf20sStallsTrainingWhichGoesOnOnceItHealsWithoutA
   EXPECT_THAT(Slurp(run_ / "learner.log"), HasSubstr("rejected: none"));
 }
 
-// 10% packet loss each way (netem) for the whole run: the reliable topics repair it.
+// 10% packet loss each way for the whole run: the reliable topics repair it. The loss is
+// netem's (`tc qdisc ... netem loss 10%`) where the kernel has it, else an nftables rule that
+// drops one packet in ten leaving each end of the link (`numgen random mod 10 0 drop`), which
+// is the same fault at the same place (egress). Either way the test checks that packets were
+// dropped.
 TEST_F(NetnsFaultTest, TenPercentPacketLossEachWayDoesNotStopTraining) {
   if (!MakeNamespaces()) {
     if (!skip_.empty()) GTEST_SKIP() << skip_;
     return;
   }
-  const std::string tc = Which("tc");
-  if (tc.empty()) GTEST_SKIP() << "tc (iproute2) is not installed";
-  if (Run({ip_, "netns", "exec", learner_ns_, tc, "qdisc", "add", "dev", VethL(), "root", "netem",
-           "loss", "10%"}) != 0)
-    GTEST_SKIP() << "the kernel has no netem queueing discipline (sch_netem): " << last_err_;
-  ASSERT_EQ(Run({ip_, "netns", "exec", actor_ns_, tc, "qdisc", "add", "dev", VethA(), "root",
-                 "netem", "loss", "10%"}),
-            0)
-      << last_err_;
+  const std::string tc = Which("tc"), nft = Which("nft");
+  const std::vector<std::pair<std::string, std::string>> ends = {{learner_ns_, VethL()},
+                                                                 {actor_ns_, VethA()}};
+  bool netem = !tc.empty() && Run(In(learner_ns_, {tc, "qdisc", "add", "dev", VethL(), "root",
+                                                   "netem", "loss", "10%"})) == 0;
+  const std::string netem_err = tc.empty() ? "tc (iproute2) is not installed" : last_err_;
+  if (netem) {
+    ASSERT_EQ(
+        Run(In(actor_ns_, {tc, "qdisc", "add", "dev", VethA(), "root", "netem", "loss", "10%"})), 0)
+        << last_err_;
+  } else {
+    if (nft.empty())
+      GTEST_SKIP() << "no way to drop packets: netem failed (" << netem_err
+                   << ") and nft (nftables) is not installed";
+    for (const auto& [ns, dev] : ends)
+      if (Run(In(ns, {nft,
+                      "add table inet locus_loss; add chain inet locus_loss out { type "
+                      "filter hook output priority 0; }; add rule inet locus_loss out "
+                      "oifname \"" +
+                          dev + "\" counter; add rule inet locus_loss out oifname \"" + dev +
+                          "\" numgen random mod 10 0 counter drop"})) != 0)
+        GTEST_SKIP() << "no way to drop packets: netem failed (" << netem_err
+                     << ") and nftables refused its rule (" << last_err_ << ")";
+  }
   StartRun(4);
   if (HasFatalFailure()) return;
   EXPECT_EQ(Wait(*learner_, 180s), 0) << Slurp(learner_->err) << Slurp(dir_ / "actor0.err");
   EXPECT_EQ(CsvRows(run_ / "train.csv"), 4);
   for (const Child* a : actors_) EXPECT_TRUE(Running(*a)) << Slurp(a->err);
+  // The fault happened: each end dropped packets ("dropped N" in netem's statistics; in
+  // nftables', the second rule's counter, the first counting every packet that left).
+  for (const auto& [ns, dev] : ends) {
+    const std::string stats =
+        netem ? RunOut(In(ns, {tc, "-s", "qdisc", "show", "dev", dev}))
+              : RunOut(In(ns, {nft, "list", "chain", "inet", "locus_loss", "out"}));
+    const std::string key = netem ? "dropped " : "counter packets ";
+    size_t at = stats.find(key);
+    ASSERT_NE(at, std::string::npos) << stats;
+    long sent = -1;
+    if (!netem) {
+      sent = std::atol(stats.c_str() + at + key.size());
+      at = stats.find(key, at + 1);
+      ASSERT_NE(at, std::string::npos) << stats;
+    }
+    const long dropped = std::atol(stats.c_str() + at + key.size());
+    EXPECT_GT(dropped, 0) << "no packet was dropped leaving " << dev << ": " << stats;
+    std::printf("%s dropped %ld of %ld packets leaving %s\n", netem ? "netem" : "nftables", dropped,
+                sent, dev.c_str());
+  }
 }
 
 }  // namespace
