@@ -1,5 +1,7 @@
 #include "common/cpu_check.h"
 
+#include <cpuid.h>
+
 #include <cerrno>
 #include <cstdio>
 #include <cstdlib>
@@ -35,12 +37,20 @@ LOCUS_FEATURE(pclmul, "pclmul")
 LOCUS_FEATURE(avx, "avx")
 LOCUS_FEATURE(avx2, "avx2")
 LOCUS_FEATURE(fma, "fma")
-LOCUS_FEATURE(f16c, "f16c")
+// Four that clang 14's __builtin_cpu_supports does not know: read from CPUID instead (leaf 1
+// ECX bits 29, 22 and 26; leaf 0x80000001 ECX bit 5, ABM), with either compiler.
+#define LOCUS_CPUID_FEATURE(id, leaf, bit)                      \
+  [[maybe_unused]] LOCUS_BASELINE int Has_##id() {              \
+    unsigned a = 0, b = 0, c = 0, d = 0;                        \
+    return __get_cpuid(leaf, &a, &b, &c, &d) && (c >> bit) & 1; \
+  }
+LOCUS_CPUID_FEATURE(f16c, 1, 29)
 LOCUS_FEATURE(bmi, "bmi")
 LOCUS_FEATURE(bmi2, "bmi2")
-LOCUS_FEATURE(lzcnt, "lzcnt")
-LOCUS_FEATURE(movbe, "movbe")
-LOCUS_FEATURE(xsave, "xsave")
+LOCUS_CPUID_FEATURE(lzcnt, 0x80000001, 5)
+LOCUS_CPUID_FEATURE(movbe, 1, 22)
+LOCUS_CPUID_FEATURE(xsave, 1, 26)
+#undef LOCUS_CPUID_FEATURE
 LOCUS_FEATURE(gfni, "gfni")
 LOCUS_FEATURE(vpclmulqdq, "vpclmulqdq")
 LOCUS_FEATURE(avx512f, "avx512f")

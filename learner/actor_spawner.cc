@@ -17,7 +17,7 @@
 
 namespace locus::learner {
 
-using Clock = std::chrono::steady_clock;
+using SteadyClock = std::chrono::steady_clock;
 
 ActorSpawner::ActorSpawner(std::string binary, std::vector<std::string> args, int count,
                            std::string log_dir)
@@ -60,7 +60,7 @@ StatusOr<pid_t> ActorSpawner::Spawn(int i) {
     ::_exit(127);
   }
   slot.pid = pid;
-  slot.started = Clock::now();
+  slot.started = SteadyClock::now();
   ++slot.incarnation;
   return pid;
 }
@@ -80,7 +80,7 @@ Status ActorSpawner::Start() {
 
 std::vector<ActorSpawner::Event> ActorSpawner::Poll() {
   std::vector<Event> events;
-  const auto now = Clock::now();
+  const auto now = SteadyClock::now();
   for (int i = 0; i < count(); ++i) {
     Slot& slot = slots_[i];
     if (slot.pid > 0) {
@@ -93,7 +93,7 @@ std::vector<ActorSpawner::Event> ActorSpawner::Poll() {
       // Quick deaths back off (up to 10 s) so that a broken actor does not spin.
       const double lived = std::chrono::duration<double>(now - slot.started).count();
       slot.backoff_s = lived < 5.0 ? std::min(10.0, std::max(0.5, 2 * slot.backoff_s)) : 0.0;
-      slot.restart_at = now + std::chrono::duration_cast<Clock::duration>(
+      slot.restart_at = now + std::chrono::duration_cast<SteadyClock::duration>(
                                   std::chrono::duration<double>(slot.backoff_s));
       slot.pid = 0;
       events.push_back(e);

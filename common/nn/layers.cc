@@ -548,7 +548,7 @@ void Flatten<T>::Forward(const T* in, T* out, int batch) {
     return;
   }
   const int64_t hw = int64_t{s.height} * s.width;
-  ForEachSample(batch, [=, this](int b) {
+  ForEachSample(batch, [=](int b) {
     const T* src = in + b * n;
     T* dst = out + b * n;
     for (int64_t p = 0; p < hw; ++p)
@@ -566,7 +566,7 @@ void Flatten<T>::Backward(const T* /*in*/, const T* /*out*/, const T* d_out, T* 
     return;
   }
   const int64_t hw = int64_t{s.height} * s.width;
-  ForEachSample(batch, [=, this](int b) {
+  ForEachSample(batch, [=](int b) {
     const T* src = d_out + b * n;
     T* dst = d_in + b * n;
     for (int64_t p = 0; p < hw; ++p)
