@@ -163,14 +163,18 @@ struct ComplexityRow {
 
 std::string Sci(double s) { return fmt::format("{:.0e}", s); }
 
-// Runs `gnuplot script`, its output into script.log; an error with the log's tail.
+// Runs `gnuplot script` in the script's directory (the scripts name their data and PNGs by
+// file name, so that a report's folder can move and its figures still redraw), its output into
+// script.log; an error with the log's tail.
 Status RunGnuplot(const std::string& gnuplot, const fs::path& script) {
   const fs::path log = fs::path(script).replace_extension(".log");
+  const fs::path dir = script.has_parent_path() ? script.parent_path() : fs::path(".");
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);
   posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   posix_spawn_file_actions_adddup2(&actions, 1, 2);
-  std::string script_arg = script.string();
+  posix_spawn_file_actions_addchdir_np(&actions, dir.c_str());
+  std::string script_arg = script.filename().string();
   std::string program = gnuplot;
   char* argv[] = {program.data(), script_arg.data(), nullptr};
   pid_t pid = 0;
@@ -232,7 +236,7 @@ class Report {
     const std::string script = fmt::format(
         "set datafile separator ','\nset terminal pngcairo noenhanced size 1400,{} font "
         "'sans,10'\nset output {}\nset grid\n{}",
-        height, Quoted(o_.out / (name + ".png")), body);
+        height, Quoted(name + ".png"), body);
     LOCUS_RETURN_IF_ERROR(Put(name + ".gp", script));
     LOCUS_RETURN_IF_ERROR(RunGnuplot(o_.gnuplot, o_.out / (name + ".gp")));
     files_.push_back(o_.out / (name + ".png"));
@@ -453,7 +457,7 @@ class Report {
         gp += fmt::format("set title '{}: {}'\nset ylabel '{}'\nplot ", panels[j], label, label);
         for (size_t i = 0; i < methods_.size(); ++i)
           gp += fmt::format("{}{} index {} using 1:{} with linespoints lw 2 pt 7 title '{}'",
-                            i ? ", " : "", i ? "''" : Quoted(o_.out / "benchmark_plot.csv"),
+                            i ? ", " : "", i ? "''" : Quoted("benchmark_plot.csv"),
                             i * panels.size() + j, col, methods_[i].name);
         gp += "\n";
       }
@@ -483,7 +487,7 @@ class Report {
       gp += "plot ";
       for (size_t i = 0; i < runs_.size(); ++i)
         gp += fmt::format("{}{} using 1:{} skip 1 with lines lw 2 title '{}'", i ? ", " : "",
-                          Quoted(o_.out / fmt::format("curve_{}.csv", i + 1)), col, runs_[i].label);
+                          Quoted(fmt::format("curve_{}.csv", i + 1)), col, runs_[i].label);
       gp += "\n";
     }
     gp += "unset multiplot\n";
@@ -579,7 +583,7 @@ class Report {
         gp += fmt::format(
             "{}{} using (strcol(1) eq '{}' ? $2 : NaN):{} skip 1 with lines lw 2 "
             "title '{}'",
-            first ? "" : ", ", first ? Quoted(o_.out / "estimator_curve.csv") : "''", v, col, v);
+            first ? "" : ", ", first ? Quoted("estimator_curve.csv") : "''", v, col, v);
         first = false;
       }
       gp += "\n";

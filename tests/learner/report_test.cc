@@ -29,6 +29,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 // gnuplot draws the figures; without it (not installed by the set-up) the tests that need them
 // skip, with the reason.
@@ -149,6 +150,21 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
     const std::string bytes = locus::testing::Slurp(o.out / png);
     ASSERT_GT(bytes.size(), 1000u) << png;
     EXPECT_EQ(bytes.substr(1, 3), "PNG") << png;
+  }
+  // The folder can move: its scripts name their data and figures by file name, so a copy
+  // elsewhere redraws each figure from its own CSVs.
+  const fs::path moved = dir_ / "moved";
+  fs::copy(o.out, moved, fs::copy_options::recursive);
+  for (const char* name : {"benchmark", "curves", "estimator"}) {
+    const std::string script = locus::testing::Slurp(moved / (std::string(name) + ".gp"));
+    EXPECT_THAT(script, Not(HasSubstr(o.out.string()))) << name;
+    fs::remove(moved / (std::string(name) + ".png"));
+    ASSERT_EQ(
+        std::system(
+            fmt::format("cd '{}' && gnuplot {}.gp > /dev/null 2>&1", moved.string(), name).c_str()),
+        0)
+        << name;
+    EXPECT_GT(fs::file_size(moved / (std::string(name) + ".png")), 1000u) << name;
   }
 
   // The benchmark's uniform rows are what a direct evaluation of the same boards gives.
