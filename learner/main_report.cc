@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "common/config.h"
+#include "common/stop_signal.h"
 #include "learner/report.h"
 
 namespace {
@@ -111,6 +112,8 @@ int main(int argc, char** argv) {
     return Fail("--train-config needs --train-env-steps B");
   }
   options.estimator_json = estimator;
+  // First SIGINT/SIGTERM: a run being trained checkpoints and the report stops; a second kills.
+  options.stop = &locus::InstallStopSignals();
   auto result = locus::learner::WriteReport(options);
   if (!result.ok()) return Fail(result.status().message());
   nlohmann::json files = nlohmann::json::array();

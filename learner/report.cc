@@ -220,6 +220,14 @@ class Report {
   }
 
  private:
+  bool Stopped() const { return o_.stop != nullptr && o_.stop->load(); }
+  Status StoppedError(const std::string& where) const {
+    return FailedPrecondition(
+        fmt::format("stopped by a signal ({}); no REPORT.md written: the same command resumes "
+                    "the runs it trains from their checkpoints",
+                    where));
+  }
+
   void Log(const std::string& line) const {
     if (o_.log_progress) std::fprintf(stderr, "locus-report: %s\n", line.c_str());
   }
@@ -372,11 +380,14 @@ class Report {
       t.run_dir = dir.string();
       t.resume = FindLatestCheckpoint(t.run_dir).ok();
       t.log_to_stderr = false;
+      t.stop = o_.stop;
       Log(fmt::format("training N = {} to {} env steps in {}{}", n, o_.train_env_steps,
                       dir.string(), t.resume ? " (resumed)" : ""));
       auto result = TrainSerial(&c, t);
       if (!result.ok())
         return Internal(fmt::format("training N = {}: {}", n, result.status().message()));
+      if (result->interrupted || Stopped())
+        return StoppedError(fmt::format("training N = {} checkpointed in {}", n, dir.string()));
       auto curve = ReadEvalCurve(dir / "eval.csv");
       if (!curve.ok()) return curve.status();
       runs_.push_back({fmt::format("N={}", n), dir.string(), std::move(curve).value()});
@@ -393,6 +404,7 @@ class Report {
     for (Method& m : methods_) {
       nn::SetNumThreads(1);  // batch-N decisions: one thread is fastest
       for (double s : o_.strengths) {
+        if (Stopped()) return StoppedError("in the benchmark, before " + m.name);
         ScenarioSummary overall;
         for (env::Scenario sc : kScenarios) {
           auto env_config = RestrictEnv(config_.env(), sc, s);

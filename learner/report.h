@@ -11,6 +11,7 @@
 // The figures are drawn by gnuplot (pngcairo) from the CSV files the report writes beside them.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -71,6 +72,9 @@ struct ReportOptions {
   std::string gnuplot = "gnuplot";
   std::string command;       // the command line, quoted in the report when set
   bool log_progress = true;  // a line per step on stderr
+  // Set by a signal handler: a run being trained checkpoints where it is and the report stops
+  // with an error that says so (the same command resumes it); nothing else is written.
+  const std::atomic<bool>* stop = nullptr;
 };
 
 struct ReportResult {

@@ -5,9 +5,11 @@
 
 #include <unistd.h>
 
+#include <atomic>
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <thread>
 
 #include <fmt/format.h>
 #include <gmock/gmock.h>
@@ -21,6 +23,7 @@
 #include "learner/ddqn_policy.h"
 #include "learner/evaluate.h"
 #include "learner/model_policy.h"
+#include "learner/trainer.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 
@@ -215,6 +218,42 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   auto again = WriteReport(o);
   ASSERT_TRUE(again.ok()) << again.status().ToString();
   EXPECT_EQ(locus::testing::CsvRows(o.out / "train" / "n2" / "train.csv"), rows);
+}
+
+// A stop signal while the report trains: the run checkpoints, the report stops with an
+// error that says so and writes no REPORT.md; the same options again resume the run to its end.
+TEST_F(ReportTest, AStopCheckpointsTheRunItTrainsAndTheSameCommandResumesIt) {
+  if (!HaveGnuplot()) GTEST_SKIP() << "gnuplot is not installed (deploy/install-deps.sh)";
+  ReportOptions o = Options(TinyModel());
+  o.train_config = TinyConfig();
+  o.train_config_source = "tiny";
+  o.train_agents = {2};
+  o.train_env_steps = 4800;  // 100 updates of 48 env steps
+  const fs::path train_csv = o.out / "train" / "n2" / "train.csv";
+  std::atomic<bool> stop{false};
+  o.stop = &stop;
+  // The "signal" comes once the first update is logged.
+  std::thread signal([&] {
+    const bool trained = locus::testing::WaitFor(
+        [&] { return fs::exists(train_csv) && locus::testing::CsvRows(train_csv) >= 1; },
+        std::chrono::seconds(60));
+    EXPECT_TRUE(trained);
+    stop = true;
+  });
+  auto stopped = WriteReport(o);
+  signal.join();
+  ASSERT_FALSE(stopped.ok());
+  EXPECT_THAT(stopped.status().message(), HasSubstr("stopped by a signal"));
+  EXPECT_THAT(stopped.status().message(), HasSubstr("training N = 2 checkpointed in"));
+  EXPECT_FALSE(fs::exists(o.out / "REPORT.md"));
+  ASSERT_TRUE(FindLatestCheckpoint((o.out / "train" / "n2").string()).ok());
+  const int64_t rows_at_stop = locus::testing::CsvRows(train_csv);
+  EXPECT_LT(rows_at_stop, 100);
+  stop = false;
+  auto done = WriteReport(o);
+  ASSERT_TRUE(done.ok()) << done.status().ToString();
+  EXPECT_THAT(locus::testing::Slurp(done->report), HasSubstr("## Training curves"));
+  EXPECT_EQ(locus::testing::CsvRows(train_csv), 100);
 }
 
 TEST_F(ReportTest, BadInputGetsAnErrorNamingIt) {
