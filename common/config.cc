@@ -268,6 +268,7 @@ Status ValidateDdqnConfig(const config::DdqnConfig& d) {
   LOCUS_RETURN_IF_ERROR(CheckPositive(p, "reward_scale", d.reward_scale()));
   LOCUS_RETURN_IF_ERROR(CheckPositive(p, "huber_delta", d.huber_delta()));
   LOCUS_RETURN_IF_ERROR(CheckPositive(p, "max_grad_norm", d.max_grad_norm()));
+  if (d.has_q_init()) LOCUS_RETURN_IF_ERROR(CheckRange(p, "q_init", d.q_init(), -1e6, 1e6));
   return Status::Ok();
 }
 

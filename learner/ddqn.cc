@@ -52,6 +52,16 @@ void DoubleQTargets(std::span<const float> q_online_next, std::span<const float>
   }
 }
 
+double DdqnInitialQ(const config::LocusConfig& config) {
+  const config::DdqnConfig& d = config.ddqn();
+  if (d.has_q_init()) return d.q_init();
+  const double gamma = d.gamma();
+  const int steps = config.env().max_steps();
+  const double horizon =
+      gamma < 1.0 ? (1.0 - std::pow(gamma, steps)) / (1.0 - gamma) : static_cast<double>(steps);
+  return -(config.env().num_agents() + 1) * d.reward_scale() * horizon;
+}
+
 namespace {
 
 // FIFO replay of transitions (s, a, r, s', legal actions of s', terminal).
@@ -189,6 +199,12 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
   nn::PolicyNet<float> online(*spec), target(*spec);
   Rng rng(DeriveSeed(config.seed(), {0xDD0}));
   online.Init(rng);
+  // Untried joint actions score the same pessimistic constant in every state (ddqn.h).
+  const double q_init = DdqnInitialQ(config);
+  for (const nn::TensorSlot& slot : online.slots())
+    if (slot.name == "head.q.weight" || slot.name == "head.q.bias")
+      std::fill_n(online.params().begin() + slot.offset, slot.size(),
+                  slot.name == "head.q.bias" ? static_cast<float>(q_init) : 0.0f);
   std::copy(online.params().begin(), online.params().end(), target.params().begin());
   nn::AdamOptions adam_options;
   adam_options.learning_rate = d.learning_rate();

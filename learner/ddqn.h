@@ -8,6 +8,13 @@
 // target network copied from the online one every ddqn.target_update_env_steps. A time-out is not
 // terminal (it bootstraps), as in PPO's GAE. Rewards are the team's times ddqn.reward_scale.
 //
+// The Q head starts with zero weights and the bias DdqnInitialQ (ddqn.q_init, else a
+// pessimistic bound), so an untried joint action scores that constant whatever the state. With
+// the usual random head, the first SPEC run's mean Q of the actions taken rose steadily from
+// 0.05 to 1.9 in 600k env steps although no team reward is positive: the target's max over
+// 14,641 outputs, most of them never trained, picked the largest of their random projections
+// of the trunk's features, and the greedy team did worse than a random one.
+//
 // The run directory (locked, as PPO's: RunLock): config.textproto; eval.csv with PPO's columns
 // (docs/TRAINING.md), every eval.interval_env_steps; train.csv (env steps, updates, epsilon,
 // mean loss and Q, the training episodes); learner.log; policy.pb (network "ddqn" and the
@@ -35,6 +42,10 @@ void DoubleQTargets(std::span<const float> q_online_next, std::span<const float>
                     std::span<const uint8_t> next_masks, std::span<const float> rewards,
                     std::span<const uint8_t> terminal, double gamma, int agents,
                     std::span<float> out);
+
+// What an untried joint action scores: ddqn.q_init, else -(N + 1) * reward_scale * (1 -
+// gamma^T) / (1 - gamma) with T = env.max_steps (every agent moving, and away, at every step).
+double DdqnInitialQ(const config::LocusConfig& config);
 
 struct DdqnOptions {
   std::string run_dir;

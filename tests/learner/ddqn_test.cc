@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <string>
 #include <thread>
@@ -222,6 +223,45 @@ TEST_F(DdqnRunTest, ATinyRunWritesItsCurvesAndAPolicyThatPlays) {
   auto refused = TrainDdqn(&other, options);
   ASSERT_FALSE(refused.ok());
   EXPECT_THAT(refused.status().message(), HasSubstr("outside `train`"));
+}
+
+// Untried joint actions: the Q head starts with zero weights and a pessimistic bias, so that
+// before any update every joint action scores that constant in every state (no max of noise).
+TEST_F(DdqnRunTest, EveryJointActionStartsAtThePessimisticQWhateverTheState) {
+  config::LocusConfig spec;  // SPEC defaults: N = 4, T = 100, gamma 0.99, reward scale 0.01
+  spec.mutable_env()->set_num_agents(4);
+  spec.mutable_env()->set_max_steps(100);
+  EXPECT_NEAR(DdqnInitialQ(spec), -5 * 0.01 * (1 - std::pow(0.99, 100)) / 0.01, 1e-9);
+  EXPECT_NEAR(DdqnInitialQ(spec), -3.1698, 1e-4);
+  spec.mutable_ddqn()->set_q_init(-7.5);
+  EXPECT_EQ(DdqnInitialQ(spec), -7.5);
+
+  config::LocusConfig c = config_;
+  c.mutable_train()->set_total_env_steps(40);
+  c.mutable_ddqn()->set_learning_starts_env_steps(1000);  // no update in this run
+  DdqnOptions options;
+  options.run_dir = (dir_ / "fresh").string();
+  options.log_to_stderr = false;
+  auto result = TrainDdqn(&c, options);
+  ASSERT_TRUE(result.ok()) << result.status().ToString();
+  EXPECT_EQ(result->updates, 0);
+  auto file = nn::ReadModelFile((dir_ / "fresh" / "policy.pb").string());
+  ASSERT_TRUE(file.ok());
+  auto model = LoadDdqnModel(*file, "policy.pb");
+  ASSERT_TRUE(model.ok()) << model.status().ToString();
+  auto game = env::Game::Create(c.env());
+  ASSERT_TRUE(game.ok());
+  const float expected = static_cast<float>(DdqnInitialQ(c));
+  const int actions = static_cast<int>(JointActionCount(c.env().num_agents()));
+  std::vector<float> obs(model->net->obs_size()), scratch;
+  for (uint64_t seed : {1, 2, 3}) {
+    env::State state(*game);
+    state.Reset(seed);
+    CentralObservation(state, obs, scratch);
+    model->net->Forward(obs.data(), nullptr, 1);
+    const float* q = model->net->head_output(0);
+    for (int a = 0; a < actions; ++a) ASSERT_EQ(q[a], expected) << "joint action " << a;
+  }
 }
 
 TEST_F(DdqnRunTest, AStoppedRunCheckpointsWhereItStoppedAndResumesThere) {
