@@ -159,6 +159,9 @@ struct ComplexityRow {
   double mflops_per_decision = 0;  // the team's: N actor passes (multiply-add = 2 FLOPs)
   double decision_us = 0;
   int64_t decisions = 0;
+  // The networks alone, per team decision: N passes of batch 1 (each agent's own, as deployed)
+  // of the actor, or one pass of the DDQN's Q network.
+  double network_us = 0;
 };
 
 std::string Sci(double s) { return fmt::format("{:.0e}", s); }
@@ -506,6 +509,20 @@ class Report {
     return Plot("curves", 900, gp);
   }
 
+  // Mean microseconds of `passes` forward passes of batch 1 (zero inputs: the time does not
+  // depend on them), over at least timed_decisions x passes passes, 1 thread.
+  double NetworkPassUs(nn::PolicyNet<float>* net, int passes) const {
+    std::vector<float> obs(net->obs_size(), 0.0f), embedding(net->spec().embedding_dim, 0.0f);
+    const float* emb = net->spec().embedding_dim > 0 ? embedding.data() : nullptr;
+    net->Forward(obs.data(), emb, 1);  // warm-up
+    const int64_t total = std::max<int64_t>(1, o_.timed_decisions) * passes;
+    const auto start = Clock::now();
+    for (int64_t i = 0; i < total; ++i) net->Forward(obs.data(), emb, 1);
+    const double us =
+        std::chrono::duration<double, std::micro>(Clock::now() - start).count() / total;
+    return us * passes;
+  }
+
   Status Complexity() {
     const int64_t per_batch = 8;  // episodes
     for (Method& m : methods_) {
@@ -549,17 +566,18 @@ class Report {
         }
         row.decision_us = timed.mean_us();
         row.decisions = timed.decisions();
+        if (q || fresh) row.network_us = NetworkPassUs(q ? q.get() : fresh->actor.get(), q ? 1 : n);
         complexity_.push_back(row);
       }
       Log(fmt::format("complexity of {} timed at N = {}", m.name, fmt::join(o_.team_sizes, ", ")));
     }
     std::string csv =
         "method,agents,policy_params,critic_params,encoder_params,mflops_per_team_decision,"
-        "decision_us,decisions_timed\n";
+        "decision_us,decisions_timed,network_us\n";
     for (const ComplexityRow& r : complexity_)
-      csv += fmt::format("{},{},{},{},{},{:.4f},{:.2f},{}\n", r.method, r.agents, r.actor_params,
-                         r.critic_params, r.encoder_params, r.mflops_per_decision, r.decision_us,
-                         r.decisions);
+      csv += fmt::format("{},{},{},{},{},{:.4f},{:.2f},{},{:.2f}\n", r.method, r.agents,
+                         r.actor_params, r.critic_params, r.encoder_params, r.mflops_per_decision,
+                         r.decision_us, r.decisions, r.network_us);
     return Put("complexity.csv", csv);
   }
 
@@ -695,18 +713,22 @@ class Report {
         "is the actor every agent runs, or the DDQN's Q network that decides for the team; the "
         "critic trains only; the layout encoder runs once per episode), the MFLOPs of one team "
         "decision (N actor passes, or one Q pass; a multiply-add counted as 2 FLOPs; the "
-        "encoder's once-per-episode pass is not in it), and the measured time of one team "
-        "decision on this machine (1 thread, mean of at least {} decisions, networks of the "
-        "method's architecture). Data: `complexity.csv`.\n\n",
+        "encoder's once-per-episode pass is not in it), and two measured times of one team "
+        "decision on this machine (1 thread, networks of the method's architecture): the whole "
+        "decision as the benchmark makes it (observations built, the N agents' passes batched, "
+        "actions chosen; mean of at least {} decisions), and the networks alone as deployed "
+        "agents run them (N actor passes of batch 1, or one Q pass). Data: "
+        "`complexity.csv`.\n\n",
         o_.timed_decisions);
     md +=
         "| method | N | policy network params | critic params | encoder params | MFLOPs / agent "
-        "decision | MFLOPs / team decision | team decision time (us) |\n"
-        "|---|---|---|---|---|---|---|---|\n";
+        "decision | MFLOPs / team decision | team decision time (us) | networks alone (us) |\n"
+        "|---|---|---|---|---|---|---|---|---|\n";
     for (const ComplexityRow& r : complexity_)
-      md += fmt::format("| {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.1f} |\n", r.method,
+      md += fmt::format("| {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.1f} | {} |\n", r.method,
                         r.agents, r.actor_params, r.critic_params, r.encoder_params,
-                        r.mflops_per_decision / r.agents, r.mflops_per_decision, r.decision_us);
+                        r.mflops_per_decision / r.agents, r.mflops_per_decision, r.decision_us,
+                        r.network_us > 0 ? fmt::format("{:.1f}", r.network_us) : "-");
     md +=
         "\nThe paper's figures (its Table of trainable parameters and its FLOPs text): the "
         "proposed method and ODMTL about 350k trainable parameters and about 1 MFLOP whatever "

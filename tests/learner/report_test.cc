@@ -8,6 +8,7 @@
 #include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <string>
 #include <thread>
 
@@ -204,6 +205,24 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   const nn::PolicyNet<float> q3(*spec3);
   EXPECT_THAT(complexity, HasSubstr(fmt::format("ddqn,3,{},0,0,{:.4f},", spec3->ParamCount(),
                                                 2.0 * q3.MacsPerSample() / 1e6)));
+  // The networks alone are timed for every method with networks (the last column), not for
+  // uniform.
+  EXPECT_THAT(md, HasSubstr("networks alone (us)"));
+  std::stringstream complexity_rows(complexity);
+  std::string line;
+  std::getline(complexity_rows, line);
+  EXPECT_THAT(line, ::testing::EndsWith(",network_us"));
+  int timed = 0;
+  while (std::getline(complexity_rows, line)) {
+    const double network_us = std::atof(line.substr(line.rfind(',') + 1).c_str());
+    if (line.rfind("uniform,", 0) == 0) {
+      EXPECT_EQ(network_us, 0.0) << line;
+    } else {
+      EXPECT_GT(network_us, 0.0) << line;
+      ++timed;
+    }
+  }
+  EXPECT_EQ(timed, 4);  // tiny and ddqn at N = 2, 3
 
   // The two trained runs (N = 2, 3) and the given one, each in the curves table.
   EXPECT_THAT(md, HasSubstr("| given ("));
