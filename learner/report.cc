@@ -122,8 +122,11 @@ struct Method {
   std::optional<nn::ModelBundle> model;
   config::LocusConfig config;  // the model's saved config (its architecture)
   std::shared_ptr<nn::PolicyNet<float>> ddqn;
+  int64_t ddqn_env_steps = 0;  // what the DDQN trained for
 
   bool learned() const { return model || ddqn; }
+  // The paper's ODMTL: a learned team without the two flag actions.
+  bool odmtl() const { return model && !config.env().flag_actions(); }
   std::unique_ptr<TeamPolicy> MakePolicy(nn::ModelBundle* bundle, double threshold,
                                          nn::PolicyNet<float>* q = nullptr) const {
     if (q != nullptr) return std::make_unique<DdqnPolicy>(q, name);
@@ -287,6 +290,7 @@ class Report {
           return InvalidArgument("method " + m.name + ": " + loaded.status().message());
         Method method{m.name, m.model_path, std::nullopt, loaded->config, nullptr};
         method.ddqn = std::move(loaded->net);
+        method.ddqn_env_steps = loaded->env_steps;
         methods_.push_back(std::move(method));
         continue;
       }
@@ -636,16 +640,19 @@ class Report {
     for (const Method& m : methods_)
       md += m.ddqn ? fmt::format(
                          "- **{}**: `{}`, the centralized DDQN, greedy (the legal joint "
-                         "action of highest Q)\n",
-                         m.name, m.model_path)
-            : m.model ? fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax)\n",
-                                    m.name, m.model_path, m.model->policy_version)
-                      : "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
-    std::set<std::string> given;
-    for (const Method& m : methods_) given.insert(m.name);
+                         "action of highest Q), trained for {} of its config's {} env steps\n",
+                         m.name, m.model_path, m.ddqn_env_steps, m.config.train().total_env_steps())
+            : m.model
+                ? fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax){}\n",
+                              m.name, m.model_path, m.model->policy_version,
+                              m.odmtl() ? ", without the flag actions (ODMTL)" : "")
+                : "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
+    // The paper's baselines, known by what the models are, whatever they are called.
     std::vector<std::string> missing;
-    for (const char* paper : {"odmtl", "ddqn"})
-      if (!given.count(paper)) missing.push_back(paper);
+    if (std::none_of(methods_.begin(), methods_.end(), [](const Method& m) { return m.odmtl(); }))
+      missing.push_back("ODMTL (a model without the flag actions)");
+    if (std::none_of(methods_.begin(), methods_.end(), [](const Method& m) { return !!m.ddqn; }))
+      missing.push_back("DDQN (a `train-ddqn` model)");
     if (!missing.empty())
       md += fmt::format(
           "\nThe paper's {} {} not in this report: no model was given for {} (`--method "

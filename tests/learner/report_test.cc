@@ -49,8 +49,9 @@ class ReportTest : public ::testing::Test {
   void TearDown() override { fs::remove_all(dir_); }
 
   // A freshly initialised model of the tiny config, with the config saved in it.
-  std::string TinyModel() {
-    const config::LocusConfig config = TinyConfig();
+  std::string TinyModel(bool flag_actions = true) {
+    config::LocusConfig config = TinyConfig();
+    config.mutable_env()->set_flag_actions(flag_actions);
     nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
     model::ModelFile file = bundle.ToFile();
     *file.mutable_config() = config;
@@ -147,7 +148,12 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   for (const char* section :
        {"## Benchmark", "## Training curves", "## Complexity", "## Estimator"})
     EXPECT_THAT(md, HasSubstr(section));
-  EXPECT_THAT(md, HasSubstr("The paper's odmtl is not in this report"));
+  // The baselines are known by what their models are: the DDQN is, ODMTL (a model without the
+  // flag actions) is not given.
+  EXPECT_THAT(md, HasSubstr("The paper's ODMTL (a model without the flag actions) is not in "
+                            "this report"));
+  EXPECT_THAT(md, Not(HasSubstr("DDQN (a `train-ddqn` model)")));
+  EXPECT_THAT(md, HasSubstr("trained for 400 of its config's 400 env steps"));
   EXPECT_THAT(md, HasSubstr("the centralized DDQN"));
   EXPECT_THAT(md, HasSubstr("| scratch | - | - | - | 34.3 | - |"));
   for (const char* png : {"benchmark.png", "curves.png", "estimator.png"}) {
@@ -243,7 +249,7 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
 // error that says so and writes no REPORT.md; the same options again resume the run to its end.
 TEST_F(ReportTest, AStopCheckpointsTheRunItTrainsAndTheSameCommandResumesIt) {
   if (!HaveGnuplot()) GTEST_SKIP() << "gnuplot is not installed (deploy/install-deps.sh)";
-  ReportOptions o = Options(TinyModel());
+  ReportOptions o = Options(TinyModel(/*flag_actions=*/false));  // an ODMTL model
   o.train_config = TinyConfig();
   o.train_config_source = "tiny";
   o.train_agents = {2};
@@ -271,8 +277,12 @@ TEST_F(ReportTest, AStopCheckpointsTheRunItTrainsAndTheSameCommandResumesIt) {
   stop = false;
   auto done = WriteReport(o);
   ASSERT_TRUE(done.ok()) << done.status().ToString();
-  EXPECT_THAT(locus::testing::Slurp(done->report), HasSubstr("## Training curves"));
+  const std::string md = locus::testing::Slurp(done->report);
+  EXPECT_THAT(md, HasSubstr("## Training curves"));
   EXPECT_EQ(locus::testing::CsvRows(train_csv), 100);
+  // Its one method is known as the paper's ODMTL by its model, whatever its name.
+  EXPECT_THAT(md, HasSubstr("greedy (masked argmax), without the flag actions (ODMTL)"));
+  EXPECT_THAT(md, HasSubstr("The paper's DDQN (a `train-ddqn` model) is not in this report"));
 }
 
 TEST_F(ReportTest, BadInputGetsAnErrorNamingIt) {
