@@ -1,6 +1,6 @@
 set datafile separator ','
 set terminal pngcairo noenhanced size 1400,900 font 'sans,10'
-set output '/work/runs/report/curves.png'
+set output 'curves.png'
 set grid
 set multiplot layout 2,2 title 'training curves: greedy evaluations during training'
 set xlabel 'training env steps'
@@ -8,14 +8,14 @@ set format x '%.1s%c'
 set key bottom right
 set title 'mean return'
 set autoscale y
-plot '/work/runs/report/curve_1.csv' using 1:2 skip 1 with lines lw 2 title 'N=2', '/work/runs/report/curve_2.csv' using 1:2 skip 1 with lines lw 2 title 'N=3', '/work/runs/report/curve_3.csv' using 1:2 skip 1 with lines lw 2 title 'N=4', '/work/runs/report/curve_4.csv' using 1:2 skip 1 with lines lw 2 title 'N=5'
+plot 'curve_1.csv' using 1:2 skip 1 with lines lw 2 title 'N=2', 'curve_2.csv' using 1:2 skip 1 with lines lw 2 title 'N=3', 'curve_3.csv' using 1:2 skip 1 with lines lw 2 title 'N=4', 'curve_4.csv' using 1:2 skip 1 with lines lw 2 title 'N=5'
 set title 'mean episode length'
 set autoscale y
-plot '/work/runs/report/curve_1.csv' using 1:3 skip 1 with lines lw 2 title 'N=2', '/work/runs/report/curve_2.csv' using 1:3 skip 1 with lines lw 2 title 'N=3', '/work/runs/report/curve_3.csv' using 1:3 skip 1 with lines lw 2 title 'N=4', '/work/runs/report/curve_4.csv' using 1:3 skip 1 with lines lw 2 title 'N=5'
+plot 'curve_1.csv' using 1:3 skip 1 with lines lw 2 title 'N=2', 'curve_2.csv' using 1:3 skip 1 with lines lw 2 title 'N=3', 'curve_3.csv' using 1:3 skip 1 with lines lw 2 title 'N=4', 'curve_4.csv' using 1:3 skip 1 with lines lw 2 title 'N=5'
 set title 'mean cost'
 set autoscale y
-plot '/work/runs/report/curve_1.csv' using 1:4 skip 1 with lines lw 2 title 'N=2', '/work/runs/report/curve_2.csv' using 1:4 skip 1 with lines lw 2 title 'N=3', '/work/runs/report/curve_3.csv' using 1:4 skip 1 with lines lw 2 title 'N=4', '/work/runs/report/curve_4.csv' using 1:4 skip 1 with lines lw 2 title 'N=5'
+plot 'curve_1.csv' using 1:4 skip 1 with lines lw 2 title 'N=2', 'curve_2.csv' using 1:4 skip 1 with lines lw 2 title 'N=3', 'curve_3.csv' using 1:4 skip 1 with lines lw 2 title 'N=4', 'curve_4.csv' using 1:4 skip 1 with lines lw 2 title 'N=5'
 set title 'mean success'
 set yrange [0:1]
-plot '/work/runs/report/curve_1.csv' using 1:5 skip 1 with lines lw 2 title 'N=2', '/work/runs/report/curve_2.csv' using 1:5 skip 1 with lines lw 2 title 'N=3', '/work/runs/report/curve_3.csv' using 1:5 skip 1 with lines lw 2 title 'N=4', '/work/runs/report/curve_4.csv' using 1:5 skip 1 with lines lw 2 title 'N=5'
+plot 'curve_1.csv' using 1:5 skip 1 with lines lw 2 title 'N=2', 'curve_2.csv' using 1:5 skip 1 with lines lw 2 title 'N=3', 'curve_3.csv' using 1:5 skip 1 with lines lw 2 title 'N=4', 'curve_4.csv' using 1:5 skip 1 with lines lw 2 title 'N=5'
 unset multiplot
