@@ -31,14 +31,15 @@ namespace locus::learner {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-void DoubleQTargets(std::span<const float> q_online_next, std::span<const float> q_target_next,
+void DoubleQTargets(std::span<const float> q_online_next,
+                    const std::function<float(size_t b, int64_t action)>& q_target_next,
                     std::span<const uint8_t> next_masks, std::span<const float> rewards,
                     std::span<const uint8_t> terminal, double gamma, int agents,
                     std::span<float> out) {
   const int64_t actions = JointActionCount(agents);
   const size_t batch = rewards.size();
   const size_t mask_size = static_cast<size_t>(agents) * env::kNumActions;
-  LOCUS_CHECK(q_online_next.size() == batch * actions && q_target_next.size() == batch * actions);
+  LOCUS_CHECK(q_online_next.size() == batch * actions);
   LOCUS_CHECK(next_masks.size() == batch * mask_size && terminal.size() == batch &&
               out.size() == batch);
   for (size_t b = 0; b < batch; ++b) {
@@ -48,8 +49,35 @@ void DoubleQTargets(std::span<const float> q_online_next, std::span<const float>
     }
     const int64_t best = MaskedJointArgmax(q_online_next.subspan(b * actions, actions),
                                            next_masks.subspan(b * mask_size, mask_size), agents);
-    out[b] = static_cast<float>(rewards[b] + gamma * q_target_next[b * actions + best]);
+    out[b] = static_cast<float>(rewards[b] + gamma * q_target_next(b, best));
   }
+}
+
+QHeadRows::QHeadRows(nn::PolicyNet<float>& net) : net_(net), width_(net.feature_size()) {
+  for (const nn::TensorSlot& slot : net.slots()) {
+    if (slot.name == "head.q.weight") weight_ = slot.offset;
+    if (slot.name == "head.q.bias") bias_ = slot.offset;
+  }
+  LOCUS_CHECK(weight_ >= 0 && bias_ >= 0);
+}
+
+float QHeadRows::Value(int b, int64_t a) const {
+  const float* w = net_.params().data() + weight_ + a * width_;
+  const float* f = net_.features() + static_cast<int64_t>(b) * width_;
+  float sum = net_.params()[bias_ + a];
+  for (int k = 0; k < width_; ++k) sum += w[k] * f[k];
+  return sum;
+}
+
+void QHeadRows::Backward(int b, int64_t a, float g, float* d_feature) {
+  const float* w = net_.params().data() + weight_ + a * width_;
+  const float* f = net_.features() + static_cast<int64_t>(b) * width_;
+  float* dw = net_.grads().data() + weight_ + a * width_;
+  for (int k = 0; k < width_; ++k) {
+    dw[k] += g * f[k];
+    d_feature[k] = g * w[k];
+  }
+  net_.grads()[bias_ + a] += g;
 }
 
 double DdqnInitialQ(const config::LocusConfig& config) {
@@ -269,10 +297,10 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
   std::vector<float> b_obs(static_cast<size_t>(batch) * obs_size), b_next(b_obs.size());
   std::vector<uint8_t> b_masks(static_cast<size_t>(batch) * mask_size), b_terminal(batch);
   std::vector<int64_t> b_actions(batch);
-  std::vector<float> b_rewards(batch), b_targets(batch), q_online_next(batch * actions),
-      q_target_next(batch * actions), d_q(batch * actions, 0.0f);
+  std::vector<float> b_rewards(batch), b_targets(batch),
+      d_features(static_cast<size_t>(batch) * online.feature_size());
+  QHeadRows online_q(online), target_q(target);
   std::vector<int> joint(agents);
-  std::vector<float> q_now(static_cast<size_t>(envs) * actions);
 
   const std::string train_header =
       "env_steps,updates,epsilon,loss,mean_q,train_episodes,train_success,train_return,"
@@ -342,7 +370,7 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
         d.epsilon_start() + (d.epsilon_end() - d.epsilon_start()) *
                                 std::min(1.0, static_cast<double>(env_steps) / decay);
     online.Forward(obs.data(), nullptr, envs);
-    std::copy_n(online.head_output(0), envs * actions, q_now.begin());
+    const std::span<const float> q_now(online.head_output(0), static_cast<size_t>(envs) * actions);
     for (int e = 0; e < envs; ++e) {
       const std::span<const uint8_t> m(masks.data() + e * mask_size, mask_size);
       if (rng.Uniform() < epsilon) {
@@ -353,10 +381,7 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
           joint[i] = legal[rng.UniformInt(static_cast<uint64_t>(count))];
         }
       } else {
-        DecodeJointAction(
-            MaskedJointArgmax(std::span<const float>(q_now).subspan(e * actions, actions), m,
-                              agents),
-            joint);
+        DecodeJointAction(MaskedJointArgmax(q_now.subspan(e * actions, actions), m, agents), joint);
       }
       env::State& s = states[e];
       s.ApplyActions(joint);
@@ -383,28 +408,27 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
     if (replay.size() >= min_replay) update_credit += envs;
     for (; update_credit >= d.train_every_env_steps(); update_credit -= d.train_every_env_steps()) {
       replay.Sample(rng, batch, b_obs, b_next, b_masks, b_actions, b_rewards, b_terminal);
-      online.Forward(b_next.data(), nullptr, batch);
-      std::copy_n(online.head_output(0), batch * actions, q_online_next.begin());
-      target.Forward(b_next.data(), nullptr, batch);
-      std::copy_n(target.head_output(0), batch * actions, q_target_next.begin());
-      DoubleQTargets(q_online_next, q_target_next, b_masks, b_rewards, b_terminal, d.gamma(),
-                     agents, b_targets);
-      online.Forward(b_obs.data(), nullptr, batch);
-      const float* q = online.head_output(0);
-      std::fill(d_q.begin(), d_q.end(), 0.0f);
+      online.Forward(b_next.data(), nullptr, batch);  // every joint action: the argmax
+      target.ForwardTrunk(b_next.data(), nullptr, batch);
+      DoubleQTargets(
+          std::span<const float>(online.head_output(0), static_cast<size_t>(batch) * actions),
+          [&](size_t b, int64_t a) { return target_q.Value(static_cast<int>(b), a); }, b_masks,
+          b_rewards, b_terminal, d.gamma(), agents, b_targets);
+      online.ForwardTrunk(b_obs.data(), nullptr, batch);
+      online.ZeroGrad();
       const double delta = d.huber_delta();
       for (int b = 0; b < batch; ++b) {
-        const float qa = q[b * actions + b_actions[b]];
+        const float qa = online_q.Value(b, b_actions[b]);
         const double td = qa - b_targets[b];
         loss_sum += std::abs(td) <= delta ? 0.5 * td * td : delta * (std::abs(td) - 0.5 * delta);
         q_sum += qa;
         ++loss_count;
-        d_q[b * actions + b_actions[b]] =
-            static_cast<float>(std::clamp(td, -delta, delta) / static_cast<double>(batch));
+        online_q.Backward(
+            b, b_actions[b],
+            static_cast<float>(std::clamp(td, -delta, delta) / static_cast<double>(batch)),
+            d_features.data() + static_cast<size_t>(b) * online.feature_size());
       }
-      online.ZeroGrad();
-      const float* heads[1] = {d_q.data()};
-      online.Backward(heads, batch);
+      online.BackwardTrunk(d_features.data(), batch);
       nn::ClipGradNorm(online.grads(), d.max_grad_norm());
       adam.Step(online.params(), online.grads());
       ++updates;

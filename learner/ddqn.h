@@ -27,21 +27,45 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <string>
 
+#include "common/nn/models.h"
 #include "common/proto/config.pb.h"
 #include "common/status.h"
 
 namespace locus::learner {
 
 // The double-DQN targets of a batch of B transitions: out[b] = rewards[b] + gamma (1 -
-// terminal[b]) q_target_next[b, a*] with a* the legal joint action of s'_b (next_masks: B x N x
-// 11 bytes) of highest q_online_next[b, .]. The q arrays are B x 11^N.
-void DoubleQTargets(std::span<const float> q_online_next, std::span<const float> q_target_next,
+// terminal[b]) q_target_next(b, a*) with a* the legal joint action of s'_b (next_masks: B x N x
+// 11 bytes) of highest q_online_next[b, .] (B x 11^N). q_target_next is asked for one value per
+// non-terminal transition, so the target network need not score every joint action.
+void DoubleQTargets(std::span<const float> q_online_next,
+                    const std::function<float(size_t b, int64_t action)>& q_target_next,
                     std::span<const uint8_t> next_masks, std::span<const float> rewards,
                     std::span<const uint8_t> terminal, double gamma, int agents,
                     std::span<float> out);
+
+// The Q head (head "q" of a DdqnNetSpec network) read and differentiated one output at a time.
+// An update needs Q(s, a) of one joint action a per sample (the taken one, or the target's at
+// the online argmax), and its loss reaches only those outputs: scoring all 11^N of them (14,641
+// at N = 4) in those passes, and back-propagating a dense matrix of zeros through them, was most
+// of an update's work.
+class QHeadRows {
+ public:
+  explicit QHeadRows(nn::PolicyNet<float>& net);  // Precondition: net has a head "q"
+  // Q(s_b, a) from sample b's features of the net's last forward pass (ForwardTrunk suffices).
+  float Value(int b, int64_t a) const;
+  // Adds g dQ(s_b, a)/d(head) to the net's gradients and sets d_feature (feature_size()
+  // floats) to g dQ(s_b, a)/d(features), for PolicyNet::BackwardTrunk.
+  void Backward(int b, int64_t a, float g, float* d_feature);
+
+ private:
+  nn::PolicyNet<float>& net_;
+  int width_;
+  int64_t weight_ = -1, bias_ = -1;
+};
 
 // What an untried joint action scores: ddqn.q_init, else -(N + 1) * reward_scale * (1 -
 // gamma^T) / (1 - gamma) with T = env.max_steps (every agent moving, and away, at every step).

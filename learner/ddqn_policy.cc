@@ -1,6 +1,7 @@
 #include "learner/ddqn_policy.h"
 
 #include <algorithm>
+#include <array>
 #include <limits>
 
 #include <fmt/format.h>
@@ -58,24 +59,38 @@ int64_t MaskedJointArgmax(std::span<const float> q, std::span<const uint8_t> mas
   const int64_t count = JointActionCount(agents);
   LOCUS_CHECK(static_cast<int64_t>(q.size()) == count);
   LOCUS_CHECK(static_cast<int>(masks.size()) == agents * env::kNumActions);
+  LOCUS_CHECK(agents >= 1 && agents <= kMaxDdqnAgents);
+  // Each agent's legal actions, as offsets into q (action x 11^i), in increasing order.
+  std::array<std::array<int64_t, env::kNumActions>, kMaxDdqnAgents> legal{};
+  std::array<int, kMaxDdqnAgents> legal_count{};
+  int64_t stride = 1;
+  for (int i = 0; i < agents; ++i, stride *= env::kNumActions)
+    for (int a = 0; a < env::kNumActions; ++a)
+      if (masks[i * env::kNumActions + a]) legal[i][legal_count[i]++] = a * stride;
+  for (int i = 0; i < agents; ++i) LOCUS_CHECK(legal_count[i] > 0);  // idle is always legal
+  // An odometer over agents 1..N-1 (higher digits), agent 0 innermost: the legal joint actions
+  // in increasing index order, so that the first of equal maxima wins, as in a plain scan.
+  std::array<int, kMaxDdqnAgents> pos{};
   int64_t best = -1;
   float best_q = -std::numeric_limits<float>::infinity();
-  std::array<int, kMaxDdqnAgents> digits{};
-  for (int64_t j = 0; j < count; ++j) {
-    // digits = j in base 11, agent 0 first, kept incrementally.
-    if (j > 0)
-      for (int i = 0; i < agents; ++i) {
-        if (++digits[i] < env::kNumActions) break;
-        digits[i] = 0;
+  while (true) {
+    int64_t base = 0;
+    for (int i = 1; i < agents; ++i) base += legal[i][pos[i]];
+    const float* row = q.data() + base;
+    for (int k = 0; k < legal_count[0]; ++k) {
+      const int64_t j = legal[0][k];
+      if (best < 0 || row[j] > best_q) {
+        best = base + j;
+        best_q = row[j];
       }
-    bool legal = true;
-    for (int i = 0; i < agents && legal; ++i) legal = masks[i * env::kNumActions + digits[i]] != 0;
-    if (legal && (best < 0 || q[j] > best_q)) {
-      best = j;
-      best_q = q[j];
     }
+    int i = 1;
+    for (; i < agents; ++i) {
+      if (++pos[i] < legal_count[i]) break;
+      pos[i] = 0;
+    }
+    if (i == agents) break;
   }
-  LOCUS_CHECK(best >= 0);  // idle is always legal
   return best;
 }
 

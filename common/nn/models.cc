@@ -209,6 +209,12 @@ void PolicyNet<T>::SetConvFrozen(bool frozen) {
 
 template <typename T>
 void PolicyNet<T>::Forward(const T* obs, const T* embedding, int batch) {
+  ForwardTrunk(obs, embedding, batch);
+  for (size_t h = 0; h < heads_.size(); ++h) ForwardHead(static_cast<int>(h), batch);
+}
+
+template <typename T>
+void PolicyNet<T>::ForwardTrunk(const T* obs, const T* embedding, int batch) {
   const T* conv_out = conv_.Forward(obs, batch);
   const int64_t e = spec_.embedding_dim, f = conv_features_, width = f + e;
   concat_.resize(static_cast<size_t>(batch * width));
@@ -217,7 +223,6 @@ void PolicyNet<T>::Forward(const T* obs, const T* embedding, int batch) {
     if (e > 0) std::copy_n(embedding + b * e, e, concat_.data() + b * width + f);
   }
   features_ = mlp_.Forward(concat_.data(), batch);
-  for (size_t h = 0; h < heads_.size(); ++h) ForwardHead(static_cast<int>(h), batch);
 }
 
 template <typename T>
@@ -239,10 +244,15 @@ void PolicyNet<T>::Backward(std::span<const T* const> d_heads, int batch) {
     VecMap<T>(d_features_.data(), batch * feat) += ConstVecMap<T>(d_head_tmp_.data(), batch * feat);
     any = true;
   }
-  if (!any || (conv_.layer(0).frozen() && mlp_.layer(0).frozen())) return;
+  if (any) BackwardTrunk(d_features_.data(), batch);
+}
+
+template <typename T>
+void PolicyNet<T>::BackwardTrunk(const T* d_features, int batch) {
+  if (conv_.layer(0).frozen() && mlp_.layer(0).frozen()) return;
   const int64_t f = conv_features_, width = f + spec_.embedding_dim;
   d_concat_.resize(static_cast<size_t>(batch * width));
-  mlp_.Backward(d_features_.data(), d_concat_.data(), batch);
+  mlp_.Backward(d_features, d_concat_.data(), batch);
   d_conv_.resize(static_cast<size_t>(batch * f));
   for (int b = 0; b < batch; ++b)
     std::copy_n(d_concat_.data() + b * width, f, d_conv_.data() + b * f);

@@ -88,6 +88,9 @@ class PolicyNet {
   // obs [batch, in_channels n n] (NCHW per sample), embedding [batch, embedding_dim].
   // The pointers must stay valid until Backward.
   void Forward(const T* obs, const T* embedding, int batch);
+  // Forward of the trunk alone, for a caller that needs few of a head's outputs (the DDQN's
+  // update reads one of its 11^N per sample): features() is set, head_output() is not.
+  void ForwardTrunk(const T* obs, const T* embedding, int batch);
   const T* features() const { return features_; }                          // [batch, hidden.back()]
   const T* head_output(int head) const { return head_out_[head].data(); }  // [batch, outputs]
   // Forward of the trunk only, then of one head (for the estimate head of a deployed model).
@@ -95,6 +98,9 @@ class PolicyNet {
   // d_heads[h]: gradient of the loss w.r.t. head h's output, or null if the loss does not use
   // it. Adds parameter gradients (of unfrozen layers).
   void Backward(std::span<const T* const> d_heads, int batch);
+  // Backward of the trunk alone from d_features [batch, hidden.back()], the gradient of the loss
+  // w.r.t. features() of the last forward pass (a caller that differentiated the heads itself).
+  void BackwardTrunk(const T* d_features, int batch);
 
  private:
   PolicyNetSpec spec_;

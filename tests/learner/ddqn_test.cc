@@ -64,6 +64,18 @@ TEST(DdqnTest, MaskedJointArgmaxIsTheBestJointActionWhoseEveryPartIsLegal) {
     }
     ASSERT_EQ(MaskedJointArgmax(q, masks, agents), want) << "trial " << trial;
   }
+  // Of equal maxima the lowest legal index wins, as in a scan: here 8 + 11 x 8 + 121 x 8 with
+  // agent 0 allowed idle alone, agent 1 idle and 9, agent 2 everything but 0..7.
+  std::fill(q.begin(), q.end(), 1.0f);
+  std::fill(masks.begin(), masks.end(), 0);
+  masks[8] = 1;
+  masks[11 + 8] = masks[11 + 9] = 1;
+  for (int a = 8; a < 11; ++a) masks[22 + a] = 1;
+  EXPECT_EQ(MaskedJointArgmax(q, masks, agents), 8 + 11 * 8 + 121 * 8);
+  q[8 + 11 * 9 + 121 * 10] = 2.0f;
+  EXPECT_EQ(MaskedJointArgmax(q, masks, agents), 8 + 11 * 9 + 121 * 10);
+  q[9 + 11 * 9 + 121 * 10] = 3.0f;  // agent 0's 9 is illegal
+  EXPECT_EQ(MaskedJointArgmax(q, masks, agents), 8 + 11 * 9 + 121 * 10);
 }
 
 TEST(DdqnTest, TheTeamObservationIsAgentZerosMapsAndEveryAgentsLocation) {
@@ -131,9 +143,63 @@ TEST(DdqnTest, TheDoubleTargetTakesTheOnlineArgmaxOverLegalActionsAndTheTargetsV
   const std::vector<float> rewards = {1.0f, -2.0f};
   const std::vector<uint8_t> terminal = {0, 1};
   std::vector<float> out(2);
-  DoubleQTargets(online, target, masks, rewards, terminal, 0.5, 1, out);
+  int asked = 0;
+  DoubleQTargets(
+      online,
+      [&](size_t b, int64_t a) {
+        ++asked;
+        return target[b * 11 + a];
+      },
+      masks, rewards, terminal, 0.5, 1, out);
+  EXPECT_EQ(asked, 1);  // the terminal transition needs no target value
   EXPECT_FLOAT_EQ(out[0], 1.0f + 0.5f * 10.0f);
   EXPECT_FLOAT_EQ(out[1], -2.0f);  // terminal: no bootstrap
+}
+
+TEST(DdqnTest, TheHeadReadOneActionAtATimeGivesTheDenseValuesAndGradients) {
+  // The update's sparse path (ForwardTrunk, QHeadRows, BackwardTrunk) against the dense one
+  // (Forward, a one-hot gradient over all 11^N outputs, Backward), on a 2-agent network.
+  config::LocusConfig config = TinyConfig();
+  config.mutable_env()->set_num_agents(2);
+  config.mutable_ddqn()->mutable_net()->add_hidden(24);
+  config.mutable_ddqn()->mutable_net()->add_hidden(12);
+  auto spec = DdqnNetSpec(config);
+  ASSERT_TRUE(spec.ok()) << spec.status().ToString();
+  nn::PolicyNet<float> dense(*spec), sparse(*spec);
+  Rng rng(5);
+  dense.Init(rng);
+  for (size_t k = 0; k < dense.params().size(); k += 7)  // a head bias that is not all zeros
+    dense.params()[k] += static_cast<float>(rng.Uniform(-0.1, 0.1));
+  std::copy(dense.params().begin(), dense.params().end(), sparse.params().begin());
+  const int batch = 5, actions = static_cast<int>(JointActionCount(2));
+  std::vector<float> obs(static_cast<size_t>(batch) * dense.obs_size());
+  for (float& v : obs) v = static_cast<float>(rng.Uniform(0, 1));
+  const std::vector<int64_t> chosen = {0, 120, 37, 37, 64};  // a repeated action adds up
+  const std::vector<float> g = {0.5f, -1.0f, 0.25f, 2.0f, -0.75f};
+
+  dense.Forward(obs.data(), nullptr, batch);
+  std::vector<float> d_q(static_cast<size_t>(batch) * actions, 0.0f);
+  for (int b = 0; b < batch; ++b) d_q[b * actions + chosen[b]] = g[b];
+  dense.ZeroGrad();
+  const float* heads[1] = {d_q.data()};
+  dense.Backward(heads, batch);
+
+  sparse.ForwardTrunk(obs.data(), nullptr, batch);
+  QHeadRows rows(sparse);
+  sparse.ZeroGrad();
+  std::vector<float> d_features(static_cast<size_t>(batch) * sparse.feature_size());
+  for (int b = 0; b < batch; ++b) {
+    EXPECT_NEAR(rows.Value(b, chosen[b]), dense.head_output(0)[b * actions + chosen[b]], 1e-5)
+        << "sample " << b;
+    rows.Backward(b, chosen[b], g[b], d_features.data() + b * sparse.feature_size());
+  }
+  sparse.BackwardTrunk(d_features.data(), batch);
+  double max_grad = 0;
+  for (size_t k = 0; k < dense.grads().size(); ++k) {
+    ASSERT_NEAR(sparse.grads()[k], dense.grads()[k], 1e-5) << "parameter " << k;
+    max_grad = std::max(max_grad, static_cast<double>(std::abs(dense.grads()[k])));
+  }
+  EXPECT_GT(max_grad, 1e-3);  // the gradients compared are not all zero
 }
 
 class DdqnRunTest : public ::testing::Test {
