@@ -358,6 +358,10 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
       batch, std::min<int64_t>(d.replay_capacity(), d.learning_starts_env_steps()));
   double loss_sum = 0, q_sum = 0;
   int64_t loss_count = 0;
+  // The speed logged is that since the last row (a resumed run's whole-run average would mix in
+  // its earlier sessions' machines and builds).
+  double row_seconds = elapsed_before;
+  int64_t row_env_steps = env_steps;
   ScenarioSummary train_episodes;
   bool interrupted = false;
   while (env_steps < total) {
@@ -440,19 +444,23 @@ StatusOr<DdqnResult> TrainDdqn(const config::LocusConfig* given, const DdqnOptio
     if (env_steps >= next_eval || env_steps >= total) {
       const double seconds =
           elapsed_before + std::chrono::duration<double>(Clock::now() - start).count();
+      const double rate = seconds > row_seconds ? static_cast<double>(env_steps - row_env_steps) /
+                                                      (seconds - row_seconds)
+                                                : 0.0;
+      row_seconds = seconds;
+      row_env_steps = env_steps;
       train_csv << fmt::format(
           "{},{},{:.4f},{:.6g},{:.6g},{},{:.4f},{:.6g},{:.4g},{:.1f},{:.1f}\n", env_steps, updates,
           epsilon, loss_count ? loss_sum / loss_count : 0.0, loss_count ? q_sum / loss_count : 0.0,
           train_episodes.episodes, train_episodes.success_rate(), train_episodes.mean_return(),
-          train_episodes.mean_length(), seconds, seconds > 0 ? env_steps / seconds : 0.0);
+          train_episodes.mean_length(), seconds, rate);
       train_csv.flush();
       log->info(
           "DDQN {} env steps ({:.1f}%) | {} updates | epsilon {:.3f} | loss {:.4g} mean Q "
           "{:.3g} | train episodes {} success {:.1f}% | {:.0f} env steps/s",
           env_steps, 100.0 * env_steps / total, updates, epsilon,
           loss_count ? loss_sum / loss_count : 0.0, loss_count ? q_sum / loss_count : 0.0,
-          train_episodes.episodes, 100 * train_episodes.success_rate(),
-          seconds > 0 ? env_steps / seconds : 0.0);
+          train_episodes.episodes, 100 * train_episodes.success_rate(), rate);
       loss_sum = q_sum = 0;
       loss_count = 0;
       train_episodes = {};

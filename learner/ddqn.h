@@ -17,12 +17,13 @@
 //
 // The run directory (locked, as PPO's: RunLock): config.textproto; eval.csv with PPO's columns
 // (docs/TRAINING.md), every eval.interval_env_steps; train.csv (env steps, updates, epsilon,
-// mean loss and Q, the training episodes); learner.log; policy.pb (network "ddqn" and the
-// config; policy_version = env steps) and checkpoint.pb (the online and target networks, Adam,
-// the RNG and the counters), both rewritten at each evaluation. A resumed run continues from
-// checkpoint.pb, but not bit for bit: the replay buffer (hundreds of MB) is not saved, so it
-// refills (ddqn.learning_starts_env_steps of new experience, or the whole buffer if smaller,
-// before the next update) and the environments start new episodes.
+// mean loss and Q, the training episodes, the env steps per second since the row before);
+// learner.log; policy.pb (network "ddqn" and the config; policy_version = env steps) and
+// checkpoint.pb (the online and target networks, Adam, the RNG and the counters), both rewritten at
+// each evaluation. A resumed run continues from checkpoint.pb, but not bit for bit: the replay
+// buffer (hundreds of MB) is not saved, so it refills (ddqn.learning_starts_env_steps of new
+// experience, or the whole buffer if smaller, before the next update) and the environments start
+// new episodes.
 #pragma once
 
 #include <atomic>
