@@ -69,10 +69,10 @@ class NetnsTest : public ::testing::Test {
   }
   // The pids `ip netns pids` lists for `ns` (none if it does not exist).
   std::vector<pid_t> PidsIn(const std::string& ns) {
-    Child c = Spawn({ip_, "netns", "pids", ns}, dir_, "pids" + std::to_string(commands_++));
-    Wait(c, 30s);
+    std::string out;
+    Run({ip_, "netns", "pids", ns}, &out);
     std::vector<pid_t> pids;
-    std::stringstream in(Slurp(c.out));
+    std::stringstream in(out);
     for (long pid = 0; in >> pid;)
       if (pid > 0) pids.push_back(static_cast<pid_t>(pid));
     return pids;
@@ -84,19 +84,14 @@ class NetnsTest : public ::testing::Test {
     const bool gone = WaitFor([&] { return PidsIn(ns).empty(); }, 10s);
     EXPECT_TRUE(gone) << "processes left in network namespace " << ns;
   }
-  // Runs a command to completion; returns its exit status.
-  int Run(const std::vector<std::string>& args) {
+  // Runs a command to completion; returns its exit status, and what it printed on stdout in
+  // *out if given. Its stderr is kept in last_err_.
+  int Run(const std::vector<std::string>& args, std::string* out = nullptr) {
     Child c = Spawn(args, dir_, "cmd" + std::to_string(commands_++));
     const int rc = Wait(c, 30s);
     last_err_ = Slurp(c.err);
+    if (out != nullptr) *out = Slurp(c.out);
     return rc;
-  }
-  // Runs a command to completion; returns what it printed on stdout ("" if it failed).
-  std::string RunOut(const std::vector<std::string>& args) {
-    Child c = Spawn(args, dir_, "cmd" + std::to_string(commands_++));
-    const int rc = Wait(c, 30s);
-    last_err_ = Slurp(c.err);
-    return rc == 0 ? Slurp(c.out) : "";
   }
   // Sets up the two namespaces and the link; false (with the reason in skip_) if not permitted.
   bool MakeNamespaces() {
@@ -302,9 +297,11 @@ TEST_F(NetnsFaultTest, TenPercentPacketLossEachWayDoesNotStopTraining) {
   // The fault happened: each end dropped packets ("dropped N" in netem's statistics; in
   // nftables', the second rule's counter, the first counting every packet that left).
   for (const auto& [ns, dev] : ends) {
-    const std::string stats =
-        netem ? RunOut(In(ns, {tc, "-s", "qdisc", "show", "dev", dev}))
-              : RunOut(In(ns, {nft, "list", "chain", "inet", "locus_loss", "out"}));
+    std::string stats;
+    ASSERT_EQ(netem ? Run(In(ns, {tc, "-s", "qdisc", "show", "dev", dev}), &stats)
+                    : Run(In(ns, {nft, "list", "chain", "inet", "locus_loss", "out"}), &stats),
+              0)
+        << last_err_;
     const std::string key = netem ? "dropped " : "counter packets ";
     size_t at = stats.find(key);
     ASSERT_NE(at, std::string::npos) << stats;
