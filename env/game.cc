@@ -316,4 +316,22 @@ Status Game::ValidateBoard(const Board& board) const {
   return Status::Ok();
 }
 
+StatusOr<config::EnvConfig> ObservedAs(const config::EnvConfig& problem,
+                                       const config::EnvConfig& policy) {
+  auto trained = Game::Create(policy);
+  if (!trained.ok()) return trained.status();
+  config::EnvConfig out = problem;
+  out.set_reading_ref_cpm((*trained)->cpm_ref());
+  out.set_downsample(policy.downsample());
+  out.set_observe_pockets(policy.observe_pockets());
+  out.set_readings_above_background(policy.readings_above_background());
+  out.set_count_idle_visits(policy.count_idle_visits());
+  out.set_critic_state_channels(policy.critic_state_channels());
+  out.set_observe_team_flags(policy.observe_team_flags());
+  out.set_observe_time(policy.observe_time());
+  out.set_observe_team_reading(policy.observe_team_reading());
+  out.set_observe_source_belief(policy.observe_source_belief());
+  return out;
+}
+
 }  // namespace locus::env

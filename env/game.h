@@ -157,4 +157,18 @@ class Game {
 // Downsample for the two filters.
 std::vector<float> ResampleWeights(int in, int out, config::Downsample filter);
 
+// `problem` as a policy trained on `policy`'s config observes it: `problem` with `policy`'s
+// observation fields (downsample, observe_pockets, readings_above_background, count_idle_visits,
+// critic_state_channels, observe_team_flags, observe_time, observe_team_reading,
+// observe_source_belief) and its readings' scale (reading_ref_cpm set to the cpm_ref of
+// `policy`'s Game, which an unset field derives from its strengths). None of them changes a
+// board, a reading, a move or a reward, so a policy plays the same episodes of a seed whatever
+// they are, and it sees them encoded as in its training. Errors: `policy` does not validate. A
+// benchmark of policies trained with different observation settings needs this: a network fed, say,
+// visit counts that include idle steps when it learned without them reads noise, with no shape
+// mismatch to say so. The window stays `problem`'s (a different one does not fit the network, and
+// is refused as such).
+StatusOr<config::EnvConfig> ObservedAs(const config::EnvConfig& problem,
+                                       const config::EnvConfig& policy);
+
 }  // namespace locus::env

@@ -177,7 +177,15 @@ int main(int argc, char** argv) {
     if (!locus::env::ParseScenario(scenario_name, &*scenario))
       return Fail("unknown scenario " + scenario_name);
   }
-  auto restricted = locus::learner::RestrictEnv(config->env(), scenario, strength);
+  // A model plays --config's boards as it was trained to observe them (env::ObservedAs).
+  locus::config::EnvConfig problem = config->env();
+  if (!eval_model_path.empty() && model_config.has_env()) {
+    auto observed = locus::env::ObservedAs(problem, model_config.env());
+    if (!observed.ok())
+      return Fail(eval_model_path + "'s saved config: " + observed.status().message());
+    problem = *observed;
+  }
+  auto restricted = locus::learner::RestrictEnv(problem, scenario, strength);
   if (!restricted.ok()) return Fail(restricted.status().message());
   const locus::config::EnvConfig& env_config = *restricted;
   auto game = locus::env::Game::Create(env_config);

@@ -313,11 +313,13 @@ class Report {
       return InvalidArgument("give a config, or a method whose model file carries one");
     }
     for (Method& m : methods_) {
-      if (m.ddqn) LOCUS_RETURN_IF_ERROR(CheckDdqnFitsEnv(*m.ddqn, config_.env(), m.model_path));
+      auto env_config = MethodEnv(m);
+      if (!env_config.ok()) return env_config.status();
+      if (m.ddqn) LOCUS_RETURN_IF_ERROR(CheckDdqnFitsEnv(*m.ddqn, *env_config, m.model_path));
       if (!m.model) continue;
-      auto game = env::Game::Create(config_.env());
+      auto game = env::Game::Create(*env_config);
       if (!game.ok()) return game.status();
-      LOCUS_RETURN_IF_ERROR(CheckModelFitsGame(*m.model, **game, config_.env(), m.model_path));
+      LOCUS_RETURN_IF_ERROR(CheckModelFitsGame(*m.model, **game, *env_config, m.model_path));
     }
     for (const ReportRun& r : o_.runs) {
       auto curve = ReadEvalCurve(r.dir / "eval.csv");
@@ -403,6 +405,16 @@ class Report {
     return Status::Ok();
   }
 
+  // The benchmark's problem as method m observes it: a learned method sees the boards encoded
+  // as in its training (env::ObservedAs), whatever the problem's config says.
+  StatusOr<config::EnvConfig> MethodEnv(const Method& m) const {
+    if (!m.learned()) return config_.env();
+    auto observed = env::ObservedAs(config_.env(), m.config.env());
+    if (!observed.ok())
+      return InvalidArgument(m.model_path + "'s saved config: " + observed.status().message());
+    return observed;
+  }
+
   Status Benchmark() {
     const double threshold = config_.model().flag_belief_threshold();
     std::string csv =
@@ -414,7 +426,9 @@ class Report {
         if (Stopped()) return StoppedError("in the benchmark, before " + m.name);
         ScenarioSummary overall;
         for (env::Scenario sc : kScenarios) {
-          auto env_config = RestrictEnv(config_.env(), sc, s);
+          auto observed = MethodEnv(m);
+          if (!observed.ok()) return observed.status();
+          auto env_config = RestrictEnv(*observed, sc, s);
           if (!env_config.ok()) return env_config.status();
           auto game = env::Game::Create(*env_config);
           if (!game.ok()) return game.status();

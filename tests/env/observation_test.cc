@@ -1386,5 +1386,67 @@ TEST(BeliefChannelsTest, TheFlagRuleMasksTheFlagsTheBeliefRulesOut) {
   EXPECT_EQ(m[kActionFlagUnreachable], 0);
 }
 
+TEST(ObservedAsTest, APolicysObservationSettingsChangeTheEncodingNotTheEpisodes) {
+  config::EnvConfig problem;  // the SPEC problem, SPEC observations
+  config::EnvConfig policy = problem;
+  policy.add_strength_values(2e9);  // another problem: only its cpm_ref may cross over
+  policy.set_max_obstacles(1);
+  policy.set_readings_above_background(true);
+  policy.set_count_idle_visits(false);
+  policy.set_observe_pockets(true);
+  policy.set_observe_team_flags(true);
+  policy.set_observe_time(true);
+  policy.set_observe_source_belief(true);
+  policy.set_critic_state_channels(true);
+  policy.set_downsample(config::BILINEAR);
+  auto observed = ObservedAs(problem, policy);
+  ASSERT_TRUE(observed.ok()) << observed.status().ToString();
+  // The observation fields are the policy's, the readings scaled by its Game's cpm_ref ...
+  EXPECT_TRUE(observed->readings_above_background());
+  EXPECT_FALSE(observed->count_idle_visits());
+  EXPECT_TRUE(observed->observe_pockets() && observed->observe_team_flags() &&
+              observed->observe_time() && observed->observe_source_belief() &&
+              observed->critic_state_channels());
+  EXPECT_EQ(observed->downsample(), config::BILINEAR);
+  auto policy_game = Game::Create(policy);
+  ASSERT_TRUE(policy_game.ok());
+  EXPECT_EQ(observed->reading_ref_cpm(), (*policy_game)->cpm_ref());
+  // ... and everything else the problem's.
+  EXPECT_EQ(observed->max_obstacles(), problem.max_obstacles());
+  EXPECT_EQ(observed->strength_values_size(), 0);
+
+  auto a = Game::Create(problem);
+  auto b = Game::Create(*observed);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_NE((*a)->actor_obs_size(), (*b)->actor_obs_size());
+  Rng rng(9);
+  for (uint64_t seed = 1; seed <= 20; ++seed) {
+    State sa(*a), sb(*b);
+    sa.Reset(seed);
+    sb.Reset(seed);
+    ASSERT_EQ(sa.ToAscii(), sb.ToAscii()) << "seed " << seed;
+    ASSERT_EQ(sa.scenario(), sb.scenario());
+    ASSERT_EQ(sa.board().strength, sb.board().strength);
+    std::vector<int> actions(sa.num_agents());
+    while (!sa.done()) {
+      ASSERT_FALSE(sb.done());
+      for (int i = 0; i < sa.num_agents(); ++i) {
+        do {
+          actions[i] = static_cast<int>(rng.UniformInt(kNumActions));
+        } while (!sa.IsLegal(i, actions[i]) || actions[i] >= kActionFlagNoTarget);
+        ASSERT_TRUE(sb.IsLegal(i, actions[i]));
+      }
+      sa.ApplyActions(actions);
+      sb.ApplyActions(actions);
+      ASSERT_EQ(sa.reward(), sb.reward()) << "seed " << seed << " step " << sa.step();
+      for (int i = 0; i < sa.num_agents(); ++i)
+        ASSERT_EQ(sa.last_reading(i), sb.last_reading(i)) << "seed " << seed;
+    }
+    ASSERT_TRUE(sb.done());
+  }
+  policy.set_height(5);  // a policy config that does not validate is named as such
+  EXPECT_FALSE(ObservedAs(problem, policy).ok());
+}
+
 }  // namespace
 }  // namespace locus::env

@@ -202,6 +202,36 @@ TEST(DdqnTest, TheHeadReadOneActionAtATimeGivesTheDenseValuesAndGradients) {
   EXPECT_GT(max_grad, 1e-3);  // the gradients compared are not all zero
 }
 
+TEST(DdqnTest, TheShippedDdqnPlaysAnotherConfigsBoardsAsItWasTrainedToSeeThem) {
+  // models/ddqn was trained on the SPEC observations; the default team's config is the same
+  // problem observed otherwise (readings above background, visits of moves only, more
+  // channels). locus-eval --config takes the boards from the config and the encoding from the
+  // model (env::ObservedAs), so both play alike. Fed the default's encoding, this team won
+  // 13% of these reachable boards instead of 58%.
+  const std::string root = LOCUS_SOURCE_DIR;
+  const std::string model = root + "/models/ddqn/policy.pb";
+  std::vector<std::string> common = {LOCUS_EVAL_BIN, "--model",    model,      "--scenario",
+                                     "reachable",    "--strength", "1e9",      "--episodes",
+                                     "30",           "--seed",     "20261217", "--json"};
+  std::vector<std::string> other = common;
+  other.insert(other.end(), {"--config", root + "/models/default/config.textproto"});
+  const fs::path dir =
+      fs::path(::testing::TempDir()) / ("locus_ddqn_obs_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  locus::testing::Child own = locus::testing::Spawn(common, dir, "own");
+  ASSERT_EQ(locus::testing::Wait(own), 0) << locus::testing::Slurp(own.err);
+  locus::testing::Child theirs = locus::testing::Spawn(other, dir, "theirs");
+  ASSERT_EQ(locus::testing::Wait(theirs), 0) << locus::testing::Slurp(theirs.err);
+  const std::string a = locus::testing::Slurp(own.out), b = locus::testing::Slurp(theirs.out);
+  const size_t at = a.find("\"overall\""), bt = b.find("\"overall\"");
+  ASSERT_NE(at, std::string::npos) << a;
+  ASSERT_NE(bt, std::string::npos) << b;
+  // The summary from "overall" on (the config path before it differs).
+  EXPECT_EQ(a.substr(at), b.substr(bt));
+  EXPECT_THAT(a, HasSubstr("\"episodes\": 30"));
+  fs::remove_all(dir);
+}
+
 class DdqnRunTest : public ::testing::Test {
  protected:
   void SetUp() override {
