@@ -35,10 +35,11 @@ locus_warnings(locus_ddqn)
 target_link_libraries(locus_ddqn PUBLIC locus_training)
 
 # locus_report: the paper's comparisons as REPORT.md with figures (report.h), for `locus-report`;
-# it evaluates, times and trains with the libraries above, and draws with gnuplot.
+# it evaluates, times and trains with the libraries above, draws with gnuplot and renders
+# episode replays (locus_replay).
 add_library(locus_report STATIC report.cc)
 locus_warnings(locus_report)
-target_link_libraries(locus_report PUBLIC locus_training PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(locus_report PUBLIC locus_training PRIVATE locus_replay nlohmann_json::nlohmann_json)
 
 # locus_dist: the distributed learner role: chunk validation and combination (chunk.h), the
 # learner's DDS transport, the experience source over DDS and the actor spawner.

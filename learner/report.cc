@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <fstream>
 #include <map>
 #include <memory>
 #include <set>
@@ -30,6 +31,7 @@
 #include "learner/ddqn_policy.h"
 #include "learner/evaluate.h"
 #include "learner/model_policy.h"
+#include "learner/replay.h"
 #include "learner/trainer.h"
 
 extern char** environ;
@@ -217,6 +219,7 @@ class Report {
     LOCUS_RETURN_IF_ERROR(Check());
     LOCUS_RETURN_IF_ERROR(Train());
     LOCUS_RETURN_IF_ERROR(Benchmark());
+    LOCUS_RETURN_IF_ERROR(Replays());
     LOCUS_RETURN_IF_ERROR(Curves());
     LOCUS_RETURN_IF_ERROR(Complexity());
     LOCUS_RETURN_IF_ERROR(Estimator());
@@ -498,6 +501,55 @@ class Report {
     return Plot("benchmark", 800, gp);
   }
 
+  // Each learned method's first benchmark board of each scenario at the largest S (episode 0 of
+  // the benchmark's seed), played again with its episode log and drawn from it as a PNG:
+  // replays/METHOD/episode-000000-SCENARIO-OUTCOME.png.
+  Status Replays() {
+    const double s = *std::max_element(o_.strengths.begin(), o_.strengths.end());
+    const double threshold = config_.model().flag_belief_threshold();
+    for (Method& m : methods_) {
+      if (!m.learned()) continue;
+      const fs::path dir = o_.out / "replays" / m.name;
+      std::error_code ec;
+      fs::create_directories(dir, ec);
+      if (ec) return Internal(fmt::format("cannot create {}: {}", dir.string(), ec.message()));
+      nn::SetNumThreads(1);
+      for (env::Scenario sc : kScenarios) {
+        if (Stopped()) return StoppedError("in the replays, before " + m.name);
+        auto observed = MethodEnv(m);
+        if (!observed.ok()) return observed.status();
+        auto env_config = RestrictEnv(*observed, sc, s);
+        if (!env_config.ok()) return env_config.status();
+        auto game = env::Game::Create(*env_config);
+        if (!game.ok()) return game.status();
+        auto policy = m.MakePolicy(m.model ? &*m.model : nullptr, threshold, m.ddqn.get());
+        const fs::path log = dir / fmt::format("{}.jsonl", env::ScenarioName(sc));
+        {
+          std::ofstream out(log);
+          EvalOptions eo;
+          eo.episodes = 1;
+          eo.seed = o_.seed;
+          eo.episode_log = &out;
+          Evaluate(*game, *policy, eo);
+          out.close();
+          if (!out) return Internal("writing the episode log " + log.string() + " failed");
+        }
+        RenderOptions ro;
+        ro.gif = false;  // `locus-eval --render` draws the animated GIF too
+        auto written = RenderLoggedEpisodes(log, dir, ReplaySelection(std::set<int64_t>{0}), ro);
+        fs::remove(log, ec);  // the picture is the product; the log is one `locus-eval` away
+        if (!written.ok()) return written.status();
+        if (written->size() != 1)
+          return Internal(
+              fmt::format("rendering {} wrote {} files", log.string(), written->size()));
+        files_.push_back(written->front());
+        replays_.push_back({m.name, sc, fs::relative(written->front(), o_.out).string()});
+      }
+    }
+    replay_strength_ = s;
+    return Status::Ok();
+  }
+
   Status Curves() {
     if (runs_.empty()) return Status::Ok();
     // Each run's curve beside the figure (the report does not depend on the run directories).
@@ -689,6 +741,25 @@ class Report {
                         r.summary.mean_length(), r.summary.mean_cost(), r.summary.timeouts,
                         r.summary.wrong_absent_flags + r.summary.wrong_unreachable_flags);
 
+    if (!replays_.empty()) {
+      md += fmt::format(
+          "\n## Replays\n\nEach learned method's first board of each scenario at S = {} "
+          "(episode 0 of the benchmark's seed, so every method plays the same three boards), "
+          "drawn from its episode log: the layout, the source, each agent's path, the readings "
+          "collected, the flags and how it ended (`docs/EPISODE_LOG.md`, \"Replays\"; "
+          "`locus-eval --model FILE --render DIR` draws any episode, and an animated GIF of "
+          "it).\n\n| method | reachable | unreachable | absent |\n|---|---|---|---|\n",
+          Sci(replay_strength_));
+      for (size_t i = 0; i + env::kNumScenarios <= replays_.size(); i += env::kNumScenarios) {
+        md += "| " + replays_[i].method;
+        for (int k = 0; k < env::kNumScenarios; ++k) {
+          const ReplayPicture& r = replays_[i + k];
+          md += fmt::format(" | ![{} {}]({})", r.method, env::ScenarioName(r.scenario), r.png);
+        }
+        md += " |\n";
+      }
+    }
+
     md += "\n## Training curves\n\n";
     if (runs_.empty()) {
       md +=
@@ -830,6 +901,13 @@ class Report {
   bool curriculum_cut_ = false;  // the training config's curriculum ended at the budget
   std::string train_encoder_;    // the method model whose encoder the trained runs use, if any
   std::vector<BenchRow> bench_;
+  struct ReplayPicture {
+    std::string method;
+    env::Scenario scenario;
+    std::string png;  // relative to the report's folder
+  };
+  std::vector<ReplayPicture> replays_;  // per learned method, its scenarios in kScenarios order
+  double replay_strength_ = 0;
   std::vector<ComplexityRow> complexity_;
   struct Localization {
     std::string method;

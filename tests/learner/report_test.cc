@@ -161,6 +161,27 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
     ASSERT_GT(bytes.size(), 1000u) << png;
     EXPECT_EQ(bytes.substr(1, 3), "PNG") << png;
   }
+  // A replay of each learned method's first board of each scenario at the largest S, linked
+  // from REPORT.md by its path in the folder; the episode logs they were drawn from are gone.
+  EXPECT_THAT(md, HasSubstr("## Replays"));
+  for (const char* method : {"tiny", "ddqn"}) {
+    const fs::path dir = o.out / "replays" / method;
+    int pictures = 0;
+    for (const char* scenario : {"reachable", "unreachable", "absent"}) {
+      const std::string prefix = fmt::format("episode-000000-{}-", scenario);
+      for (const auto& entry : fs::directory_iterator(dir)) {
+        const std::string name = entry.path().filename().string();
+        if (name.rfind(prefix, 0) != 0) continue;
+        ++pictures;
+        EXPECT_EQ(entry.path().extension(), ".png") << name;
+        EXPECT_EQ(locus::testing::Slurp(entry.path()).substr(1, 3), "PNG") << name;
+        EXPECT_THAT(md, HasSubstr(fmt::format("(replays/{}/{})", method, name)));
+      }
+    }
+    EXPECT_EQ(pictures, 3) << method;
+    EXPECT_EQ(std::distance(fs::directory_iterator(dir), fs::directory_iterator()), 3) << method;
+  }
+  EXPECT_FALSE(fs::exists(o.out / "replays" / "uniform"));
   // The folder can move: its scripts name their data and figures by file name, so a copy
   // elsewhere redraws each figure from its own CSVs.
   const fs::path moved = dir_ / "moved";
