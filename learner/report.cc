@@ -417,6 +417,15 @@ class Report {
       return InvalidArgument(m.model_path + "'s saved config: " + observed.status().message());
     return observed;
   }
+  // The benchmark's cell (scenario, strength) as method m plays it.
+  StatusOr<std::shared_ptr<const env::Game>> MethodGame(const Method& m, env::Scenario sc,
+                                                        double s) const {
+    auto observed = MethodEnv(m);
+    if (!observed.ok()) return observed.status();
+    auto env_config = RestrictEnv(*observed, sc, s);
+    if (!env_config.ok()) return env_config.status();
+    return env::Game::Create(*env_config);
+  }
 
   Status Benchmark() {
     const double threshold = config_.model().flag_belief_threshold();
@@ -429,11 +438,7 @@ class Report {
         if (Stopped()) return StoppedError("in the benchmark, before " + m.name);
         ScenarioSummary overall;
         for (env::Scenario sc : kScenarios) {
-          auto observed = MethodEnv(m);
-          if (!observed.ok()) return observed.status();
-          auto env_config = RestrictEnv(*observed, sc, s);
-          if (!env_config.ok()) return env_config.status();
-          auto game = env::Game::Create(*env_config);
+          auto game = MethodGame(m, sc, s);
           if (!game.ok()) return game.status();
           auto policy = m.MakePolicy(m.model ? &*m.model : nullptr, threshold, m.ddqn.get());
           EvalOptions eo;
@@ -516,11 +521,7 @@ class Report {
       nn::SetNumThreads(1);
       for (env::Scenario sc : kScenarios) {
         if (Stopped()) return StoppedError("in the replays, before " + m.name);
-        auto observed = MethodEnv(m);
-        if (!observed.ok()) return observed.status();
-        auto env_config = RestrictEnv(*observed, sc, s);
-        if (!env_config.ok()) return env_config.status();
-        auto game = env::Game::Create(*env_config);
+        auto game = MethodGame(m, sc, s);
         if (!game.ok()) return game.status();
         auto policy = m.MakePolicy(m.model ? &*m.model : nullptr, threshold, m.ddqn.get());
         const fs::path log = dir / fmt::format("{}.jsonl", env::ScenarioName(sc));
