@@ -224,9 +224,6 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   spdlog::info("actor {} (pid {}): waiting for weights on DDS domain {} ({})", id, ::getpid(),
                options.transport.domain, options.transport.participant_profile);
   HeartbeatThread heartbeat(id, [&](idl::ActorHeartbeat& hb) { transport.WriteHeartbeat(hb); });
-  const ChunkLink link{
-      [&](idl::TrajectoryChunk& c) { return transport.WriteChunk(c, std::chrono::seconds(1)); },
-      [&] { return transport.HasNewWeights(); }};
 
   FollowedRun run(id, incarnation, options, start);
   idl::TrajectoryChunk chunk;
@@ -234,7 +231,22 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   auto last_wait_note = start;
   if (options.transport.run.empty())
     spdlog::info("actor {}: no --run: it joins the run it finds on the domain", id);
+  LearnerWatch watch(options.rejoin_after_s, start);
+  const auto look = [&] {
+    watch.See(run.started() && transport.LinkUp(), Clock::now());
+    return watch.Overdue(Clock::now());
+  };
+  const ChunkLink link{
+      [&](idl::TrajectoryChunk& c) { return transport.WriteChunk(c, std::chrono::seconds(1)); },
+      [&] { return transport.HasNewWeights(); }, look};
   while (!(options.stop && options.stop->load())) {
+    if (look()) {
+      spdlog::info("actor {}: {} for {:.0f} s: making a new DDS participant", id,
+                   run.started() ? "no link to the learner" : "no weights",
+                   watch.Since(Clock::now()));
+      LOCUS_RETURN_IF_ERROR(transport.Rejoin());
+      watch.Rejoined(Clock::now());
+    }
     if (transport.run().empty()) {
       auto joined = transport.TryJoinTheOnlyRun();
       if (!joined.ok()) return joined.status();

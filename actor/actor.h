@@ -5,7 +5,8 @@
 // mode it sends one chunk per policy version and waits for the next; in async mode it never
 // waits. A heartbeat thread publishes its progress. A learner that goes away and comes back
 // (resumed from its checkpoint) is followed: any new weights sample is the learner's current
-// policy.
+// policy. An actor that has met no learner for a while makes a new DDS participant, in case
+// discovery has left its old one unmatched for good (ActorTransport::Rejoin).
 #pragma once
 
 #include <atomic>
@@ -24,6 +25,10 @@ struct ActorOptions {
   int64_t incarnation = -1;  // seeds the environments with the actor id; < 0: random
   int threads = 1;           // NN kernel threads
   int64_t max_chunks = 0;    // > 0: exit after sending this many chunks
+  // The actor makes a new DDS participant (ActorTransport::Rejoin) when it has been without a
+  // learner for this long: no weights came yet, or the link was down (ActorTransport::LinkUp).
+  // 0: never.
+  double rejoin_after_s = 10.0;
   const std::atomic<bool>* stop = nullptr;
 };
 

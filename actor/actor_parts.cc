@@ -69,6 +69,7 @@ bool SendChunk(idl::TrajectoryChunk& chunk, const ChunkLink& link, const std::at
       spdlog::warn("actor {}: chunk {} (policy v{}) not delivered yet: no learner matched",
                    chunk.actor_id(), chunk.chunk_seq(), chunk.policy_version());
     if (link.has_new_weights()) break;
+    if (link.lost && link.lost()) break;
   }
   return false;
 }

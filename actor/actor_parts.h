@@ -1,9 +1,12 @@
 // The parts of an actor's loop (actor.h) that stand alone: its heartbeat thread, the quota of
-// chunks it sends with one policy version, and the delivery of one chunk while no learner may be
-// matched. None of them needs DDS: the writes come in as functions.
+// chunks it sends with one policy version, the delivery of one chunk while no learner may be
+// matched, and the watch on how long it has been without one. None of them needs DDS: the
+// writes come in as functions.
 #pragma once
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
@@ -74,12 +77,49 @@ class ChunkQuota {
 struct ChunkLink {
   std::function<bool(idl::TrajectoryChunk&)> write;
   std::function<bool()> has_new_weights;
+  // The link is to be made anew (LearnerWatch::Overdue): the chunk is given up. Empty: never.
+  std::function<bool()> lost;
 };
 
 // Sends one chunk. While no learner is matched it keeps the chunk and tries again as long as the
 // chunk is of the newest policy (a learner that comes back publishes new weights, which make it
-// stale), warning on failed tries 1, 11, 21, ... Returns whether the chunk was delivered; false
-// also once `stop` (may be null) is raised, which is checked before every try.
+// stale) and the link is not lost, warning on failed tries 1, 11, 21, ... Returns whether the
+// chunk was delivered; false also once `stop` (may be null) is raised, which is checked before
+// every try.
 bool SendChunk(idl::TrajectoryChunk& chunk, const ChunkLink& link, const std::atomic<bool>* stop);
+
+// When an actor last met its learner, and whether it has been without one for too long: then it
+// makes a new DDS participant (ActorTransport::Rejoin). The wait doubles with each new
+// participant that meets none, up to 8 times the first, so that a discovery slower than the
+// wait still completes; meeting the learner brings it back to the first. A wait of 0 never
+// runs out.
+class LearnerWatch {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  LearnerWatch(double wait_s, Clock::time_point now)
+      : first_s_(wait_s), wait_s_(wait_s), met_(now) {}
+  // `met`: the actor holds its run's weights and both ways to the learner are matched.
+  void See(bool met, Clock::time_point now) {
+    if (!met) return;
+    met_ = now;
+    wait_s_ = first_s_;
+  }
+  bool Overdue(Clock::time_point now) const { return first_s_ > 0 && Since(now) > wait_s_; }
+  // Seconds since the learner was last met (or the participant made).
+  double Since(Clock::time_point now) const {
+    return std::chrono::duration<double>(now - met_).count();
+  }
+  // A new participant was made at `now`.
+  void Rejoined(Clock::time_point now) {
+    met_ = now;
+    wait_s_ = std::min(2 * wait_s_, 8 * first_s_);
+  }
+  double wait_s() const { return wait_s_; }
+
+ private:
+  double first_s_, wait_s_;
+  Clock::time_point met_;
+};
 
 }  // namespace locus::actor

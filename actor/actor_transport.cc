@@ -10,10 +10,14 @@ namespace locus::actor {
 StatusOr<std::unique_ptr<ActorTransport>> ActorTransport::Create(
     const dds::TransportOptions& options) {
   std::unique_ptr<ActorTransport> t(new ActorTransport());
+  LOCUS_RETURN_IF_ERROR(t->Join(options));
+  return t;
+}
+
+Status ActorTransport::Join(const dds::TransportOptions& options) {
   auto p = dds::Participant::Create(options);
   if (!p.ok()) return p.status();
-  t->participant_ = std::move(p).value();
-  dds::Participant& part = *t->participant_;
+  dds::Participant& part = **p;
   auto w = part.ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsReaderProfile);
   auto c = part.WriterOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic,
                                                          dds::kTrajectoryWriterProfile);
@@ -22,10 +26,26 @@ StatusOr<std::unique_ptr<ActorTransport>> ActorTransport::Create(
   if (!w.ok()) return w.status();
   if (!c.ok()) return c.status();
   if (!h.ok()) return h.status();
-  t->weights_ = *w;
-  t->chunks_ = *c;
-  t->heartbeats_ = *h;
-  return t;
+  participant_ = std::move(p).value();
+  weights_ = *w;
+  chunks_ = *c;
+  heartbeats_ = *h;
+  return Status::Ok();
+}
+
+Status ActorTransport::Rejoin() {
+  std::lock_guard<std::mutex> lock(mu_);
+  const dds::TransportOptions options = participant_->options();  // with the run it joined
+  weights_ = nullptr;
+  chunks_ = nullptr;
+  heartbeats_ = nullptr;
+  write_failed_ = false;
+  participant_.reset();
+  return Join(options);
+}
+
+bool ActorTransport::LinkUp() const {
+  return !write_failed_ && dds::MatchedWriters(weights_) > 0 && dds::MatchedReaders(chunks_) > 0;
 }
 
 std::optional<idl::Weights> ActorTransport::TakeWeights(std::chrono::milliseconds wait) {
@@ -44,6 +64,7 @@ bool ActorTransport::HasNewWeights() const { return weights_->get_unread_count()
 
 bool ActorTransport::WriteChunk(idl::TrajectoryChunk& chunk,
                                 std::chrono::duration<double> match_timeout) {
+  write_failed_ = true;
   if (!dds::WaitUntil([&] { return dds::MatchedReaders(chunks_) > 0; }, match_timeout))
     return false;
   // One chunk in flight: the previous one must be acknowledged first, so the KEEP_LAST history
@@ -51,11 +72,13 @@ bool ActorTransport::WriteChunk(idl::TrajectoryChunk& chunk,
   if (chunks_->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(
           std::chrono::duration<double>(match_timeout).count())) != ReturnCode_t::RETCODE_OK)
     return false;
-  return chunks_->write(&chunk);
+  write_failed_ = !chunks_->write(&chunk);
+  return !write_failed_;
 }
 
 void ActorTransport::WriteHeartbeat(idl::ActorHeartbeat& heartbeat) {
-  heartbeats_->write(&heartbeat);
+  std::lock_guard<std::mutex> lock(mu_);
+  if (heartbeats_ != nullptr) heartbeats_->write(&heartbeat);
 }
 
 }  // namespace locus::actor

@@ -3,6 +3,7 @@
 // server) to join a run: the run's config comes with the weights.
 //   locus-actor [--domain D] [--envs E] [--actor-id I] [--profile locus_shm|locus_udp]
 //               [--discovery-server IP:PORT] [--dds-profiles FILE] [--threads T] [--max-chunks N]
+//               [--rejoin-after S]
 #include <atomic>
 #include <cstdio>
 
@@ -46,6 +47,11 @@ int main(int argc, char** argv) {
   app.add_option("--threads", options.threads, "NN kernel threads")->check(CLI::Range(1, 64));
   app.add_option("--max-chunks", options.max_chunks, "Exit after sending this many chunks")
       ->check(CLI::PositiveNumber);
+  app.add_option("--rejoin-after", options.rejoin_after_s,
+                 "Seconds without a learner (no weights yet, or unmatched, or its chunks "
+                 "unacknowledged) after which the actor makes a new DDS participant, doubled "
+                 "each time none is met; 0: never")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--security", options.transport.security_dir,
                  "DDS Security directory (deploy/security/make-certs.sh); role actor");
   CLI11_PARSE(app, argc, argv);

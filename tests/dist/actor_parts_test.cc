@@ -141,7 +141,8 @@ struct FakeLink {
 
   ChunkLink Link() {
     return {[this](idl::TrajectoryChunk&) { return ++writes > failures; },
-            [this] { return ++checks > fresh_checks; }};
+            [this] { return ++checks > fresh_checks; },
+            {}};
   }
 };
 
@@ -192,7 +193,8 @@ TEST(SendChunkTest, StopsWhenTheStopFlagIsRaisedEvenBeforeTheFirstTry) {
                             if (++writes == 2) stop = true;
                             return false;
                           },
-                          [] { return false; }};
+                          [] { return false; },
+                          {}};
   EXPECT_FALSE(SendChunk(chunk, raising, &stop));
   EXPECT_EQ(writes, 2);
 }
@@ -215,6 +217,61 @@ TEST(SendChunkTest, WarnsOnTheFirstFailedTryAndEveryTenthAfter) {
   size_t found = 0;
   for (size_t at = text.find(line); at != std::string::npos; at = text.find(line, at + 1)) ++found;
   EXPECT_EQ(found, 3u) << text;
+}
+
+TEST(SendChunkTest, GivesTheChunkUpOnceTheLinkIsLost) {
+  FakeLink fake;
+  fake.failures = 100;
+  int looks = 0;
+  ChunkLink link = fake.Link();
+  link.lost = [&] { return ++looks == 4; };
+  idl::TrajectoryChunk chunk = Chunk();
+  EXPECT_FALSE(SendChunk(chunk, link, nullptr));
+  EXPECT_EQ(fake.writes, 4);
+  EXPECT_EQ(looks, 4);
+  // Delivered on the first try: the link is not looked at.
+  looks = 0;
+  FakeLink ok;
+  link = ok.Link();
+  link.lost = [&] { return ++looks > 0; };
+  EXPECT_TRUE(SendChunk(chunk, link, nullptr));
+  EXPECT_EQ(looks, 0);
+}
+
+TEST(LearnerWatchTest, RunsOutAfterTheWaitWhichDoublesPerNewParticipantUntilTheLearnerIsMet) {
+  const auto t0 = LearnerWatch::Clock::now();
+  LearnerWatch watch(10.0, t0);
+  EXPECT_FALSE(watch.Overdue(t0 + 10s));
+  EXPECT_TRUE(watch.Overdue(t0 + 11s));
+  EXPECT_DOUBLE_EQ(watch.Since(t0 + 11s), 11.0);
+  // Each new participant that meets no learner waits twice as long, up to 80 s.
+  auto t = t0 + 11s;
+  for (double wait : {20.0, 40.0, 80.0, 80.0}) {
+    watch.Rejoined(t);
+    EXPECT_DOUBLE_EQ(watch.wait_s(), wait);
+    watch.See(false, t + 1s);
+    EXPECT_FALSE(watch.Overdue(t + std::chrono::duration_cast<LearnerWatch::Clock::duration>(
+                                       std::chrono::duration<double>(wait))));
+    EXPECT_TRUE(watch.Overdue(t + std::chrono::duration_cast<LearnerWatch::Clock::duration>(
+                                      std::chrono::duration<double>(wait + 1))));
+    t += std::chrono::seconds(static_cast<int>(wait) + 1);
+  }
+  // Meeting the learner starts the wait again, at its first length.
+  watch.See(true, t);
+  EXPECT_DOUBLE_EQ(watch.wait_s(), 10.0);
+  EXPECT_FALSE(watch.Overdue(t + 10s));
+  EXPECT_TRUE(watch.Overdue(t + 11s));
+  // Not meeting it does not.
+  watch.See(false, t + 5s);
+  EXPECT_TRUE(watch.Overdue(t + 11s));
+}
+
+TEST(LearnerWatchTest, AWaitOfZeroNeverRunsOut) {
+  const auto t0 = LearnerWatch::Clock::now();
+  LearnerWatch watch(0.0, t0);
+  EXPECT_FALSE(watch.Overdue(t0 + 1h));
+  watch.Rejoined(t0);
+  EXPECT_FALSE(watch.Overdue(t0 + 1h));
 }
 
 }  // namespace

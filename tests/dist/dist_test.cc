@@ -12,6 +12,7 @@
 #include <map>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
@@ -281,11 +282,29 @@ TEST_F(DistTest, SecuredMultiHostRunTrainsOverTcpAndASecuredDiscoveryServerIsRef
       Learner(run, {"--spawn-actors", "2", "--security", sec.string(), "--profile", "locus_tcp",
                     "--tcp-listen", std::to_string(port), "--stop-after-updates", "2"}),
       "learner");
-  ASSERT_EQ(Wait(c, 120s), 0) << Slurp(c.err) << Slurp(run / "actors" / "actor-0.log");
+  // Actor 0 stalls for 10 s (twice the lease duration) as it is being authenticated, as an
+  // actor starved of CPU can: on Fast DDS 2.9.1 its participant then never matched the learner
+  // (CI; and here with SIGSTOP 0.1 to 0.8 s after its participant was made, in 5 of 8 runs),
+  // so it makes a new one (ActorTransport::Rejoin) and both actors' chunks make every update.
+  const fs::path actor0 = run / "actors" / "actor-0.log";
+  ASSERT_TRUE(
+      WaitFor([&] { return Slurp(actor0).find("waiting for weights") != std::string::npos; }, 60s))
+      << Slurp(c.err);
+  const pid_t stalled = ActorPid(run / "learner.log", 0);
+  ASSERT_GT(stalled, 0);
+  // The fault's timing, not a wait for anything: the stall starts once discovery is under way
+  // and lasts 10 s.
+  std::this_thread::sleep_for(300ms);
+  ASSERT_EQ(kill(stalled, SIGSTOP), 0);
+  std::this_thread::sleep_for(10s);
+  ASSERT_EQ(kill(stalled, SIGCONT), 0);
+  ASSERT_EQ(Wait(c, 120s), 0) << Slurp(c.err) << Slurp(actor0);
   ASSERT_EQ(CsvRows(run / "train.csv"), 2);
   // Every update used a rollout's worth of chunks, of both actors (under load one actor may
   // deliver a chunk more than the other), and none was rejected.
-  for (double v : Column(run / "train.csv", "chunks")) EXPECT_EQ(v, 2);
+  const std::string actors = Slurp(run / "actors" / "actor-0.log") + "\n-- actor 1:\n" +
+                             Slurp(run / "actors" / "actor-1.log");
+  for (double v : Column(run / "train.csv", "chunks")) EXPECT_EQ(v, 2) << actors;
   const std::string log = Slurp(run / "learner.log");
   EXPECT_THAT(log, HasSubstr("chunks used per actor: actor 0: "));
   EXPECT_THAT(log, HasSubstr(", actor 1: "));
