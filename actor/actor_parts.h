@@ -99,7 +99,8 @@ class LearnerWatch {
 
   LearnerWatch(double wait_s, Clock::time_point now)
       : first_s_(wait_s), wait_s_(wait_s), met_(now) {}
-  // `met`: the actor holds its run's weights and both ways to the learner are matched.
+  // `met`: the actor holds its run's weights and its link to the learner is up
+  // (ActorTransport::LinkUp).
   void See(bool met, Clock::time_point now) {
     if (!met) return;
     met_ = now;
