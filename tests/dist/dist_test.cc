@@ -292,9 +292,9 @@ TEST_F(DistTest, SecuredMultiHostRunTrainsOverTcpAndASecuredDiscoveryServerIsRef
       << Slurp(c.err);
   const pid_t stalled = ActorPid(run / "learner.log", 0);
   ASSERT_GT(stalled, 0);
-  // The fault's timing, not a wait for anything: the stall starts once discovery is under way
-  // and lasts 10 s.
-  std::this_thread::sleep_for(300ms);
+  // The fault's timing, not a wait for anything: the stall starts once discovery is under way,
+  // well before the weights can come (a secured match takes over a second here), and lasts 10 s.
+  std::this_thread::sleep_for(100ms);
   ASSERT_EQ(kill(stalled, SIGSTOP), 0);
   std::this_thread::sleep_for(10s);
   ASSERT_EQ(kill(stalled, SIGCONT), 0);
