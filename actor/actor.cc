@@ -231,7 +231,12 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   auto last_wait_note = start;
   if (options.transport.run.empty())
     spdlog::info("actor {}: no --run: it joins the run it finds on the domain", id);
-  LearnerWatch watch(options.rejoin_after_s, start);
+  const bool secured_tcp = !options.transport.security_dir.empty() &&
+                           options.transport.participant_profile == dds::kTcpProfile;
+  const double rejoin_after = options.rejoin_after_s >= 0 ? options.rejoin_after_s
+                              : secured_tcp               ? kDefaultRejoinAfterS
+                                                          : 0.0;
+  LearnerWatch watch(rejoin_after, start);
   const auto look = [&] {
     watch.See(run.started() && transport.LinkUp(), Clock::now());
     return watch.Overdue(Clock::now());

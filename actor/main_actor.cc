@@ -50,7 +50,8 @@ int main(int argc, char** argv) {
   app.add_option("--rejoin-after", options.rejoin_after_s,
                  "Seconds without a learner (no weights yet, or unmatched, or its chunks "
                  "unacknowledged) after which the actor makes a new DDS participant, doubled "
-                 "each time none is met; 0: never")
+                 "each time none is met; 0: never (default: 10 with --security and --profile "
+                 "locus_tcp, else never)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--security", options.transport.security_dir,
                  "DDS Security directory (deploy/security/make-certs.sh); role actor");
