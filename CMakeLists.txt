@@ -32,6 +32,17 @@ option(LOCUS_MPI "Data-parallel learner ranks over MPI (libopenmpi-dev); off: on
        ON)
 option(LOCUS_ONEDNN "Run the float32 Conv2d and Linear kernels on oneDNN (libdnnl-dev); off: Eigen"
        ON)
+# The Python module (deploy/python: `import locus`, pybind11 and numpy). It links the static
+# libraries of the env and the policies into a shared object, so those are compiled with -fPIC
+# (deploy/python/CMakeLists.txt). The sanitizer preset leaves it out: an ASan-instrumented
+# extension needs the ASan runtime preloaded into the interpreter, which a test of what users
+# import should not need.
+if(LOCUS_SANITIZE OR LOCUS_FUZZ)
+  set(LOCUS_PYTHON_DEFAULT OFF)
+else()
+  set(LOCUS_PYTHON_DEFAULT ON)
+endif()
+option(LOCUS_PYTHON "Build the Python module (pybind11-dev, python3-numpy)" ${LOCUS_PYTHON_DEFAULT})
 
 # Warnings for our own targets only (generated code is compiled without them).
 set(LOCUS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
@@ -146,6 +157,9 @@ add_subdirectory(idl)
 add_subdirectory(env)
 add_subdirectory(actor)
 add_subdirectory(learner)
+if(LOCUS_PYTHON)
+  add_subdirectory(deploy/python)
+endif()
 
 # The layering rule (docs/ARCHITECTURE.md): dependencies run common <- env <- the acting side
 # (actor/) <- the learner, and idl/ (DDS) sits beside env/. Checked on every build: a source file

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
+#include <span>
 
 namespace locus {
 
@@ -23,7 +24,7 @@ constexpr uint64_t SplitMix64(uint64_t& state) {
 
 // A seed for the stream named by `ids` under `seed`, e.g. DeriveSeed(run_seed, {actor_id, env_id}).
 // Distinct id lists give statistically independent streams.
-constexpr uint64_t DeriveSeed(uint64_t seed, std::initializer_list<uint64_t> ids) {
+constexpr uint64_t DeriveSeed(uint64_t seed, std::span<const uint64_t> ids) {
   uint64_t state = seed;
   uint64_t out = SplitMix64(state);
   for (uint64_t id : ids) {
@@ -31,6 +32,9 @@ constexpr uint64_t DeriveSeed(uint64_t seed, std::initializer_list<uint64_t> ids
     out = SplitMix64(state);
   }
   return out;
+}
+constexpr uint64_t DeriveSeed(uint64_t seed, std::initializer_list<uint64_t> ids) {
+  return DeriveSeed(seed, std::span<const uint64_t>(ids.begin(), ids.size()));
 }
 
 class Rng {

@@ -8,7 +8,7 @@ if ! command -v clang-format >/dev/null 2>&1; then
   echo "check-format: clang-format is not installed (bash deploy/install-deps.sh installs it)" >&2
   exit 1
 fi
-mapfile -t files < <(find common env idl actor learner tests \( -name '*.h' -o -name '*.cc' \) \
+mapfile -t files < <(find common env idl actor learner tests deploy/python \( -name '*.h' -o -name '*.cc' \) \
                        -type f | sort)
 if [ "${1:-}" = "--fix" ]; then
   clang-format -i "${files[@]}"

@@ -34,6 +34,8 @@ PACKAGES=(
   libopenmpi-dev openmpi-bin
   # a one-node Slurm for the test of deploy/slurm/train.sbatch (started by the test, as root)
   slurm-wlm munge
+  # the Python module `import locus` (deploy/python): pybind11, the interpreter's headers, numpy
+  pybind11-dev python3-dev python3-numpy
 )
 PACKAGES+=("$@")
 

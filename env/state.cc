@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string>
+
+#include <fmt/format.h>
 
 #include "common/check.h"
 #include "env/grid.h"
@@ -244,6 +247,22 @@ void State::LegalActionMask(int agent, std::span<uint8_t> out) const {
   const uint8_t flags = game_->config().flag_actions() ? 1 : 0;
   out[kActionFlagNoTarget] = flags;
   out[kActionFlagUnreachable] = flags;
+}
+
+Status State::CheckActions(std::span<const int> actions) const {
+  if (done()) return FailedPrecondition("the episode has ended: reset it before the next step");
+  if (actions.size() != static_cast<size_t>(num_agents()))
+    return InvalidArgument(
+        fmt::format("{} actions given, one per agent expected ({})", actions.size(), num_agents()));
+  for (int a = 0; a < num_agents(); ++a) {
+    if (IsLegal(a, actions[a])) continue;
+    std::string legal;
+    for (int i = 0; i < kNumActions; ++i)
+      if (IsLegal(a, i)) legal += fmt::format("{}{}", legal.empty() ? "" : " ", i);
+    return InvalidArgument(
+        fmt::format("agent {}: action {} is not legal here (legal: {})", a, actions[a], legal));
+  }
+  return Status::Ok();
 }
 
 void State::ApplyActions(std::span<const int> actions) {

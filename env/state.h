@@ -48,6 +48,10 @@ class State {
   // Applies one joint action. Preconditions (checked, abort on violation): !done(),
   // actions.size() == N, every action legal for its agent.
   void ApplyActions(std::span<const int> actions);
+  // The preconditions of ApplyActions as a Status, for callers whose actions come from outside
+  // (the Python module): InvalidArgument naming the agent, its action and the legal ones
+  // ("agent 2: action 4 is not legal here (legal: 0 1 2 8 9 10)"), or that the episode is over.
+  Status CheckActions(std::span<const int> actions) const;
 
   // The 9 reduced channels of `agent` (Channel order), n x n each: out.size() == 9 n n.
   void ObservationTensor(int agent, std::span<float> out) const;

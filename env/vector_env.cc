@@ -113,6 +113,18 @@ void VectorEnv::Step(std::span<const int> actions, const ParallelFor& parallel_f
     if (resets_[e]) finished_.push_back(finished_by_env_[e]);
 }
 
+Status VectorEnv::CheckActions(std::span<const int> actions) const {
+  if (actions.size() != static_cast<size_t>(rows()))
+    return InvalidArgument(fmt::format("{} actions given, {} expected ({} envs x {} agents)",
+                                       actions.size(), rows(), num_envs(), num_agents()));
+  const size_t n = static_cast<size_t>(num_agents());
+  for (int e = 0; e < num_envs(); ++e) {
+    Status s = envs_[e].CheckActions(actions.subspan(e * n, n));
+    if (!s.ok()) return InvalidArgument(fmt::format("env {}: {}", e, s.message()));
+  }
+  return Status::Ok();
+}
+
 std::vector<EnvSnapshot> VectorEnv::Snapshot() const {
   std::vector<EnvSnapshot> out(num_envs());
   for (int e = 0; e < num_envs(); ++e) {

@@ -62,6 +62,12 @@ class VectorEnv {
   // `parallel_for` the envs are stepped over its ranges: each env touches only its own state and
   // rows, so the outcome is the same bits however they are split.
   void Step(std::span<const int> actions, const ParallelFor& parallel_for = nullptr);
+  // Step's preconditions as a Status, for actions that come from outside (the Python module):
+  // InvalidArgument naming the count, or the env, agent and action that is not legal under
+  // mask() ("env 3: agent 1: action 4 is not legal here (legal: 0 1 2 8 9 10)").
+  Status CheckActions(std::span<const int> actions) const;
+  // The seed of the episode env e plays now (State::Reset replays it).
+  uint64_t episode_seed(int e) const { return episode_seeds_[e]; }
 
   std::span<const float> actor_obs() const { return actor_obs_; }    // rows x 9 n n
   std::span<const float> critic_obs() const { return critic_obs_; }  // rows x 11 n n

@@ -127,6 +127,18 @@ if(LOCUS_MPI)
     "ASAN_OPTIONS=detect_leaks=0;OMPI_MCA_rmaps_base_oversubscribe=1")
 endif()
 
+# The Python module from /usr/bin/python3 (deploy/python/tests/test_locus.py, numpy only), in the
+# build tree and installed; only where the module is built (not the sanitizer preset).
+if(LOCUS_PYTHON)
+  locus_test(python_test python)
+  target_link_libraries(python_test PRIVATE locus_common)
+  add_dependencies(python_test locus_python locus-eval locus-learner locus-actor locus-agent
+                   locus-report)
+  target_compile_definitions(python_test PRIVATE LOCUS_EVAL_BIN="$<TARGET_FILE:locus-eval>"
+                                                 LOCUS_BINARY_DIR="${PROJECT_BINARY_DIR}"
+                                                 LOCUS_CMAKE="${CMAKE_COMMAND}")
+endif()
+
 if(LOCUS_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()

@@ -178,6 +178,9 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   env_cmd->add_option("--seconds", seconds, "Minimum measuring time per case")
       ->check(CLI::Range(0.1, 600.0));
+  std::vector<int> env_num_envs = {16};
+  env_cmd->add_option("--num-envs", env_num_envs, "VectorEnv sizes to measure (first: vector_env)")
+      ->check(CLI::Range(1, 65536));
   env_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* nn_cmd = app.add_subcommand("nn", "actor/critic inference and PPO update speed");
   double nn_seconds = 2.0;
@@ -347,7 +350,13 @@ int main(int argc, char** argv) {
               {"window", (*game)->window()},
               {"observations", "actor 9 n n + critic 11 n n + mask, every agent, every step"},
               {"state", BenchState(*game, seconds)},
-              {"vector_env", BenchVectorEnv(*game, 16, seconds)}};
+              {"vector_env", BenchVectorEnv(*game, env_num_envs.front(), seconds)}};
+  if (env_num_envs.size() > 1) {
+    json all = json::array({out["vector_env"]});
+    for (size_t i = 1; i < env_num_envs.size(); ++i)
+      all.push_back(BenchVectorEnv(*game, env_num_envs[i], seconds));
+    out["vector_envs"] = all;
+  }
   std::cout << out.dump(2) << std::endl;
   return 0;
 }

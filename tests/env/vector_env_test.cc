@@ -432,3 +432,44 @@ TEST(CurriculumGameTest, AStageKeepsTheFullProblemsReadingsAndPlaysItsOwnArea) {
 
 }  // namespace
 }  // namespace locus::env
+
+namespace locus::env {
+namespace {
+
+// CheckActions, what the Python module checks actions from outside with: the count, then the
+// first env and agent whose action is not legal, with the legal ones; legal actions pass.
+TEST(VectorEnvTest, CheckActionsNamesTheEnvAgentAndLegalActions) {
+  auto game = Game::Create(VectorConfig()).value();
+  VectorEnv envs(game, 3, 5, 0);
+  envs.Reset();
+  const int n = envs.num_agents();
+  std::vector<int> actions(envs.rows(), kActionIdle);
+  EXPECT_TRUE(envs.CheckActions(actions).ok());
+  EXPECT_THAT(envs.CheckActions(std::span<const int>(actions).first(2)).message(),
+              ::testing::HasSubstr("2 actions given"));
+  actions[n + 1] = 11;
+  const Status bad = envs.CheckActions(actions);
+  EXPECT_EQ(bad.code(), StatusCode::kInvalidArgument);
+  std::string legal;
+  for (int i = 0; i < kNumActions; ++i)
+    if (envs.env(1).IsLegal(1, i)) legal += (legal.empty() ? "" : " ") + std::to_string(i);
+  EXPECT_EQ(bad.message(), "env 1: agent 1: action 11 is not legal here (legal: " + legal + ")");
+  actions[n + 1] = kActionIdle;
+  actions[2 * n] = -1;
+  EXPECT_THAT(envs.CheckActions(actions).message(),
+              ::testing::StartsWith("env 2: agent 0: action -1 is not legal"));
+}
+
+TEST(StateTest, CheckActionsRefusesAStepAfterTheEnd) {
+  auto game = Game::Create(VectorConfig()).value();
+  State state(game);
+  state.Reset(3);
+  std::vector<int> flags(state.num_agents(), kActionFlagNoTarget);
+  ASSERT_TRUE(state.CheckActions(flags).ok());
+  state.ApplyActions(flags);
+  ASSERT_TRUE(state.done());
+  EXPECT_EQ(state.CheckActions(flags).code(), StatusCode::kFailedPrecondition);
+}
+
+}  // namespace
+}  // namespace locus::env
