@@ -219,7 +219,7 @@ endif()
 # binary finds PREFIX/share/locus/dds/locus_profiles.xml without the source tree), the configs,
 # the set-up-free scripts and the trained models.
 include(GNUInstallDirs)
-install(TARGETS locus-learner locus-actor locus-agent locus-eval locus-report
+install(TARGETS locus-learner locus-actor locus-agent locus-eval locus-report locus-monitor
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES deploy/dds/locus_profiles.xml DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/dds)
 install(DIRECTORY deploy/configs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/locus/configs
@@ -241,8 +241,13 @@ set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
 # The Debian 12 runtime packages of the build dependencies.
 set(CPACK_DEBIAN_PACKAGE_DEPENDS
     "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libcairo2, libgif7, libstdc++6, libc6")
-# locus-report draws its figures with gnuplot; everything else runs without it.
+# locus-report draws its figures with gnuplot, and the Python module (`import locus`, built for
+# the build machine's python3 minor version) needs numpy; everything else runs without them.
 set(CPACK_DEBIAN_PACKAGE_RECOMMENDS "gnuplot-nox")
+if(LOCUS_PYTHON)
+  set(CPACK_DEBIAN_PACKAGE_RECOMMENDS
+      "gnuplot-nox, python3 (>= ${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}), python3 (<< ${Python_VERSION_MAJOR}.${LOCUS_PYTHON_NEXT_MINOR}), python3-numpy")
+endif()
 # The package states the instruction set it was built for (LOCUS_ARCH) in its file name and
 # description; deploy/package.sh builds one for a stated x86-64 level. A package of a native
 # build runs only on CPUs like the build machine's: cpack warns (deploy/cpack_options.cmake).

@@ -21,6 +21,7 @@
 #include "actor/rollout.h"
 #include "actor/weights.h"
 #include "common/config.h"
+#include "common/file_util.h"
 #include "common/nn/model_bundle.h"
 #include "common/nn/model_io.h"
 #include "common/nn/threads.h"
@@ -78,10 +79,8 @@ StatusOr<Policy> ParseWeights(const idl::Weights& w) {
 }
 
 uint32_t DefaultActorId() {
-  char host[256] = {};
-  ::gethostname(host, sizeof(host) - 1);
   uint64_t h = 1469598103934665603ull;
-  for (const char* c = host; *c; ++c) h = (h ^ static_cast<uint8_t>(*c)) * 1099511628211ull;
+  for (const char c : HostName()) h = (h ^ static_cast<uint8_t>(c)) * 1099511628211ull;
   h = DeriveSeed(h, {static_cast<uint64_t>(::getpid())});
   return static_cast<uint32_t>(h % 1000000000u) + 1000u;  // ids below 1000 are for --spawn-actors
 }
@@ -223,7 +222,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
   const auto start = Clock::now();
   spdlog::info("actor {} (pid {}): waiting for weights on DDS domain {} ({})", id, ::getpid(),
                options.transport.domain, options.transport.participant_profile);
-  HeartbeatThread heartbeat(id, [&](idl::ActorHeartbeat& hb) { transport.WriteHeartbeat(hb); });
+  HeartbeatThread heartbeat(id, [&](idl::v2::ActorHeartbeat& hb) { transport.WriteHeartbeat(hb); });
 
   FollowedRun run(id, incarnation, options, start);
   idl::TrajectoryChunk chunk;

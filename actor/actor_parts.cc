@@ -7,12 +7,13 @@
 
 #include <spdlog/spdlog.h>
 
+#include "common/file_util.h"
 #include "idl/topics.h"
 
 namespace locus::actor {
 
 HeartbeatThread::HeartbeatThread(uint32_t actor_id, WriteFn write, double period_s)
-    : actor_id_(actor_id), write_(std::move(write)), period_s_(period_s) {
+    : actor_id_(actor_id), write_(std::move(write)), host_(HostName()), period_s_(period_s) {
   thread_ = std::thread([this] { Loop(); });
 }
 
@@ -44,9 +45,9 @@ void HeartbeatThread::SetProgress(int64_t env_steps, int64_t chunks_sent, double
 void HeartbeatThread::Loop() {
   std::unique_lock lock(mu_);
   while (!done_) {
-    idl::ActorHeartbeat hb;
+    idl::v2::ActorHeartbeat hb;
     hb.actor_id(actor_id_);
-    hb.schema_version(idl::kSchemaVersion);
+    hb.schema_version(idl::kStatusSchemaVersion);
     hb.run_id(run_id_);
     hb.policy_version(policy_version_);
     hb.env_steps(static_cast<uint64_t>(env_steps_));
@@ -54,6 +55,7 @@ void HeartbeatThread::Loop() {
     hb.chunks_sent(static_cast<uint64_t>(chunks_sent_));
     hb.envs(static_cast<uint32_t>(envs_));
     hb.pid(::getpid());
+    hb.host(host_);
     // The write may block on DDS; the actor's updates must not wait for it.
     lock.unlock();
     write_(hb);

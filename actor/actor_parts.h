@@ -24,7 +24,7 @@ namespace locus::actor {
 // the thread and joins it without waiting out the period.
 class HeartbeatThread {
  public:
-  using WriteFn = std::function<void(idl::ActorHeartbeat&)>;
+  using WriteFn = std::function<void(idl::v2::ActorHeartbeat&)>;
 
   // The period holds until a run's config sets another (SetPolicy); until then the heartbeats
   // name no run and policy version -1.
@@ -44,6 +44,7 @@ class HeartbeatThread {
 
   const uint32_t actor_id_;
   const WriteFn write_;
+  const std::string host_;
   std::mutex mu_;
   std::condition_variable cv_;
   bool done_ = false;

@@ -21,8 +21,8 @@ Status ActorTransport::Join(const dds::TransportOptions& options) {
   auto w = part.ReaderOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsReaderProfile);
   auto c = part.WriterOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic,
                                                          dds::kTrajectoryWriterProfile);
-  auto h = part.WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
-                                                        dds::kHeartbeatWriterProfile);
+  auto h = part.WriterOn<idl::v2::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                            dds::kHeartbeatWriterProfile);
   if (!w.ok()) return w.status();
   if (!c.ok()) return c.status();
   if (!h.ok()) return h.status();
@@ -76,7 +76,7 @@ bool ActorTransport::WriteChunk(idl::TrajectoryChunk& chunk,
   return !write_failed_;
 }
 
-void ActorTransport::WriteHeartbeat(idl::ActorHeartbeat& heartbeat) {
+void ActorTransport::WriteHeartbeat(idl::v2::ActorHeartbeat& heartbeat) {
   std::lock_guard<std::mutex> lock(mu_);
   if (heartbeats_ != nullptr) heartbeats_->write(&heartbeat);
 }

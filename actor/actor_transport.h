@@ -25,7 +25,7 @@ class ActorTransport {
   // when no learner is there or the write timed out (the learner fell behind).
   bool WriteChunk(idl::TrajectoryChunk& chunk, std::chrono::duration<double> match_timeout);
   // Safe to call from another thread (the heartbeat's) than the rest.
-  void WriteHeartbeat(idl::ActorHeartbeat& heartbeat);
+  void WriteHeartbeat(idl::v2::ActorHeartbeat& heartbeat);
   // Without --run: joins the domain's only run once it is known (dds::Participant).
   StatusOr<bool> TryJoinTheOnlyRun() { return participant_->TryJoinTheOnlyRun(); }
   const std::string& run() const { return participant_->options().run; }

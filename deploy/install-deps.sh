@@ -36,6 +36,8 @@ PACKAGES=(
   slurm-wlm munge
   # the Python module `import locus` (deploy/python): pybind11, the interpreter's headers, numpy
   pybind11-dev python3-dev python3-numpy
+  # locus-monitor: its HTTP server, the charts of its page, and the browser its test loads it in
+  libcpp-httplib-dev libjs-chart.js chromium
 )
 PACKAGES+=("$@")
 

@@ -353,6 +353,15 @@ Status Participant::JoinRun(const std::string& name) {
   return Status::Ok();
 }
 
+Status Participant::WatchAllRuns() {
+  fdds::SubscriberQos sub = run_subscriber_->get_qos();
+  sub.partition().clear();
+  sub.partition().push_back("*");
+  if (run_subscriber_->set_qos(sub) != ReturnCode_t::RETCODE_OK)
+    return Internal("cannot move the run topics' readers to every run's partition ('*')");
+  return Status::Ok();
+}
+
 StatusOr<bool> Participant::TryJoinTheOnlyRun() {
   if (joined()) return true;
   const std::set<std::string> runs = DiscoveredRuns();

@@ -42,6 +42,8 @@ inline constexpr const char* kHeartbeatWriterProfile = "locus_heartbeat_writer";
 inline constexpr const char* kHeartbeatReaderProfile = "locus_heartbeat_reader";
 inline constexpr const char* kStatusWriterProfile = "locus_status_writer";
 inline constexpr const char* kStatusReaderProfile = "locus_status_reader";
+// locus-monitor's status reader: as kStatusReaderProfile, deep enough for many runs' learners.
+inline constexpr const char* kMonitorStatusReaderProfile = "locus_monitor_status_reader";
 inline constexpr const char* kAgentWriterProfile =
     "locus_agent_writer";  // observations and actions
 inline constexpr const char* kAgentReaderProfile = "locus_agent_reader";
@@ -147,6 +149,9 @@ class Participant {
   std::set<std::string> DiscoveredRuns() const;
   // Puts the run topics' endpoints, made before or after, in the partition of run `name`.
   Status JoinRun(const std::string& name);
+  // Puts the run topics' readers in every run's partition (the wildcard "*"), for a monitor of
+  // the whole domain; the participant then joins no run.
+  Status WatchAllRuns();
   // For a participant made without a run (an actor or agent not told --run): true once it has
   // joined one. It decides once a run has been known for a second and discovery has settled:
   // every participant it has discovered has had its writers announced (so that a learner whose

@@ -6,8 +6,11 @@
 
 namespace locus::idl {
 
-// Carried in every sample; a reader rejects samples of another version.
+// Carried in every sample; a reader rejects samples of another version. The status topics'
+// types (locus/actor_status, locus/learner_status) are at schema 2, module locus::idl::v2 of
+// idl/locus.idl; the others at 1.
 inline constexpr uint32_t kSchemaVersion = 1;
+inline constexpr uint32_t kStatusSchemaVersion = 2;
 
 inline constexpr const char* kWeightsTopic = "locus/weights";
 inline constexpr const char* kTrajectoryTopic = "locus/trajectories";

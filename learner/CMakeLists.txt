@@ -76,3 +76,6 @@ if(LOCUS_MPI)
   target_link_libraries(locus-learner PRIVATE locus_mpi)
   set_source_files_properties(main_learner.cc PROPERTIES COMPILE_DEFINITIONS LOCUS_MPI=1)
 endif()
+
+# locus-monitor (learner/monitor/): the read-only DDS participant that serves a run's live page.
+add_subdirectory(monitor)

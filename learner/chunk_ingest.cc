@@ -28,11 +28,11 @@ void ChunkIngest::BeginCollect(int64_t version, Clock::time_point now) {
   // What was kept from the last update may have become too old (sync: any older version, the
   // chunks beyond the last update's rollout's worth).
   const int64_t allowed = dist_.mode() == config::ASYNC ? dist_.max_policy_lag() : 0;
-  const auto old = pending_.size();
   std::erase_if(pending_, [&](const idl::TrajectoryChunk& c) {
-    return version - c.policy_version() > allowed;
+    const bool too_old = version - c.policy_version() > allowed;
+    if (too_old) CountStale(c.actor_id());
+    return too_old;
   });
-  stale_ += static_cast<int64_t>(old - pending_.size());
   first_chunk_ = pending_.empty() ? Clock::time_point::max() : now;
 }
 
@@ -52,6 +52,11 @@ bool ChunkIngest::Delivered(uint32_t actor, int64_t version) const {
 void ChunkIngest::Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk,
                          const std::string& message) {
   const int64_t n = ++rejects_[static_cast<int>(reason)];
+  // Per actor only for actors already known: a flood of chunks that claim new ids grows nothing.
+  if (auto p = progress_.find(chunk.actor_id()); p != progress_.end()) {
+    ++p->second.rejected;
+    p->second.last_reject = fmt::format("{}: {}", ChunkRejectName(reason), message.substr(0, 200));
+  }
   if (n <= 5 || n % 100 == 0)
     log_->warn("rejected chunk from actor {} (seq {}, policy v{}): {}: {}{}", chunk.actor_id(),
                chunk.chunk_seq(), chunk.policy_version(), ChunkRejectName(reason), message,
@@ -87,6 +92,7 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now,
   live_[actor] = now;
   Progress& p = progress_[actor];
   p.advanced = now;  // a chunk is work done
+  p.heard = now;
   p.hung = false;
   p.delivered = std::max(p.delivered, chunk.policy_version());
   if (chunk.policy_version() > version_)
@@ -96,7 +102,7 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now,
   const int64_t lag = version_ - chunk.policy_version();
   const int64_t allowed = dist_.mode() == config::ASYNC ? dist_.max_policy_lag() : 0;
   if (lag > allowed) {
-    ++stale_;
+    CountStale(actor);
     return;
   }
   // Bounded memory, whatever the writers send: at most a rollout's worth per version an update
@@ -105,7 +111,7 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now,
   int64_t held = 0;
   for (const idl::TrajectoryChunk& c : pending_) held += ChunkEnvSteps(c, expect_.agents);
   if (held >= (allowed + 1) * env_steps_per_update_) {
-    ++stale_;
+    CountStale(actor);
     if (++excess_ <= 5 || excess_ % 100 == 0)
       log_->warn(
           "actor {}: chunk {} dropped as stale: {} env steps already wait for the update, the "
@@ -116,8 +122,8 @@ void ChunkIngest::Accept(idl::TrajectoryChunk chunk, Clock::time_point now,
   pending_.push_back(std::move(chunk));
 }
 
-void ChunkIngest::Heartbeat(const idl::ActorHeartbeat& hb, Clock::time_point now) {
-  if (hb.schema_version() != idl::kSchemaVersion) return;
+void ChunkIngest::Heartbeat(const idl::v2::ActorHeartbeat& hb, Clock::time_point now) {
+  if (hb.schema_version() != idl::kStatusSchemaVersion) return;
   // An actor that follows another learner's run (one sharing the domain) is not ours: counting
   // it would make every sync update wait for its chunks until the patience runs out. An actor
   // without weights yet (empty run id) is live once it reports this run (its first heartbeat
@@ -140,6 +146,11 @@ void ChunkIngest::Heartbeat(const idl::ActorHeartbeat& hb, Clock::time_point now
   p.env_steps = hb.env_steps();
   p.holds = hb.policy_version();
   p.envs = hb.envs();
+  p.host = hb.host().substr(0, 255);
+  p.pid = hb.pid();
+  p.chunks_sent = hb.chunks_sent();
+  p.env_steps_per_s = hb.env_steps_per_s();
+  p.heard = now;
   if (p.hung) return;  // beats, but does no work: not live until its env steps advance
   const bool is_new = !live_.count(hb.actor_id());
   live_[hb.actor_id()] = now;
@@ -273,6 +284,37 @@ std::string ChunkIngest::Summary() const {
                      used.empty() ? " none" : used, stale_, lost_,
                      duplicates_ > 0 ? fmt::format(" duplicates {};", duplicates_) : "",
                      rejects.empty() ? " none" : rejects);
+}
+
+void ChunkIngest::CountStale(uint32_t actor) {
+  ++stale_;
+  if (auto p = progress_.find(actor); p != progress_.end()) ++p->second.stale;
+}
+
+std::vector<idl::v2::ActorReport> ChunkIngest::ActorReports(Clock::time_point now) const {
+  std::vector<idl::v2::ActorReport> out;
+  for (const auto& [id, p] : progress_) {
+    if (out.size() >= kMaxActorReports) break;
+    idl::v2::ActorReport r;
+    r.actor_id(id);
+    r.host(p.host);
+    r.pid(p.pid);
+    r.envs(p.envs);
+    r.live(live_.count(id) > 0);
+    r.hung(p.hung);
+    r.policy_version(p.holds);
+    r.env_steps(p.env_steps);
+    r.env_steps_per_s(p.env_steps_per_s);
+    r.chunks_sent(p.chunks_sent);
+    const auto used = used_per_actor_.find(id);
+    r.chunks_used(static_cast<uint64_t>(used == used_per_actor_.end() ? 0 : used->second));
+    r.chunks_stale(static_cast<uint64_t>(p.stale));
+    r.chunks_rejected(static_cast<uint64_t>(p.rejected));
+    r.last_reject(p.last_reject);
+    r.heard_s_ago(p.heard == Clock::time_point() ? -1.0 : Seconds(now - p.heard));
+    out.push_back(std::move(r));
+  }
+  return out;
 }
 
 }  // namespace locus::learner

@@ -63,7 +63,7 @@ class ChunkIngest {
   // One heartbeat: an actor of this run is live as of `now` (unless hung and still not
   // advancing); one without weights yet (empty run id) is not live yet; one of another run is
   // ignored and leaves the live set.
-  void Heartbeat(const idl::ActorHeartbeat& heartbeat, Clock::time_point now);
+  void Heartbeat(const idl::v2::ActorHeartbeat& heartbeat, Clock::time_point now);
   // The actor's process is gone (the spawner saw it die).
   void ActorDied(uint32_t actor);
   // Drops the actors not heard of for dist.actor_timeout_s, and the hung ones: those that hold
@@ -92,6 +92,12 @@ class ChunkIngest {
   int64_t rejected(ChunkReject reason) const { return rejects_[static_cast<int>(reason)]; }
   // Chunks used per actor, stale, lost and rejects by reason, for the end of the run.
   std::string Summary() const;
+  // Every actor of this run heard of (by a heartbeat of this run or an accepted chunk), by id:
+  // its host, pid, envs, whether it is live or hung, the version and env steps of its last
+  // heartbeat, its chunks sent, used, stale and rejected (with the newest reason), and how long
+  // ago it was last heard of at `now`. At most kMaxActorReports, the lowest ids.
+  static constexpr size_t kMaxActorReports = 1024;
+  std::vector<idl::v2::ActorReport> ActorReports(Clock::time_point now) const;
 
  private:
   void Reject(ChunkReject reason, const idl::TrajectoryChunk& chunk, const std::string& message);
@@ -112,7 +118,17 @@ class ChunkIngest {
     int64_t holds = -1, delivered = -1;
     uint32_t envs = 0;
     bool hung = false;
+    // For the status's actor reports.
+    std::string host;
+    int64_t pid = 0;
+    uint64_t chunks_sent = 0;
+    double env_steps_per_s = 0.0;
+    int64_t stale = 0, rejected = 0;
+    std::string last_reject;
+    Clock::time_point heard;
   };
+  // Counts a stale chunk of `actor` (in stale_ and, for a known actor, its own count).
+  void CountStale(uint32_t actor);
   // Logs, when the live actors' environments change, how their chunks per version compare with
   // a rollout's worth (more: the rest goes stale in sync mode; fewer: updates are smaller).
   void CheckFit();

@@ -3,11 +3,13 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <filesystem>
 
 #include <spdlog/spdlog.h>
 
 #include "common/config.h"
+#include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "env/game.h"
 #include "idl/topics.h"
@@ -47,6 +49,7 @@ Status DistributedSource::Attach(spdlog::logger* log, const std::string& run_id,
                                  const config::LocusConfig& config) {
   log_ = log;
   run_id_ = run_id;
+  host_ = HostName();
   config_ = config;
   auto game = env::Game::Create(config.env());
   if (!game.ok()) return game.status();
@@ -139,9 +142,9 @@ void DistributedSource::PollActors() {
         log_->info("actor {} started (pid {})", e.actor_id, e.new_pid);
       }
     }
-  std::vector<idl::ActorHeartbeat> beats;
+  std::vector<idl::v2::ActorHeartbeat> beats;
   transport_->TakeHeartbeats(&beats);
-  for (const idl::ActorHeartbeat& hb : beats) ingest_.Heartbeat(hb, now);
+  for (const idl::v2::ActorHeartbeat& hb : beats) ingest_.Heartbeat(hb, now);
   ingest_.ExpireActors(now);
 }
 
@@ -192,19 +195,41 @@ Status DistributedSource::Publish(const model::ModelFile& weights) {
 }
 
 void DistributedSource::Report(const LearnerProgress& p) {
-  idl::LearnerStatus st;
-  st.schema_version(idl::kSchemaVersion);
+  idl::v2::LearnerStatus st;
+  st.schema_version(idl::kStatusSchemaVersion);
   st.run_id(run_id_);
+  st.run(options_.transport.run);
+  st.host(host_);
+  st.pid(::getpid());
+  st.state(p.state);
   st.update(p.update);
   st.policy_version(p.policy_version);
   st.env_steps(static_cast<uint64_t>(p.env_steps));
+  st.total_env_steps(static_cast<uint64_t>(p.total_env_steps));
   st.env_steps_per_s(p.env_steps_per_s);
+  st.eta_s(p.eta_s);
+  st.wall_s(p.wall_s);
+  st.sent_unix_ms(std::chrono::duration_cast<std::chrono::milliseconds>(
+                      std::chrono::system_clock::now().time_since_epoch())
+                      .count());
   st.policy_loss(p.policy_loss);
   st.value_loss(p.value_loss);
   st.entropy(p.entropy);
   st.approx_kl(p.approx_kl);
+  st.clip_fraction(p.clip_fraction);
+  st.train_return(p.train_return);
+  st.train_length(p.train_length);
+  st.train_success(p.train_success);
+  st.eval_env_steps(p.eval_env_steps);
   st.eval_success(p.eval_success);
   st.eval_return(p.eval_return);
+  st.eval_success_by_scenario().assign(p.eval_success_by_scenario.begin(),
+                                       p.eval_success_by_scenario.end());
+  st.eval_length_by_scenario().assign(p.eval_length_by_scenario.begin(),
+                                      p.eval_length_by_scenario.end());
+  st.eval_return_by_scenario().assign(p.eval_return_by_scenario.begin(),
+                                      p.eval_return_by_scenario.end());
+  st.actors(ingest_.ActorReports(Clock::now()));
   st.live_actors(static_cast<uint32_t>(ingest_.live_actors()));
   st.chunks_used(static_cast<uint64_t>(ingest_.used()));
   st.chunks_stale(static_cast<uint64_t>(ingest_.stale()));

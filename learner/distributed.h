@@ -59,6 +59,7 @@ class DistributedSource : public ExperienceSource {
   std::unique_ptr<ActorSpawner> spawner_;
   spdlog::logger* log_ = nullptr;
   std::string run_id_;
+  std::string host_;  // this learner's, in its status
   int64_t published_ = -1;
   ChunkIngest ingest_;  // every chunk and heartbeat decision: the live set, pending, rejects
 };

@@ -98,8 +98,8 @@ StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(
   t->participant_ = std::move(p).value();
   dds::Participant& part = *t->participant_;
   auto w = part.WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
-  auto s = part.WriterOn<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic,
-                                                       dds::kStatusWriterProfile);
+  auto s = part.WriterOn<idl::v2::LearnerStatusPubSubType>(idl::kLearnerStatusTopic,
+                                                           dds::kStatusWriterProfile);
   if (!w.ok()) return w.status();
   if (!s.ok()) return s.status();
   t->weights_ = *w;
@@ -107,8 +107,8 @@ StatusOr<std::unique_ptr<LearnerTransport>> LearnerTransport::Create(
   if (!experience) return t;
   auto c = part.ReaderOn<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic,
                                                          dds::kTrajectoryReaderProfile);
-  auto h = part.ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
-                                                        dds::kHeartbeatReaderProfile);
+  auto h = part.ReaderOn<idl::v2::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                            dds::kHeartbeatReaderProfile);
   if (!c.ok()) return c.status();
   if (!h.ok()) return h.status();
   t->chunks_ = *c;
@@ -148,17 +148,17 @@ void LearnerTransport::TakeChunks(std::chrono::milliseconds wait,
   }
 }
 
-void LearnerTransport::TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out) {
+void LearnerTransport::TakeHeartbeats(std::vector<idl::v2::ActorHeartbeat>* out) {
   LOCUS_CHECK_MSG(heartbeats_ != nullptr,
                   "TakeHeartbeats on a transport without experience readers");
   SampleInfo info;
-  idl::ActorHeartbeat hb;
+  idl::v2::ActorHeartbeat hb;
   while (heartbeats_->take_next_sample(&hb, &info) == ReturnCode_t::RETCODE_OK)
     if (info.valid_data) out->push_back(hb);
 }
 
-void LearnerTransport::PublishStatus(const idl::LearnerStatus& status) {
-  idl::LearnerStatus copy = status;
+void LearnerTransport::PublishStatus(const idl::v2::LearnerStatus& status) {
+  idl::v2::LearnerStatus copy = status;
   status_->write(&copy);
 }
 

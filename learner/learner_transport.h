@@ -39,8 +39,8 @@ class LearnerTransport {
   // experience readers.
   void TakeChunks(std::chrono::milliseconds wait, std::vector<idl::TrajectoryChunk>* out,
                   std::vector<std::string>* writers = nullptr);
-  void TakeHeartbeats(std::vector<idl::ActorHeartbeat>* out);
-  void PublishStatus(const idl::LearnerStatus& status);
+  void TakeHeartbeats(std::vector<idl::v2::ActorHeartbeat>* out);
+  void PublishStatus(const idl::v2::LearnerStatus& status);
 
   // dds::Participant::shm_discovery_port of this process's participant (0 without SHM).
   int shm_discovery_port() const;

@@ -111,9 +111,7 @@ StatusOr<RunLock> RunLock::Acquire(const fs::path& dir) {
         "directory",
         dir.string(), who.empty() ? std::string("holder unknown") : who, path.string()));
   }
-  char host[256] = {};
-  ::gethostname(host, sizeof(host) - 1);
-  const std::string who = fmt::format("pid {} on host {}\n", ::getpid(), host);
+  const std::string who = fmt::format("pid {} on host {}\n", ::getpid(), HostName());
   if (::ftruncate(lock.fd_, 0) != 0 ||
       ::pwrite(lock.fd_, who.data(), who.size(), 0) != static_cast<ssize_t>(who.size()))
     return FailedPrecondition(

@@ -464,6 +464,13 @@ std::string Trainer::Evaluate() {
   run_.AppendEval(EvalRow(s_.update_, s_.env_steps_, e).row());
   progress_.eval_success = e.overall.success_rate();
   progress_.eval_return = e.overall.mean_return();
+  progress_.eval_env_steps = s_.env_steps_;
+  for (int k = 0; k < env::kNumScenarios; ++k) {
+    const ScenarioSummary& sc = e.per_scenario[k];
+    progress_.eval_success_by_scenario[k] = sc.episodes ? sc.success_rate() : -1.0;
+    progress_.eval_length_by_scenario[k] = sc.episodes ? sc.mean_length() : -1.0;
+    progress_.eval_return_by_scenario[k] = sc.episodes ? sc.mean_return() : -1.0;
+  }
   return EvalLogLine(s_.env_steps_, e, Since(start));
 }
 
@@ -543,6 +550,13 @@ void Trainer::Report(const UpdateRecord& r) {
   progress_.value_loss = r.ppo.value_loss;
   progress_.entropy = r.ppo.entropy;
   progress_.approx_kl = r.ppo.approx_kl;
+  progress_.clip_fraction = r.ppo.clip_fraction;
+  progress_.total_env_steps = total_;
+  progress_.eta_s = r.eta_s;
+  progress_.wall_s = r.seconds;
+  progress_.train_return = r.episodes.mean_return();
+  progress_.train_length = r.episodes.mean_length();
+  progress_.train_success = r.episodes.episodes ? r.episodes.success_rate() : -1.0;
   options_.source->Report(progress_);
 }
 
@@ -595,7 +609,13 @@ TrainResult Trainer::Finish(bool interrupted) {
     log_.info("policy {} is the mean of the actor's weights over the last {} updates",
               result.policy_path, n);
   if (time_.updates > 0) log_.info("{}", TimeLine());
-  if (options_.source) log_.info("{}", options_.source->Summary());
+  if (options_.source) {
+    // The run's last status: monitors see it end (the sample stays for late joiners).
+    progress_.state = !interrupted && s_.env_steps_ >= total_ ? "finished" : "stopped";
+    progress_.eta_s = 0;
+    options_.source->Report(progress_);
+    log_.info("{}", options_.source->Summary());
+  }
   return result;
 }
 

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cstdint>
 #include <memory>
@@ -42,9 +43,21 @@ struct CollectStats {
 
 // The learner's progress after an update (for the learner status topic).
 struct LearnerProgress {
-  int64_t update = 0, policy_version = 0, env_steps = 0;
+  int64_t update = 0, policy_version = 0, env_steps = 0, total_env_steps = 0;
   double env_steps_per_s = 0, policy_loss = 0, value_loss = 0, entropy = 0, approx_kl = 0;
-  double eval_success = -1, eval_return = 0;  // the latest evaluation (-1: none yet)
+  double clip_fraction = 0;
+  double eta_s = -1, wall_s = 0;  // time left at the recent rate (-1: not known), training time
+  // The training episodes that ended in the update's rollout (-1 success: none).
+  double train_return = 0, train_length = 0, train_success = -1;
+  // The latest evaluation (-1: none yet), overall and per scenario (-1: no episode of it).
+  double eval_success = -1, eval_return = 0;
+  int64_t eval_env_steps = -1;
+  std::array<double, env::kNumScenarios> eval_success_by_scenario{-1, -1, -1};
+  std::array<double, env::kNumScenarios> eval_length_by_scenario{-1, -1, -1};
+  std::array<double, env::kNumScenarios> eval_return_by_scenario{-1, -1, -1};
+  // "training" while updates come; "finished" (the run's env steps done) or "stopped" (by a
+  // signal or --stop-after-updates) in the last report.
+  std::string state = "training";
 };
 
 // The experience of the distributed mode (learner/distributed.h); serial mode has none and

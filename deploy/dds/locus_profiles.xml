@@ -201,6 +201,18 @@
       </qos>
     </data_reader>
 
+    <!-- locus-monitor's locus/learner_status reader: every run's newest status at once (one
+         writer per run, each TRANSIENT_LOCAL), so deeper than one sample. -->
+    <data_reader profile_name="locus_monitor_status_reader">
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind></reliability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
+      </qos>
+    </data_reader>
+
     <!-- locus/agent/observation and locus/agent/action: one decision at a time per agent,
          reliable, keyed by (team, agent); no instance limit (teams of any size). -->
     <data_writer profile_name="locus_agent_writer">

@@ -14,6 +14,12 @@ if(NOT pybind11_FOUND)
                       "apt-get install pybind11-dev python3-numpy` (or run deploy/install-deps.sh), "
                       "or configure with -DLOCUS_PYTHON=OFF")
 endif()
+# The package's python3 range (the extension is built for one minor version), in the top-level
+# CPack settings.
+math(EXPR LOCUS_PYTHON_NEXT_MINOR "${Python_VERSION_MINOR} + 1")
+set(LOCUS_PYTHON_NEXT_MINOR ${LOCUS_PYTHON_NEXT_MINOR} PARENT_SCOPE)
+set(Python_VERSION_MAJOR ${Python_VERSION_MAJOR} PARENT_SCOPE)
+set(Python_VERSION_MINOR ${Python_VERSION_MINOR} PARENT_SCOPE)
 message(STATUS "Python module for ${Python_EXECUTABLE} (${Python_VERSION}), pybind11 ${pybind11_VERSION}")
 
 # The static libraries the extension links, compiled position-independent (-fPIC rather than the

@@ -29,7 +29,7 @@ using namespace std::chrono_literals;
 class Heartbeats {
  public:
   HeartbeatThread::WriteFn Writer() {
-    return [this](idl::ActorHeartbeat& hb) {
+    return [this](idl::v2::ActorHeartbeat& hb) {
       {
         std::lock_guard lock(mu_);
         written_.push_back(hb);
@@ -40,9 +40,9 @@ class Heartbeats {
 
   // The first heartbeat that meets `pred`; fails the test after 30 s without one.
   template <typename Pred>
-  idl::ActorHeartbeat WaitFor(Pred pred) {
+  idl::v2::ActorHeartbeat WaitFor(Pred pred) {
     std::unique_lock lock(mu_);
-    idl::ActorHeartbeat found;
+    idl::v2::ActorHeartbeat found;
     const bool ok = cv_.wait_for(lock, 30s, [&] {
       for (const auto& hb : written_)
         if (pred(hb)) {
@@ -63,7 +63,7 @@ class Heartbeats {
  private:
   std::mutex mu_;
   std::condition_variable cv_;
-  std::vector<idl::ActorHeartbeat> written_;
+  std::vector<idl::v2::ActorHeartbeat> written_;
 };
 
 TEST(HeartbeatThreadTest, WritesOneAtOnceWithNoRunAndStopsWithoutWaitingOutThePeriod) {
@@ -71,9 +71,10 @@ TEST(HeartbeatThreadTest, WritesOneAtOnceWithNoRunAndStopsWithoutWaitingOutThePe
   {
     // An hour's period: the destructor must end the wait, or the test times out.
     HeartbeatThread thread(42, heartbeats.Writer(), 3600.0);
-    const idl::ActorHeartbeat hb = heartbeats.WaitFor([](const auto&) { return true; });
+    const idl::v2::ActorHeartbeat hb = heartbeats.WaitFor([](const auto&) { return true; });
     EXPECT_EQ(hb.actor_id(), 42u);
-    EXPECT_EQ(hb.schema_version(), idl::kSchemaVersion);
+    EXPECT_EQ(hb.schema_version(), idl::kStatusSchemaVersion);
+    EXPECT_FALSE(hb.host().empty());
     EXPECT_EQ(hb.run_id(), "");
     EXPECT_EQ(hb.policy_version(), -1);
     EXPECT_EQ(hb.env_steps(), 0u);
@@ -91,8 +92,8 @@ TEST(HeartbeatThreadTest, ReportsThePolicyAndProgressLastSet) {
   thread.SetPolicy("run-a", 5, 12, 0.001);
   thread.SetProgress(480, 3, 250.5);
   // Set after the policy: a heartbeat with this progress carries that policy too.
-  const idl::ActorHeartbeat hb =
-      heartbeats.WaitFor([](const idl::ActorHeartbeat& h) { return h.chunks_sent() == 3; });
+  const idl::v2::ActorHeartbeat hb =
+      heartbeats.WaitFor([](const idl::v2::ActorHeartbeat& h) { return h.chunks_sent() == 3; });
   EXPECT_EQ(hb.actor_id(), 7u);
   EXPECT_EQ(hb.run_id(), "run-a");
   EXPECT_EQ(hb.policy_version(), 5);

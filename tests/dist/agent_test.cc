@@ -349,7 +349,7 @@ TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
   // The server holds no reader of chunks or heartbeats: writers of both, made after its
   // weights arrived (so discovery with it is done), match nothing within 3 s.
   auto tt = (*p)->Topic<idl::TrajectoryChunkPubSubType>(idl::kTrajectoryTopic);
-  auto ht = (*p)->Topic<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic);
+  auto ht = (*p)->Topic<idl::v2::ActorHeartbeatPubSubType>(idl::kActorStatusTopic);
   auto chunks = (*p)->Writer(*tt, dds::kTrajectoryWriterProfile);
   auto beats = (*p)->Writer(*ht, dds::kHeartbeatWriterProfile);
   ASSERT_TRUE(chunks.ok() && beats.ok());

@@ -35,10 +35,10 @@ idl::TrajectoryChunk MakeIngestChunk(uint32_t actor, uint64_t seq, int64_t versi
   return c;
 }
 
-idl::ActorHeartbeat MakeHeartbeat(uint32_t actor, const std::string& run_id = "run-a") {
-  idl::ActorHeartbeat hb;
+idl::v2::ActorHeartbeat MakeHeartbeat(uint32_t actor, const std::string& run_id = "run-a") {
+  idl::v2::ActorHeartbeat hb;
   hb.actor_id(actor);
-  hb.schema_version(idl::kSchemaVersion);
+  hb.schema_version(idl::kStatusSchemaVersion);
   hb.run_id(run_id);
   hb.pid(100 + actor);
   hb.envs(2);
@@ -352,7 +352,7 @@ TEST_F(ChunkIngestTest, PendingChunksNeverExceedARolloutsWorthPerUsableVersion) 
 
 TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {
   ChunkIngest ingest = Make(config::SYNC, 0, 1, /*num_envs=*/4);
-  idl::ActorHeartbeat one = MakeHeartbeat(1), two = MakeHeartbeat(2);
+  idl::v2::ActorHeartbeat one = MakeHeartbeat(1), two = MakeHeartbeat(2);
   one.policy_version(0);
   two.policy_version(0);
   two.env_steps(500);
@@ -389,7 +389,7 @@ TEST_F(ChunkIngestTest, AHungActorIsNotWaitedForUntilItAdvancesAgain) {
 TEST_F(ChunkIngestTest, ActorsWhoseEnvsDoNotFitARolloutAreReported) {
   // A rollout's worth is 8 env steps: chunks of 4 steps per env, so 2 envs in all fit.
   ChunkIngest ingest = Make(config::SYNC);
-  idl::ActorHeartbeat hb = MakeHeartbeat(1);
+  idl::v2::ActorHeartbeat hb = MakeHeartbeat(1);
   hb.envs(1);
   ingest.Heartbeat(hb, t0_);  // 4 env steps per version
   EXPECT_EQ(locus::testing::CountOccurrences(
@@ -512,8 +512,11 @@ TEST_F(ChunkIngestTest, HeartbeatsOfAnotherRunAreIgnored) {
   EXPECT_EQ(ingest.live_actors(), 0);
   EXPECT_EQ(locus::testing::CountOccurrences(logged_.str(), "actor 2 left this run"), 1);
   // An unknown schema counts for nothing.
-  idl::ActorHeartbeat other_schema = MakeHeartbeat(3);
-  other_schema.schema_version(idl::kSchemaVersion + 1);
+  idl::v2::ActorHeartbeat other_schema = MakeHeartbeat(3);
+  other_schema.schema_version(idl::kStatusSchemaVersion + 1);
+  ingest.Heartbeat(other_schema, t0_);
+  EXPECT_EQ(ingest.live_actors(), 0);
+  other_schema.schema_version(1);  // the status topics' schema before v2
   ingest.Heartbeat(other_schema, t0_);
   EXPECT_EQ(ingest.live_actors(), 0);
 }

@@ -447,11 +447,11 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
           "rejected chunk from actor 502 (seq 0, policy v0): schema_version: schema_version 42"));
   ASSERT_TRUE(WaitFor([&] { return CsvRows(run / "train.csv") >= rows_before + 5; }, 60s));
   // The learner status topic reports them too.
-  auto status_topic = hostile_->Topic<idl::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
+  auto status_topic = hostile_->Topic<idl::v2::LearnerStatusPubSubType>(idl::kLearnerStatusTopic);
   ASSERT_TRUE(status_topic.ok());
   auto status_reader = hostile_->Reader(*status_topic, dds::kStatusReaderProfile);
   ASSERT_TRUE(status_reader.ok());
-  idl::LearnerStatus status;
+  idl::v2::LearnerStatus status;
   ASSERT_TRUE(WaitFor(
       [&] {
         eprosima::fastdds::dds::SampleInfo info;
@@ -464,6 +464,20 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
   EXPECT_EQ(status.run_id(), run_id);
   EXPECT_GT(status.update(), 0);
   EXPECT_EQ(status.live_actors(), 1u);
+  // Schema 2: what a monitor shows. The hostile writers' ids were never live actors of the
+  // run: they are counted in the run's rejects, not reported as actors.
+  EXPECT_EQ(status.schema_version(), idl::kStatusSchemaVersion);
+  EXPECT_EQ(status.state(), "training");
+  EXPECT_FALSE(status.run().empty());
+  EXPECT_FALSE(status.host().empty());
+  EXPECT_GT(status.total_env_steps(), 0u);
+  EXPECT_GT(status.sent_unix_ms(), 0);
+  EXPECT_EQ(status.eval_success_by_scenario().size(), 3u);
+  ASSERT_EQ(status.actors().size(), 1u);
+  EXPECT_TRUE(status.actors()[0].live());
+  EXPECT_GT(status.actors()[0].chunks_used(), 0u);
+  EXPECT_EQ(status.actors()[0].chunks_rejected(), 0u);
+  EXPECT_FALSE(status.actors()[0].host().empty());
   ASSERT_EQ(kill(c.pid, SIGINT), 0);
   EXPECT_EQ(Wait(c), 130) << Slurp(c.err);
   double rejected = 0;
@@ -570,13 +584,13 @@ TEST_F(DistTest, ActorsOfAnotherRunOnTheDomainDoNotCountAsLive) {
   auto participant = dds::Participant::Create(opt);
   ASSERT_TRUE(participant.ok()) << participant.status().ToString();
   auto writer = (*participant)
-                    ->WriterOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
-                                                              dds::kHeartbeatWriterProfile);
+                    ->WriterOn<idl::v2::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                                  dds::kHeartbeatWriterProfile);
   ASSERT_TRUE(writer.ok()) << writer.status().ToString();
   ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
-  idl::ActorHeartbeat hb;
+  idl::v2::ActorHeartbeat hb;
   hb.actor_id(900);
-  hb.schema_version(idl::kSchemaVersion);
+  hb.schema_version(idl::kStatusSchemaVersion);
   hb.run_id("another-learners-run");
   hb.policy_version(3);
   hb.envs(2);
@@ -621,8 +635,8 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
       (*participant)
           ->WriterOn<idl::WeightsPubSubType>(idl::kWeightsTopic, dds::kWeightsWriterProfile);
   auto beats = (*participant)
-                   ->ReaderOn<idl::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
-                                                             dds::kHeartbeatReaderProfile);
+                   ->ReaderOn<idl::v2::ActorHeartbeatPubSubType>(idl::kActorStatusTopic,
+                                                                 dds::kHeartbeatReaderProfile);
   ASSERT_TRUE(writer.ok() && beats.ok());
   ASSERT_TRUE(dds::WaitUntil([&] { return dds::MatchedReaders(*writer) > 0; }, 20s));
   auto weights = [&](int64_t version) {
@@ -643,7 +657,7 @@ TEST_F(DistTest, ActorsIgnoreInvalidWeightsAndKeepTheirPolicy) {
   auto version_is = [&](int64_t v) {
     return WaitFor(
         [&] {
-          idl::ActorHeartbeat hb;
+          idl::v2::ActorHeartbeat hb;
           eprosima::fastdds::dds::SampleInfo info;
           bool seen = false;
           while ((*beats)->take_next_sample(&hb, &info) == ReturnCode_t::RETCODE_OK)

@@ -86,15 +86,21 @@ TEST(IdlTest, TypesRoundTripThroughCdr) {
   w.policy_version(12);
   w.model().assign(300000, 0xAB);
   EXPECT_EQ(RoundTrip<WeightsPubSubType>(w), w);
-  ActorHeartbeat hb;
+  v2::ActorHeartbeat hb;
   hb.actor_id(5);
   hb.env_steps(1234);
   hb.env_steps_per_s(987.5);
-  EXPECT_EQ(RoundTrip<ActorHeartbeatPubSubType>(hb), hb);
-  LearnerStatus st;
+  hb.host("node-7");
+  EXPECT_EQ(RoundTrip<v2::ActorHeartbeatPubSubType>(hb), hb);
+  v2::LearnerStatus st;
   st.update(3);
   st.eval_success(0.75);
-  EXPECT_EQ(RoundTrip<LearnerStatusPubSubType>(st), st);
+  st.eval_success_by_scenario({0.5, 1.0, -1.0});
+  v2::ActorReport a;
+  a.actor_id(2);
+  a.last_reject("shape: actor_obs has 3 floats");
+  st.actors({a, a});
+  EXPECT_EQ(RoundTrip<v2::LearnerStatusPubSubType>(st), st);
   // The key is the actor id, so each actor is its own instance.
   EXPECT_TRUE(TrajectoryChunkPubSubType().m_isGetKeyDefined);
 }

@@ -129,7 +129,7 @@ TEST_F(CycloneTest, ACycloneControllerDrivesLocusAgentAndACycloneMonitorReadsThe
   // The monitor: locus/learner_status, as its writer offers it (RELIABLE, TRANSIENT_LOCAL), in
   // the run's partition (the run directory's name).
   const dds_entity_t status_topic =
-      cyclone.Topic(&locus_idl_LearnerStatus_desc, "locus/learner_status");
+      cyclone.Topic(&locus_idl_v2_LearnerStatus_desc, "locus/learner_status");
   ASSERT_GT(status_topic, 0) << dds_strretcode(status_topic);
   dds_qos_t* partition = dds_create_qos();
   dds_qset_partition1(partition, "run");
@@ -146,18 +146,22 @@ TEST_F(CycloneTest, ACycloneControllerDrivesLocusAgentAndACycloneMonitorReadsThe
   std::string run_id;
   int64_t update = 0;
   uint64_t env_steps = 0;
+  uint32_t actors = 0;
+  std::string host;
   ASSERT_TRUE(WaitFor(
       [&] {
         void* samples[1] = {nullptr};
         dds_sample_info_t info[1];
         const dds_return_t n = dds_take(status_reader, samples, info, 1, 1);
         if (n <= 0) return false;
-        const auto* s = static_cast<const locus_idl_LearnerStatus*>(samples[0]);
+        const auto* s = static_cast<const locus_idl_v2_LearnerStatus*>(samples[0]);
         if (info[0].valid_data) {
           schema = s->schema_version;
           run_id = s->run_id ? s->run_id : "";
           update = s->update;
           env_steps = s->env_steps;
+          actors = s->actors._length;
+          host = s->host ? s->host : "";
         }
         dds_return_loan(status_reader, samples, n);
         return update >= 1;
@@ -165,8 +169,10 @@ TEST_F(CycloneTest, ACycloneControllerDrivesLocusAgentAndACycloneMonitorReadsThe
       120s))
       << "no learner status reached the Cyclone monitor\n"
       << Logs();
-  EXPECT_EQ(schema, 1u);
+  EXPECT_EQ(schema, 2u);  // the status topics' schema (idl/topics.h kStatusSchemaVersion)
   EXPECT_GT(run_id.size(), 0u);
+  EXPECT_GT(host.size(), 0u);
+  EXPECT_EQ(actors, 1u);
   EXPECT_GE(env_steps, 48u);
 
   // The controller: an observation for agent (7, 3), and the action that answers it.
