@@ -72,6 +72,8 @@ find_package(nlohmann_json 3.11 REQUIRED)
 # Episode replays (learner/replay.h): cairo draws them and writes the PNG, giflib the GIF.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+# locus-monitor's HTTP server (and its test's client): Debian's cpp-httplib.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 find_package(GIF 5 REQUIRED)
 # Fast DDS 2.9 as packaged: imported targets `fastrtps` and `fastcdr` (no namespaced ones).
 find_package(fastcdr REQUIRED)
@@ -240,7 +242,7 @@ set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
     "Distributed actor-learner MADRL for radioactive source localization (Fast DDS)")
 # The Debian 12 runtime packages of the build dependencies.
 set(CPACK_DEBIAN_PACKAGE_DEPENDS
-    "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libcairo2, libgif7, libstdc++6, libc6")
+    "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libcairo2, libgif7, libcpp-httplib0.11, libstdc++6, libc6")
 # locus-report draws its figures with gnuplot, and the Python module (`import locus`, built for
 # the build machine's python3 minor version) needs numpy; everything else runs without them.
 set(CPACK_DEBIAN_PACKAGE_RECOMMENDS "gnuplot-nox")

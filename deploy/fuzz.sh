@@ -16,7 +16,7 @@ CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=Debug 
   -DLOCUS_SANITIZE=ON -DLOCUS_FUZZ=ON -DLOCUS_ARCH=x86-64 -DLOCUS_BUILD_TESTS=OFF -DLOCUS_PCH=OFF \
   -DLOCUS_MPI=OFF -DCMAKE_UNITY_BUILD=ON "-DCMAKE_CXX_FLAGS_DEBUG=-g1 -O1" -DCMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link \
   >/dev/null
-targets=(fuzz_config fuzz_model_file fuzz_chunk fuzz_agent)
+targets=(fuzz_config fuzz_model_file fuzz_chunk fuzz_agent fuzz_status)
 cmake --build build/fuzz -j "$(nproc)" --target "${targets[@]}"
 findings=build/fuzz/findings
 mkdir -p "$findings"

@@ -127,6 +127,14 @@ if(LOCUS_MPI)
     "ASAN_OPTIONS=detect_leaks=0;OMPI_MCA_rmaps_base_oversubscribe=1")
 endif()
 
+# locus-monitor: its page model and pages (no DDS), and the program itself beside a secured run,
+# loaded in headless Chromium.
+locus_test(monitor_test monitor ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
+target_link_libraries(monitor_test PRIVATE locus_monitor locus_idl PkgConfig::HTTPLIB)
+target_compile_definitions(monitor_test PRIVATE LOCUS_MONITOR_BIN="$<TARGET_FILE:locus-monitor>"
+                                                LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>")
+add_dependencies(monitor_test locus-monitor locus-learner locus-actor)
+
 # The Python module from /usr/bin/python3 (deploy/python/tests/test_locus.py, numpy only), in the
 # build tree and installed; only where the module is built (not the sanitizer preset).
 if(LOCUS_PYTHON)

@@ -30,8 +30,7 @@ add_library(locus_monitor_transport STATIC monitor_transport.cc)
 locus_warnings(locus_monitor_transport)
 target_link_libraries(locus_monitor_transport PUBLIC locus_monitor locus_idl)
 
-# The HTTP side: Debian's cpp-httplib (libcpp-httplib-dev).
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# The HTTP side: Debian's cpp-httplib (libcpp-httplib-dev; found in the top-level CMakeLists.txt).
 add_executable(locus-monitor main_monitor.cc)
 locus_warnings(locus-monitor)
 target_link_libraries(locus-monitor PRIVATE locus_monitor_transport locus_cpu_check CLI11::CLI11

@@ -11,7 +11,8 @@ namespace locus::monitor {
 namespace {
 
 std::string Duration(double seconds) {
-  if (!(seconds >= 0) || !std::isfinite(seconds)) return "-";
+  // Anything past a century is not a duration a run has (and would overflow the cast).
+  if (!(seconds >= 0) || !(seconds < 3.2e9)) return "-";
   const int64_t s = static_cast<int64_t>(seconds + 0.5);
   if (s >= 3600) return fmt::format("{}h{:02d}m", s / 3600, (s % 3600) / 60);
   if (s >= 60) return fmt::format("{}m{:02d}s", s / 60, s % 60);

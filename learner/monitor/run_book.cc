@@ -1,6 +1,7 @@
 #include "learner/monitor/run_book.h"
 
 #include <algorithm>
+#include <climits>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -19,6 +20,13 @@ namespace {
 constexpr size_t kMaxHost = 255, kMaxReason = 200, kMaxState = 16;
 
 double Seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+// a - b, saturated: versions and updates off the wire may be anything.
+int64_t Minus(int64_t a, int64_t b) {
+  int64_t out = 0;
+  if (__builtin_sub_overflow(a, b, &out)) return b < 0 ? INT64_MAX : INT64_MIN;
+  return out;
+}
 
 std::string Cut(const std::string& s, size_t n) { return s.size() <= n ? s : s.substr(0, n); }
 
@@ -214,7 +222,7 @@ std::vector<ActorRow> RunBook::Actors(const std::string& name, Clock::time_point
     r.pid = a.pid();
     r.envs = a.envs();
     r.policy_version = a.policy_version();
-    r.policy_lag = run.status->policy_version() - a.policy_version();
+    r.policy_lag = Minus(run.status->policy_version(), a.policy_version());
     r.env_steps = a.env_steps();
     r.env_steps_per_s = a.env_steps_per_s();
     r.chunks_sent = a.chunks_sent();
@@ -239,8 +247,8 @@ std::vector<ActorRow> RunBook::Actors(const std::string& name, Clock::time_point
       r.state = "live";
     r.stale = r.state != "live";
     if (auto s = run.rejects_seen.find(a.actor_id()); s != run.rejects_seen.end())
-      r.rejecting =
-          s->second.first > 0 && run.status->update() - s->second.second < options_.reject_window;
+      r.rejecting = s->second.first > 0 &&
+                    Minus(run.status->update(), s->second.second) < options_.reject_window;
     out.push_back(std::move(r));
   }
   return out;
@@ -289,7 +297,8 @@ StatusOr<double> Cell(const Csv& csv, const std::vector<std::string>& row, const
   const std::string& text = row[it->second];
   char* end = nullptr;
   const double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || end != text.c_str() + text.size())
+  // Beyond +-2^53 a count is no longer exact, and past int64 its cast would overflow.
+  if (text.empty() || end != text.c_str() + text.size() || !(std::fabs(v) <= 9.007199254740992e15))
     return InvalidArgument(
         fmt::format("{}: column {} = '{}' is not a number", where, name, text.substr(0, 40)));
   return v;
