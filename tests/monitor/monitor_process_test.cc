@@ -245,6 +245,44 @@ TEST_F(MonitorProcessTest, ASecuredRunsPagesInARealBrowser) {
   Browse(dir_, base + "/run/" + run, shot.string());
   ASSERT_TRUE(fs::exists(shot));
   EXPECT_GT(fs::file_size(shot), 20000u);
+  // Durability: with the run stalled (both actors stopped, so no update and no new status), a
+  // monitor that starts now still shows the run at once, at the update the first one shows.
+  std::vector<pid_t> actors;
+  const nlohmann::json now_seen = nlohmann::json::parse(http.Get("/api/run/" + run)->body);
+  for (const auto& a : now_seen["actors"]) actors.push_back(a["pid"].get<pid_t>());
+  ASSERT_EQ(actors.size(), 2u);
+  for (pid_t pid : actors) ASSERT_EQ(kill(pid, SIGSTOP), 0);
+  int64_t stalled = -1;
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        const auto j = nlohmann::json::parse(http.Get("/api/run/" + run)->body);
+        for (const auto& a : j["actors"])
+          if (a["state"] == "live") return false;  // silent once unheard of for 5 s
+        stalled = j["update"].get<int64_t>();
+        return true;
+      },
+      60s));
+  Child& late = Start(
+      {LOCUS_MONITOR_BIN, "--domain", domain_, "--security", sec.string(), "--http", "127.0.0.1:0"},
+      "late_monitor");
+  const int late_port = PortOf(late);
+  ASSERT_GT(late_port, 0) << Slurp(late.err);
+  httplib::Client late_http("127.0.0.1", late_port);
+  nlohmann::json seen;
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        auto res = late_http.Get("/api/run/" + run);
+        if (!res || res->status != 200) return false;
+        seen = nlohmann::json::parse(res->body);
+        return true;
+      },
+      60s))
+      << Slurp(late.err);
+  EXPECT_EQ(seen["update"].get<int64_t>(), stalled);
+  EXPECT_EQ(seen["points"].get<int>(), 1);  // the history it has seen since it started
+  for (pid_t pid : actors) kill(pid, SIGCONT);
+  ASSERT_EQ(kill(late.pid, SIGTERM), 0);
+  EXPECT_EQ(Wait(late, 60s), 0) << Slurp(late.err);
   // GET only.
   auto post = http.Post("/", "x", "text/plain");
   ASSERT_TRUE(post);
