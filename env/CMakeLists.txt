@@ -4,6 +4,8 @@ add_library(locus_env STATIC
   grid.cc
   state.cc
   vector_env.cc
+  belief.cc
+  bayes_search.cc
   ascii.cc
   uniform_policy.cc)
 locus_warnings(locus_env)

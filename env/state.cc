@@ -8,23 +8,10 @@
 #include <fmt/format.h>
 
 #include "common/check.h"
+#include "env/belief.h"
 #include "env/grid.h"
 
 namespace locus::env {
-namespace {
-
-// The SPEC's reading model: a source of strength S at `source` adds S g to the mean reading
-// (CPM) at `reader`, g = k exp(-mu n) / max(d, d_min)^2 with d the distance in metres and n the
-// obstacle cells the segment crosses. MeanReading and the belief's likelihood both use it.
-double SourceGain(const config::EnvConfig& cfg, const GridView& grid, Cell reader, Cell source) {
-  const double d = cfg.cell_size_m() * std::hypot(reader.x - source.x, reader.y - source.y);
-  const double r = std::max(d, cfg.min_distance_m());
-  return cfg.detector_k() *
-         std::exp(-cfg.attenuation_mu() * ObstaclesOnSegment(grid, reader, source)) / (r * r);
-}
-
-}  // namespace
-
 State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
   LOCUS_CHECK(game_ != nullptr);
   const int cells = game_->num_cells();
@@ -46,20 +33,7 @@ State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
     pockets_global_.resize(nn);
   }
   if (game_->config().observe_source_belief()) {
-    const auto& cfg = game_->config();
-    if (cfg.has_strength_range()) {
-      const double lo = std::log(cfg.strength_range().min());
-      const double hi = std::log(cfg.strength_range().max());
-      constexpr int kPoints = 8;
-      for (int j = 0; j < kPoints; ++j)
-        belief_strengths_.push_back(std::exp(lo + (hi - lo) * (j + 0.5) / kPoints));
-    } else {
-      belief_strengths_ = game_->strengths();
-    }
-    belief_loglik_.resize(belief_strengths_.size() * cells);
-    belief_region_.resize(cells);
-    belief_gain_row_.resize(cells, -1);
-    belief_post_.resize(cells);
+    source_belief_.emplace(game_->config(), BeliefStrengths(game_->config(), game_->strengths()));
     belief_.resize(cells);
     belief_global_.resize(nn);
   }
@@ -130,14 +104,7 @@ void State::StartEpisode() {
               generator_scratch_.stack);
     Downsample(pockets_, 1.0f, pockets_global_.data());
   }
-  if (!belief_region_.empty()) {
-    for (int i = 0; i < cells; ++i)
-      belief_region_[i] = board_.obstacle[i] ? 0 : (pockets_[i] > 0.0f ? 2 : 1);
-    std::fill(belief_loglik_.begin(), belief_loglik_.end(), 0.0);
-    belief_absent_loglik_ = 0.0;
-    std::fill(belief_gain_row_.begin(), belief_gain_row_.end(), -1);
-    belief_gain_rows_ = 0;
-  }
+  if (source_belief_) source_belief_->Reset(board_.obstacle, pockets_);
   // The agents take a first reading where they start, so the first observation has data.
   TakeReadings();
   min_dist_ = MinDistance();
@@ -163,7 +130,7 @@ void State::TakeReadings(const uint8_t* moved) {
     const Cell c = agents_[a];
     const int64_t cpm = rng_.Poisson(MeanReading(c));
     last_reading_[a] = cpm;
-    if (!belief_region_.empty()) AddReadingToBelief(c, cpm);
+    if (source_belief_) source_belief_->AddReading(c, cpm);
     const int i = Index(c);
     const double level = (std::log1p(static_cast<double>(cpm)) - log_background_) * inv_log_ref_;
     readings_[i] = static_cast<float>(std::clamp(level, 0.0, 1.0));
@@ -225,7 +192,7 @@ void State::UpdateGlobalMaps() {
       for (int j = 0; j < n; ++j) agents_global_[i * n + j] += wy * game_->col_weight(j, c.x);
     }
   }
-  if (!belief_region_.empty()) UpdateBelief();
+  if (source_belief_) UpdateBelief();
 }
 
 bool State::IsLegal(int agent, int action) const {
@@ -396,100 +363,25 @@ void State::WriteActorChannels(int agent, float* out) const {
       if (b != agent) best = std::max(best, readings_[Index(agents_[b])]);
     fill(best);
   }
-  if (!belief_region_.empty()) WriteBeliefChannels(c, plane);
-}
-
-void State::AddReadingToBelief(Cell at, int64_t cpm) {
-  const auto& cfg = game_->config();
-  const int w = game_->width(), cells = game_->num_cells();
-  const GridView grid(game_->height(), w, board_.obstacle);
-  const double k = static_cast<double>(cpm), b = cfg.background_cpm();
-  const size_t n_strengths = belief_strengths_.size();
-  belief_absent_loglik_ += k * std::log(b) - b;
-  // The gains depend on the layout and the two cells only: an agent that stays, or comes back,
-  // reads at a cell whose row is made.
-  int& row = belief_gain_row_[Index(at)];
-  if (row < 0 && belief_gain_rows_ < kBeliefGainRows) {
-    const size_t begin = static_cast<size_t>(belief_gain_rows_) * cells;
-    if (belief_gain_.size() < begin + cells) belief_gain_.resize(begin + cells);
-    for (int i = 0; i < cells; ++i)
-      belief_gain_[begin + i] =
-          belief_region_[i] == 0 ? 0.0 : SourceGain(cfg, grid, at, Cell{i % w, i / w});
-    row = belief_gain_rows_++;
-  }
-  const double* gains = row >= 0 ? belief_gain_.data() + static_cast<size_t>(row) * cells : nullptr;
-  for (int i = 0; i < cells; ++i) {
-    if (belief_region_[i] == 0) continue;
-    // MeanReading's lambda = B + S g for a source of strength S at cell i.
-    const double g = gains != nullptr ? gains[i] : SourceGain(cfg, grid, at, Cell{i % w, i / w});
-    double* loglik = belief_loglik_.data() + i;
-    for (size_t j = 0; j < n_strengths; ++j) {
-      const double lambda = b + belief_strengths_[j] * g;
-      loglik[j * cells] += k * std::log(lambda) - lambda;
-    }
-  }
+  if (source_belief_) WriteBeliefChannels(c, plane);
 }
 
 void State::UpdateBelief() {
-  const auto& weights = game_->config().scenario_weights();
-  const int cells = game_->num_cells();
-  const size_t n_strengths = belief_strengths_.size();
-  int n_reachable = 0, n_pocket = 0;
-  for (int i = 0; i < cells; ++i) {
-    if (belief_region_[i] == 1 && visits_[i] == 0) ++n_reachable;
-    if (belief_region_[i] == 2) ++n_pocket;
-  }
-  constexpr double kNone = -std::numeric_limits<double>::infinity();
-  // Log prior of one (cell, strength) hypothesis in each region; an unreachable source needs a
-  // pocket, a reachable one is not on a cell an agent has stood on (the episode would have ended).
-  const auto log_prior = [&](double weight, int count) {
-    return weight > 0.0 && count > 0 ? std::log(weight / (static_cast<double>(count) * n_strengths))
-                                     : kNone;
-  };
-  const double prior_reachable = log_prior(weights.reachable(), n_reachable);
-  const double prior_pocket = log_prior(weights.unreachable(), n_pocket);
-  const double log_absent =
-      weights.absent() > 0.0 ? std::log(weights.absent()) + belief_absent_loglik_ : kNone;
-  double best_cell = kNone;
-  for (int i = 0; i < cells; ++i) {
-    const double prior = belief_region_[i] == 2                      ? prior_pocket
-                         : belief_region_[i] == 1 && visits_[i] == 0 ? prior_reachable
-                                                                     : kNone;
-    double value = kNone;
-    if (prior != kNone) {
-      const double* loglik = belief_loglik_.data() + i;
-      double top = kNone;
-      for (size_t j = 0; j < n_strengths; ++j) top = std::max(top, loglik[j * cells]);
-      double sum = 0.0;
-      for (size_t j = 0; j < n_strengths; ++j) sum += std::exp(loglik[j * cells] - top);
-      value = prior + top + std::log(sum);
-    }
-    belief_post_[i] = value;
-    best_cell = std::max(best_cell, value);
-  }
-  const double best = std::max(best_cell, log_absent);
-  if (best == kNone) {  // no hypothesis has weight: nothing to believe
+  SourceBelief& b = *source_belief_;
+  b.Update(visits_);
+  if (!b.any()) {  // no hypothesis has weight: nothing to believe
     std::fill(belief_.begin(), belief_.end(), 0.0f);
     std::fill(belief_global_.begin(), belief_global_.end(), 0.0f);
     belief_absent_ = belief_unreachable_ = 0.0f;
     return;
   }
-  double total = log_absent == kNone ? 0.0 : std::exp(log_absent - best), pocket = 0.0;
-  for (int i = 0; i < cells; ++i) {
-    const double value = belief_post_[i];
-    if (value == kNone) {
-      belief_[i] = 0.0f;
-      continue;
-    }
-    const double p = std::exp(value - best);
-    total += p;
-    if (belief_region_[i] == 2) pocket += p;
+  constexpr double kNone = -std::numeric_limits<double>::infinity();
+  const std::span<const double> post = b.log_posterior();
+  for (size_t i = 0; i < post.size(); ++i)
     // The map's shape whatever the mass of "no source": scaled to its own peak.
-    belief_[i] = static_cast<float>(std::exp(value - best_cell));
-  }
-  belief_absent_ =
-      log_absent == kNone ? 0.0f : static_cast<float>(std::exp(log_absent - best) / total);
-  belief_unreachable_ = static_cast<float>(pocket / total);
+    belief_[i] = post[i] == kNone ? 0.0f : static_cast<float>(std::exp(post[i] - b.best_cell()));
+  belief_absent_ = static_cast<float>(b.p_absent());
+  belief_unreachable_ = static_cast<float>(b.p_unreachable());
   Downsample(belief_, 1.0f, belief_global_.data());
 }
 

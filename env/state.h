@@ -16,12 +16,14 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
 
 #include "common/rng.h"
 #include "common/status.h"
+#include "env/belief.h"
 #include "env/game.h"
 #include "env/types.h"
 
@@ -106,11 +108,8 @@ class State {
   void WriteWindow(Cell c, std::span<const float> map, float* out) const;
   // pockets_local, pockets_global of an agent at `c` into out[0 .. 2 n n).
   void WritePocketChannels(Cell c, float* out) const;
-  // env.observe_source_belief: adds the log-likelihood of `agent`'s latest reading (`cpm` at its
-  // cell) under every hypothesis (a source of each strength at each free cell, no source).
-  void AddReadingToBelief(Cell at, int64_t cpm);
-  // The posterior from the log-likelihoods and the generator's prior: belief_, belief_global_,
-  // belief_absent_, belief_unreachable_.
+  // env.observe_source_belief: the belief channels from source_belief_'s posterior
+  // (belief_, belief_global_, belief_absent_, belief_unreachable_).
   void UpdateBelief();
   // belief_local, belief_global of an agent at `c` and the two constant planes into out.
   void WriteBeliefChannels(Cell c, float* out) const;
@@ -137,25 +136,12 @@ class State {
   std::vector<float> source_global_;
   // env.observe_pockets only: the layout's pocket map (h w) and its resampled n x n map.
   std::vector<float> pockets_, pockets_global_;
-  // env.observe_source_belief only: the strengths the belief weighs (the game's set, or 8
-  // log-spaced points of strength_range), the summed log-likelihood k log(lambda) - lambda of
-  // every reading of the episode for a source of strength j at cell c (j * cells + c) and for no
-  // source, the layout's regions (1 = the largest free region, 2 = a pocket, 0 = an obstacle),
-  // and the posterior: per cell scaled to a peak of 1, resampled, P(no source), P(in a pocket).
-  std::vector<double> belief_strengths_, belief_loglik_;
-  double belief_absent_loglik_ = 0.0;
-  std::vector<uint8_t> belief_region_;
-  std::vector<double> belief_post_;
+  // env.observe_source_belief only: the posterior of the source from the episode's readings
+  // (env/belief.h), and the channels made from it: per cell scaled to a peak of 1, resampled,
+  // P(no source), P(in a pocket).
+  std::optional<SourceBelief> source_belief_;
   std::vector<float> belief_, belief_global_;
   float belief_absent_ = 0.0f, belief_unreachable_ = 0.0f;
-  // env.observe_source_belief only: SourceGain from a cell an agent read at this episode to
-  // every cell (0 on obstacles), row belief_gain_row_[cell] (-1: none yet) of belief_gain_,
-  // num_cells wide, for the first kBeliefGainRows cells read at; readings at other cells
-  // compute their gains afresh.
-  static constexpr int kBeliefGainRows = 64;
-  std::vector<double> belief_gain_;
-  std::vector<int> belief_gain_row_;
-  int belief_gain_rows_ = 0;
   std::vector<float> scratch_;  // n x w, resampling intermediate
   double inv_log_ref_ = 0.0;
   double log_background_ = 0.0;   // log(1+B) with env.readings_above_background, else 0

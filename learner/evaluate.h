@@ -16,6 +16,7 @@
 
 #include "common/proto/config.pb.h"
 #include "common/status.h"
+#include "env/bayes_search.h"
 #include "env/state.h"
 #include "env/uniform_policy.h"
 
@@ -89,6 +90,33 @@ class UniformPolicy : public TeamPolicy {
 
  private:
   env::UniformSweep sweep_;
+};
+
+// The Bayesian searcher (env::BayesSearch) as a TeamPolicy.
+class BayesPolicy : public TeamPolicy {
+ public:
+  explicit BayesPolicy(env::BayesSearch::Options options = {}) : search_(std::move(options)) {}
+  std::string name() const override { return "bayes"; }
+  void BeginEpisode(const env::State& state) override { search_.Reset(state); }
+  void Act(const env::State& state, std::span<int> actions) override {
+    search_.Act(state, actions);
+  }
+
+ private:
+  env::BayesSearch search_;
+};
+
+// The bound (env::OracleSearch): a team that knows the board.
+class OraclePolicy : public TeamPolicy {
+ public:
+  std::string name() const override { return "oracle"; }
+  void BeginEpisode(const env::State& state) override { oracle_.Reset(state); }
+  void Act(const env::State& state, std::span<int> actions) override {
+    oracle_.Act(state, actions);
+  }
+
+ private:
+  env::OracleSearch oracle_;
 };
 
 }  // namespace locus::learner

@@ -49,7 +49,19 @@ int main(int argc, char** argv) {
   bool sample = false;
   std::string episode_log_path;
   bool json_output = false;
-  app.add_option("--policy", policy_name, "Policy to evaluate")->check(CLI::IsMember({"uniform"}));
+  app.add_option("--policy", policy_name,
+                 "Policy to evaluate: uniform (the lawnmower sweep), bayes (the Bayesian searcher: "
+                 "env/bayes_search.h) or oracle (knows the board: the lowest length and cost)")
+      ->check(CLI::IsMember({"uniform", "bayes", "oracle"}));
+  locus::env::BayesSearch::Options bayes;
+  app.add_option("--bayes-threshold", bayes.flag_threshold,
+                 "With --policy bayes: the posterior P(no source) or P(in a pocket) at which the "
+                 "team flags")
+      ->check(CLI::Range(0.5, 1.0));
+  app.add_option("--bayes-walkers", bayes.walkers,
+                 "With --policy bayes: agents that walk toward the most likely cell (the others "
+                 "stay idle)")
+      ->check(CLI::Range(1, 64));
   std::string eval_model_path;
   app.add_option("--model", eval_model_path,
                  "Evaluate this model file's actor, greedy (masked argmax); the config defaults to "
@@ -220,6 +232,10 @@ int main(int argc, char** argv) {
                : std::nullopt);
     static_cast<locus::learner::GreedyModelPolicy&>(*policy).set_flag_belief_threshold(
         config->model().flag_belief_threshold());
+  } else if (policy_name == "bayes") {
+    policy = std::make_unique<locus::learner::BayesPolicy>(bayes);
+  } else if (policy_name == "oracle") {
+    policy = std::make_unique<locus::learner::OraclePolicy>();
   } else {
     policy = std::make_unique<locus::learner::UniformPolicy>();
   }

@@ -457,10 +457,12 @@ TEST_F(DistTest, MalformedChunksAreRejectedAndCountedWhileTrainingGoesOn) {
         eprosima::fastdds::dds::SampleInfo info;
         while ((*status_reader)->take_next_sample(&status, &info) == ReturnCode_t::RETCODE_OK) {
         }
-        return status.chunks_rejected() == 3;
+        // The actor's host comes with its heartbeats, which may follow its first chunks.
+        return status.chunks_rejected() == 3 && status.actors().size() == 1 &&
+               !status.actors()[0].host().empty();
       },
       30s))
-      << status.chunks_rejected();
+      << status.chunks_rejected() << " rejected, " << status.actors().size() << " actors";
   EXPECT_EQ(status.run_id(), run_id);
   EXPECT_GT(status.update(), 0);
   EXPECT_EQ(status.live_actors(), 1u);

@@ -1,0 +1,112 @@
+#include "env/bayes_search.h"
+
+#include <algorithm>
+#include <numeric>
+
+#include "common/check.h"
+#include "env/grid.h"
+
+namespace locus::env {
+namespace {
+
+// The first legal move of `agent` that brings it one BFS step closer to where `dist` leads
+// (idle if none does).
+int StepAlong(const State& state, int agent, const std::vector<int>& dist) {
+  const Cell c = state.agent_cell(agent);
+  const int w = state.game().width();
+  const int here = dist[c.y * w + c.x];
+  for (int m = 0; m < kNumMoves; ++m) {
+    if (!state.IsLegal(agent, m)) continue;
+    const int next = dist[(c.y + kMoveDy[m]) * w + c.x + kMoveDx[m]];
+    if (next != kUnreachable && next == here - 1) return m;
+  }
+  return kActionIdle;
+}
+
+// The `k` agents nearest to where `dist` leads (ties by agent index), those that can get there.
+std::vector<int> Nearest(const State& state, const std::vector<int>& dist, int k) {
+  const int w = state.game().width();
+  std::vector<int> order;
+  for (int a = 0; a < state.num_agents(); ++a) {
+    const Cell c = state.agent_cell(a);
+    if (dist[c.y * w + c.x] > 0) order.push_back(a);
+  }
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+    const Cell ca = state.agent_cell(a), cb = state.agent_cell(b);
+    return dist[ca.y * w + ca.x] < dist[cb.y * w + cb.x];
+  });
+  if (static_cast<int>(order.size()) > k) order.resize(k);
+  return order;
+}
+
+}  // namespace
+
+void BayesSearch::Reset(const State& state) {
+  const Game& game = state.game();
+  const config::EnvConfig& model = options_.model ? *options_.model : game.config();
+  std::vector<double> strengths(model.strength_values().begin(), model.strength_values().end());
+  if (strengths.empty() || !options_.model) strengths = game.strengths();
+  belief_.emplace(model, BeliefStrengths(model, strengths));
+  const Board& board = state.board();
+  const GridView grid(board.height, board.width, board.obstacle);
+  pockets_.assign(board.obstacle.size(), 0.0f);
+  PocketMap(grid, pockets_, label_, sizes_, stack_);
+  belief_->Reset(board.obstacle, pockets_);
+  visited_.assign(board.obstacle.size(), 0);
+  observed_step_ = -1;
+}
+
+void BayesSearch::Observe(const State& state) {
+  if (state.step() == observed_step_) return;
+  const int w = state.game().width();
+  for (int a = 0; a < state.num_agents(); ++a) {
+    const Cell c = state.agent_cell(a);
+    visited_[c.y * w + c.x] = 1;
+    belief_->AddReading(c, state.last_reading(a));
+  }
+  belief_->Update(visited_);
+  observed_step_ = state.step();
+}
+
+void BayesSearch::Act(const State& state, std::span<int> actions) {
+  LOCUS_CHECK(belief_.has_value() && actions.size() == static_cast<size_t>(state.num_agents()));
+  Observe(state);
+  const SourceBelief& b = *belief_;
+  if (state.game().config().flag_actions() && b.any()) {
+    if (b.p_absent() >= options_.flag_threshold) {
+      std::fill(actions.begin(), actions.end(), kActionFlagNoTarget);
+      return;
+    }
+    if (b.p_unreachable() >= options_.flag_threshold) {
+      std::fill(actions.begin(), actions.end(), kActionFlagUnreachable);
+      return;
+    }
+  }
+  std::fill(actions.begin(), actions.end(), kActionIdle);
+  const Cell target = b.MostLikelyReachable();
+  if (target.x < 0) return;
+  const Board& board = state.board();
+  BfsDistances(GridView(board.height, board.width, board.obstacle), target, dist_, queue_);
+  for (int a : Nearest(state, dist_, options_.walkers)) actions[a] = StepAlong(state, a, dist_);
+}
+
+void OracleSearch::Reset(const State& state) {
+  const Board& board = state.board();
+  if (board.scenario == Scenario::kReachable)
+    BfsDistances(GridView(board.height, board.width, board.obstacle), board.source, dist_, queue_);
+}
+
+void OracleSearch::Act(const State& state, std::span<int> actions) {
+  const Board& board = state.board();
+  const bool flags = state.game().config().flag_actions();
+  if (board.scenario != Scenario::kReachable) {
+    const int flag =
+        board.scenario == Scenario::kAbsent ? kActionFlagNoTarget : kActionFlagUnreachable;
+    std::fill(actions.begin(), actions.end(), flags ? flag : kActionIdle);
+    return;
+  }
+  std::fill(actions.begin(), actions.end(), kActionIdle);
+  for (int a : Nearest(state, dist_, 1)) actions[a] = StepAlong(state, a, dist_);
+}
+
+}  // namespace locus::env

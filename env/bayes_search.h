@@ -1,0 +1,70 @@
+// Scripted searchers that read the same inputs a team has, and the bound no policy can beat.
+//
+// BayesSearch: a plain Bayesian searcher, no learning. It keeps the exact posterior of the source
+// (SourceBelief, the same as env.observe_source_belief's) from every reading of the team, with
+// the physics and priors of `model` (by default the game's own config). Each step:
+//   - P(no source) >= flag_threshold: every agent flags "no target" (9);
+//   - else P(source in a pocket) >= flag_threshold: every agent flags "unreachable" (10);
+//   - else the `walkers` agents nearest (BFS on the layout) to the free cell of the largest region
+//     with the most posterior mass walk one step along a shortest legal path to it; the others
+//     stay idle (8), so that an uninformative move costs nothing.
+// Flags are skipped where the game masks them (env.flag_actions false). Deterministic: the
+// same episode gives the same actions.
+//
+// OracleSearch: a team that knows the board from step 0: in `reachable` the agent nearest to the
+// source walks a shortest legal path to it and the others stay idle; "unreachable" and "no
+// target" are flagged at the first step. Its length and cost are the lowest any policy can
+// reach on the same boards.
+#pragma once
+
+#include <optional>
+#include <span>
+#include <vector>
+
+#include "common/proto/config.pb.h"
+#include "env/belief.h"
+#include "env/state.h"
+
+namespace locus::env {
+
+class BayesSearch {
+ public:
+  struct Options {
+    double flag_threshold = 0.95;  // P(no source) or P(in a pocket) at which the team flags
+    int walkers = 1;               // agents that walk toward the most likely cell
+    // The physics and priors the posterior assumes; unset: the game's config (the world's).
+    std::optional<config::EnvConfig> model;
+  };
+  BayesSearch() : BayesSearch(Options{}) {}
+  explicit BayesSearch(Options options) : options_(std::move(options)) {}
+
+  // Starts the episode `state` has just started: its layout, and the first readings.
+  void Reset(const State& state);
+  // Writes one legal action per agent for the current step of `state`.
+  void Act(const State& state, std::span<int> actions);
+  // The posterior after the readings of the current step (valid after Act).
+  const SourceBelief& belief() const { return *belief_; }
+  const Options& options() const { return options_; }
+
+ private:
+  // Adds the readings the team took at the current step, once.
+  void Observe(const State& state);
+
+  Options options_;
+  std::optional<SourceBelief> belief_;
+  std::vector<int> visited_;  // cells agents have stood on this episode
+  std::vector<float> pockets_;
+  std::vector<int> dist_, queue_, label_, sizes_, stack_;
+  int observed_step_ = -1;
+};
+
+class OracleSearch {
+ public:
+  void Reset(const State& state);
+  void Act(const State& state, std::span<int> actions);
+
+ private:
+  std::vector<int> dist_, queue_;  // BFS steps to the source (reachable)
+};
+
+}  // namespace locus::env

@@ -1,0 +1,151 @@
+#include "env/belief.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <utility>
+
+#include "common/check.h"
+
+namespace locus::env {
+
+double SourceGain(const config::EnvConfig& cfg, const GridView& grid, Cell reader, Cell source) {
+  const double d = cfg.cell_size_m() * std::hypot(reader.x - source.x, reader.y - source.y);
+  const double r = std::max(d, cfg.min_distance_m());
+  return cfg.detector_k() *
+         std::exp(-cfg.attenuation_mu() * ObstaclesOnSegment(grid, reader, source)) / (r * r);
+}
+
+std::vector<double> BeliefStrengths(const config::EnvConfig& cfg,
+                                    const std::vector<double>& strengths) {
+  if (!cfg.has_strength_range()) return strengths;
+  std::vector<double> out;
+  const double lo = std::log(cfg.strength_range().min());
+  const double hi = std::log(cfg.strength_range().max());
+  constexpr int kPoints = 8;
+  for (int j = 0; j < kPoints; ++j) out.push_back(std::exp(lo + (hi - lo) * (j + 0.5) / kPoints));
+  return out;
+}
+
+SourceBelief::SourceBelief(const config::EnvConfig& model, std::vector<double> strengths)
+    : model_(model),
+      height_(model.height()),
+      width_(model.width()),
+      strengths_(std::move(strengths)) {
+  LOCUS_CHECK(!strengths_.empty());
+  const size_t cells = static_cast<size_t>(height_) * width_;
+  obstacle_.resize(cells);
+  loglik_.resize(strengths_.size() * cells);
+  region_.resize(cells);
+  gain_row_.resize(cells, -1);
+  post_.resize(cells);
+}
+
+void SourceBelief::Reset(std::span<const uint8_t> obstacle, std::span<const float> pockets) {
+  const size_t cells = obstacle_.size();
+  LOCUS_CHECK(obstacle.size() == cells && pockets.size() == cells);
+  std::copy(obstacle.begin(), obstacle.end(), obstacle_.begin());
+  for (size_t i = 0; i < cells; ++i) region_[i] = obstacle[i] ? 0 : (pockets[i] > 0.0f ? 2 : 1);
+  std::fill(loglik_.begin(), loglik_.end(), 0.0);
+  absent_loglik_ = 0.0;
+  std::fill(gain_row_.begin(), gain_row_.end(), -1);
+  gain_rows_ = 0;
+}
+
+void SourceBelief::AddReading(Cell at, int64_t cpm) {
+  const int w = width_, cells = height_ * width_;
+  const GridView grid(height_, w, obstacle_);
+  const double k = static_cast<double>(cpm), b = model_.background_cpm();
+  const size_t n_strengths = strengths_.size();
+  absent_loglik_ += k * std::log(b) - b;
+  // The gains depend on the layout and the two cells only: an agent that stays, or comes back,
+  // reads at a cell whose row is made.
+  int& row = gain_row_[at.y * w + at.x];
+  if (row < 0 && gain_rows_ < kGainRows) {
+    const size_t begin = static_cast<size_t>(gain_rows_) * cells;
+    if (gain_.size() < begin + cells) gain_.resize(begin + cells);
+    for (int i = 0; i < cells; ++i)
+      gain_[begin + i] = region_[i] == 0 ? 0.0 : SourceGain(model_, grid, at, Cell{i % w, i / w});
+    row = gain_rows_++;
+  }
+  const double* gains = row >= 0 ? gain_.data() + static_cast<size_t>(row) * cells : nullptr;
+  for (int i = 0; i < cells; ++i) {
+    if (region_[i] == 0) continue;
+    // MeanReading's lambda = B + S g for a source of strength S at cell i.
+    const double g = gains != nullptr ? gains[i] : SourceGain(model_, grid, at, Cell{i % w, i / w});
+    double* loglik = loglik_.data() + i;
+    for (size_t j = 0; j < n_strengths; ++j) {
+      const double lambda = b + strengths_[j] * g;
+      loglik[j * cells] += k * std::log(lambda) - lambda;
+    }
+  }
+}
+
+void SourceBelief::Update(std::span<const int> visited) {
+  const auto& weights = model_.scenario_weights();
+  const int cells = height_ * width_;
+  const size_t n_strengths = strengths_.size();
+  int n_reachable = 0, n_pocket = 0;
+  for (int i = 0; i < cells; ++i) {
+    if (region_[i] == 1 && visited[i] == 0) ++n_reachable;
+    if (region_[i] == 2) ++n_pocket;
+  }
+  constexpr double kNone = -std::numeric_limits<double>::infinity();
+  // Log prior of one (cell, strength) hypothesis in each region; an unreachable source needs a
+  // pocket, a reachable one is not on a cell an agent has stood on (the episode would have ended).
+  const auto log_prior = [&](double weight, int count) {
+    return weight > 0.0 && count > 0 ? std::log(weight / (static_cast<double>(count) * n_strengths))
+                                     : kNone;
+  };
+  const double prior_reachable = log_prior(weights.reachable(), n_reachable);
+  const double prior_pocket = log_prior(weights.unreachable(), n_pocket);
+  const double log_absent =
+      weights.absent() > 0.0 ? std::log(weights.absent()) + absent_loglik_ : kNone;
+  double best_cell = kNone;
+  for (int i = 0; i < cells; ++i) {
+    const double prior = region_[i] == 2                      ? prior_pocket
+                         : region_[i] == 1 && visited[i] == 0 ? prior_reachable
+                                                              : kNone;
+    double value = kNone;
+    if (prior != kNone) {
+      const double* loglik = loglik_.data() + i;
+      double top = kNone;
+      for (size_t j = 0; j < n_strengths; ++j) top = std::max(top, loglik[j * cells]);
+      double sum = 0.0;
+      for (size_t j = 0; j < n_strengths; ++j) sum += std::exp(loglik[j * cells] - top);
+      value = prior + top + std::log(sum);
+    }
+    post_[i] = value;
+    best_cell = std::max(best_cell, value);
+  }
+  best_cell_ = best_cell;
+  const double best = std::max(best_cell, log_absent);
+  any_ = best != kNone;
+  if (!any_) {  // no hypothesis has weight: nothing to believe
+    p_absent_ = p_unreachable_ = 0.0;
+    return;
+  }
+  double total = log_absent == kNone ? 0.0 : std::exp(log_absent - best), pocket = 0.0;
+  for (int i = 0; i < cells; ++i) {
+    const double value = post_[i];
+    if (value == kNone) continue;
+    const double p = std::exp(value - best);
+    total += p;
+    if (region_[i] == 2) pocket += p;
+  }
+  p_absent_ = log_absent == kNone ? 0.0 : std::exp(log_absent - best) / total;
+  p_unreachable_ = pocket / total;
+}
+
+Cell SourceBelief::MostLikelyReachable() const {
+  Cell out{-1, -1};
+  double best = -std::numeric_limits<double>::infinity();
+  for (int i = 0; i < height_ * width_; ++i)
+    if (region_[i] == 1 && post_[i] > best) {
+      best = post_[i];
+      out = Cell{i % width_, i / width_};
+    }
+  return out;
+}
+
+}  // namespace locus::env

@@ -1,0 +1,177 @@
+// The scripted searchers (env/bayes_search.h): the Bayesian searcher flags "no target" once its
+// posterior passes the threshold, never takes an illegal action, plays the same episode from
+// the same seed, and keeps the same posterior as the actor's belief channels; the oracle walks
+// the shortest path. Also SourceBelief alone on a drawn board.
+#include "env/bayes_search.h"
+
+#include <algorithm>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "common/rng.h"
+#include "env/grid.h"
+#include "tests/env/env_test_util.h"
+
+namespace locus::env {
+namespace {
+
+using test_util::MustBoard;
+using test_util::MustGame;
+using test_util::MustState;
+
+config::EnvConfig Small() {
+  config::EnvConfig cfg;
+  cfg.set_height(12);
+  cfg.set_width(12);
+  cfg.set_num_agents(3);
+  cfg.set_window(5);
+  cfg.set_max_steps(60);
+  cfg.set_max_obstacles(3);
+  return cfg;
+}
+
+// Plays one episode of `seed` with `act`; returns every joint action taken. Each must be legal.
+template <typename Act>
+std::vector<int> Play(State& state, uint64_t seed, Act act) {
+  state.Reset(seed);
+  std::vector<int> all, actions(state.num_agents());
+  act(state, actions, true);
+  while (!state.done()) {
+    act(state, actions, false);
+    for (int a = 0; a < state.num_agents(); ++a) {
+      EXPECT_TRUE(state.IsLegal(a, actions[a])) << "episode " << seed << " step " << state.step()
+                                                << " agent " << a << " action " << actions[a];
+      if (!state.IsLegal(a, actions[a])) return all;
+    }
+    all.insert(all.end(), actions.begin(), actions.end());
+    state.ApplyActions(actions);
+  }
+  return all;
+}
+
+TEST(BayesSearchTest, FlagsNoTargetOnceThePosteriorPassesTheThreshold) {
+  const Board board = MustBoard(R"(
+      ..........
+      .0........
+      ..........
+      ....###...
+      ....#.#...
+      ....###...
+      ..........
+      ........1.
+      ..........
+      ..........
+)",
+                                Scenario::kAbsent, 0);
+  config::EnvConfig cfg;
+  cfg.set_height(10);
+  cfg.set_width(10);
+  cfg.set_num_agents(2);
+  cfg.set_window(5);
+  cfg.add_strength_values(1e8);  // a weak source: the first readings do not settle it
+  auto state = MustState(cfg, board, 5);
+  BayesSearch::Options options;
+  options.flag_threshold = 0.99;
+  BayesSearch search(options);
+  search.Reset(*state);
+  std::vector<int> actions(2);
+  int flagged_at = -1;
+  while (!state->done()) {
+    search.Act(*state, actions);
+    const double p = search.belief().p_absent();
+    if (actions[0] == kActionFlagNoTarget) {
+      EXPECT_GE(p, 0.99);
+      EXPECT_EQ(actions[1], kActionFlagNoTarget);
+      flagged_at = state->step();
+    } else {
+      EXPECT_LT(p, 0.99) << "step " << state->step();
+      EXPECT_NE(actions[0], kActionFlagUnreachable);
+    }
+    state->ApplyActions(actions);
+  }
+  EXPECT_GE(flagged_at, 0);
+  EXPECT_TRUE(state->success());
+}
+
+TEST(BayesSearchTest, LegalDeterministicAndAlwaysFlagsOrFindsOnTheSpecProblem) {
+  const auto game = MustGame(Small());
+  State state(game), again(game);
+  BayesSearch search, other;
+  int successes = 0;
+  for (uint64_t seed = 1; seed <= 60; ++seed) {
+    auto run = [](BayesSearch& s) {
+      return [&s](const State& st, std::vector<int>& actions, bool begin) {
+        if (begin)
+          s.Reset(st);
+        else
+          s.Act(st, actions);
+      };
+    };
+    const std::vector<int> first = Play(state, DeriveSeed(3, {seed}), run(search));
+    successes += state.success() ? 1 : 0;
+    EXPECT_EQ(Play(again, DeriveSeed(3, {seed}), run(other)), first) << "episode " << seed;
+  }
+  // Strong default sources on a 12 x 12 grid: the searcher succeeds on nearly every board.
+  EXPECT_GE(successes, 57);
+}
+
+TEST(BayesSearchTest, ItsPosteriorIsTheActorsBeliefChannels) {
+  config::EnvConfig cfg = Small();
+  cfg.set_observe_source_belief(true);
+  const auto game = MustGame(cfg);
+  State state(game);
+  BayesSearch search;
+  std::vector<float> obs(game->actor_obs_size());
+  const int nn = cfg.window() * cfg.window();
+  const int absent_plane = game->actor_channels() - 2, pocket_plane = game->actor_channels() - 1;
+  int steps = 0;
+  for (uint64_t seed = 1; seed <= 40; ++seed) {
+    state.Reset(DeriveSeed(9, {seed}));
+    search.Reset(state);
+    std::vector<int> actions(cfg.num_agents());
+    while (!state.done()) {
+      search.Act(state, actions);
+      state.ObservationTensor(0, obs);
+      EXPECT_EQ(obs[absent_plane * nn], static_cast<float>(search.belief().p_absent()));
+      EXPECT_EQ(obs[pocket_plane * nn], static_cast<float>(search.belief().p_unreachable()));
+      state.ApplyActions(actions);
+      ++steps;
+    }
+  }
+  EXPECT_GT(steps, 60);
+}
+
+TEST(OracleSearchTest, WalksTheShortestPathAndFlagsAtOnce) {
+  const auto game = MustGame(Small());
+  State state(game);
+  OracleSearch oracle;
+  std::vector<int> dist, queue;
+  int reachable = 0;
+  for (uint64_t seed = 1; seed <= 40; ++seed) {
+    Play(state, DeriveSeed(4, {seed}), [&](const State& st, std::vector<int>& a, bool begin) {
+      if (begin)
+        oracle.Reset(st);
+      else
+        oracle.Act(st, a);
+    });
+    ASSERT_TRUE(state.success()) << "episode " << seed;
+    const EpisodeStats stats = state.stats();
+    if (stats.scenario != Scenario::kReachable) {
+      EXPECT_EQ(stats.length, 1);
+      EXPECT_EQ(stats.cost, 0);
+      continue;
+    }
+    ++reachable;
+    const Board& board = state.board();
+    BfsDistances(GridView(board.height, board.width, board.obstacle), board.source, dist, queue);
+    int nearest = 1 << 30;
+    for (const Cell& c : board.agents) nearest = std::min(nearest, dist[c.y * board.width + c.x]);
+    EXPECT_EQ(stats.length, nearest);
+    EXPECT_EQ(stats.cost, nearest);  // one agent walks, the others stay idle
+  }
+  EXPECT_GT(reachable, 5);
+}
+
+}  // namespace
+}  // namespace locus::env
