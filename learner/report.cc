@@ -116,8 +116,11 @@ class TimedPolicy : public TeamPolicy {
   int64_t decisions_ = 0;
 };
 
-// A method of the benchmark, loaded: uniform (no model), a model file's networks (an actor), or
-// a DDQN baseline's network.
+// A method of the benchmark, loaded: a scripted one (no model: uniform, bayes, oracle), a model
+// file's networks (an actor), or a DDQN baseline's network.
+// The methods every benchmark has, before the ones given (Report::methods_).
+constexpr size_t kScripted = 3;
+
 struct Method {
   std::string name;
   std::string model_path;
@@ -132,7 +135,11 @@ struct Method {
   std::unique_ptr<TeamPolicy> MakePolicy(nn::ModelBundle* bundle, double threshold,
                                          nn::PolicyNet<float>* q = nullptr) const {
     if (q != nullptr) return std::make_unique<DdqnPolicy>(q, name);
-    if (bundle == nullptr) return std::make_unique<UniformPolicy>();
+    if (bundle == nullptr) {
+      if (name == "bayes") return std::make_unique<BayesPolicy>();
+      if (name == "oracle") return std::make_unique<OraclePolicy>();
+      return std::make_unique<UniformPolicy>();
+    }
     auto p = std::make_unique<GreedyModelPolicy>(bundle, name);
     p->set_flag_belief_threshold(threshold);
     return p;
@@ -275,16 +282,19 @@ class Report {
     // gnuplot first: everything else takes time.
     LOCUS_RETURN_IF_ERROR(Put("gnuplot_check.gp", "print 'ok'\n"));
     LOCUS_RETURN_IF_ERROR(RunGnuplot(o_.gnuplot, o_.out / "gnuplot_check.gp"));
-    methods_.push_back({"uniform", "", std::nullopt, {}, nullptr});
-    std::set<std::string> names = {"uniform"};
+    // The scripted methods (kScripted of them, first): the lawnmower, the Bayesian searcher and
+    // the bound.
+    for (const char* scripted : {"uniform", "bayes", "oracle"})
+      methods_.push_back({scripted, "", std::nullopt, {}, nullptr});
+    std::set<std::string> names = {"uniform", "bayes", "oracle"};
     for (const ReportMethod& m : o_.methods) {
       if (m.name.empty() || m.name.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQR"
                                                      "STUVWXYZ0123456789_-") != std::string::npos)
         return InvalidArgument(
             fmt::format("method name '{}': use letters, digits, _ and -", m.name));
       if (!names.insert(m.name).second)
-        return InvalidArgument(
-            fmt::format("method '{}' is given twice (uniform is built in)", m.name));
+        return InvalidArgument(fmt::format(
+            "method '{}' is given twice (uniform, bayes and oracle are built in)", m.name));
       auto file = nn::ReadModelFile(m.model_path);
       if (!file.ok()) return InvalidArgument("method " + m.name + ": " + file.status().message());
       if (IsDdqnModelFile(*file)) {
@@ -309,9 +319,9 @@ class Report {
     if (o_.config) {
       config_ = *o_.config;
       config_source_ = o_.config_source;
-    } else if (methods_.size() > 1) {
-      config_ = methods_[1].config;
-      config_source_ = methods_[1].model_path + " (its saved config)";
+    } else if (methods_.size() > kScripted) {
+      config_ = methods_[kScripted].config;
+      config_source_ = methods_[kScripted].model_path + " (its saved config)";
     } else {
       return InvalidArgument("give a config, or a method whose model file carries one");
     }
@@ -381,10 +391,11 @@ class Report {
       // The layout encoder: the config's, else the first method's (frozen, as in training), so
       // that no run pre-trains its own.
       if (c.train().encoder_file().empty() && c.train().init_from().empty() &&
-          methods_.size() > 1 && methods_[1].model && methods_[1].model->encoder &&
-          actor::LoadLayoutEncoder(methods_[1].model_path, c).ok()) {
-        c.mutable_train()->set_encoder_file(methods_[1].model_path);
-        train_encoder_ = methods_[1].model_path;
+          methods_.size() > kScripted && methods_[kScripted].model &&
+          methods_[kScripted].model->encoder &&
+          actor::LoadLayoutEncoder(methods_[kScripted].model_path, c).ok()) {
+        c.mutable_train()->set_encoder_file(methods_[kScripted].model_path);
+        train_encoder_ = methods_[kScripted].model_path;
       }
       LOCUS_RETURN_IF_ERROR(ValidateConfig(c));
       const fs::path dir = o_.out / "train" / fmt::format("n{}", n);
@@ -713,6 +724,16 @@ class Report {
                 ? fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax){}\n",
                               m.name, m.model_path, m.model->policy_version,
                               m.odmtl() ? ", without the flag actions (ODMTL)" : "")
+            : m.name == "bayes"
+                ? "- **bayes**: the Bayesian searcher, no learning: the exact posterior of the "
+                  "source from every reading; every agent flags when P(no source) or P(in a "
+                  "pocket) reaches 0.95, else the agent nearest to the most likely reachable cell "
+                  "walks a shortest path to it and the others stay idle (`env/bayes_search.h`)\n"
+            : m.name == "oracle"
+                ? "- **oracle**: knows the board: the nearest agent walks a shortest path to a "
+                  "reachable source, the others stay idle; unreachable and absent flagged at the "
+                  "first step. The lowest length and cost any policy can have "
+                  "(`env/bayes_search.h`)\n"
                 : "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
     // The paper's baselines, known by what the models are, whatever they are called.
     std::vector<std::string> missing;
@@ -731,7 +752,8 @@ class Report {
         "\n## Benchmark\n\nGreedy episodes per method, strength S and scenario: {}. Mean episode "
         "length in steps, mean cost in agent moves, success rate; `overall` pools the three "
         "scenarios equally. `uniform` never reads the detector, so its rows are the same at every "
-        "S. Data: `benchmark.csv`.\n\n![benchmark](benchmark.png)\n\n",
+        "S; `oracle` knows the board, so its rows are the bound. Data: "
+        "`benchmark.csv`.\n\n![benchmark](benchmark.png)\n\n",
         o_.episodes);
     md +=
         "| method | S | scenario | success | length | cost | time-outs | wrong flags |\n"

@@ -213,8 +213,17 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   EXPECT_THAT(bench, HasSubstr(fmt::format("uniform,5e+08,reachable,6,{:.6g},{:.6g},{:.6g},",
                                            direct.success_rate(), direct.mean_length(),
                                            direct.mean_cost())));
-  // 3 methods x 3 strengths x (3 scenarios + overall), and the header.
-  EXPECT_EQ(std::count(bench.begin(), bench.end(), '\n'), 1 + 3 * 3 * 4);
+  // So are the Bayesian searcher's; the oracle succeeds everywhere.
+  BayesPolicy bayes;
+  const ScenarioSummary searched = Evaluate(*game, bayes, eo).per_scenario[0];
+  EXPECT_THAT(bench, HasSubstr(fmt::format("bayes,5e+08,reachable,6,{:.6g},{:.6g},{:.6g},",
+                                           searched.success_rate(), searched.mean_length(),
+                                           searched.mean_cost())));
+  for (const char* sc : {"reachable", "unreachable", "absent"})
+    EXPECT_THAT(bench, HasSubstr(fmt::format("oracle,5e+08,{},6,1,", sc)));
+  // 5 methods (uniform, bayes, oracle, tiny, ddqn) x 3 strengths x (3 scenarios + overall),
+  // and the header.
+  EXPECT_EQ(std::count(bench.begin(), bench.end(), '\n'), 1 + 5 * 3 * 4);
 
   // The complexity rows: the model's networks at each team size, with timed decisions.
   const std::string complexity = locus::testing::Slurp(o.out / "complexity.csv");
@@ -233,7 +242,7 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   EXPECT_THAT(complexity, HasSubstr(fmt::format("ddqn,3,{},0,0,{:.4f},", spec3->ParamCount(),
                                                 2.0 * q3.MacsPerSample() / 1e6)));
   // The networks alone are timed for every method with networks (the last column), not for
-  // uniform.
+  // the scripted ones.
   EXPECT_THAT(md, HasSubstr("networks alone (us)"));
   std::stringstream complexity_rows(complexity);
   std::string line;
@@ -242,7 +251,8 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   int timed = 0;
   while (std::getline(complexity_rows, line)) {
     const double network_us = std::atof(line.substr(line.rfind(',') + 1).c_str());
-    if (line.rfind("uniform,", 0) == 0) {
+    if (line.rfind("uniform,", 0) == 0 || line.rfind("bayes,", 0) == 0 ||
+        line.rfind("oracle,", 0) == 0) {
       EXPECT_EQ(network_us, 0.0) << line;
     } else {
       EXPECT_GT(network_us, 0.0) << line;
