@@ -124,6 +124,19 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view p) {
     return InvalidArgument(
         fmt::format("{}.max_enclosure_interior = {} does not fit a closed ring in a {} x {} grid",
                     p, env.max_enclosure_interior(), env.height(), env.width()));
+  if (env.has_decoy_enclosures()) {
+    const config::CountRange& d = env.decoy_enclosures();
+    LOCUS_RETURN_IF_ERROR(CheckRange(p, "decoy_enclosures.min", d.min(), 1, 8));
+    LOCUS_RETURN_IF_ERROR(CheckRange(p, "decoy_enclosures.max", d.max(), 1, 8));
+    if (d.min() > d.max())
+      return InvalidArgument(
+          fmt::format("{}.decoy_enclosures: min = {} > max = {}", p, d.min(), d.max()));
+    if (env.max_enclosure_interior() + 2 > std::min(env.height(), env.width()))
+      return InvalidArgument(fmt::format(
+          "{}.decoy_enclosures: max_enclosure_interior = {} does not fit a closed ring in a {} x "
+          "{} grid",
+          p, env.max_enclosure_interior(), env.height(), env.width()));
+  }
   if (env.playable_size() != 0) {
     // Room for a closed ring and the team outside it.
     const int smallest = w.unreachable() > 0 ? std::max(5, env.max_enclosure_interior() + 4) : 5;

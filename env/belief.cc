@@ -137,6 +137,21 @@ void SourceBelief::Update(std::span<const int> visited) {
   p_unreachable_ = pocket / total;
 }
 
+bool SourceBelief::PocketMean(double* x, double* y) const {
+  double total = 0.0, sx = 0.0, sy = 0.0;
+  for (int i = 0; i < height_ * width_; ++i) {
+    if (region_[i] != 2 || post_[i] == -std::numeric_limits<double>::infinity()) continue;
+    const double p = std::exp(post_[i] - best_cell_);
+    total += p;
+    sx += p * (i % width_ + 0.5);
+    sy += p * (i / width_ + 0.5);
+  }
+  if (!(total > 0.0)) return false;
+  *x = sx / total;
+  *y = sy / total;
+  return true;
+}
+
 Cell SourceBelief::MostLikelyReachable() const {
   Cell out{-1, -1};
   double best = -std::numeric_limits<double>::infinity();

@@ -56,6 +56,9 @@ class SourceBelief {
   uint8_t region(int cell) const { return region_[cell]; }
   // The free cell of the largest region with the most posterior mass, or {-1, -1} if none has.
   Cell MostLikelyReachable() const;
+  // The posterior mean of the source's position given that it is in a pocket, in cells (cell
+  // (i, j) spans [i, i + 1) x [j, j + 1)); false when no pocket cell has mass.
+  bool PocketMean(double* x, double* y) const;
 
  private:
   config::EnvConfig model_;

@@ -221,7 +221,9 @@ void Game::GenerateBoard(Rng& rng, Board* out, Scratch* scratch) const {
     for (int i = 0; i < pieces; ++i) AddObstaclePiece(rng, area, board.obstacle);
 
     int enclosure_x0 = -1, enclosure_y0 = -1, inner_w = 0, inner_h = 0;
-    if (board.scenario == Scenario::kUnreachable) {
+    if (config_.has_decoy_enclosures()) {
+      if (!AddEnclosures(rng, area, board)) continue;  // no room for the rings: draw again
+    } else if (board.scenario == Scenario::kUnreachable) {
       const int max_inner = config_.max_enclosure_interior();
       inner_w = static_cast<int>(rng.UniformInt(1, max_inner));
       inner_h = static_cast<int>(rng.UniformInt(1, max_inner));
@@ -271,6 +273,43 @@ void Game::GenerateBoard(Rng& rng, Board* out, Scratch* scratch) const {
     }
     return;
   }
+}
+
+bool Game::AddEnclosures(Rng& rng, const Area& area, Board& board) const {
+  const config::CountRange& range = config_.decoy_enclosures();
+  const int count = static_cast<int>(rng.UniformInt(range.min(), range.max()));
+  const int max_inner = config_.max_enclosure_interior(), w = width();
+  struct Box {
+    int x0, y0, x1, y1;  // the ring's cells: [x0, x1) x [y0, y1)
+  };
+  std::vector<Box> rings;
+  for (int r = 0; r < count; ++r) {
+    bool placed = false;
+    for (int attempt = 0; attempt < 100 && !placed; ++attempt) {
+      const int inner_w = static_cast<int>(rng.UniformInt(1, max_inner));
+      const int inner_h = static_cast<int>(rng.UniformInt(1, max_inner));
+      const int x0 = area.x0 + static_cast<int>(rng.UniformInt(0, area.width - inner_w - 2));
+      const int y0 = area.y0 + static_cast<int>(rng.UniformInt(0, area.height - inner_h - 2));
+      const Box box{x0, y0, x0 + inner_w + 2, y0 + inner_h + 2};
+      placed = std::none_of(rings.begin(), rings.end(), [&](const Box& o) {
+        return box.x0 < o.x1 && o.x0 < box.x1 && box.y0 < o.y1 && o.y0 < box.y1;
+      });
+      if (placed) rings.push_back(box);
+    }
+    if (!placed) return false;
+  }
+  for (const Box& b : rings)
+    for (int y = b.y0; y < b.y1; ++y)
+      for (int x = b.x0; x < b.x1; ++x) {
+        const bool ring = y == b.y0 || y == b.y1 - 1 || x == b.x0 || x == b.x1 - 1;
+        board.obstacle[y * w + x] = ring ? 1 : 0;
+      }
+  if (board.scenario == Scenario::kUnreachable) {
+    const Box& b = rings[rng.UniformInt(rings.size())];
+    board.source = {b.x0 + 1 + static_cast<int>(rng.UniformInt(b.x1 - b.x0 - 2)),
+                    b.y0 + 1 + static_cast<int>(rng.UniformInt(b.y1 - b.y0 - 2))};
+  }
+  return true;
 }
 
 Game::Area Game::PlayableArea() const {

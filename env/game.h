@@ -22,6 +22,7 @@
 //   downsample             enum    BILINEAR_ANTIALIAS
 //   flag_actions           bool    true     false masks actions 9 and 10 (ODMTL)
 //   max_enclosure_interior int     3        enclosure interior side, unreachable scenario
+//   decoy_enclosures       range   unset    rings on boards of every scenario, min..max of them
 //   observe_pockets        bool    false    two more actor channels: the layout's pocket map
 //   readings_above_background bool false   readings map relative to B (0 = background)
 //   count_idle_visits      bool    true     false: only moves add visits
@@ -142,6 +143,9 @@ class Game {
  private:
   explicit Game(const config::EnvConfig& config);
   void AddObstaclePiece(Rng& rng, const Area& area, std::vector<uint8_t>& obstacle) const;
+  // env.decoy_enclosures: draws the board's closed rings (and, unreachable, the source in one of
+  // them); false when they did not fit apart, so that the layout is drawn again.
+  bool AddEnclosures(Rng& rng, const Area& area, Board& board) const;
 
   config::EnvConfig config_;
   double cpm_ref_ = 0.0;

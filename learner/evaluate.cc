@@ -1,5 +1,7 @@
 #include "learner/evaluate.h"
 
+#include <algorithm>
+#include <cmath>
 #include <vector>
 
 #include "common/check.h"
@@ -152,6 +154,37 @@ EvalSummary Evaluate(std::shared_ptr<const env::Game> game, TeamPolicy& policy,
     summary.Add(state.stats());
   }
   return summary;
+}
+
+nlohmann::json LocalizationStats::ToJson(double cell_size_m) const {
+  if (errors_m.empty()) return nlohmann::json::object();
+  std::vector<double> e = errors_m;
+  std::sort(e.begin(), e.end());
+  double sum = 0;
+  int64_t close = 0;
+  for (double x : e) {
+    sum += x;
+    close += x <= cell_size_m ? 1 : 0;
+  }
+  const size_t n = e.size();
+  return {{"flags", n},
+          {"mean_error_m", sum / static_cast<double>(n)},
+          {"median_error_m", e[n / 2]},
+          {"p90_error_m", e[std::min(n - 1, n * 9 / 10)]},
+          {"within_one_cell", static_cast<double>(close) / static_cast<double>(n)}};
+}
+
+void BayesPolicy::Act(const env::State& state, std::span<int> actions) {
+  search_.Act(state, actions);
+  const int n = state.num_agents();
+  const auto flags = std::count(actions.begin(), actions.end(), env::kActionFlagUnreachable);
+  if (2 * flags <= n || state.scenario() != env::Scenario::kUnreachable) return;
+  double x = 0, y = 0;
+  if (!search_.belief().PocketMean(&x, &y)) return;
+  const env::Board& board = state.board();
+  const double cell = state.game().config().cell_size_m();
+  localization_.errors_m.push_back(
+      std::hypot((x - (board.source.x + 0.5)) * cell, (y - (board.source.y + 0.5)) * cell));
 }
 
 }  // namespace locus::learner

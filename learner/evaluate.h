@@ -11,6 +11,7 @@
 #include <ostream>
 #include <span>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -92,18 +93,30 @@ class UniformPolicy : public TeamPolicy {
   env::UniformSweep sweep_;
 };
 
-// The Bayesian searcher (env::BayesSearch) as a TeamPolicy.
+// The team's source estimate when it flags "unreachable" (a strict majority) on a board whose
+// source is unreachable, for models that estimate (an estimate head or a separate estimator):
+// the error of the mean of the agents' estimates, in metres.
+struct LocalizationStats {
+  std::vector<double> errors_m;
+  // {"flags", "mean_error_m", "median_error_m", "p90_error_m", "within_one_cell"}; empty
+  // without flags.
+  nlohmann::json ToJson(double cell_size_m) const;
+};
+
+// The Bayesian searcher (env::BayesSearch) as a TeamPolicy. When the team rightly flags
+// "unreachable", its estimate of the source is the posterior mean over the pocket cells, and
+// its error is counted in localization().
 class BayesPolicy : public TeamPolicy {
  public:
   explicit BayesPolicy(env::BayesSearch::Options options = {}) : search_(std::move(options)) {}
   std::string name() const override { return "bayes"; }
   void BeginEpisode(const env::State& state) override { search_.Reset(state); }
-  void Act(const env::State& state, std::span<int> actions) override {
-    search_.Act(state, actions);
-  }
+  void Act(const env::State& state, std::span<int> actions) override;
+  const LocalizationStats& localization() const { return localization_; }
 
  private:
   env::BayesSearch search_;
+  LocalizationStats localization_;
 };
 
 // The bound (env::OracleSearch): a team that knows the board.

@@ -258,11 +258,15 @@ int main(int argc, char** argv) {
     out["rendered"] = nlohmann::json::array();
     for (const auto& path : rendered) out["rendered"].push_back(path.string());
   }
-  // The localization error at the right "unreachable" flags (models that estimate), or empty.
-  const nlohmann::json where =
-      model ? static_cast<const locus::learner::GreedyModelPolicy&>(*policy).localization().ToJson(
-                  env_config.cell_size_m())
-            : nlohmann::json::object();
+  // The localization error at the right "unreachable" flags (models that estimate, and the
+  // Bayesian searcher's posterior mean), or empty.
+  nlohmann::json where = nlohmann::json::object();
+  if (model)
+    where = static_cast<const locus::learner::GreedyModelPolicy&>(*policy).localization().ToJson(
+        env_config.cell_size_m());
+  else if (policy_name == "bayes")
+    where = static_cast<const locus::learner::BayesPolicy&>(*policy).localization().ToJson(
+        env_config.cell_size_m());
   if (model)
     out["decisions"] =
         static_cast<const locus::learner::GreedyModelPolicy&>(*policy).decisions().ToJson();

@@ -61,24 +61,6 @@ nlohmann::json DecisionStats::ToJson() const {
   return out;
 }
 
-nlohmann::json LocalizationStats::ToJson(double cell_size_m) const {
-  if (errors_m.empty()) return nlohmann::json::object();
-  std::vector<double> e = errors_m;
-  std::sort(e.begin(), e.end());
-  double sum = 0;
-  int64_t close = 0;
-  for (double x : e) {
-    sum += x;
-    close += x <= cell_size_m ? 1 : 0;
-  }
-  const size_t n = e.size();
-  return {{"flags", n},
-          {"mean_error_m", sum / static_cast<double>(n)},
-          {"median_error_m", e[n / 2]},
-          {"p90_error_m", e[std::min(n - 1, n * 9 / 10)]},
-          {"within_one_cell", static_cast<double>(close) / static_cast<double>(n)}};
-}
-
 GreedyModelPolicy::GreedyModelPolicy(nn::ModelBundle* model, std::string name,
                                      std::optional<uint64_t> sample_seed)
     : model_(model), name_(std::move(name)) {

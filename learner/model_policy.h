@@ -35,16 +35,6 @@ struct DecisionStats {
   nlohmann::json ToJson() const;
 };
 
-// The team's source estimate when it flags "unreachable" (a strict majority) on a board whose
-// source is unreachable, for models that estimate (an estimate head or a separate estimator):
-// the error of the mean of the agents' estimates, in metres.
-struct LocalizationStats {
-  std::vector<double> errors_m;
-  // {"flags", "mean_error_m", "median_error_m", "p90_error_m", "within_one_cell"}; empty
-  // without flags.
-  nlohmann::json ToJson(double cell_size_m) const;
-};
-
 // OK when `model` can play the observations of `game` (made from `env`): the actor's input
 // shape and the encoder's grid; otherwise an error naming `model_path` and what differs.
 Status CheckModelFitsGame(const nn::ModelBundle& model, const env::Game& game,

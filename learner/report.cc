@@ -457,6 +457,10 @@ class Report {
           eo.seed = o_.seed;
           const EvalSummary summary = Evaluate(*game, *policy, eo);
           const ScenarioSummary& ss = summary.per_scenario[static_cast<int>(sc)];
+          if (m.name == "bayes" && !m.learned() && sc == env::Scenario::kUnreachable)
+            localization_.push_back({m.name, s,
+                                     static_cast<const BayesPolicy&>(*policy).localization().ToJson(
+                                         config_.env().cell_size_m())});
           if (m.model && m.model->estimate_net() != nullptr && sc == env::Scenario::kUnreachable)
             localization_.push_back(
                 {m.name, s,
@@ -855,9 +859,10 @@ class Report {
     if (!localization_.empty()) {
       md +=
           "The source estimate of the methods whose model estimates (an estimate head or a "
-          "separate estimator), measured in the benchmark's unreachable episodes: the error "
-          "of the team's estimate (the mean of its agents') when a strict majority rightly "
-          "flags \"unreachable\".\n\n| method | S | right flags | mean error (m) | median (m) "
+          "separate estimator) and of `bayes` (its posterior's mean over the pocket cells), "
+          "measured in the benchmark's unreachable episodes: the error of the team's estimate "
+          "(the mean of its agents') when a strict majority rightly flags \"unreachable\".\n\n| "
+          "method | S | right flags | mean error (m) | median (m) "
           "| 90% within (m) | within one cell |\n|---|---|---|---|---|---|---|\n";
       for (const Localization& l : localization_) {
         if (l.stats.empty()) {

@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -452,7 +453,7 @@ TEST(VectorEnvTest, CheckActionsNamesTheEnvAgentAndLegalActions) {
   EXPECT_EQ(bad.code(), StatusCode::kInvalidArgument);
   std::string legal;
   for (int i = 0; i < kNumActions; ++i)
-    if (envs.env(1).IsLegal(1, i)) legal += (legal.empty() ? "" : " ") + std::to_string(i);
+    if (envs.env(1).IsLegal(1, i)) legal += fmt::format("{}{}", legal.empty() ? "" : " ", i);
   EXPECT_EQ(bad.message(), "env 1: agent 1: action 11 is not legal here (legal: " + legal + ")");
   actions[n + 1] = kActionIdle;
   actions[2 * n] = -1;

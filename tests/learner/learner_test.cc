@@ -98,6 +98,32 @@ class ConstantPolicy : public TeamPolicy {
   int action_;
 };
 
+// The Bayesian searcher's estimate where its team rightly flags "unreachable": the posterior
+// mean over the pocket cells, within the enclosure it flagged (at most a 3 x 3 interior and
+// its ring: under 3 cells from the source).
+TEST(EvaluateTest, TheBayesianSearcherLocalizesTheSourcesItFlagsUnreachable) {
+  config::EnvConfig env;
+  env.set_height(12);
+  env.set_width(12);
+  env.set_num_agents(3);
+  env.set_window(5);
+  env.mutable_scenario_weights()->set_reachable(0);
+  env.mutable_scenario_weights()->set_absent(0);
+  auto game = env::Game::Create(env).value();
+  BayesPolicy policy;
+  EvalOptions options;
+  options.episodes = 40;
+  options.seed = 3;
+  const EvalSummary summary = Evaluate(game, policy, options);
+  const ScenarioSummary& unreachable = summary.per_scenario[1];
+  ASSERT_EQ(unreachable.episodes, 40);
+  EXPECT_EQ(unreachable.successes, 40);
+  const json where = policy.localization().ToJson(env.cell_size_m());
+  ASSERT_FALSE(where.empty());
+  EXPECT_EQ(where["flags"], 40);
+  EXPECT_LT(where["p90_error_m"].get<double>(), 3 * env.cell_size_m());
+}
+
 TEST(EvaluateTest, CountsHowTheFailuresEnded) {
   config::EnvConfig env;
   env.set_height(10);
