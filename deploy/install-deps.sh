@@ -36,8 +36,9 @@ PACKAGES=(
   slurm-wlm munge
   # the Python module `import locus` (deploy/python): pybind11, the interpreter's headers, numpy
   pybind11-dev python3-dev python3-numpy
-  # locus-monitor: its HTTP server, the charts of its page, and the browser its test loads it in
-  libcpp-httplib-dev libjs-chart.js chromium
+  # locus-monitor: its HTTP server and the charts of its page (the browser its test loads the page
+  # in, chromium, is the test command's: deploy/test.sh)
+  libcpp-httplib-dev libjs-chart.js
 )
 PACKAGES+=("$@")
 

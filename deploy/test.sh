@@ -6,7 +6,8 @@
 # (deploy/fuzz.sh: a clang build of the libFuzzer targets, ASan + UBSan, 10 s per target).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash deploy/install-deps.sh
+# The test suite's own: the browser the monitor's test loads its pages in.
+bash deploy/install-deps.sh chromium
 bash deploy/check-format.sh
 for preset in release debug; do
   bash deploy/build.sh "$preset"
