@@ -2,6 +2,7 @@
 #include <filesystem>
 #include <sstream>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <fmt/format.h>
@@ -71,40 +72,38 @@ py::array AsArray(const py::handle& h, const char* what) {
 
 }  // namespace
 
-py::array_t<int32_t, py::array::c_style> IntArray(const py::handle& array, const char* what,
-                                                  std::initializer_list<py::ssize_t> shape) {
+namespace {
+
+// `array` as a C-contiguous array of T: its dtype kind must be one of `kinds` (numpy's letters),
+// else ValueError "WHAT: dtype D is not EXPECTED"; its shape `shape`; converted if need be.
+template <typename T>
+py::array_t<T, py::array::c_style> Checked(const py::handle& array, const char* what,
+                                           std::initializer_list<py::ssize_t> shape,
+                                           std::string_view kinds, const char* expected) {
   py::array a = AsArray(array, what);
   if (!a) throw py::value_error(fmt::format("{}: not convertible to an array", what));
-  const char kind = DtypeKind(a);
-  if (kind != 'i' && kind != 'u' && !(kind == 'O' && a.size() == 0))
+  if (kinds.find(DtypeKind(a)) == std::string_view::npos)
     throw py::value_error(
-        fmt::format("{}: dtype {} is not an integer type", what, std::string(py::str(a.dtype()))));
+        fmt::format("{}: dtype {} is not {}", what, std::string(py::str(a.dtype())), expected));
   CheckShape(a, what, shape);
-  return py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(a);
+  return py::array_t<T, py::array::c_style | py::array::forcecast>::ensure(a);
+}
+
+}  // namespace
+
+py::array_t<int32_t, py::array::c_style> IntArray(const py::handle& array, const char* what,
+                                                  std::initializer_list<py::ssize_t> shape) {
+  return Checked<int32_t>(array, what, shape, "iu", "an integer type");
 }
 
 py::array_t<float, py::array::c_style> FloatArray(const py::handle& array, const char* what,
                                                   std::initializer_list<py::ssize_t> shape) {
-  py::array a = AsArray(array, what);
-  if (!a) throw py::value_error(fmt::format("{}: not convertible to an array", what));
-  const char kind = DtypeKind(a);
-  if (kind != 'f' && kind != 'i' && kind != 'u' && kind != 'b')
-    throw py::value_error(
-        fmt::format("{}: dtype {} is not a number type", what, std::string(py::str(a.dtype()))));
-  CheckShape(a, what, shape);
-  return py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(a);
+  return Checked<float>(array, what, shape, "fiub", "a number type");
 }
 
 py::array_t<uint8_t, py::array::c_style> MaskArray(const py::handle& array, const char* what,
                                                    std::initializer_list<py::ssize_t> shape) {
-  py::array a = AsArray(array, what);
-  if (!a) throw py::value_error(fmt::format("{}: not convertible to an array", what));
-  const char kind = DtypeKind(a);
-  if (kind != 'b' && kind != 'i' && kind != 'u')
-    throw py::value_error(fmt::format("{}: dtype {} is not bool or an integer type", what,
-                                      std::string(py::str(a.dtype()))));
-  CheckShape(a, what, shape);
-  return py::array_t<uint8_t, py::array::c_style | py::array::forcecast>::ensure(a);
+  return Checked<uint8_t>(array, what, shape, "biu", "bool or an integer type");
 }
 
 }  // namespace locus::python

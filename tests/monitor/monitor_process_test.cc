@@ -24,6 +24,7 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
+#include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 #include "tests/test_domain.h"
 
@@ -182,19 +183,12 @@ TEST_F(MonitorProcessTest, ASecuredRunsPagesInARealBrowser) {
   const fs::path sec = dir_ / "sec";
   ASSERT_TRUE(MakeCerts(sec));
   const fs::path config = dir_ / "tiny.textproto";
-  ASSERT_TRUE(WriteFileAtomic(config.string(), R"(
-    seed: 7
-    env { height: 10 width: 10 num_agents: 2 window: 5 max_steps: 12 strength_values: [1e9] }
-    eval { interval_env_steps: 192 test_env_steps: 48 }
-    model {
-      net { conv { out_channels: 4 } hidden: [16] }
-      autoencoder { embedding_dim: 8 encoder_conv { out_channels: 4 } encoder_hidden: 16
-                    decoder_hidden: 16 decoder_channels: 2 train_layouts: 256
-                    heldout_layouts: 32 batch_size: 32 }
-    }
-    ppo { num_envs: 4 horizon_env_steps: 48 epochs: 2 minibatch_size: 40 }
-    train { total_env_steps: 100000000 checkpoint_every_updates: 1000 })")
-                  .ok());
+  // The learner tests' tiny run, long enough to outlast the test (it is stopped at the end).
+  config::LocusConfig tiny = learner::TinyConfig();
+  tiny.mutable_train()->set_total_env_steps(100000000);
+  tiny.mutable_train()->set_checkpoint_every_updates(1000);
+  tiny.mutable_eval()->set_interval_env_steps(192);
+  ASSERT_TRUE(WriteFileAtomic(config.string(), ConfigToText(tiny)).ok());
   const std::string run = "monitored-run";
   Child& learner =
       Start({LOCUS_LEARNER_BIN, "--config", config.string(), "--out", (dir_ / run).string(),
