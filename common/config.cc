@@ -124,6 +124,18 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view p) {
     return InvalidArgument(
         fmt::format("{}.max_enclosure_interior = {} does not fit a closed ring in a {} x {} grid",
                     p, env.max_enclosure_interior(), env.height(), env.width()));
+  if (env.has_assumed()) {
+    const config::AssumedPhysics& a = env.assumed();
+    if (a.has_attenuation_mu())
+      LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "assumed.attenuation_mu", a.attenuation_mu()));
+    if (a.has_detector_k())
+      LOCUS_RETURN_IF_ERROR(CheckPositive(p, "assumed.detector_k", a.detector_k()));
+    if (a.has_background_cpm())
+      LOCUS_RETURN_IF_ERROR(CheckPositive(p, "assumed.background_cpm", a.background_cpm()));
+    for (int i = 0; i < a.strength_values_size(); ++i)
+      LOCUS_RETURN_IF_ERROR(
+          CheckPositive(p, fmt::format("assumed.strength_values[{}]", i), a.strength_values(i)));
+  }
   if (env.has_decoy_enclosures()) {
     const config::CountRange& d = env.decoy_enclosures();
     LOCUS_RETURN_IF_ERROR(CheckRange(p, "decoy_enclosures.min", d.min(), 1, 8));

@@ -43,7 +43,8 @@ std::vector<int> Nearest(const State& state, const std::vector<int>& dist, int k
 
 void BayesSearch::Reset(const State& state) {
   const Game& game = state.game();
-  const config::EnvConfig& model = options_.model ? *options_.model : game.config();
+  // The agents' model: the options', else the game's (env.assumed over the world).
+  const config::EnvConfig model = AssumedModel(options_.model ? *options_.model : game.config());
   std::vector<double> strengths(model.strength_values().begin(), model.strength_values().end());
   if (strengths.empty() || !options_.model) strengths = game.strengths();
   belief_.emplace(model, BeliefStrengths(model, strengths));

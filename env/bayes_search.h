@@ -32,7 +32,8 @@ class BayesSearch {
   struct Options {
     double flag_threshold = 0.95;  // P(no source) or P(in a pocket) at which the team flags
     int walkers = 1;               // agents that walk toward the most likely cell
-    // The physics and priors the posterior assumes; unset: the game's config (the world's).
+    // The physics and priors the posterior assumes; unset: the game's config, with its
+    // env.assumed fields in place of the world's (AssumedModel).
     std::optional<config::EnvConfig> model;
   };
   BayesSearch() : BayesSearch(Options{}) {}

@@ -16,8 +16,20 @@ double SourceGain(const config::EnvConfig& cfg, const GridView& grid, Cell reade
          std::exp(-cfg.attenuation_mu() * ObstaclesOnSegment(grid, reader, source)) / (r * r);
 }
 
+config::EnvConfig AssumedModel(const config::EnvConfig& world) {
+  config::EnvConfig model = world;
+  if (!world.has_assumed()) return model;
+  const config::AssumedPhysics& a = world.assumed();
+  if (a.has_attenuation_mu()) model.set_attenuation_mu(a.attenuation_mu());
+  if (a.has_detector_k()) model.set_detector_k(a.detector_k());
+  if (a.has_background_cpm()) model.set_background_cpm(a.background_cpm());
+  return model;
+}
+
 std::vector<double> BeliefStrengths(const config::EnvConfig& cfg,
                                     const std::vector<double>& strengths) {
+  if (cfg.assumed().strength_values_size() > 0)
+    return {cfg.assumed().strength_values().begin(), cfg.assumed().strength_values().end()};
   if (!cfg.has_strength_range()) return strengths;
   std::vector<double> out;
   const double lo = std::log(cfg.strength_range().min());

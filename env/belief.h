@@ -26,10 +26,14 @@ namespace locus::env {
 // obstacle cells the segment crosses.
 double SourceGain(const config::EnvConfig& cfg, const GridView& grid, Cell reader, Cell source);
 
-// The strengths a belief of `config` weighs: its strength_values, or 8 log-spaced points of
-// strength_range (`strengths`: the game's set).
+// The strengths a belief of `config` weighs: env.assumed's strength_values when set, else its
+// strength_values, or 8 log-spaced points of strength_range (`strengths`: the game's set).
 std::vector<double> BeliefStrengths(const config::EnvConfig& config,
                                     const std::vector<double>& strengths);
+
+// The agents' model of the world `world` describes: `world` with env.assumed's fields in place
+// of the world's (attenuation_mu, detector_k, background_cpm); `world` itself without them.
+config::EnvConfig AssumedModel(const config::EnvConfig& world);
 
 class SourceBelief {
  public:

@@ -33,7 +33,9 @@ State::State(std::shared_ptr<const Game> game) : game_(std::move(game)) {
     pockets_global_.resize(nn);
   }
   if (game_->config().observe_source_belief()) {
-    source_belief_.emplace(game_->config(), BeliefStrengths(game_->config(), game_->strengths()));
+    // The team's belief assumes the agents' model of the world (env.assumed), not the world.
+    source_belief_.emplace(AssumedModel(game_->config()),
+                           BeliefStrengths(game_->config(), game_->strengths()));
     belief_.resize(cells);
     belief_global_.resize(nn);
   }

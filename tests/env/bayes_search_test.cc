@@ -142,6 +142,55 @@ TEST(BayesSearchTest, ItsPosteriorIsTheActorsBeliefChannels) {
   EXPECT_GT(steps, 60);
 }
 
+// The world/model split (env.assumed): a model with the world's own constants gives today's
+// observations bit for bit; another model changes the belief channels only.
+TEST(AssumedModelTest, TheWorldsOwnConstantsGiveTodaysBitsAndOthersMoveOnlyTheBelief) {
+  config::EnvConfig world = Small();
+  world.set_observe_source_belief(true);
+  config::EnvConfig same = world;
+  same.mutable_assumed()->set_attenuation_mu(world.attenuation_mu());
+  same.mutable_assumed()->set_detector_k(world.detector_k());
+  same.mutable_assumed()->set_background_cpm(world.background_cpm());
+  for (double s : {1e8, 5e8, 1e9}) same.mutable_assumed()->add_strength_values(s);
+  config::EnvConfig other = world;
+  other.mutable_assumed()->set_background_cpm(1.5 * world.background_cpm());
+  State a(MustGame(world)), b(MustGame(same)), c(MustGame(other));
+  const Game& g = a.game();
+  const int nn = g.window() * g.window(), belief0 = (g.actor_channels() - 4) * nn;
+  std::vector<float> oa(g.actor_obs_size()), ob(oa.size()), oc(oa.size());
+  Rng rng(4);
+  int differ = 0, steps = 0;
+  for (uint64_t seed = 1; seed <= 20; ++seed) {
+    a.Reset(seed);
+    b.Reset(seed);
+    c.Reset(seed);
+    while (!a.done()) {
+      for (int agent = 0; agent < a.num_agents(); ++agent) {
+        a.ObservationTensor(agent, oa);
+        b.ObservationTensor(agent, ob);
+        c.ObservationTensor(agent, oc);
+        ASSERT_EQ(oa, ob) << "episode " << seed << " step " << a.step();
+        // The other model: every channel before the belief's the same, the belief not.
+        ASSERT_TRUE(std::equal(oa.begin(), oa.begin() + belief0, oc.begin()));
+        differ += std::equal(oa.begin() + belief0, oa.end(), oc.begin() + belief0) ? 0 : 1;
+      }
+      std::vector<int> actions(a.num_agents());
+      std::vector<uint8_t> mask(kNumActions);
+      for (int agent = 0; agent < a.num_agents(); ++agent) {
+        a.LegalActionMask(agent, mask);
+        do actions[agent] = static_cast<int>(rng.UniformInt(kNumActions));
+        while (!mask[actions[agent]] || actions[agent] >= kActionFlagNoTarget);
+      }
+      a.ApplyActions(actions);
+      b.ApplyActions(actions);
+      c.ApplyActions(actions);
+      ++steps;
+    }
+  }
+  EXPECT_GT(steps, 100);
+  EXPECT_GT(differ, steps);  // the assumed background moves the belief at almost every step
+}
+
 TEST(OracleSearchTest, WalksTheShortestPathAndFlagsAtOnce) {
   const auto game = MustGame(Small());
   State state(game);
