@@ -168,24 +168,48 @@ endif()
 # that includes a header its folder may not see fails the build, naming the file and line.
 set(LOCUS_LAYERING_SCRIPT ${PROJECT_BINARY_DIR}/check_layering.cmake)
 file(WRITE ${LOCUS_LAYERING_SCRIPT} [=[
-# folder: the include prefixes (and system headers) it may not use.
+# folder|the include prefixes (and system headers) it may not use|the headers under those
+# prefixes it may still include. Inside learner/, each library's folder sees only the folders
+# it builds on (learner/CMakeLists.txt), and only dist/ and the programs see Fast DDS.
+set(L "learner")
 set(rules
   "common|learner/ actor/ env/ idl/ fastdds/ fastrtps/ fastcdr/"
   "env|learner/ actor/ idl/ common/nn/ fastdds/ fastrtps/ fastcdr/"
   "idl|learner/ actor/"
-  "actor|learner/")
+  "actor|learner/"
+  "${L}/eval|${L}/ actor/ idl/ fastdds/ fastrtps/|${L}/eval/"
+  "${L}/replay|${L}/ actor/ idl/ fastdds/ fastrtps/|${L}/replay/"
+  "${L}/pretrain|${L}/ actor/ idl/ fastdds/ fastrtps/|${L}/pretrain/ ${L}/eval/"
+  "${L}/training|${L}/ idl/ fastdds/ fastrtps/|${L}/training/ ${L}/pretrain/ ${L}/eval/"
+  "${L}/ddqn|${L}/ idl/ fastdds/ fastrtps/|${L}/ddqn/ ${L}/training/ ${L}/pretrain/ ${L}/eval/"
+  "${L}/report|${L}/ idl/ fastdds/ fastrtps/|${L}/report/ ${L}/training/ ${L}/pretrain/ ${L}/eval/ ${L}/replay/"
+  "${L}/dist|${L}/|${L}/dist/ ${L}/training/ ${L}/pretrain/ ${L}/eval/"
+  "${L}/mpi|${L}/ idl/ fastdds/ fastrtps/|${L}/mpi/ ${L}/training/collective.h"
+  "${L}/monitor|${L}/ fastrtps/|${L}/monitor/ ${L}/dist/chunk_ingest.h")
 set(broken 0)
 foreach(rule ${rules})
   string(REPLACE "|" ";" parts "${rule}")
   list(GET parts 0 dir)
   list(GET parts 1 banned)
   string(REPLACE " " ";" banned "${banned}")
+  set(allowed "")
+  list(LENGTH parts nparts)
+  if(nparts GREATER 2)
+    list(GET parts 2 allowed)
+    string(REPLACE " " ";" allowed "${allowed}")
+  endif()
   file(GLOB_RECURSE sources "${SOURCE_DIR}/${dir}/*.h" "${SOURCE_DIR}/${dir}/*.cc")
   foreach(source ${sources})
     file(STRINGS "${source}" lines REGEX "^[ \t]*#[ \t]*include")
     foreach(line ${lines})
       foreach(prefix ${banned})
-        if(line MATCHES "#[ \t]*include[ \t]*[<\"]${prefix}")
+        set(exempt 0)
+        foreach(ok ${allowed})
+          if(line MATCHES "#[ \t]*include[ \t]*[<\"]${ok}")
+            set(exempt 1)
+          endif()
+        endforeach()
+        if(NOT exempt AND line MATCHES "#[ \t]*include[ \t]*[<\"]${prefix}")
           file(RELATIVE_PATH rel "${SOURCE_DIR}" "${source}")
           message(SEND_ERROR "layering: ${rel}: '${line}': ${dir}/ may not include ${prefix}")
           set(broken 1)
@@ -195,7 +219,8 @@ foreach(rule ${rules})
   endforeach()
 endforeach()
 if(broken)
-  message(FATAL_ERROR "layering: dependencies must run common <- env <- actor <- learner "
+  message(FATAL_ERROR "layering: dependencies must run common <- env <- actor <- learner, and "
+                      "inside learner/ as learner/CMakeLists.txt orders its libraries "
                       "(docs/ARCHITECTURE.md)")
 endif()
 ]=])

@@ -25,8 +25,8 @@
 #include "common/rng.h"
 #include "deploy/python/bindings.h"
 #include "env/game.h"
-#include "learner/ddqn_policy.h"
-#include "learner/model_policy.h"
+#include "learner/eval/ddqn_policy.h"
+#include "learner/eval/model_policy.h"
 
 namespace locus::python {
 namespace {

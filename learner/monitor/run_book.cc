@@ -12,7 +12,7 @@
 
 #include "idl/dds.h"
 #include "idl/topics.h"
-#include "learner/chunk_ingest.h"
+#include "learner/dist/chunk_ingest.h"
 
 namespace locus::monitor {
 namespace {

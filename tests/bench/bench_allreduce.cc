@@ -7,7 +7,7 @@
 
 #include "actor/model_factory.h"
 #include "common/config.h"
-#include "learner/mpi_collective.h"
+#include "learner/mpi/mpi_collective.h"
 
 namespace locus::bench {
 namespace {

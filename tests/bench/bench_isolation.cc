@@ -18,7 +18,7 @@
 #include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "env/game.h"
-#include "learner/cae_pretrain.h"
+#include "learner/pretrain/cae_pretrain.h"
 #include "tests/bench/bench_transport.h"
 
 namespace locus::bench {

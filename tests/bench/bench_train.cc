@@ -13,7 +13,7 @@
 
 #include "common/config.h"
 #include "common/cpu_check.h"
-#include "learner/trainer.h"
+#include "learner/training/trainer.h"
 
 namespace locus::bench {
 namespace {

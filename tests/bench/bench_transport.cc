@@ -25,10 +25,10 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
-#include "learner/cae_pretrain.h"
-#include "learner/chunk.h"
-#include "learner/distributed.h"
-#include "learner/trainer.h"
+#include "learner/dist/chunk.h"
+#include "learner/dist/distributed.h"
+#include "learner/pretrain/cae_pretrain.h"
+#include "learner/training/trainer.h"
 
 extern char** environ;
 

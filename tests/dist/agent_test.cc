@@ -24,7 +24,7 @@
 #include "idl/dds.h"
 #include "idl/locusPubSubTypes.h"
 #include "idl/topics.h"
-#include "learner/model_policy.h"
+#include "learner/eval/model_policy.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 #include "tests/test_domain.h"

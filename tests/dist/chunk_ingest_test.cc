@@ -1,7 +1,7 @@
 // The learner's rules for the chunks and heartbeats it receives (ChunkIngest), without DDS: every
 // reject reason, sequence numbers, policy lag in both modes, readiness with an injected clock,
 // the choice of chunks and the per-update stats.
-#include "learner/chunk_ingest.h"
+#include "learner/dist/chunk_ingest.h"
 
 #include <chrono>
 #include <limits>

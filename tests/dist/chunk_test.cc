@@ -1,6 +1,6 @@
 // Trajectory chunks: an actor's rollout survives the trip through a chunk and the learner's
 // concatenation, and every kind of malformed chunk is rejected with its reason.
-#include "learner/chunk.h"
+#include "learner/dist/chunk.h"
 
 #include <cmath>
 #include <limits>

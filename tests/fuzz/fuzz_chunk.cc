@@ -9,8 +9,8 @@
 #include "actor/chunk_writer.h"
 #include "actor/rollout.h"
 #include "idl/locusPubSubTypes.h"
-#include "learner/chunk.h"
-#include "learner/evaluate.h"
+#include "learner/dist/chunk.h"
+#include "learner/eval/evaluate.h"
 #include "tests/fuzz/fuzz_cdr.h"
 #include "tests/fuzz/fuzz_util.h"
 

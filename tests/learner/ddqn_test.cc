@@ -1,7 +1,7 @@
 // The DDQN baseline (learner/ddqn_policy.h, learner/ddqn.h): the joint action code, the masked
 // joint argmax, the team observation, the network's size per team size, the double-DQN target,
 // and a tiny training run whose policy file plays through Evaluate, with clear refusals.
-#include "learner/ddqn.h"
+#include "learner/ddqn/ddqn.h"
 
 #include <unistd.h>
 
@@ -17,12 +17,14 @@
 #include <gtest/gtest.h>
 
 #include "common/config.h"
+#include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "common/rng.h"
 #include "env/game.h"
 #include "env/state.h"
-#include "learner/ddqn_policy.h"
-#include "learner/evaluate.h"
+#include "learner/eval/ddqn_policy.h"
+#include "learner/eval/evaluate.h"
+#include "learner/training/run_dir.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 
@@ -260,7 +262,13 @@ TEST_F(DdqnRunTest, ATinyRunWritesItsCurvesAndAPolicyThatPlays) {
   auto result = TrainDdqn(&config_, options);
   ASSERT_TRUE(result.ok()) << result.status().ToString();
   EXPECT_EQ(result->env_steps, 2000);
-  EXPECT_TRUE(fs::exists(dir_ / "run" / "checkpoint.pb"));
+  // A PPO run's directory: checkpoints/ckpt-UUUUUUUU.pb by update, CSVs whose first column is
+  // the update, run_id and the lock.
+  const auto checkpoints = ListCheckpoints((dir_ / "run").string());
+  ASSERT_FALSE(checkpoints.empty());
+  EXPECT_EQ(checkpoints.front().filename(), CheckpointName(451));
+  EXPECT_TRUE(fs::exists(dir_ / "run" / "run_id"));
+  EXPECT_FALSE(fs::exists(dir_ / "run" / "checkpoint.pb"));
   // One update per 4 env steps from the batch of 4 envs that reaches 200 on: 1 + 1800 / 4.
   EXPECT_EQ(result->updates, 451);
   // The evaluation before training and one per 500 env steps.
@@ -296,11 +304,11 @@ TEST_F(DdqnRunTest, ATinyRunWritesItsCurvesAndAPolicyThatPlays) {
   EXPECT_EQ(locus::testing::Wait(sampled), 2);
   EXPECT_THAT(locus::testing::Slurp(sampled.err), HasSubstr("no stochastic policy"));
 
-  // A new run is not started on it; a resumed one continues from checkpoint.pb to a new budget,
-  // its replay buffer refilled first, and keeps its curves.
+  // A new run is not started on it; a resumed one continues from its newest checkpoint to a new
+  // budget, its replay buffer refilled first, and keeps its curves.
   auto again = TrainDdqn(&config_, options);
   ASSERT_FALSE(again.ok());
-  EXPECT_THAT(again.status().message(), HasSubstr("or --resume it"));
+  EXPECT_THAT(again.status().message(), HasSubstr("resume it with --resume"));
   config::LocusConfig longer = config_;
   longer.mutable_train()->set_total_env_steps(3000);
   options.resume = true;
@@ -380,7 +388,9 @@ TEST_F(DdqnRunTest, AStoppedRunCheckpointsWhereItStoppedAndResumesThere) {
   stopper.join();
   ASSERT_TRUE(result.ok()) << result.status().ToString();
   EXPECT_TRUE(result->interrupted);
-  auto file = nn::ReadModelFile((dir_ / "stopped" / "checkpoint.pb").string());
+  const auto checkpoints = ListCheckpoints((dir_ / "stopped").string());
+  ASSERT_FALSE(checkpoints.empty());
+  auto file = nn::ReadModelFile(checkpoints.front().string());
   ASSERT_TRUE(file.ok());
   EXPECT_EQ(file->training().env_steps(), result->env_steps);
   EXPECT_EQ(file->training().update(), result->updates);
@@ -390,6 +400,29 @@ TEST_F(DdqnRunTest, AStoppedRunCheckpointsWhereItStoppedAndResumesThere) {
   ASSERT_TRUE(resumed.ok()) << resumed.status().ToString();
   EXPECT_EQ(resumed->env_steps, 2000);
   EXPECT_FALSE(resumed->interrupted);
+}
+
+// A directory of the DDQN layout before RunDirectory (checkpoint.pb, train.csv by env steps) is
+// neither resumed nor overwritten: the refusal names the file, and nothing in it changes.
+TEST_F(DdqnRunTest, ARunDirectoryOfTheOldLayoutIsRefusedByNameAndLeftAsItWas) {
+  const fs::path old = dir_ / "old";
+  fs::create_directories(old);
+  const std::string train = "env_steps,updates,epsilon\n500,76,0.5\n";
+  ASSERT_TRUE(WriteFileAtomic((old / "train.csv").string(), train).ok());
+  ASSERT_TRUE(WriteFileAtomic((old / "checkpoint.pb").string(), "old checkpoint").ok());
+  DdqnOptions options;
+  options.run_dir = old.string();
+  options.log_to_stderr = false;
+  for (bool resume : {true, false}) {
+    options.resume = resume;
+    auto result = TrainDdqn(&config_, options);
+    ASSERT_FALSE(result.ok());
+    EXPECT_THAT(result.status().message(), HasSubstr("older locus"));
+    EXPECT_THAT(result.status().message(), HasSubstr((old / "checkpoint.pb").string()));
+  }
+  EXPECT_EQ(*ReadFile((old / "train.csv").string()), train);
+  EXPECT_EQ(*ReadFile((old / "checkpoint.pb").string()), "old checkpoint");
+  EXPECT_FALSE(fs::exists(old / "checkpoints"));
 }
 
 TEST_F(DdqnRunTest, BadSettingsAreRefusedByName) {

@@ -1,7 +1,7 @@
 // The transfer-learned estimator: data at the flag step, the frozen trunk and action head, the
 // head's training and its comparisons, the deployed model, the evaluation's localization error,
 // and the error for a policy that never flags.
-#include "learner/estimator.h"
+#include "learner/pretrain/estimator.h"
 
 #include <cmath>
 #include <map>
@@ -15,8 +15,8 @@
 #include "common/rng.h"
 #include "env/game.h"
 #include "env/state.h"
-#include "learner/evaluate.h"
-#include "learner/model_policy.h"
+#include "learner/eval/evaluate.h"
+#include "learner/eval/model_policy.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {

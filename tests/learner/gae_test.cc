@@ -1,6 +1,6 @@
 // GAE on hand-computed sequences: an uninterrupted rollout, a terminal state, a time-out
 // (bootstrapped from the critic) inside the rollout, and several streams.
-#include "learner/gae.h"
+#include "learner/training/gae.h"
 
 #include <vector>
 

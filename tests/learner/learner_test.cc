@@ -16,9 +16,9 @@
 #include "env/game.h"
 #include "env/grid.h"
 #include "env/types.h"
-#include "learner/cae_pretrain.h"
-#include "learner/evaluate.h"
-#include "learner/model_forward.h"
+#include "learner/eval/evaluate.h"
+#include "learner/eval/model_forward.h"
+#include "learner/pretrain/cae_pretrain.h"
 
 namespace locus::learner {
 namespace {

@@ -1,7 +1,7 @@
 // Episode replays: an episode log reads back into the episodes Evaluate played, a malformed log
 // gets an error that names the line and the field, the default selection takes each scenario's
 // first episode and first failure, and a rendered GIF played to its end is the rendered PNG.
-#include "learner/replay.h"
+#include "learner/replay/replay.h"
 
 #include <cairo.h>
 #include <gif_lib.h>
@@ -20,7 +20,7 @@
 #include "common/rng.h"
 #include "env/game.h"
 #include "env/state.h"
-#include "learner/evaluate.h"
+#include "learner/eval/evaluate.h"
 
 namespace locus::learner {
 namespace {

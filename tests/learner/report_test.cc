@@ -1,7 +1,7 @@
 // locus-report (learner/report.h): the eval.csv reader, the env steps to a success, a whole
 // report of a tiny problem (its benchmark equal to a direct evaluation, its figures PNGs, its
 // training runs trained and then resumed rather than retrained), and clear errors for bad input.
-#include "learner/report.h"
+#include "learner/report/report.h"
 
 #include <unistd.h>
 
@@ -20,11 +20,11 @@
 #include "common/file_util.h"
 #include "common/nn/model_io.h"
 #include "env/game.h"
-#include "learner/ddqn.h"
-#include "learner/ddqn_policy.h"
-#include "learner/evaluate.h"
-#include "learner/model_policy.h"
-#include "learner/trainer.h"
+#include "learner/ddqn/ddqn.h"
+#include "learner/eval/ddqn_policy.h"
+#include "learner/eval/evaluate.h"
+#include "learner/eval/model_policy.h"
+#include "learner/training/trainer.h"
 #include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 

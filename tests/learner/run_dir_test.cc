@@ -1,7 +1,7 @@
 // Tests of the run directory and the metrics rows: each CSV's header has a column per field of
 // its rows and the fields read back as given, checkpoint retention, the rewinding of the CSVs
 // on resume, and the guard rails of a new and a resumed run.
-#include "learner/run_dir.h"
+#include "learner/training/run_dir.h"
 
 #include <unistd.h>
 
@@ -18,7 +18,7 @@
 
 #include "common/file_util.h"
 #include "common/proto/model.pb.h"
-#include "learner/metrics.h"
+#include "learner/training/metrics.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {

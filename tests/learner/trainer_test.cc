@@ -1,7 +1,7 @@
 // Tests of rollouts, the PPO update and the serial trainer: rollout bookkeeping (values,
 // bootstraps, log-probs), the value normaliser, the direction of a PPO step, checkpoints that
 // resume to the same result as an uninterrupted run, and the run directory's guard rails.
-#include "learner/trainer.h"
+#include "learner/training/trainer.h"
 
 #include <algorithm>
 #include <array>
@@ -29,9 +29,9 @@
 #include "env/game.h"
 #include "env/types.h"
 #include "env/vector_env.h"
-#include "learner/model_policy.h"
-#include "learner/ppo.h"
-#include "learner/warm_start.h"
+#include "learner/eval/model_policy.h"
+#include "learner/training/ppo.h"
+#include "learner/training/warm_start.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {

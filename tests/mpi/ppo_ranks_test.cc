@@ -17,11 +17,11 @@
 #include "common/nn/model_bundle.h"
 #include "env/game.h"
 #include "env/vector_env.h"
-#include "learner/collective.h"
-#include "learner/mpi_collective.h"
-#include "learner/ppo.h"
-#include "learner/rank_share.h"
-#include "learner/trainer.h"
+#include "learner/mpi/mpi_collective.h"
+#include "learner/training/collective.h"
+#include "learner/training/ppo.h"
+#include "learner/training/rank_share.h"
+#include "learner/training/trainer.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
