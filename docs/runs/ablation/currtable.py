@@ -4,7 +4,7 @@ against the same config without train.curriculum (the SPEC problem from the star
 evaluated on the SPEC problem at S = 1e9, checkpoints 100-149, 1000 boards per scenario."""
 import csv, os
 here = os.path.dirname(os.path.abspath(__file__))
-ep = os.path.join(here, '..', 'epochs') if os.path.exists(os.path.join(here, '..', 'epochs')) else '/work/main/docs/runs/epochs'
+ep = os.path.join(here, '..', 'epochs')  # docs/runs/epochs
 rows = list(csv.DictReader(open(os.path.join(ep, 'evals.csv')))) + list(csv.DictReader(open(os.path.join(here, 'evals.csv'))))
 print('| run | seed | SPEC reachable | unreachable | absent | reachable time-outs / wrong flags (per 1000, mean) | stage-1 reachable |')
 print('|---|---|---|---|---|---|---|')

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
-"""The ablation rows of docs/TRAINING.md from curve.csv, evals.csv and each run's train.csv.
+"""The ablation rows of docs/NOTEBOOK.md from curve.csv, evals.csv and each run's train.csv.
 Baseline rows (4 epochs, seeds 1 and 2) come from docs/runs/epochs/ (the same config and seeds)."""
 import csv, os, sys
 here = os.path.dirname(os.path.abspath(__file__))
-ep = os.path.join(here, '..', 'epochs') if os.path.exists(os.path.join(here, '..', 'epochs')) else '/work/main/docs/runs/epochs'
+ep = os.path.join(here, '..', 'epochs')  # docs/runs/epochs
 
 def rows(path):
     with open(path) as f:
