@@ -20,6 +20,7 @@
 #include "actor/model_factory.h"
 #include "actor/rollout.h"
 #include "actor/weights.h"
+#include "common/clock.h"
 #include "common/config.h"
 #include "common/file_util.h"
 #include "common/nn/model_bundle.h"
@@ -34,10 +35,7 @@
 namespace locus::actor {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double Since(Clock::time_point t) {
-  return std::chrono::duration<double>(Clock::now() - t).count();
-}
+using Clock = SteadyClock;
 
 constexpr uint64_t kActorEnvStream = 0xAC7012;
 constexpr uint64_t kActorActionStream = 0xAC7013;
@@ -109,7 +107,7 @@ class FollowedRun {
     }
     if (!policy_)
       spdlog::info("actor {}: got weights v{} of run {} {:.3f} s after start", id_, parsed->version,
-                   parsed->run_id, Since(start_));
+                   parsed->run_id, SecondsSince(start_));
     if (!policy_ || parsed->run_id != policy_->run_id ||
         parsed->config.SerializeAsString() != policy_->config.SerializeAsString()) {
       LOCUS_RETURN_IF_ERROR(NewRun(std::move(parsed).value()));
@@ -256,9 +254,10 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
       if (!joined.ok()) return joined.status();
       if (!*joined) {
         std::this_thread::sleep_for(std::chrono::milliseconds(50));  // discovery is in flight
-        if (Since(last_wait_note) > 10.0) {
+        if (SecondsSince(last_wait_note) > 10.0) {
           last_wait_note = Clock::now();
-          spdlog::info("actor {}: no run found on the domain yet ({:.0f} s)", id, Since(start));
+          spdlog::info("actor {}: no run found on the domain yet ({:.0f} s)", id,
+                       SecondsSince(start));
         }
         continue;
       }
@@ -274,9 +273,9 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
       }
     }
     if (!run.started()) {
-      if (Since(last_wait_note) > 10.0) {
+      if (SecondsSince(last_wait_note) > 10.0) {
         last_wait_note = Clock::now();
-        spdlog::info("actor {}: still waiting for weights ({:.0f} s)", id, Since(start));
+        spdlog::info("actor {}: still waiting for weights ({:.0f} s)", id, SecondsSince(start));
       }
       continue;
     }
@@ -288,7 +287,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
     run.quota().Count();
     result.env_steps += steps;
     heartbeat.SetProgress(result.env_steps, result.chunks_sent,
-                          static_cast<double>(steps) / std::max(1e-9, Since(t0)));
+                          static_cast<double>(steps) / std::max(1e-9, SecondsSince(t0)));
     if (options.max_chunks > 0 && result.chunks_sent >= options.max_chunks) break;
   }
   spdlog::info("actor {}: stopping after {} chunks ({} env steps)", id, result.chunks_sent,

@@ -55,9 +55,13 @@ class State {
   // ("agent 2: action 4 is not legal here (legal: 0 1 2 8 9 10)"), or that the episode is over.
   Status CheckActions(std::span<const int> actions) const;
 
-  // The 9 reduced channels of `agent` (Channel order), n x n each: out.size() == 9 n n.
+  // The actor's reduced channels of `agent`, n x n each: the 9 of Channel order, then those
+  // the env.observe_* options add (pockets, team flags, time, team reading, source belief):
+  // out.size() == Game::ActorChannels(config) n n.
   void ObservationTensor(int agent, std::span<float> out) const;
-  // The 9 channels followed by source_local, source_global: out.size() == 11 n n.
+  // The actor's channels followed by source_local, source_global (and, with
+  // env.critic_state_channels, the critic's state channels): out.size() ==
+  // Game::CriticChannels(config) n n.
   void CriticObservationTensor(int agent, std::span<float> out) const;
   // The full h x w layout map (1 = obstacle), the input of the layout autoencoder.
   void LayoutTensor(std::span<float> out) const;

@@ -1,7 +1,11 @@
 // The DDS plumbing every locus process shares: one participant per process, created from the XML
 // profiles in deploy/dds/locus_profiles.xml (transports and every topic's QoS are defined there,
-// once), typed topics, and endpoints by profile name. Role classes (learner/learner_transport.h,
-// actor/actor_transport.h) build on it; nothing else in locus touches Fast DDS.
+// once, except the TCP transport, which is built in code from the flags: AddTcpTransport in
+// dds.cc), typed topics, and endpoints by profile name. Role classes build on it and are the
+// only other code that calls Fast DDS: learner/dist/learner_transport.h, actor/actor_transport.h,
+// the live agent's reader wait (actor/agent.cc) and the monitor's (learner/monitor/
+// monitor_transport.h); the layering check keeps Fast DDS out of env/, common/ and the other
+// learner libraries.
 #pragma once
 
 #include <chrono>

@@ -3,7 +3,7 @@
   locus DDS profiles: the transports of one host and of several, and the QoS of every topic,
   defined once (docs/DISTRIBUTED.md). Every locus process loads this file (or the one named by
   LOCUS_DDS_PROFILES / dds-profiles) and picks a participant profile by name.
-  Measured reasons for the values: ../shared/reference/fastdds-2.9-notes.md.
+  Measured reasons for the values: docs/FASTDDS_NOTES.md.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

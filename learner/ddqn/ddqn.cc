@@ -12,6 +12,7 @@
 #include <spdlog/spdlog.h>
 
 #include "common/check.h"
+#include "common/clock.h"
 #include "common/config.h"
 #include "common/file_util.h"
 #include "common/nn/model_io.h"
@@ -29,7 +30,7 @@
 namespace locus::learner {
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
+using Clock = SteadyClock;
 
 void DoubleQTargets(std::span<const float> q_online_next,
                     const std::function<float(size_t b, int64_t action)>& q_target_next,
@@ -223,9 +224,7 @@ class DdqnTrainer {
   Status Report(double epsilon);
   Status Evaluate(int64_t at_env_steps, int64_t at_updates);
   model::ModelFile Checkpoint();
-  double Seconds() const {
-    return elapsed_before_ + std::chrono::duration<double>(Clock::now() - start_).count();
-  }
+  double Seconds() const { return elapsed_before_ + SecondsSince(start_); }
 
   RunDirectory& run_;
   spdlog::logger& log_;
@@ -427,8 +426,7 @@ Status DdqnTrainer::Evaluate(int64_t at_env_steps, int64_t at_updates) {
   eo.seed = DeriveSeed(config_.seed(), {0xE7A1});
   const EvalSummary summary = learner::Evaluate(game_, greedy_, eo);
   run_.AppendEval(EvalRow(at_updates, at_env_steps, summary).row());
-  log_.info("{}", EvalLogLine(at_env_steps, summary,
-                              std::chrono::duration<double>(Clock::now() - t0).count()));
+  log_.info("{}", EvalLogLine(at_env_steps, summary, SecondsSince(t0)));
   return run_.WritePolicy(DdqnPolicyFile(online_, config_, at_env_steps));
 }
 

@@ -8,6 +8,7 @@
 
 #include <fmt/format.h>
 
+#include "common/clock.h"
 #include "common/config.h"
 #include "common/nn/losses.h"
 #include "common/nn/optim.h"
@@ -172,7 +173,7 @@ StatusOr<CaeResult> PretrainAutoencoder(const config::LocusConfig& config,
       progress({done, total, running, done / std::max(secs, 1e-9)});
     }
   }
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  result.seconds = SecondsSince(start);
   result.heldout =
       EvaluateAutoencoder(enc, dec, *game, DeriveSeed(config.seed(), {kCaeHeldoutStream}),
                           std::max<int64_t>(1, cfg.heldout_layouts()));

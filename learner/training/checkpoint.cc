@@ -169,21 +169,36 @@ StatusOr<Candidate> ReadCandidate(const fs::path& path) {
   return Candidate{std::move(file).value(), std::move(bundle).value()};
 }
 
-StatusOr<FoundCheckpoint> FindLatestCheckpoint(const std::string& run_dir) {
-  FoundCheckpoint found;
+Status WalkCheckpoints(const std::string& run_dir, const TakeCheckpoint& take,
+                       std::vector<std::string>* skipped) {
   for (const fs::path& path : ListCheckpoints(run_dir)) {
     auto candidate = ReadCandidate(path);
-    if (candidate.ok()) {
-      found.path = path.string();
-      found.file = std::move(candidate->file);
-      return found;
+    Status why = candidate.status();
+    if (why.ok()) {
+      bool next = false;
+      why = take(path, *candidate, &next);
+      if (why.ok() || !next) return why;
+      why = Status(why.code(), path.string() + ": " + why.message());
     }
-    found.skipped.push_back(candidate.status().message());
+    skipped->push_back(why.message());
   }
   std::string message = fmt::format("{}: no valid checkpoint in {}", run_dir,
                                     (fs::path(run_dir) / "checkpoints").string());
-  for (const std::string& s : found.skipped) message += "\n  skipped " + s;
+  for (const std::string& s : *skipped) message += "\n  skipped " + s;
   return NotFound(message);
+}
+
+StatusOr<FoundCheckpoint> FindLatestCheckpoint(const std::string& run_dir) {
+  FoundCheckpoint found;
+  LOCUS_RETURN_IF_ERROR(WalkCheckpoints(
+      run_dir,
+      [&](const fs::path& path, Candidate& candidate, bool*) {
+        found.path = path.string();
+        found.file = std::move(candidate.file);
+        return Status::Ok();
+      },
+      &found.skipped));
+  return found;
 }
 
 }  // namespace locus::learner

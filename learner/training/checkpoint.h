@@ -12,6 +12,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <string_view>
 #include <vector>
 
@@ -65,5 +66,14 @@ struct Candidate {
   nn::ModelBundle bundle;
 };
 StatusOr<Candidate> ReadCandidate(const std::filesystem::path& path);
+
+// The one walk over a run's checkpoints, newest first (RunDirectory's order): each that reads
+// (ReadCandidate) goes to `take`, which returns OK when it takes it (the walk ends there) or an
+// error: with *next set, why this one is not taken (the walk goes on to the next older one),
+// else an error that ends the walk. What was passed over, and why, goes to `skipped` (a
+// checkpoint that does not read too). NotFound when none was taken.
+using TakeCheckpoint = std::function<Status(const std::filesystem::path&, Candidate&, bool* next)>;
+Status WalkCheckpoints(const std::string& run_dir, const TakeCheckpoint& take,
+                       std::vector<std::string>* skipped);
 
 }  // namespace locus::learner

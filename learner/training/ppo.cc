@@ -8,6 +8,7 @@
 #include <fmt/format.h>
 
 #include "common/check.h"
+#include "common/clock.h"
 #include "common/nn/threads.h"
 #include "learner/training/gae.h"
 
@@ -395,10 +396,7 @@ struct StepSums {
 
 PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng& shuffle) {
   LOCUS_CHECK(ro.size() > 0);
-  using Clock = std::chrono::steady_clock;
-  const auto since = [](Clock::time_point t) {
-    return std::chrono::duration<double>(Clock::now() - t).count();
-  };
+  using Clock = SteadyClock;
   const auto update_start = Clock::now();
   // One path for one process and for R data-parallel ranks: one rank's collective is the
   // identity, so the sums below change nothing there.
@@ -410,7 +408,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
   st.samples = total;
   st.learning_rate = lr;
   PrepareTargets(ro, at, ranks, &st);
-  st.gae_s = since(update_start);
+  st.gae_s = SecondsSince(update_start);
 
   const auto epochs_start = Clock::now();
   actor_opt_.set_learning_rate(lr);
@@ -444,7 +442,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
       const StepResult r = Step(bl, ro.actions, loss_opts, ranks, &ls, &gn_a, &gn_c);
       if (r == StepResult::kStopped) {
         st.cancelled = true;
-        st.epochs_s = since(epochs_start);
+        st.epochs_s = SecondsSince(epochs_start);
         return st;
       }
       if (r == StepResult::kSkipped) {
@@ -466,7 +464,7 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
         epoch_kl / epoch_batches > config_.target_kl())
       break;
   }
-  st.epochs_s = since(epochs_start);
+  st.epochs_s = SecondsSince(epochs_start);
   sums.MeansInto(&st);
   return st;
 }

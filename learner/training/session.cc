@@ -175,4 +175,8 @@ model::ModelFile Session::Weights(int64_t env_steps) const {
   return w;
 }
 
+uint64_t Session::WeightsHash() const {
+  return HashFloats(bundle_.actor->params()) * 31 + HashFloats(bundle_.critic->params());
+}
+
 }  // namespace locus::learner

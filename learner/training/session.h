@@ -47,7 +47,15 @@ class Session {
   // The weights the actors get for the update that starts at `env_steps`: the networks, the
   // config, the value normaliser and (train.curriculum) the stage their episodes come from.
   model::ModelFile Weights(int64_t env_steps) const;
+  // A hash of the actor's and the critic's weights: versions.csv's, and the ranks' check that
+  // they hold the same weights.
+  uint64_t WeightsHash() const;
 
+  // The run's state, as a checkpoint holds it. A record rather than an object with hidden
+  // state: its one writer is the Trainer of its run (trainer.cc, whose loop reads as the steps
+  // it takes on these), the checkpoint codec fills it on Restore, and the invariants that span
+  // members (policy_version = update_ + version_offset_; average_ the mean of averaged_ updates;
+  // venv_ playing stage_) are kept by the methods above.
   config::LocusConfig config_;
   std::shared_ptr<const env::Game> game_;  // env itself: evaluations, encoder, shapes
   nn::ModelBundle bundle_;

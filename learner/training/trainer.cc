@@ -12,6 +12,7 @@
 
 #include "actor/model_factory.h"
 #include "actor/rollout.h"
+#include "common/clock.h"
 #include "common/config.h"
 #include "common/nn/model_bundle.h"
 #include "common/nn/model_io.h"
@@ -30,10 +31,7 @@ namespace locus::learner {
 namespace fs = std::filesystem;
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double Since(Clock::time_point t) {
-  return std::chrono::duration<double>(Clock::now() - t).count();
-}
+using Clock = SteadyClock;
 
 // The layout encoder of a new run: the configured file, the one an earlier attempt at this run
 // pre-trained, or a freshly pre-trained one (saved as RUN_DIR/encoder.pb).
@@ -165,26 +163,31 @@ StatusOr<config::LocusConfig> ResumeConfig(const config::LocusConfig* given,
 StatusOr<std::unique_ptr<Session>> ResumeSession(const config::LocusConfig* given,
                                                  const RunDirectory& run, bool serial) {
   spdlog::logger& log = run.log();
-  for (const fs::path& path : run.Checkpoints()) {
-    auto candidate = ReadCandidate(path);
-    Status why = candidate.status();
-    if (why.ok()) {
-      auto config = ResumeConfig(given, candidate->file.config(), log);
-      if (!config.ok()) return config.status();
-      auto game = env::Game::Create(config->env());
-      if (!game.ok()) return game.status();
-      auto session =
-          std::make_unique<Session>(*config, *game, std::move(candidate->bundle), serial);
-      why = session->Restore(candidate->file);
-      if (why.ok()) {
+  std::unique_ptr<Session> session;
+  std::vector<std::string> skipped;
+  const Status walked = WalkCheckpoints(
+      run.path().string(),
+      [&](const fs::path& path, Candidate& candidate, bool* next) -> Status {
+        auto config = ResumeConfig(given, candidate.file.config(), log);
+        if (!config.ok()) return config.status();  // the config may not resume this run
+        auto game = env::Game::Create(config->env());
+        if (!game.ok()) return game.status();
+        auto restored =
+            std::make_unique<Session>(*config, *game, std::move(candidate.bundle), serial);
+        const Status why = restored->Restore(candidate.file);
+        *next = true;
+        if (!why.ok()) return why;
         log.info("resuming {} from {} (update {}, {} env steps)", run.path().string(),
-                 path.string(), session->update_, session->env_steps_);
-        return session;
-      }
-    }
-    log.warn("skipping checkpoint {}: {}", path.string(), why.message());
-  }
-  return NotFound(fmt::format("{}: no valid checkpoint to resume from", run.path().string()));
+                 path.string(), restored->update_, restored->env_steps_);
+        session = std::move(restored);
+        return Status::Ok();
+      },
+      &skipped);
+  for (const std::string& s : skipped) log.warn("skipping checkpoint {}", s);
+  if (walked.code() == StatusCode::kNotFound && session == nullptr)
+    return NotFound(fmt::format("{}: no valid checkpoint to resume from", run.path().string()));
+  if (!walked.ok()) return walked;
+  return session;
 }
 
 // The training loop over a session in its run directory.
@@ -316,7 +319,7 @@ StatusOr<TrainResult> Trainer::Run() {
     UpdateRecord r;
     auto collected = Collect(r);
     if (!collected.ok()) return Fail(collected.status());
-    r.rollout_s = Since(start);
+    r.rollout_s = SecondsSince(start);
     if (!*collected || !Update(r)) {
       interrupted = true;
       break;
@@ -324,18 +327,18 @@ StatusOr<TrainResult> Trainer::Run() {
     if (Status same = CheckRanks(); !same.ok()) return Fail(same);
     const auto publish_start = Clock::now();
     if (Status published = Publish(r); !published.ok()) return Fail(published);
-    r.publish_s = Since(publish_start);
-    r.update_s = Since(start) - r.rollout_s;
-    Account(r, Since(start));
+    r.publish_s = SecondsSince(publish_start);
+    r.update_s = SecondsSince(start) - r.rollout_s;
+    Account(r, SecondsSince(start));
     const double last_eval_success = progress_.eval_success;
     const std::optional<std::string> eval_line = MaybeEvaluate(r);
-    Progress(r, Since(start));
+    Progress(r, SecondsSince(start));
     run_.AppendTrain(TrainRow(r).row());
     log_.info("{}", UpdateLogLine(r, options_.source != nullptr, last_eval_success));
     if (eval_line) log_.info("{}", *eval_line);
     Report(r);
     if (Status saved = MaybeCheckpoint(); !saved.ok()) return Fail(saved);
-    const double loop_s = Since(start);
+    const double loop_s = SecondsSince(start);
     recent_.emplace_back(r.collect.env_steps, loop_s);
     if (recent_.size() > 20) recent_.pop_front();
     time_.collect_s += r.rollout_s;
@@ -409,9 +412,7 @@ bool Trainer::Update(UpdateRecord& r) {
 
 Status Trainer::RecordVersion() {
   if (!Leader()) return Status::Ok();
-  return run_.RecordVersion(
-      weights_->policy_version(),
-      HashFloats(s_.bundle_.actor->params()) * 31 + HashFloats(s_.bundle_.critic->params()));
+  return run_.RecordVersion(weights_->policy_version(), s_.WeightsHash());
 }
 
 Status Trainer::Publish(const UpdateRecord& r) {
@@ -444,8 +445,7 @@ Status Trainer::CheckRanks() const {
   if (ranks_ == nullptr || options_.rank_check_every <= 0 ||
       s_.update_ % options_.rank_check_every != 0)
     return Status::Ok();
-  const uint64_t mine =
-      HashFloats(s_.bundle_.actor->params()) * 31 + HashFloats(s_.bundle_.critic->params());
+  const uint64_t mine = s_.WeightsHash();
   const std::vector<int64_t> all = ranks_->AllGather(static_cast<int64_t>(mine));
   for (int r = 1; r < ranks_->size(); ++r)
     if (all[r] != all[0])
@@ -471,7 +471,7 @@ std::string Trainer::Evaluate() {
     progress_.eval_length_by_scenario[k] = sc.episodes ? sc.mean_length() : -1.0;
     progress_.eval_return_by_scenario[k] = sc.episodes ? sc.mean_return() : -1.0;
   }
-  return EvalLogLine(s_.env_steps_, e, Since(start));
+  return EvalLogLine(s_.env_steps_, e, SecondsSince(start));
 }
 
 std::optional<std::string> Trainer::MaybeEvaluate(UpdateRecord& r) {
@@ -481,7 +481,7 @@ std::optional<std::string> Trainer::MaybeEvaluate(UpdateRecord& r) {
     if (s_.next_eval_ + interval > s_.env_steps_) {
       const auto start = Clock::now();
       line = Evaluate();
-      r.eval_s += Since(start);
+      r.eval_s += SecondsSince(start);
     }
     s_.next_eval_ += interval;
   }

@@ -1,13 +1,20 @@
-// The serial learner: rollouts and PPO updates in one process, no DDS (`locus-learner --serial`).
-// It owns a run directory:
+// The PPO learner's training loop, for both modes: serial (`locus-learner --serial`: rollouts
+// in this process, no DDS; under mpirun, R data-parallel ranks) and distributed (the same loop,
+// with its experience from an ExperienceSource: learner/dist's DDS actors). It owns a run
+// directory (RunDirectory, run_dir.h; the DDQN baseline's runs use the same one):
 //   config.textproto     the run's full config (every field, defaults written out)
 //   encoder.pb           the layout encoder, when the run pre-trained it
 //   checkpoints/ckpt-UUUUUUUU.pb   training checkpoints (the newest train.keep_checkpoints)
 //   train.csv, eval.csv  one row per update / per evaluation (docs/TRAINING.md)
+//   versions.csv         every policy version published, with its weights hash
 //   learner.log          the log the terminal shows
+//   lock, run_id         the one-learner lock (pid and host) and the run's id
+//   actors/actor-K.log   the spawned actors' logs (--spawn-actors)
 //   policy.pb            the final policy (actor, critic, encoder; the model file format)
-// A resumed run continues from the newest valid checkpoint and produces the same results as an
-// uninterrupted run of the same seed.
+// A resumed run continues from the newest valid checkpoint and, in serial mode at the same
+// threads, produces the same bits as an uninterrupted run of the same seed. Its --config may
+// change only train.* (not the curriculum, which stays the run's own), dist.* and
+// model.threads (CheckResumeConfig names any other difference).
 #pragma once
 
 #include <algorithm>
