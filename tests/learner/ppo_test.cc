@@ -14,9 +14,8 @@
 #include "actor/model_factory.h"
 #include "actor/rollout.h"
 #include "common/nn/model_bundle.h"
-#include "env/game.h"
-#include "env/vector_env.h"
 #include "learner/training/collective.h"
+#include "tests/learner/tagged_rollout.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -66,15 +65,7 @@ Result TwoUpdates(const config::LocusConfig& config, const actor::RolloutBuffer&
 bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
 void ExpectSameSteps(const config::LocusConfig& config) {
-  auto game = env::Game::Create(config.env()).value();
-  nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
-  env::VectorEnv venv(game, 6, 11, 1);
-  venv.Reset();
-  actor::RolloutWorker worker(&bundle, &venv);
-  Rng rng(5);
-  actor::RolloutBuffer ro;
-  ASSERT_TRUE(worker.Collect(10, rng, {}, ro, {}));
-  for (int64_t i = 0; i < ro.size(); ++i) ro.scenario[i] = static_cast<uint8_t>(i % 3);
+  const actor::RolloutBuffer ro = TaggedRollout(config, 6, 10);
 
   const Result alone = TwoUpdates(config, ro, nullptr);
   IdlePartnerCollective partner;

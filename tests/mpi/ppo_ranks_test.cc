@@ -22,6 +22,7 @@
 #include "learner/training/ppo.h"
 #include "learner/training/rank_share.h"
 #include "learner/training/trainer.h"
+#include "tests/learner/tagged_rollout.h"
 #include "tests/learner/tiny_config.h"
 
 namespace locus::learner {
@@ -37,16 +38,7 @@ struct Weights {
 
 // One rollout of 16 envs x 2 agents (32 streams), the same on every rank.
 actor::RolloutBuffer MakeRollout(const config::LocusConfig& config) {
-  auto game = env::Game::Create(config.env()).value();
-  nn::ModelBundle bundle = actor::NewModelBundle(config, nullptr);
-  env::VectorEnv venv(game, 16, 11, 1);
-  venv.Reset();
-  actor::RolloutWorker worker(&bundle, &venv);
-  Rng rng(5);
-  actor::RolloutBuffer ro;
-  EXPECT_TRUE(worker.Collect(12, rng, {}, ro, {}));
-  for (int64_t i = 0; i < ro.size(); ++i) ro.scenario[i] = static_cast<uint8_t>(i % 3);
-  return ro;
+  return TaggedRollout(config, 16, 12);
 }
 
 // Two PPO updates on `ro` from the config's initial weights, with `ranks` (null: alone).
