@@ -1,10 +1,12 @@
 #include "learner/pretrain/estimator.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <map>
+#include <memory>
 #include <numeric>
 #include <set>
 
@@ -72,6 +74,7 @@ void CopyMatchingTensors(const Net& from, Net& to, const std::string& prefix = "
 
 struct Split {
   std::vector<int64_t> train, validation;  // row indices
+  size_t validation_episodes = 0;          // the episodes held out
 };
 
 // The mean and median of the team estimates' errors (metres), one per held-out episode.
@@ -108,6 +111,272 @@ std::pair<float, float> EnclosureCentroid(const env::State& state) {
     }
   if (n == 0) return {0.5f, 0.5f};
   return {static_cast<float>(sx / n / board.width), static_cast<float>(sy / n / board.height)};
+}
+
+// Splits the rows by episode: a shuffled validation_fraction of the flagged episodes (at least
+// one) is held out.
+Split SplitByEpisode(const EstimatorData& d, const EstimatorOptions& options) {
+  std::vector<int64_t> episodes;
+  for (int64_t e : d.episode)
+    if (episodes.empty() || episodes.back() != e) episodes.push_back(e);
+  Rng split_rng(DeriveSeed(options.seed, {kSplitStream}));
+  for (size_t i = episodes.size(); i > 1; --i)
+    std::swap(episodes[i - 1], episodes[split_rng.UniformInt(i)]);
+  const size_t n_val =
+      std::max<size_t>(1, static_cast<size_t>(options.validation_fraction * episodes.size()));
+  std::set<int64_t> val_eps(episodes.begin(),
+                            episodes.begin() + static_cast<std::ptrdiff_t>(n_val));
+  Split split;
+  split.validation_episodes = n_val;
+  for (size_t r = 0; r < d.episode.size(); ++r)
+    (val_eps.count(d.episode[r]) ? split.validation : split.train)
+        .push_back(static_cast<int64_t>(r));
+  return split;
+}
+
+// The area in metres, to turn the fractions of the area into distances.
+struct Area {
+  double width_m = 0, height_m = 0;
+};
+
+bool IsScratch(Variant v) { return v == Variant::kScratch || v == Variant::kScratchOnCentroid; }
+// On the centroid: the network learns the correction to the geometric estimate.
+bool IsOnCentroid(Variant v) {
+  return v == Variant::kTransferOnCentroid || v == Variant::kScratchOnCentroid;
+}
+
+// Variant v's network of `spec` (the action and estimate heads), initialised from its own seed,
+// with the policy actor's tensors it starts from and the parts it does not train frozen.
+std::unique_ptr<Net> NewVariantNet(Variant v, const nn::PolicyNetSpec& spec, const Net& actor,
+                                   uint64_t seed) {
+  auto net = std::make_unique<Net>(spec);
+  Rng init(DeriveSeed(seed, {0xE5719, static_cast<uint64_t>(v)}));
+  net->Init(init);
+  if (v == Variant::kTransfer || v == Variant::kTransferOnCentroid)
+    CopyMatchingTensors(actor, *net);
+  if (v == Variant::kPolicyConvTrainedFc) CopyMatchingTensors(actor, *net, "conv.");
+  net->SetHeadFrozen(net->head_index("action"), true);
+  // Frozen: the whole trunk, except from scratch (all of it trains) and on the policy's
+  // convolutions (the fully connected layers train, on its conv features and the embedding).
+  net->SetTrunkFrozen(!IsScratch(v) && v != Variant::kPolicyConvTrainedFc);
+  if (v == Variant::kPolicyConvTrainedFc) net->SetConvFrozen(true);
+  return net;
+}
+
+// A variant's network and its minibatches: rows of the data gathered batch_size at a time, the
+// targets less the geometric estimate when the network learns the correction to the centroid.
+class VariantTrainer {
+ public:
+  VariantTrainer(const EstimatorData& d, Net* net, int batch_size, bool on_centroid)
+      : d_(d),
+        net_(net),
+        B_(batch_size),
+        on_centroid_(on_centroid),
+        estimate_(net->head_index("estimate")),
+        obs_(static_cast<size_t>(B_) * d.obs_size),
+        emb_(static_cast<size_t>(B_) * d.embedding_dim),
+        tgt_(2 * B_),
+        d_est_(2 * B_) {}
+
+  // One epoch over `order` (one Adam step per minibatch); the loss summed over the rows.
+  double TrainEpoch(const std::vector<int64_t>& order, nn::Adam<float>& adam) {
+    double sum = 0;
+    for (size_t at = 0; at < order.size(); at += B_) {
+      const int count = static_cast<int>(std::min<size_t>(B_, order.size() - at));
+      Gather(order, at, count);
+      net_->ZeroGrad();
+      net_->Forward(obs_.data(), emb_.data(), count);
+      sum +=
+          nn::MseLoss(net_->head_output(estimate_), tgt_.data(), 2 * count, d_est_.data()) * count;
+      std::vector<const float*> d_heads(2, nullptr);
+      d_heads[estimate_] = d_est_.data();
+      net_->Backward(d_heads, count);
+      adam.Step(net_->params(), net_->grads());
+    }
+    return sum;
+  }
+
+  // MSE over `rows` (and the predictions, for the localization error).
+  double Evaluate(const std::vector<int64_t>& rows, std::vector<float>* preds) {
+    double sum = 0;
+    for (size_t at = 0; at < rows.size(); at += B_) {
+      const int count = static_cast<int>(std::min<size_t>(B_, rows.size() - at));
+      Gather(rows, at, count);
+      net_->Forward(obs_.data(), emb_.data(), count);
+      const float* p = net_->head_output(estimate_);
+      for (int i = 0; i < 2 * count; ++i) sum += (p[i] - tgt_[i]) * (p[i] - tgt_[i]);
+      if (preds)
+        for (int i = 0; i < count; ++i) {
+          const int64_t r = rows[at + i];
+          preds->push_back(p[2 * i] + (on_centroid_ ? d_.geometric[2 * r] : 0.0f));
+          preds->push_back(p[2 * i + 1] + (on_centroid_ ? d_.geometric[2 * r + 1] : 0.0f));
+        }
+    }
+    return rows.empty() ? 0.0 : sum / (2.0 * rows.size());
+  }
+
+ private:
+  void Gather(const std::vector<int64_t>& rows, size_t from, int count) {
+    const int size = d_.obs_size, dim = d_.embedding_dim;
+    for (int i = 0; i < count; ++i) {
+      const int64_t r = rows[from + i];
+      std::copy_n(d_.obs.begin() + r * size, size, obs_.begin() + static_cast<size_t>(i) * size);
+      std::copy_n(d_.embedding.begin() + r * dim, dim, emb_.begin() + static_cast<size_t>(i) * dim);
+      tgt_[2 * i] = d_.target[2 * r] - (on_centroid_ ? d_.geometric[2 * r] : 0.0f);
+      tgt_[2 * i + 1] = d_.target[2 * r + 1] - (on_centroid_ ? d_.geometric[2 * r + 1] : 0.0f);
+    }
+  }
+
+  const EstimatorData& d_;
+  Net* net_;
+  const int B_;
+  const bool on_centroid_;
+  const int estimate_;
+  std::vector<float> obs_, emb_, tgt_, d_est_;
+};
+
+// The team's estimate: the mean of its agents' estimates, per held-out episode; its error in
+// metres, one per episode.
+std::vector<double> TeamErrors(const EstimatorData& d, const Split& split,
+                               const std::vector<float>& preds, const Area& area) {
+  std::map<int64_t, std::array<double, 5>> team;  // sum x, sum y, count, target x, target y
+  for (size_t i = 0; i < split.validation.size(); ++i) {
+    const int64_t r = split.validation[i];
+    auto& t = team[d.episode[r]];
+    t[0] += preds[2 * i];
+    t[1] += preds[2 * i + 1];
+    t[2] += 1;
+    t[3] = d.target[2 * r];
+    t[4] = d.target[2 * r + 1];
+  }
+  std::vector<double> errors;
+  for (const auto& [ep, t] : team)
+    errors.push_back(
+        std::hypot((t[0] / t[2] - t[3]) * area.width_m, (t[1] / t[2] - t[4]) * area.height_m));
+  return errors;
+}
+
+// The parameters variant v trains: the estimate head, and from scratch everything but the action
+// head, or on the policy's convolutions the fully connected layers.
+int64_t TrainedParams(const Net& net, Variant v) {
+  int64_t trained = 0;
+  for (const auto& s : net.slots()) {
+    const bool head_est = s.name.find("estimate") != std::string::npos;
+    const bool head_act = s.name.find("action") != std::string::npos;
+    const bool fc = s.name.starts_with("mlp.");
+    if (head_est || (IsScratch(v) && !head_act) || (v == Variant::kPolicyConvTrainedFc && fc))
+      trained += s.size();
+  }
+  return trained;
+}
+
+// Trains variant v's estimate: its curve joins result->curve and its scores result->variants.
+// Returns the trained network.
+std::unique_ptr<Net> FitVariant(Variant v, const nn::PolicyNetSpec& spec, const Net& actor,
+                                const EstimatorData& d, const Split& split, const Area& area,
+                                const EstimatorOptions& options, EstimatorResult* result) {
+  const auto start = std::chrono::steady_clock::now();
+  std::unique_ptr<Net> net = NewVariantNet(v, spec, actor, options.seed);
+  nn::AdamOptions ao;
+  ao.learning_rate = options.learning_rate;
+  nn::Adam<float> adam(net->num_params(), ao);
+  EstimatorVariantResult vr;
+  vr.variant = VariantName(v);
+  VariantTrainer trainer(d, net.get(), options.batch_size, IsOnCentroid(v));
+  std::vector<int64_t> order = split.train;
+  Rng shuffle(DeriveSeed(options.seed, {0xE571A, static_cast<uint64_t>(v)}));
+  for (int epoch = 1; epoch <= options.epochs; ++epoch) {
+    for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.UniformInt(i)]);
+    const double sum = trainer.TrainEpoch(order, adam);
+    result->curve.push_back(
+        {vr.variant, epoch, sum / order.size(), trainer.Evaluate(split.validation, nullptr)});
+  }
+  vr.train_mse = trainer.Evaluate(split.train, nullptr);
+  std::vector<float> preds;
+  vr.validation_mse = trainer.Evaluate(split.validation, &preds);
+  SetErrors(TeamErrors(d, split, preds, area), &vr);
+  vr.trained_params = TrainedParams(*net, v);
+  vr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  result->variants.push_back(vr);
+  return net;
+}
+
+// An untrained baseline, scored like the heads: a fixed estimate per held-out row.
+template <typename Estimate>
+EstimatorVariantResult ScoreUntrained(const char* name, const Estimate& estimate,
+                                      const EstimatorData& d, const Split& split,
+                                      const Area& area) {
+  std::map<int64_t, std::array<double, 4>> team;  // estimate x, y, target x, y
+  double mse = 0;
+  for (int64_t r : split.validation) {
+    const auto [ex, ey] = estimate(r);
+    const double tx = d.target[2 * r], ty = d.target[2 * r + 1];
+    team[d.episode[r]] = {ex, ey, tx, ty};
+    mse += ((tx - ex) * (tx - ex) + (ty - ey) * (ty - ey)) / 2;
+  }
+  std::vector<double> errors;
+  for (const auto& [ep, t] : team)
+    errors.push_back(std::hypot((t[0] - t[2]) * area.width_m, (t[1] - t[3]) * area.height_m));
+  EstimatorVariantResult base;
+  base.variant = name;
+  base.validation_mse =
+      split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
+  SetErrors(std::move(errors), &base);
+  return base;
+}
+
+// The untrained baselines: the training set's mean source position and the enclosure centroid.
+void ScoreBaselines(const EstimatorData& d, const Split& split, const Area& area,
+                    EstimatorResult* result) {
+  // For scale: always the training set's mean source position.
+  double mx = 0, my = 0;
+  for (int64_t r : split.train) {
+    mx += d.target[2 * r];
+    my += d.target[2 * r + 1];
+  }
+  mx /= static_cast<double>(split.train.size());
+  my /= static_cast<double>(split.train.size());
+  result->variants.push_back(ScoreUntrained(
+      "mean_baseline",
+      [&](int64_t) {
+        return std::pair<double, double>{mx, my};
+      },
+      d, split, area));
+  // The geometric baseline: the centroid of the free cells no agent can reach.
+  result->variants.push_back(ScoreUntrained(
+      "enclosure_centroid",
+      [&](int64_t r) {
+        return std::pair<double, double>{d.geometric[2 * r], d.geometric[2 * r + 1]};
+      },
+      d, split, area));
+}
+
+// The deployed model: the policy file with the deployable variant of the lowest mean error on
+// the held-out episodes. The transfer head joins the actor (two heads; its action head and
+// trunk are the policy's, bit for bit); any other is a separate "estimator" network with the
+// estimate head alone, and the actor stays the policy's.
+void Deploy(const model::ModelFile& policy_file, const nn::PolicyNetSpec& spec,
+            const std::map<std::string, std::unique_ptr<Net>>& deployable,
+            EstimatorResult* result) {
+  double best = std::numeric_limits<double>::infinity();
+  for (const auto& vr : result->variants)  // transfer first: it wins ties
+    if (deployable.contains(vr.variant) && vr.mean_error_m < best) {
+      best = vr.mean_error_m;
+      result->deployed_variant = vr.variant;
+    }
+  result->deployed = policy_file;
+  result->deployed.clear_training();
+  const Net& chosen = *deployable.at(result->deployed_variant);
+  if (result->deployed_variant == "transfer") {
+    for (auto& net : *result->deployed.mutable_networks())
+      if (net.name() == "actor") net = nn::ExportNetwork("actor", chosen);
+  } else {
+    nn::PolicyNetSpec alone = spec;
+    alone.heads = {nn::EstimateHead()};
+    Net estimator(alone);
+    CopyMatchingTensors(chosen, estimator);
+    *result->deployed.add_networks() = nn::ExportNetwork("estimator", estimator);
+  }
 }
 
 }  // namespace
@@ -190,32 +459,17 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
                     "policy that flags (train it longer)",
                     d.episodes_flagged, d.episodes_rolled));
 
-  // Split by episode.
-  std::vector<int64_t> episodes;
-  for (int64_t e : d.episode)
-    if (episodes.empty() || episodes.back() != e) episodes.push_back(e);
-  Rng split_rng(DeriveSeed(options.seed, {kSplitStream}));
-  for (size_t i = episodes.size(); i > 1; --i)
-    std::swap(episodes[i - 1], episodes[split_rng.UniformInt(i)]);
-  const size_t n_val =
-      std::max<size_t>(1, static_cast<size_t>(options.validation_fraction * episodes.size()));
-  std::set<int64_t> val_eps(episodes.begin(),
-                            episodes.begin() + static_cast<std::ptrdiff_t>(n_val));
-  Split split;
-  for (size_t r = 0; r < d.episode.size(); ++r)
-    (val_eps.count(d.episode[r]) ? split.validation : split.train)
-        .push_back(static_cast<int64_t>(r));
+  const Split split = SplitByEpisode(d, options);
   if (split.train.empty())
     return FailedPrecondition("no training rows after the split (more --episodes)");
   result.train_rows = static_cast<int64_t>(split.train.size());
   result.validation_rows = static_cast<int64_t>(split.validation.size());
-  result.validation_episodes = static_cast<int64_t>(n_val);
+  result.validation_episodes = static_cast<int64_t>(split.validation_episodes);
 
   nn::PolicyNetSpec spec = bundle->actor->spec();
   spec.heads = {nn::ActionHead(spec.heads.front().outputs), nn::EstimateHead()};
-  const int dim = d.embedding_dim, size = d.obs_size;
-  const double width_m = config.env().width() * config.env().cell_size_m();
-  const double height_m = config.env().height() * config.env().cell_size_m();
+  const Area area{config.env().width() * config.env().cell_size_m(),
+                  config.env().height() * config.env().cell_size_m()};
 
   std::vector<Variant> variants = {Variant::kTransfer};
   if (options.comparisons)
@@ -226,164 +480,12 @@ StatusOr<EstimatorResult> FitEstimator(const model::ModelFile& policy_file,
   // centroid need the team's positions, which an agent is not sent).
   std::map<std::string, std::unique_ptr<Net>> deployable;
   for (Variant v : variants) {
-    const auto start = std::chrono::steady_clock::now();
-    auto net = std::make_unique<Net>(spec);
-    Rng init(DeriveSeed(options.seed, {0xE5719, static_cast<uint64_t>(v)}));
-    net->Init(init);
-    if (v == Variant::kTransfer || v == Variant::kTransferOnCentroid)
-      CopyMatchingTensors(*bundle->actor, *net);
-    if (v == Variant::kPolicyConvTrainedFc) CopyMatchingTensors(*bundle->actor, *net, "conv.");
-    const int action = net->head_index("action"), estimate = net->head_index("estimate");
-    net->SetHeadFrozen(action, true);
-    // Frozen: the whole trunk, except from scratch (all of it trains) and on the policy's
-    // convolutions (the fully connected layers train, on its conv features and the embedding).
-    const bool scratch = v == Variant::kScratch || v == Variant::kScratchOnCentroid;
-    net->SetTrunkFrozen(!scratch && v != Variant::kPolicyConvTrainedFc);
-    if (v == Variant::kPolicyConvTrainedFc) net->SetConvFrozen(true);
-    // On the centroid: the network learns the correction to the geometric estimate.
-    const bool on_centroid = v == Variant::kTransferOnCentroid || v == Variant::kScratchOnCentroid;
-    nn::AdamOptions ao;
-    ao.learning_rate = options.learning_rate;
-    nn::Adam<float> adam(net->num_params(), ao);
-    EstimatorVariantResult vr;
-    vr.variant = VariantName(v);
-    const int B = options.batch_size;
-    std::vector<float> obs(static_cast<size_t>(B) * size), emb(static_cast<size_t>(B) * dim),
-        tgt(2 * B), d_est(2 * B);
-    auto gather = [&](const std::vector<int64_t>& rows, size_t from, int count) {
-      for (int i = 0; i < count; ++i) {
-        const int64_t r = rows[from + i];
-        std::copy_n(d.obs.begin() + r * size, size, obs.begin() + static_cast<size_t>(i) * size);
-        std::copy_n(d.embedding.begin() + r * dim, dim, emb.begin() + static_cast<size_t>(i) * dim);
-        tgt[2 * i] = d.target[2 * r] - (on_centroid ? d.geometric[2 * r] : 0.0f);
-        tgt[2 * i + 1] = d.target[2 * r + 1] - (on_centroid ? d.geometric[2 * r + 1] : 0.0f);
-      }
-    };
-    // MSE over `rows` (and the predictions, for the localization error).
-    auto evaluate = [&](const std::vector<int64_t>& rows, std::vector<float>* preds) {
-      double sum = 0;
-      for (size_t at = 0; at < rows.size(); at += B) {
-        const int count = static_cast<int>(std::min<size_t>(B, rows.size() - at));
-        gather(rows, at, count);
-        net->Forward(obs.data(), emb.data(), count);
-        const float* p = net->head_output(estimate);
-        for (int i = 0; i < 2 * count; ++i) sum += (p[i] - tgt[i]) * (p[i] - tgt[i]);
-        if (preds)
-          for (int i = 0; i < count; ++i) {
-            const int64_t r = rows[at + i];
-            preds->push_back(p[2 * i] + (on_centroid ? d.geometric[2 * r] : 0.0f));
-            preds->push_back(p[2 * i + 1] + (on_centroid ? d.geometric[2 * r + 1] : 0.0f));
-          }
-      }
-      return rows.empty() ? 0.0 : sum / (2.0 * rows.size());
-    };
-    std::vector<int64_t> order = split.train;
-    Rng shuffle(DeriveSeed(options.seed, {0xE571A, static_cast<uint64_t>(v)}));
-    for (int epoch = 1; epoch <= options.epochs; ++epoch) {
-      for (size_t i = order.size(); i > 1; --i)
-        std::swap(order[i - 1], order[shuffle.UniformInt(i)]);
-      double sum = 0;
-      for (size_t at = 0; at < order.size(); at += B) {
-        const int count = static_cast<int>(std::min<size_t>(B, order.size() - at));
-        gather(order, at, count);
-        net->ZeroGrad();
-        net->Forward(obs.data(), emb.data(), count);
-        sum += nn::MseLoss(net->head_output(estimate), tgt.data(), 2 * count, d_est.data()) * count;
-        std::vector<const float*> d_heads(2, nullptr);
-        d_heads[estimate] = d_est.data();
-        net->Backward(d_heads, count);
-        adam.Step(net->params(), net->grads());
-      }
-      result.curve.push_back(
-          {vr.variant, epoch, sum / order.size(), evaluate(split.validation, nullptr)});
-    }
-    vr.train_mse = evaluate(split.train, nullptr);
-    std::vector<float> preds;
-    vr.validation_mse = evaluate(split.validation, &preds);
-    // The team's estimate: the mean of its agents' estimates, per held-out episode.
-    std::map<int64_t, std::array<double, 5>> team;  // sum x, sum y, count, target x, target y
-    for (size_t i = 0; i < split.validation.size(); ++i) {
-      const int64_t r = split.validation[i];
-      auto& t = team[d.episode[r]];
-      t[0] += preds[2 * i];
-      t[1] += preds[2 * i + 1];
-      t[2] += 1;
-      t[3] = d.target[2 * r];
-      t[4] = d.target[2 * r + 1];
-    }
-    std::vector<double> errors;
-    for (const auto& [ep, t] : team)
-      errors.push_back(std::hypot((t[0] / t[2] - t[3]) * width_m, (t[1] / t[2] - t[4]) * height_m));
-    SetErrors(std::move(errors), &vr);
-    int64_t trained = 0;
-    for (const auto& s : net->slots()) {
-      const bool head_est = s.name.find("estimate") != std::string::npos;
-      const bool head_act = s.name.find("action") != std::string::npos;
-      const bool fc = s.name.starts_with("mlp.");
-      if (head_est || (scratch && !head_act) || (v == Variant::kPolicyConvTrainedFc && fc))
-        trained += s.size();
-    }
-    vr.trained_params = trained;
-    vr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    result.variants.push_back(vr);
-    if (!on_centroid) deployable[vr.variant] = std::move(net);
+    std::unique_ptr<Net> net =
+        FitVariant(v, spec, *bundle->actor, d, split, area, options, &result);
+    if (!IsOnCentroid(v)) deployable[VariantName(v)] = std::move(net);
   }
-  // The untrained baselines, scored like the heads: a fixed estimate per held-out row.
-  auto untrained = [&](const char* name, const auto& estimate) {
-    std::map<int64_t, std::array<double, 4>> team;  // estimate x, y, target x, y
-    double mse = 0;
-    for (int64_t r : split.validation) {
-      const auto [ex, ey] = estimate(r);
-      const double tx = d.target[2 * r], ty = d.target[2 * r + 1];
-      team[d.episode[r]] = {ex, ey, tx, ty};
-      mse += ((tx - ex) * (tx - ex) + (ty - ey) * (ty - ey)) / 2;
-    }
-    std::vector<double> errors;
-    for (const auto& [ep, t] : team)
-      errors.push_back(std::hypot((t[0] - t[2]) * width_m, (t[1] - t[3]) * height_m));
-    EstimatorVariantResult base;
-    base.variant = name;
-    base.validation_mse =
-        split.validation.empty() ? 0 : mse / static_cast<double>(split.validation.size());
-    SetErrors(std::move(errors), &base);
-    result.variants.push_back(base);
-  };
-  // For scale: always the training set's mean source position.
-  double mx = 0, my = 0;
-  for (int64_t r : split.train) {
-    mx += d.target[2 * r];
-    my += d.target[2 * r + 1];
-  }
-  mx /= static_cast<double>(split.train.size());
-  my /= static_cast<double>(split.train.size());
-  untrained("mean_baseline", [&](int64_t) { return std::pair<double, double>{mx, my}; });
-  // The geometric baseline: the centroid of the free cells no agent can reach.
-  untrained("enclosure_centroid", [&](int64_t r) {
-    return std::pair<double, double>{d.geometric[2 * r], d.geometric[2 * r + 1]};
-  });
-  // The deployed model: the policy file with the deployable variant of the lowest mean error on
-  // the held-out episodes. The transfer head joins the actor (two heads; its action head and
-  // trunk are the policy's, bit for bit); any other is a separate "estimator" network with the
-  // estimate head alone, and the actor stays the policy's.
-  double best = std::numeric_limits<double>::infinity();
-  for (const auto& vr : result.variants)  // transfer first: it wins ties
-    if (deployable.contains(vr.variant) && vr.mean_error_m < best) {
-      best = vr.mean_error_m;
-      result.deployed_variant = vr.variant;
-    }
-  result.deployed = policy_file;
-  result.deployed.clear_training();
-  const Net& chosen = *deployable.at(result.deployed_variant);
-  if (result.deployed_variant == "transfer") {
-    for (auto& net : *result.deployed.mutable_networks())
-      if (net.name() == "actor") net = nn::ExportNetwork("actor", chosen);
-  } else {
-    nn::PolicyNetSpec alone = spec;
-    alone.heads = {nn::EstimateHead()};
-    Net estimator(alone);
-    CopyMatchingTensors(chosen, estimator);
-    *result.deployed.add_networks() = nn::ExportNetwork("estimator", estimator);
-  }
+  ScoreBaselines(d, split, area, &result);
+  Deploy(policy_file, spec, deployable, &result);
   return result;
 }
 

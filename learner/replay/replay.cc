@@ -12,6 +12,7 @@
 #include <fstream>
 #include <memory>
 #include <system_error>
+#include <utility>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -286,22 +287,17 @@ void DrawTrefoil(cairo_t* cr, double cx, double cy, double r) {
   cairo_fill(cr);
 }
 
-// The episode after `t` of its steps: the board, the paths so far, the panel.
-void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
-  const int total = static_cast<int>(e.steps.size());
-  const int n = e.num_agents();
+// Where agent `agent` of n is drawn in `cell`: the cell's centre, each agent's path offset a
+// little so that shared stretches stay visible.
+std::pair<double, double> AgentCentre(const Geometry& g, int n, env::Cell cell, int agent) {
   const double c = g.cell;
-  auto centre = [&](env::Cell cell, int agent) {
-    // Each agent's path is offset a little so that shared stretches stay visible.
-    const double off = n > 1 ? (agent - (n - 1) / 2.0) * c * 0.5 / n : 0.0;
-    return std::pair<double, double>{g.grid_x + (cell.x + 0.5) * c + off,
-                                     g.grid_y + (cell.y + 0.5) * c + off};
-  };
+  const double off = n > 1 ? (agent - (n - 1) / 2.0) * c * 0.5 / n : 0.0;
+  return {g.grid_x + (cell.x + 0.5) * c + off, g.grid_y + (cell.y + 0.5) * c + off};
+}
 
-  cairo_set_source_rgb(cr, 1, 1, 1);
-  cairo_paint(cr);
-
-  // Header: what the episode is, then the step or how it ended.
+// Header: what the episode is, then the step or how it ended.
+void DrawHeader(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
+  const int total = static_cast<int>(e.steps.size());
   Text(cr, g.margin, 22, 15, true, kText,
        fmt::format("episode {} · {} · {} · {} x {} cells of {:g} m", e.episode,
                    env::ScenarioName(e.scenario),
@@ -313,8 +309,11 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
     Text(cr, g.margin, 44, 13, true, e.failed() ? kBad : kGood,
          (e.failed() ? "failed: " : "success: ") + e.OutcomeText());
   }
+}
 
-  // The board.
+// The board: obstacles, grid lines, its border and the source.
+void DrawBoard(cairo_t* cr, const EpisodeReplay& e, const Geometry& g) {
+  const double c = g.cell;
   SetColor(cr, kObstacle);
   for (const env::Cell& o : e.obstacles) {
     cairo_rectangle(cr, g.grid_x + o.x * c, g.grid_y + o.y * c, c, c);
@@ -338,20 +337,24 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
     DrawTrefoil(cr, g.grid_x + (e.source->x + 0.5) * c, g.grid_y + (e.source->y + 0.5) * c,
                 c * 0.45);
   }
+}
 
-  // The paths so far, each start cell (a hollow square) and the flags raised.
+// The paths so far, each start cell (a hollow square) and the flags raised.
+void DrawPaths(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
+  const int n = e.num_agents();
+  const double c = g.cell;
   cairo_set_line_cap(cr, CAIRO_LINE_CAP_ROUND);
   cairo_set_line_join(cr, CAIRO_LINE_JOIN_ROUND);
   for (int a = 0; a < n; ++a) {
     const Rgb color = AgentColor(a);
-    auto [sx, sy] = centre(PositionAt(e, a, 0), a);
+    auto [sx, sy] = AgentCentre(g, n, PositionAt(e, a, 0), a);
     SetColor(cr, color);
     cairo_set_line_width(cr, std::max(1.5, c * 0.1));
     cairo_rectangle(cr, sx - c * 0.28, sy - c * 0.28, c * 0.56, c * 0.56);
     cairo_stroke(cr);
     cairo_move_to(cr, sx, sy);
     for (int k = 1; k <= t; ++k) {
-      auto [x, y] = centre(PositionAt(e, a, k), a);
+      auto [x, y] = AgentCentre(g, n, PositionAt(e, a, k), a);
       cairo_line_to(cr, x, y);
     }
     cairo_set_line_width(cr, std::max(1.5, c * 0.12));
@@ -361,7 +364,7 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
     for (int a = 0; a < n; ++a) {
       const ReplayAgentStep& s = e.steps[k - 1].agents[a];
       if (!IsFlag(s.action)) continue;
-      auto [x, y] = centre(s.cell, a);
+      auto [x, y] = AgentCentre(g, n, s.cell, a);
       SetColor(cr, AgentColor(a));
       cairo_rectangle(cr, x - c * 0.3, y - c * 0.95, c * 0.6, c * 0.6);
       cairo_fill(cr);
@@ -369,9 +372,14 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
                   s.action == env::kActionFlagNoTarget ? "A" : "U");
     }
   }
-  // Where each agent is now: a disc with its number.
+}
+
+// Where each agent is now: a disc with its number.
+void DrawAgents(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
+  const int n = e.num_agents();
+  const double c = g.cell;
   for (int a = 0; a < n; ++a) {
-    auto [x, y] = centre(PositionAt(e, a, t), a);
+    auto [x, y] = AgentCentre(g, n, PositionAt(e, a, t), a);
     SetColor(cr, AgentColor(a));
     cairo_new_path(cr);
     cairo_arc(cr, x, y, c * 0.34, 0, 2 * M_PI);
@@ -381,8 +389,11 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
     cairo_stroke(cr);
     CentredText(cr, x, y, c * 0.42, {255, 255, 255}, std::to_string(a));
   }
+}
 
-  // The panel: one line per agent.
+// The panel: one line per agent (moves, idle steps, flags, its last reading), then the team's.
+void DrawAgentPanel(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
+  const int n = e.num_agents();
   const double px = g.panel_x;
   double y = g.header + 8;
   Text(cr, px, y, 13, true, kText, "agents: moves, idle steps, flags, reading");
@@ -414,8 +425,13 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
   }
   Text(cr, px, y + 4, 12, false, kText,
        fmt::format("team: {} moves, return {:.1f}", team_moves, team_return));
+}
 
-  // The readings chart: each agent's CPM per step, log scale, over the whole episode's range.
+// The readings chart: each agent's CPM per step, log scale, over the whole episode's range.
+void DrawReadingsChart(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
+  const int total = static_cast<int>(e.steps.size());
+  const int n = e.num_agents();
+  const double px = g.panel_x;
   double lo = 1e300, hi = 0.0;
   for (const ReplayStep& s : e.steps)
     for (const ReplayAgentStep& a : s.agents) {
@@ -461,8 +477,12 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
     if (t == 1) cairo_rel_line_to(cr, 1, 0);
     cairo_stroke(cr);
   }
+}
 
-  // The key.
+// The key, under the readings chart.
+void DrawKey(cairo_t* cr, const Geometry& g) {
+  const double px = g.panel_x;
+  const double cy1 = g.chart_y + g.chart_h;
   double ky = cy1 + 34;
   const char* key[] = {"hollow square: start · disc: where the agent is",
                        "A: flag 'no target' (absent) · U: flag 'unreachable'",
@@ -472,6 +492,20 @@ void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
     Text(cr, px, ky, 11, false, kDim, line);
     ky += 17;
   }
+}
+
+// The episode after `t` of its steps: the board, the paths so far, the panel. The layers in
+// drawing order; the round line caps and joins that DrawPaths sets hold for the layers after it.
+void DrawFrame(cairo_t* cr, const EpisodeReplay& e, const Geometry& g, int t) {
+  cairo_set_source_rgb(cr, 1, 1, 1);
+  cairo_paint(cr);
+  DrawHeader(cr, e, g, t);
+  DrawBoard(cr, e, g);
+  DrawPaths(cr, e, g, t);
+  DrawAgents(cr, e, g, t);
+  DrawAgentPanel(cr, e, g, t);
+  DrawReadingsChart(cr, e, g, t);
+  DrawKey(cr, g);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -708,7 +708,15 @@ class Report {
     return Plot("estimator", 500, gp);
   }
 
+  // REPORT.md: the heading and the methods, then a section per part of the report.
   std::string Markdown() const {
+    return IntroMarkdown() + BenchmarkMarkdown() + ReplaysMarkdown() + CurvesMarkdown() +
+           ComplexityMarkdown() + EstimatorMarkdown();
+  }
+
+  // The title, the command, the benchmark's problem, the methods and the paper's baselines that
+  // are missing.
+  std::string IntroMarkdown() const {
     std::string md = "# locus report: the paper's comparisons\n\n";
     if (!o_.command.empty()) md += fmt::format("```\n{}\n```\n\n", o_.command);
     md += fmt::format(
@@ -719,26 +727,7 @@ class Report {
         config_.env().num_agents(), config_.env().max_obstacles(), config_.env().max_steps(),
         o_.seed);
     md += "Methods:\n";
-    for (const Method& m : methods_)
-      md += m.ddqn ? fmt::format(
-                         "- **{}**: `{}`, the centralized DDQN, greedy (the legal joint "
-                         "action of highest Q), trained for {} of its config's {} env steps\n",
-                         m.name, m.model_path, m.ddqn_env_steps, m.config.train().total_env_steps())
-            : m.model
-                ? fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax){}\n",
-                              m.name, m.model_path, m.model->policy_version,
-                              m.odmtl() ? ", without the flag actions (ODMTL)" : "")
-            : m.name == "bayes"
-                ? "- **bayes**: the Bayesian searcher, no learning: the exact posterior of the "
-                  "source from every reading; every agent flags when P(no source) or P(in a "
-                  "pocket) reaches 0.95, else the agent nearest to the most likely reachable cell "
-                  "walks a shortest path to it and the others stay idle (`env/bayes_search.h`)\n"
-            : m.name == "oracle"
-                ? "- **oracle**: knows the board: the nearest agent walks a shortest path to a "
-                  "reachable source, the others stay idle; unreachable and absent flagged at the "
-                  "first step. The lowest length and cost any policy can have "
-                  "(`env/bayes_search.h`)\n"
-                : "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
+    for (const Method& m : methods_) md += MethodLine(m);
     // The paper's baselines, known by what the models are, whatever they are called.
     std::vector<std::string> missing;
     if (std::none_of(methods_.begin(), methods_.end(), [](const Method& m) { return m.odmtl(); }))
@@ -751,8 +740,35 @@ class Report {
           "NAME=MODEL_FILE`).\n",
           fmt::join(missing, " and "), missing.size() > 1 ? "are" : "is",
           missing.size() > 1 ? "them" : "it");
+    return md;
+  }
 
-    md += fmt::format(
+  // The list item that says what method m is.
+  static std::string MethodLine(const Method& m) {
+    if (m.ddqn)
+      return fmt::format(
+          "- **{}**: `{}`, the centralized DDQN, greedy (the legal joint "
+          "action of highest Q), trained for {} of its config's {} env steps\n",
+          m.name, m.model_path, m.ddqn_env_steps, m.config.train().total_env_steps());
+    if (m.model)
+      return fmt::format("- **{}**: `{}` (policy version {}), greedy (masked argmax){}\n", m.name,
+                         m.model_path, m.model->policy_version,
+                         m.odmtl() ? ", without the flag actions (ODMTL)" : "");
+    if (m.name == "bayes")
+      return "- **bayes**: the Bayesian searcher, no learning: the exact posterior of the "
+             "source from every reading; every agent flags when P(no source) or P(in a "
+             "pocket) reaches 0.95, else the agent nearest to the most likely reachable cell "
+             "walks a shortest path to it and the others stay idle (`env/bayes_search.h`)\n";
+    if (m.name == "oracle")
+      return "- **oracle**: knows the board: the nearest agent walks a shortest path to a "
+             "reachable source, the others stay idle; unreachable and absent flagged at the "
+             "first step. The lowest length and cost any policy can have "
+             "(`env/bayes_search.h`)\n";
+    return "- **uniform**: the lawnmower sweep (`env/uniform_policy.h`)\n";
+  }
+
+  std::string BenchmarkMarkdown() const {
+    std::string md = fmt::format(
         "\n## Benchmark\n\nGreedy episodes per method, strength S and scenario: {}. Mean episode "
         "length in steps, mean cost in agent moves, success rate; `overall` pools the three "
         "scenarios equally. `uniform` never reads the detector, so its rows are the same at every "
@@ -767,67 +783,76 @@ class Report {
                         Sci(r.strength), r.scenario, 100 * r.summary.success_rate(),
                         r.summary.mean_length(), r.summary.mean_cost(), r.summary.timeouts,
                         r.summary.wrong_absent_flags + r.summary.wrong_unreachable_flags);
+    return md;
+  }
 
-    if (!replays_.empty()) {
-      md += fmt::format(
-          "\n## Replays\n\nEach learned method's first board of each scenario at S = {} "
-          "(episode 0 of the benchmark's seed, so every method plays the same three boards), "
-          "drawn from its episode log: the layout, the source, each agent's path, the readings "
-          "collected, the flags and how it ended (`docs/EPISODE_LOG.md`, \"Replays\"; "
-          "`locus-eval --model FILE --render DIR` draws any episode, and an animated GIF of "
-          "it).\n\n| method | reachable | unreachable | absent |\n|---|---|---|---|\n",
-          Sci(replay_strength_));
-      for (size_t i = 0; i + env::kNumScenarios <= replays_.size(); i += env::kNumScenarios) {
-        md += "| " + replays_[i].method;
-        for (int k = 0; k < env::kNumScenarios; ++k) {
-          const ReplayPicture& r = replays_[i + k];
-          md += fmt::format(" | ![{} {}]({})", r.method, env::ScenarioName(r.scenario), r.png);
-        }
-        md += " |\n";
+  // Empty when no learned method was drawn.
+  std::string ReplaysMarkdown() const {
+    if (replays_.empty()) return "";
+    std::string md = fmt::format(
+        "\n## Replays\n\nEach learned method's first board of each scenario at S = {} "
+        "(episode 0 of the benchmark's seed, so every method plays the same three boards), "
+        "drawn from its episode log: the layout, the source, each agent's path, the readings "
+        "collected, the flags and how it ended (`docs/EPISODE_LOG.md`, \"Replays\"; "
+        "`locus-eval --model FILE --render DIR` draws any episode, and an animated GIF of "
+        "it).\n\n| method | reachable | unreachable | absent |\n|---|---|---|---|\n",
+        Sci(replay_strength_));
+    for (size_t i = 0; i + env::kNumScenarios <= replays_.size(); i += env::kNumScenarios) {
+      md += "| " + replays_[i].method;
+      for (int k = 0; k < env::kNumScenarios; ++k) {
+        const ReplayPicture& r = replays_[i + k];
+        md += fmt::format(" | ![{} {}]({})", r.method, env::ScenarioName(r.scenario), r.png);
       }
+      md += " |\n";
     }
+    return md;
+  }
 
-    md += "\n## Training curves\n\n";
+  std::string CurvesMarkdown() const {
+    std::string md = "\n## Training curves\n\n";
     if (runs_.empty()) {
       md +=
           "No run was given or trained (`--run LABEL=RUN_DIR`, or `--train-env-steps B` to "
           "train one run per team size).\n";
-    } else {
-      if (!trained_.empty())
-        md += fmt::format(
-            "Trained by this report from `{}` with S = 1e9 and {} env steps each, for N = {} "
-            "(serial, `DIR/train/nN`){}.\n\n",
-            o_.train_config_source, o_.train_env_steps, fmt::join(trained_, ", "),
-            train_encoder_.empty()
-                ? std::string()
-                : fmt::format(", with the layout encoder of `{}`", train_encoder_));
-      if (curriculum_cut_)
-        md +=
-            "The config's curriculum was cut to the budget: the stage the budget ends in "
-            "lasts to the end of each run (evaluations always play the full problem).\n\n";
-      md += fmt::format(
-          "Greedy evaluations during training (`eval.csv` of each run; copied as `curve_K.csv` in "
-          "the "
-          "table's order). \"To {:.0f}%\": the env steps of the first evaluation with at least "
-          "that "
-          "overall success.\n\n"
-          "![curves](curves.png)\n\n",
-          100 * o_.target_success);
-      md += fmt::format(
-          "| run | evaluations | env steps | last success | best success | to {:.0f}% "
-          "|\n|---|---|---|---|---|---|\n",
-          100 * o_.target_success);
-      for (const auto& r : runs_) {
-        double best = 0;
-        for (const CurvePoint& p : r.curve) best = std::max(best, p.success);
-        const auto reach = EnvStepsToReach(r.curve, o_.target_success);
-        md += fmt::format("| {} (`{}`) | {} | {} | {:.1f}% | {:.1f}% | {} |\n", r.label, r.dir,
-                          r.curve.size(), r.curve.back().env_steps, 100 * r.curve.back().success,
-                          100 * best, reach ? std::to_string(*reach) : "not reached");
-      }
+      return md;
     }
-
+    if (!trained_.empty())
+      md += fmt::format(
+          "Trained by this report from `{}` with S = 1e9 and {} env steps each, for N = {} "
+          "(serial, `DIR/train/nN`){}.\n\n",
+          o_.train_config_source, o_.train_env_steps, fmt::join(trained_, ", "),
+          train_encoder_.empty()
+              ? std::string()
+              : fmt::format(", with the layout encoder of `{}`", train_encoder_));
+    if (curriculum_cut_)
+      md +=
+          "The config's curriculum was cut to the budget: the stage the budget ends in "
+          "lasts to the end of each run (evaluations always play the full problem).\n\n";
     md += fmt::format(
+        "Greedy evaluations during training (`eval.csv` of each run; copied as `curve_K.csv` in "
+        "the "
+        "table's order). \"To {:.0f}%\": the env steps of the first evaluation with at least "
+        "that "
+        "overall success.\n\n"
+        "![curves](curves.png)\n\n",
+        100 * o_.target_success);
+    md += fmt::format(
+        "| run | evaluations | env steps | last success | best success | to {:.0f}% "
+        "|\n|---|---|---|---|---|---|\n",
+        100 * o_.target_success);
+    for (const auto& r : runs_) {
+      double best = 0;
+      for (const CurvePoint& p : r.curve) best = std::max(best, p.success);
+      const auto reach = EnvStepsToReach(r.curve, o_.target_success);
+      md += fmt::format("| {} (`{}`) | {} | {} | {:.1f}% | {:.1f}% | {} |\n", r.label, r.dir,
+                        r.curve.size(), r.curve.back().env_steps, 100 * r.curve.back().success,
+                        100 * best, reach ? std::to_string(*reach) : "not reached");
+    }
+    return md;
+  }
+
+  std::string ComplexityMarkdown() const {
+    std::string md = fmt::format(
         "\n## Complexity\n\nPer team size N: the parameters of each network (the policy network "
         "is the actor every agent runs, or the DDQN's Q network that decides for the team; the "
         "critic trains only; the layout encoder runs once per episode), the MFLOPs of one team "
@@ -854,64 +879,73 @@ class Report {
         "N, and under 1 ms per agent decision on the paper's machine; the centralized DDQN "
         "359k, 442k, 1195k and 7966k parameters for N = 2, 3, 4, 5, from about 1 MFLOP at N = 2 "
         "to 41 MFLOPs at N = 5.\n";
+    return md;
+  }
 
-    md += "\n## Estimator\n\n";
-    if (!localization_.empty()) {
-      md +=
-          "The source estimate of the methods whose model estimates (an estimate head or a "
-          "separate estimator) and of `bayes` (its posterior's mean over the pocket cells), "
-          "measured in the benchmark's unreachable episodes: the error of the team's estimate "
-          "(the mean of its agents') when a strict majority rightly flags \"unreachable\".\n\n| "
-          "method | S | right flags | mean error (m) | median (m) "
-          "| 90% within (m) | within one cell |\n|---|---|---|---|---|---|---|\n";
-      for (const Localization& l : localization_) {
-        if (l.stats.empty()) {
-          md += fmt::format("| {} | {} | 0 | - | - | - | - |\n", l.method, Sci(l.strength));
-          continue;
-        }
-        md += fmt::format(
-            "| {} | {} | {} | {:.1f} | {:.1f} | {:.1f} | {:.1f}% |\n", l.method, Sci(l.strength),
-            l.stats["flags"].get<int64_t>(), l.stats["mean_error_m"].get<double>(),
-            l.stats["median_error_m"].get<double>(), l.stats["p90_error_m"].get<double>(),
-            100 * l.stats["within_one_cell"].get<double>());
+  // The benchmark's localization errors, then fit-estimator's results.
+  std::string EstimatorMarkdown() const {
+    return "\n## Estimator\n\n" + LocalizationMarkdown() + EstimatorFitMarkdown();
+  }
+
+  // The benchmark's localization table; empty when no method estimates.
+  std::string LocalizationMarkdown() const {
+    if (localization_.empty()) return "";
+    std::string md =
+        "The source estimate of the methods whose model estimates (an estimate head or a "
+        "separate estimator) and of `bayes` (its posterior's mean over the pocket cells), "
+        "measured in the benchmark's unreachable episodes: the error of the team's estimate "
+        "(the mean of its agents') when a strict majority rightly flags \"unreachable\".\n\n| "
+        "method | S | right flags | mean error (m) | median (m) "
+        "| 90% within (m) | within one cell |\n|---|---|---|---|---|---|---|\n";
+    for (const Localization& l : localization_) {
+      if (l.stats.empty()) {
+        md += fmt::format("| {} | {} | 0 | - | - | - | - |\n", l.method, Sci(l.strength));
+        continue;
       }
-      md += "\n";
+      md += fmt::format(
+          "| {} | {} | {} | {:.1f} | {:.1f} | {:.1f} | {:.1f}% |\n", l.method, Sci(l.strength),
+          l.stats["flags"].get<int64_t>(), l.stats["mean_error_m"].get<double>(),
+          l.stats["median_error_m"].get<double>(), l.stats["p90_error_m"].get<double>(),
+          100 * l.stats["within_one_cell"].get<double>());
     }
-    if (estimator_.is_null()) {
-      md +=
-          "No estimator fit was given (`--estimator FILE.json`, the JSON `locus-learner "
-          "fit-estimator` prints).\n";
-    } else {
-      md += fmt::format("From `{}`", o_.estimator_json.string());
-      if (estimator_.contains("model") && estimator_["model"].is_string())
-        md += fmt::format(" (policy `{}`", estimator_["model"].get<std::string>()) +
-              (estimator_.contains("episodes") && estimator_["episodes"].is_number()
-                   ? fmt::format(", {} episodes", estimator_["episodes"].dump())
-                   : std::string()) +
-              ")";
-      md +=
-          ". The localization error is the distance in metres between the team's estimate "
-          "and the source on held-out episodes.\n\n";
-      if (estimator_curve_)
-        md += "![estimator](estimator.png)\n\nData: `estimator_curve.csv`.\n\n";
-      else
-        md += "Its loss curve CSV was not found, so there is no figure.\n\n";
-      md +=
-          "| variant | trained params | train MSE | validation MSE | mean error (m) | median "
-          "error (m) |\n|---|---|---|---|---|---|\n";
-      auto num = [](const nlohmann::json& v, const char* k, const char* f) {
-        return v.contains(k) && v[k].is_number() ? fmt::format(fmt::runtime(f), v[k].get<double>())
-                                                 : std::string("-");
-      };
-      for (const auto& v : estimator_["variants"])
-        md += fmt::format("| {} | {} | {} | {} | {} | {} |\n", v["variant"].get<std::string>(),
-                          num(v, "trained_params", "{:.0f}"), num(v, "train_mse", "{:.4g}"),
-                          num(v, "validation_mse", "{:.4g}"), num(v, "mean_error_m", "{:.1f}"),
-                          num(v, "median_error_m", "{:.1f}"));
-      if (estimator_.contains("deployed_variant") && estimator_["deployed_variant"].is_string())
-        md += fmt::format("\nDeployed variant: `{}`.\n",
-                          estimator_["deployed_variant"].get<std::string>());
-    }
+    md += "\n";
+    return md;
+  }
+
+  // fit-estimator's output: where it came from, its figure and its variants' table.
+  std::string EstimatorFitMarkdown() const {
+    if (estimator_.is_null())
+      return "No estimator fit was given (`--estimator FILE.json`, the JSON `locus-learner "
+             "fit-estimator` prints).\n";
+    std::string md = fmt::format("From `{}`", o_.estimator_json.string());
+    if (estimator_.contains("model") && estimator_["model"].is_string())
+      md += fmt::format(" (policy `{}`", estimator_["model"].get<std::string>()) +
+            (estimator_.contains("episodes") && estimator_["episodes"].is_number()
+                 ? fmt::format(", {} episodes", estimator_["episodes"].dump())
+                 : std::string()) +
+            ")";
+    md +=
+        ". The localization error is the distance in metres between the team's estimate "
+        "and the source on held-out episodes.\n\n";
+    if (estimator_curve_)
+      md += "![estimator](estimator.png)\n\nData: `estimator_curve.csv`.\n\n";
+    else
+      md += "Its loss curve CSV was not found, so there is no figure.\n\n";
+    md +=
+        "| variant | trained params | train MSE | validation MSE | mean error (m) | median "
+        "error (m) |\n|---|---|---|---|---|---|\n";
+    auto num = [](const nlohmann::json& v, const char* k, const char* f) {
+      return v.contains(k) && v[k].is_number() ? fmt::format(fmt::runtime(f), v[k].get<double>())
+                                               : std::string("-");
+    };
+    for (const auto& v : estimator_["variants"])
+      md += fmt::format("| {} | {} | {} | {} | {} | {} |\n", v["variant"].get<std::string>(),
+                        num(v, "trained_params", "{:.0f}"), num(v, "train_mse", "{:.4g}"),
+                        num(v, "validation_mse", "{:.4g}"), num(v, "mean_error_m", "{:.1f}"),
+                        num(v, "median_error_m", "{:.1f}"));
+    if (estimator_.contains("deployed_variant") && estimator_["deployed_variant"].is_string())
+      md += fmt::format("\nDeployed variant: `{}`.\n",
+                        estimator_["deployed_variant"].get<std::string>());
     return md;
   }
 
