@@ -135,6 +135,8 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view p) {
     for (int i = 0; i < a.strength_values_size(); ++i)
       LOCUS_RETURN_IF_ERROR(
           CheckPositive(p, fmt::format("assumed.strength_values[{}]", i), a.strength_values(i)));
+    LOCUS_RETURN_IF_ERROR(CheckRange(p, "assumed.map_missing", a.map_missing(), 0.0, 1.0));
+    LOCUS_RETURN_IF_ERROR(CheckRange(p, "assumed.map_added", a.map_added(), 0.0, 1.0));
   }
   if (env.has_decoy_enclosures()) {
     const config::CountRange& d = env.decoy_enclosures();

@@ -3,7 +3,9 @@
 # for METHOD (locus-eval's arguments, e.g. `--policy bayes` or `--model models/default/policy.pb`)
 # on the problem of CONFIG, one line per world: the nominal one, and one of attenuation_mu,
 # detector_k or background_cpm scaled by 0.5, 0.8, 1.2 or 1.5, all at S = 1e9; then sources of
-# 3e7 and 3e9. In every world the agents assume CONFIG's own constants and strengths
+# 3e7 and 3e9; then the agents' map of the obstacles with 5% or 10% of the obstacle cells
+# missing, or that many added (env.assumed.map_missing / map_added; the world's map is CONFIG's).
+# In every world the agents assume CONFIG's own constants and strengths
 # [1e8, 5e8, 1e9] (env.assumed). Each line: success % / mean length / mean cost / wrong "no
 # target" flags / wrong "unreachable" flags / time-outs per scenario, EPISODES boards each.
 # Usage: deploy/eval_robustness.sh CONFIG EPISODES SEED METHOD...
@@ -23,12 +25,15 @@ text = open(src).read()
 def value(name):
     return float(re.search(r'^  %s: (\S+)$' % name, text, re.M).group(1))
 nominal = {f: value(f) for f in ("attenuation_mu", "detector_k", "background_cpm")}
-if field:
+map_error = ""
+if field.startswith("map_"):
+    map_error = " %s: %r" % (field, factor)
+elif field:
     text = re.sub(r'^  %s: .*$' % field, '  %s: %r' % (field, nominal[field] * factor), text,
                   count=1, flags=re.M)
 assumed = ("  assumed { attenuation_mu: %r detector_k: %r background_cpm: %r "
-           "strength_values: [1e8, 5e8, 1e9] }\n" % tuple(nominal[f] for f in
-           ("attenuation_mu", "detector_k", "background_cpm")))
+           "strength_values: [1e8, 5e8, 1e9]%s }\n" % (tuple(nominal[f] for f in
+           ("attenuation_mu", "detector_k", "background_cpm")) + (map_error,)))
 text = re.sub(r'^env \{\n', 'env {\n' + assumed, text, count=1, flags=re.M)
 open(out, "w").write(text)
 PY
@@ -43,6 +48,12 @@ for field in attenuation_mu detector_k background_cpm; do
   done
 done
 rows+=("strength $dir/nominal.textproto 3e7" "strength $dir/nominal.textproto 3e9")
+for field in map_missing map_added; do
+  for fraction in 0.05 0.1; do
+    world "${field}_$fraction" "$field" "$fraction"
+    rows+=("${field}_$fraction $dir/${field}_$fraction.textproto 1e9")
+  done
+done
 for r in "${rows[@]}"; do
   read -r name cfg strength <<<"$r"
   line="$name S=$strength"

@@ -48,13 +48,38 @@ void BayesSearch::Reset(const State& state) {
   std::vector<double> strengths(model.strength_values().begin(), model.strength_values().end());
   if (strengths.empty() || !options_.model) strengths = game.strengths();
   belief_.emplace(model, BeliefStrengths(model, strengths));
+  // The team's map (env.assumed.map_* errors included): its posterior and its paths read it.
   const Board& board = state.board();
-  const GridView grid(board.height, board.width, board.obstacle);
-  pockets_.assign(board.obstacle.size(), 0.0f);
+  plan_.assign(state.agents_map().begin(), state.agents_map().end());
+  const GridView grid(board.height, board.width, plan_);
+  pockets_.assign(plan_.size(), 0.0f);
   PocketMap(grid, pockets_, label_, sizes_, stack_);
-  belief_->Reset(board.obstacle, pockets_);
-  visited_.assign(board.obstacle.size(), 0);
+  belief_->Reset(plan_, pockets_);
+  visited_.assign(plan_.size(), 0);
   observed_step_ = -1;
+}
+
+bool BayesSearch::LearnBlocked(const State& state, int agent) {
+  const Cell c = state.agent_cell(agent);
+  const int h = state.game().height(), w = state.game().width();
+  const auto free_on_plan = [&](int x, int y) {
+    return x >= 0 && y >= 0 && x < w && y < h && !plan_[y * w + x];
+  };
+  bool learned = false;
+  // Orthogonal moves first: an illegal one onto a cell the map shows free means an obstacle.
+  for (int pass = 0; pass < 2; ++pass) {
+    for (int m = 0; m < kNumMoves; ++m) {
+      const bool diagonal = kMoveDx[m] != 0 && kMoveDy[m] != 0;
+      if (diagonal != (pass == 1) || state.IsLegal(agent, m)) continue;
+      const int x = c.x + kMoveDx[m], y = c.y + kMoveDy[m];
+      if (!free_on_plan(x, y)) continue;
+      // A diagonal is also refused when both orthogonal cells beside it are blocked.
+      if (diagonal && !free_on_plan(x, c.y) && !free_on_plan(c.x, y)) continue;
+      plan_[y * w + x] = 1;
+      learned = true;
+    }
+  }
+  return learned;
 }
 
 void BayesSearch::Observe(const State& state) {
@@ -84,11 +109,21 @@ void BayesSearch::Act(const State& state, std::span<int> actions) {
     }
   }
   std::fill(actions.begin(), actions.end(), kActionIdle);
-  const Cell target = b.MostLikelyReachable();
-  if (target.x < 0) return;
   const Board& board = state.board();
-  BfsDistances(GridView(board.height, board.width, board.obstacle), target, dist_, queue_);
-  for (int a : Nearest(state, dist_, options_.walkers)) actions[a] = StepAlong(state, a, dist_);
+  // A path the map shows but the legal moves refuse: what the moves say is learned, and the
+  // target and path chosen again (each pass learns a cell, so this ends).
+  for (;;) {
+    const Cell target = b.MostLikelyReachable(plan_);
+    if (target.x < 0) return;
+    BfsDistances(GridView(board.height, board.width, plan_), target, dist_, queue_);
+    bool replan = false;
+    for (int a : Nearest(state, dist_, options_.walkers)) {
+      actions[a] = StepAlong(state, a, dist_);
+      if (actions[a] == kActionIdle && LearnBlocked(state, a)) replan = true;
+    }
+    if (!replan) return;
+    std::fill(actions.begin(), actions.end(), kActionIdle);
+  }
 }
 
 void OracleSearch::Reset(const State& state) {

@@ -8,6 +8,9 @@
 //   - else the `walkers` agents nearest (BFS on the layout) to the free cell of the largest region
 //     with the most posterior mass walk one step along a shortest legal path to it; the others
 //     stay idle (8), so that an uninformative move costs nothing.
+// The layout is the team's map (State::agents_map: env.assumed.map_missing / map_added make it
+// differ from the world's): where a planned step is not a legal move, the searcher marks the
+// cells its legal moves show blocked and plans again.
 // Flags are skipped where the game masks them (env.flag_actions false). Deterministic: the
 // same episode gives the same actions.
 //
@@ -50,10 +53,15 @@ class BayesSearch {
  private:
   // Adds the readings the team took at the current step, once.
   void Observe(const State& state);
+  // Marks on the planning map the cells around `agent` that its legal moves show blocked and
+  // the map showed free; true if it marked one.
+  bool LearnBlocked(const State& state, int agent);
 
   Options options_;
   std::optional<SourceBelief> belief_;
   std::vector<int> visited_;  // cells agents have stood on this episode
+  // The team's map (State::agents_map) and the obstacles its moves have shown since.
+  std::vector<uint8_t> plan_;
   std::vector<float> pockets_;
   std::vector<int> dist_, queue_, label_, sizes_, stack_;
   int observed_step_ = -1;

@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "common/check.h"
+#include "common/rng.h"
 
 namespace locus::env {
 
@@ -24,6 +25,38 @@ config::EnvConfig AssumedModel(const config::EnvConfig& world) {
   if (a.has_detector_k()) model.set_detector_k(a.detector_k());
   if (a.has_background_cpm()) model.set_background_cpm(a.background_cpm());
   return model;
+}
+
+void DrawAgentsMap(const config::EnvConfig& world, const Board& board, uint64_t seed,
+                   std::vector<uint8_t>& out) {
+  out.assign(board.obstacle.begin(), board.obstacle.end());
+  const config::AssumedPhysics& a = world.assumed();
+  if (a.map_missing() <= 0.0 && a.map_added() <= 0.0) return;
+  std::vector<int> obstacles, free;
+  std::vector<uint8_t> start(out.size(), 0);
+  for (const Cell& c : board.agents) start[c.y * board.width + c.x] = 1;
+  for (int i = 0; i < static_cast<int>(out.size()); ++i) {
+    if (out[i]) {
+      obstacles.push_back(i);
+    } else if (!start[i]) {
+      free.push_back(i);
+    }
+  }
+  const double count = static_cast<double>(obstacles.size());
+  Rng rng(DeriveSeed(seed, {0x3A9}));
+  // The first k of a partial Fisher-Yates shuffle of `cells`.
+  const auto draw = [&rng](std::vector<int>& cells, size_t k) {
+    k = std::min(k, cells.size());
+    for (size_t i = 0; i < k; ++i) {
+      const size_t j = i + static_cast<size_t>(rng.UniformInt(cells.size() - i));
+      std::swap(cells[i], cells[j]);
+    }
+    cells.resize(k);
+  };
+  draw(obstacles, static_cast<size_t>(std::lround(a.map_missing() * count)));
+  draw(free, static_cast<size_t>(std::lround(a.map_added() * count)));
+  for (int i : obstacles) out[i] = 0;
+  for (int i : free) out[i] = 1;
 }
 
 std::vector<double> BeliefStrengths(const config::EnvConfig& cfg,
@@ -164,11 +197,11 @@ bool SourceBelief::PocketMean(double* x, double* y) const {
   return true;
 }
 
-Cell SourceBelief::MostLikelyReachable() const {
+Cell SourceBelief::MostLikelyReachable(std::span<const uint8_t> blocked) const {
   Cell out{-1, -1};
   double best = -std::numeric_limits<double>::infinity();
   for (int i = 0; i < height_ * width_; ++i)
-    if (region_[i] == 1 && post_[i] > best) {
+    if (region_[i] == 1 && (blocked.empty() || !blocked[i]) && post_[i] > best) {
       best = post_[i];
       out = Cell{i % width_, i / width_};
     }

@@ -35,6 +35,13 @@ std::vector<double> BeliefStrengths(const config::EnvConfig& config,
 // of the world's (attenuation_mu, detector_k, background_cpm); `world` itself without them.
 config::EnvConfig AssumedModel(const config::EnvConfig& world);
 
+// The agents' map of `board`'s obstacles (h w, 1 = obstacle) under env.assumed.map_missing and
+// map_added: round(map_missing * O) of the O obstacle cells are free on it and round(map_added
+// * O) free cells where no agent starts are obstacles on it, drawn uniformly from a stream of
+// `seed` of their own (the episode's other draws are untouched). Without them: the board's own.
+void DrawAgentsMap(const config::EnvConfig& world, const Board& board, uint64_t seed,
+                   std::vector<uint8_t>& out);
+
 class SourceBelief {
  public:
   // `model`: the physics and the priors believed (cell_size_m, min_distance_m, detector_k,
@@ -58,8 +65,9 @@ class SourceBelief {
   bool any() const { return any_; }
   // 1: a free cell of the largest region, 2: a pocket cell, 0: an obstacle.
   uint8_t region(int cell) const { return region_[cell]; }
-  // The free cell of the largest region with the most posterior mass, or {-1, -1} if none has.
-  Cell MostLikelyReachable() const;
+  // The free cell of the largest region with the most posterior mass, or {-1, -1} if none has;
+  // with `blocked`, among the cells not blocked there (obstacles learned since Reset).
+  Cell MostLikelyReachable(std::span<const uint8_t> blocked = {}) const;
   // The posterior mean of the source's position given that it is in a pocket, in cells (cell
   // (i, j) spans [i, i + 1) x [j, j + 1)); false when no pocket cell has mass.
   bool PocketMean(double* x, double* y) const;

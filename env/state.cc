@@ -85,7 +85,8 @@ void State::StartEpisode() {
   std::fill(readings_.begin(), readings_.end(), 0.0f);
   std::fill(lambda_cache_.begin(), lambda_cache_.end(), -1.0);
   max_visits_ = 0;
-  for (int i = 0; i < cells; ++i) layout_[i] = board_.obstacle[i] ? 1.0f : 0.0f;
+  DrawAgentsMap(game_->config(), board_, seed_, agents_map_);
+  for (int i = 0; i < cells; ++i) layout_[i] = agents_map_[i] ? 1.0f : 0.0f;
   for (int a = 0; a < num_agents(); ++a) {
     agents_[a] = board_.agents[a];
     ++agent_count_[Index(agents_[a])];
@@ -101,12 +102,12 @@ void State::StartEpisode() {
     }
   }
   if (!pockets_.empty()) {
-    const GridView grid(game_->height(), w, board_.obstacle);
+    const GridView grid(game_->height(), w, agents_map_);
     PocketMap(grid, pockets_, generator_scratch_.label, generator_scratch_.sizes,
               generator_scratch_.stack);
     Downsample(pockets_, 1.0f, pockets_global_.data());
   }
-  if (source_belief_) source_belief_->Reset(board_.obstacle, pockets_);
+  if (source_belief_) source_belief_->Reset(agents_map_, pockets_);
   // The agents take a first reading where they start, so the first observation has data.
   TakeReadings();
   min_dist_ = MinDistance();

@@ -71,6 +71,9 @@ class State {
 
   const Game& game() const { return *game_; }
   const Board& board() const { return board_; }
+  // The agents' map of the obstacles this episode (h w, 1 = obstacle): the board's, or with
+  // env.assumed.map_missing / map_added the board's with those errors (DrawAgentsMap).
+  std::span<const uint8_t> agents_map() const { return agents_map_; }
   Scenario scenario() const { return board_.scenario; }
   int num_agents() const { return game_->num_agents(); }
   Cell agent_cell(int agent) const { return agents_[agent]; }
@@ -129,8 +132,9 @@ class State {
   int max_visits_ = 0;
   std::vector<float> readings_;  // normalised latest reading per cell, 0 if never visited
   std::vector<int64_t> last_reading_;
-  std::vector<float> layout_;     // obstacle map as floats
-  std::vector<int> source_dist_;  // BFS steps from the source (reachable scenario)
+  std::vector<uint8_t> agents_map_;  // the agents' map of the obstacles (agents_map())
+  std::vector<float> layout_;        // agents_map_ as floats
+  std::vector<int> source_dist_;     // BFS steps from the source (reachable scenario)
   std::vector<int> bfs_queue_;
   Game::Scratch generator_scratch_;
   mutable std::vector<double> lambda_cache_;  // mean reading per cell; < 0: not computed yet

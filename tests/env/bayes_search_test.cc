@@ -5,6 +5,7 @@
 #include "env/bayes_search.h"
 
 #include <algorithm>
+#include <cmath>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -189,6 +190,93 @@ TEST(AssumedModelTest, TheWorldsOwnConstantsGiveTodaysBitsAndOthersMoveOnlyTheBe
   }
   EXPECT_GT(steps, 100);
   EXPECT_GT(differ, steps);  // the assumed background moves the belief at almost every step
+}
+
+// env.assumed.map_missing / map_added: the agents' map loses and gains the drawn counts of
+// obstacle cells (never where an agent starts), the same for the same episode; the layout and
+// pocket inputs and the belief read it, the legal moves the world's; a zero error is the
+// board's own map, bit for bit.
+TEST(AgentsMapTest, MissingAndAddedObstaclesChangeOnlyTheTeamsMapAndTheMovesStayTheWorlds) {
+  config::EnvConfig world = Small();
+  world.set_max_obstacles(6);
+  world.set_observe_source_belief(true);
+  world.set_observe_pockets(true);
+  config::EnvConfig zero = world;
+  zero.mutable_assumed()->set_map_missing(0.0);
+  zero.mutable_assumed()->set_map_added(0.0);
+  config::EnvConfig wrong = world;
+  wrong.mutable_assumed()->set_map_missing(0.25);
+  wrong.mutable_assumed()->set_map_added(0.25);
+  State a(MustGame(world)), z(MustGame(zero)), w(MustGame(wrong));
+  const Game& g = a.game();
+  std::vector<float> oa(g.actor_obs_size()), oz(oa.size()), la(g.num_cells()), lw(la.size());
+  std::vector<uint8_t> ma(kNumActions), mw(kNumActions);
+  int changed_boards = 0;
+  for (uint64_t seed = 1; seed <= 30; ++seed) {
+    a.Reset(seed);
+    z.Reset(seed);
+    w.Reset(seed);
+    const Board& board = a.board();
+    ASSERT_EQ(w.board().obstacle, board.obstacle) << "the world's board is the same";
+    const auto map = w.agents_map();
+    int obstacles = 0, missing = 0, added = 0;
+    for (int i = 0; i < g.num_cells(); ++i) {
+      obstacles += board.obstacle[i];
+      missing += board.obstacle[i] && !map[i];
+      added += !board.obstacle[i] && map[i];
+    }
+    EXPECT_EQ(missing, std::lround(0.25 * obstacles)) << "episode " << seed;
+    EXPECT_EQ(added, std::lround(0.25 * obstacles)) << "episode " << seed;
+    for (const Cell& c : board.agents) EXPECT_EQ(map[c.y * g.width() + c.x], 0);
+    changed_boards += missing + added > 0;
+    EXPECT_TRUE(std::equal(a.agents_map().begin(), a.agents_map().end(), board.obstacle.begin()));
+    // The layout input is the team's map; the legal moves are the world's.
+    a.LayoutTensor(la);
+    w.LayoutTensor(lw);
+    for (int i = 0; i < g.num_cells(); ++i) ASSERT_EQ(lw[i], map[i] ? 1.0f : 0.0f);
+    for (int agent = 0; agent < a.num_agents(); ++agent) {
+      a.LegalActionMask(agent, ma);
+      w.LegalActionMask(agent, mw);
+      EXPECT_EQ(ma, mw);
+      a.ObservationTensor(agent, oa);
+      z.ObservationTensor(agent, oz);
+      ASSERT_EQ(oa, oz) << "a zero map error changes no bit";
+    }
+    // The same episode, the same map.
+    State again(MustGame(wrong));
+    again.Reset(seed);
+    EXPECT_TRUE(std::equal(map.begin(), map.end(), again.agents_map().begin()));
+  }
+  EXPECT_GE(changed_boards, 20);  // (a board of one or no obstacle cell keeps its map)
+}
+
+// On a wrong map the searcher still takes only legal actions (it learns the obstacles its
+// moves refuse) and still finds most sources.
+TEST(AgentsMapTest, TheSearcherOnAWrongMapStaysLegalAndStillFindsMostSources) {
+  config::EnvConfig cfg = Small();
+  cfg.set_max_obstacles(6);
+  cfg.mutable_assumed()->set_map_missing(0.2);
+  cfg.mutable_assumed()->set_map_added(0.1);
+  const auto game = MustGame(cfg);
+  State state(game);
+  BayesSearch search;
+  int successes = 0, reachable = 0, found = 0;
+  for (uint64_t seed = 1; seed <= 60; ++seed) {
+    Play(state, DeriveSeed(5, {seed}), [&](const State& st, std::vector<int>& actions, bool begin) {
+      if (begin)
+        search.Reset(st);
+      else
+        search.Act(st, actions);
+    });
+    successes += state.success() ? 1 : 0;
+    if (state.scenario() == Scenario::kReachable) {
+      ++reachable;
+      found += state.success() ? 1 : 0;
+    }
+  }
+  EXPECT_GT(reachable, 10);
+  EXPECT_GE(found, reachable * 8 / 10);
+  EXPECT_GE(successes, 45);
 }
 
 TEST(OracleSearchTest, WalksTheShortestPathAndFlagsAtOnce) {
