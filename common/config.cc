@@ -137,6 +137,17 @@ Status ValidateEnvConfig(const config::EnvConfig& env, std::string_view p) {
           CheckPositive(p, fmt::format("assumed.strength_values[{}]", i), a.strength_values(i)));
     LOCUS_RETURN_IF_ERROR(CheckRange(p, "assumed.map_missing", a.map_missing(), 0.0, 1.0));
     LOCUS_RETURN_IF_ERROR(CheckRange(p, "assumed.map_added", a.map_added(), 0.0, 1.0));
+    if (a.has_scenario_weights()) {
+      const auto& aw = a.scenario_weights();
+      LOCUS_RETURN_IF_ERROR(
+          CheckNonNegative(p, "assumed.scenario_weights.reachable", aw.reachable()));
+      LOCUS_RETURN_IF_ERROR(
+          CheckNonNegative(p, "assumed.scenario_weights.unreachable", aw.unreachable()));
+      LOCUS_RETURN_IF_ERROR(CheckNonNegative(p, "assumed.scenario_weights.absent", aw.absent()));
+      if (aw.reachable() + aw.unreachable() + aw.absent() <= 0)
+        return InvalidArgument(
+            fmt::format("{}.assumed.scenario_weights: at least one weight must be > 0", p));
+    }
   }
   if (env.has_decoy_enclosures()) {
     const config::CountRange& d = env.decoy_enclosures();

@@ -24,6 +24,7 @@ config::EnvConfig AssumedModel(const config::EnvConfig& world) {
   if (a.has_attenuation_mu()) model.set_attenuation_mu(a.attenuation_mu());
   if (a.has_detector_k()) model.set_detector_k(a.detector_k());
   if (a.has_background_cpm()) model.set_background_cpm(a.background_cpm());
+  if (a.has_scenario_weights()) *model.mutable_scenario_weights() = a.scenario_weights();
   return model;
 }
 

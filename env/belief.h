@@ -32,7 +32,8 @@ std::vector<double> BeliefStrengths(const config::EnvConfig& config,
                                     const std::vector<double>& strengths);
 
 // The agents' model of the world `world` describes: `world` with env.assumed's fields in place
-// of the world's (attenuation_mu, detector_k, background_cpm); `world` itself without them.
+// of the world's (attenuation_mu, detector_k, background_cpm, scenario_weights); `world` itself
+// without them.
 config::EnvConfig AssumedModel(const config::EnvConfig& world);
 
 // The agents' map of `board`'s obstacles (h w, 1 = obstacle) under env.assumed.map_missing and

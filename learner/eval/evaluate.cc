@@ -6,6 +6,7 @@
 
 #include "common/check.h"
 #include "common/rng.h"
+#include "env/belief.h"
 #include "env/game.h"
 
 namespace locus::learner {
@@ -58,6 +59,17 @@ StatusOr<config::EnvConfig> RestrictEnv(const config::EnvConfig& env,
                                         std::optional<env::Scenario> scenario,
                                         std::optional<double> strength) {
   config::EnvConfig out = env;
+  // The world plays one scenario, or one strength; the agents' belief (env.assumed) keeps the
+  // problem's weights and strengths, so that it does not know which (unless env.assumed
+  // already says what it believes).
+  config::AssumedPhysics& assumed = *out.mutable_assumed();
+  if (scenario && !assumed.has_scenario_weights())
+    *assumed.mutable_scenario_weights() = env.scenario_weights();
+  if (strength && assumed.strength_values_size() == 0) {
+    auto full = env::Game::Create(env);
+    if (!full.ok()) return full.status();
+    for (double s : env::BeliefStrengths(env, (*full)->strengths())) assumed.add_strength_values(s);
+  }
   if (scenario) {
     auto* weights = out.mutable_scenario_weights();
     weights->set_reachable(*scenario == env::Scenario::kReachable ? 1.0 : 0.0);

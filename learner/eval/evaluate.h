@@ -73,7 +73,9 @@ struct EvalOptions {
 
 // `env` restricted to one scenario and/or every source of one strength S. With a strength, the
 // readings keep `env`'s normalisation (its reference count rate), so that a reading means what it
-// meant in training (the automatic one follows the largest strength).
+// meant in training (the automatic one follows the largest strength). Only the world is
+// restricted: the agents' belief (env.assumed's scenario_weights and strength_values, unless
+// set) keeps `env`'s, so a team or searcher is not told the scenario or the strength.
 StatusOr<config::EnvConfig> RestrictEnv(const config::EnvConfig& env,
                                         std::optional<env::Scenario> scenario,
                                         std::optional<double> strength);
