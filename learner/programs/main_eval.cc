@@ -50,6 +50,7 @@ struct EvalArgs {
   std::string episode_log_path;
   bool json_output = false;
   locus::env::BayesSearch::Options bayes;
+  std::optional<double> flag_belief_threshold;  // overrides the model's model.flag_belief_threshold
   std::string eval_model_path;
   std::string render_dir;  // --render, or render's --out
   std::vector<int64_t> render_episodes;
@@ -65,6 +66,11 @@ void AddEvalOptions(CLI::App& app, EvalArgs& a) {
                  "Policy to evaluate: uniform (the lawnmower sweep), bayes (the Bayesian searcher: "
                  "env/bayes_search.h) or oracle (knows the board: the lowest length and cost)")
       ->check(CLI::IsMember({"uniform", "bayes", "oracle"}));
+  app.add_option("--flag-belief-threshold", a.flag_belief_threshold,
+                 "With --model: the flag rule's threshold in place of the model's "
+                 "model.flag_belief_threshold (a flag is masked while the belief gives its "
+                 "scenario less; 0: off)")
+      ->check(CLI::Range(0.0, 1.0));
   app.add_option("--bayes-threshold", a.bayes.flag_threshold,
                  "With --policy bayes: the posterior P(no source) or P(in a pocket) at which the "
                  "team flags")
@@ -268,7 +274,7 @@ locus::StatusOr<std::unique_ptr<locus::learner::TeamPolicy>> MakePolicy(
         fmt::format("model v{}{}", m.model->policy_version, a.sample ? " (sampled)" : ""),
         a.sample ? std::optional<uint64_t>(locus::DeriveSeed(seed, {0x5A3B1E})) : std::nullopt);
     static_cast<locus::learner::GreedyModelPolicy&>(*policy).set_flag_belief_threshold(
-        config.model().flag_belief_threshold());
+        a.flag_belief_threshold.value_or(config.model().flag_belief_threshold()));
   } else if (a.policy_name == "bayes") {
     policy = std::make_unique<locus::learner::BayesPolicy>(a.bayes);
   } else if (a.policy_name == "oracle") {
