@@ -9,6 +9,7 @@
 # [1e8, 5e8, 1e9] (env.assumed). Each line: success % / mean length / mean cost / wrong "no
 # target" flags / wrong "unreachable" flags / time-outs per scenario, EPISODES boards each.
 # Usage: deploy/eval_robustness.sh CONFIG EPISODES SEED METHOD...
+# LOCUS_ROWS=REGEX runs only the worlds whose names match (e.g. '^map_' or '^nominal$').
 set -euo pipefail
 cd "$(dirname "$0")/.."
 config="$1" episodes="$2" seed="$3"
@@ -56,6 +57,7 @@ for field in map_missing map_added; do
 done
 for r in "${rows[@]}"; do
   read -r name cfg strength <<<"$r"
+  [[ -n "${LOCUS_ROWS:-}" && ! "$name" =~ ${LOCUS_ROWS} ]] && continue
   line="$name S=$strength"
   for sc in reachable unreachable absent; do
     line+=" $sc=$("$eval_bin" "${method[@]}" --config "$cfg" --episodes "$episodes" \
