@@ -98,31 +98,34 @@ void BayesSearch::Act(const State& state, std::span<int> actions) {
   LOCUS_CHECK(belief_.has_value() && actions.size() == static_cast<size_t>(state.num_agents()));
   Observe(state);
   const SourceBelief& b = *belief_;
-  if (state.game().config().flag_actions() && b.any()) {
-    if (b.p_absent() >= options_.flag_threshold) {
-      std::fill(actions.begin(), actions.end(), kActionFlagNoTarget);
-      return;
-    }
-    if (b.p_unreachable() >= options_.flag_threshold) {
-      std::fill(actions.begin(), actions.end(), kActionFlagUnreachable);
-      return;
-    }
-  }
-  std::fill(actions.begin(), actions.end(), kActionIdle);
   const Board& board = state.board();
-  // A path the map shows but the legal moves refuse: what the moves say is learned, and the
-  // target and path chosen again (each pass learns a cell, so this ends).
+  // A path the map shows but the legal moves refuse: what the moves say is learned, the
+  // posterior's regions follow it (a region it closes is a pocket), and the step is decided
+  // again (each pass learns a cell, so this ends).
   for (;;) {
+    if (state.game().config().flag_actions() && b.any()) {
+      if (b.p_absent() >= options_.flag_threshold) {
+        std::fill(actions.begin(), actions.end(), kActionFlagNoTarget);
+        return;
+      }
+      if (b.p_unreachable() >= options_.flag_threshold) {
+        std::fill(actions.begin(), actions.end(), kActionFlagUnreachable);
+        return;
+      }
+    }
+    std::fill(actions.begin(), actions.end(), kActionIdle);
     const Cell target = b.MostLikelyReachable(plan_);
     if (target.x < 0) return;
     BfsDistances(GridView(board.height, board.width, plan_), target, dist_, queue_);
-    bool replan = false;
+    bool learned = false;
     for (int a : Nearest(state, dist_, options_.walkers)) {
       actions[a] = StepAlong(state, a, dist_);
-      if (actions[a] == kActionIdle && LearnBlocked(state, a)) replan = true;
+      if (actions[a] == kActionIdle && LearnBlocked(state, a)) learned = true;
     }
-    if (!replan) return;
-    std::fill(actions.begin(), actions.end(), kActionIdle);
+    if (!learned) return;
+    PocketMap(GridView(board.height, board.width, plan_), pockets_, label_, sizes_, stack_);
+    belief_->Relabel(plan_, pockets_);
+    belief_->Update(visited_);
   }
 }
 

@@ -98,6 +98,13 @@ void SourceBelief::Reset(std::span<const uint8_t> obstacle, std::span<const floa
   gain_rows_ = 0;
 }
 
+void SourceBelief::Relabel(std::span<const uint8_t> obstacle, std::span<const float> pockets) {
+  const size_t cells = obstacle_.size();
+  LOCUS_CHECK(obstacle.size() == cells && pockets.size() == cells);
+  for (size_t i = 0; i < cells; ++i)
+    if (region_[i] != 0) region_[i] = obstacle[i] ? 0 : (pockets[i] > 0.0f ? 2 : 1);
+}
+
 void SourceBelief::AddReading(Cell at, int64_t cpm) {
   const int w = width_, cells = height_ * width_;
   const GridView grid(height_, w, obstacle_);

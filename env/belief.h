@@ -51,6 +51,9 @@ class SourceBelief {
 
   // A new episode on `obstacle` (h w, 1 = obstacle) whose pocket cells are pockets[i] > 0.
   void Reset(std::span<const uint8_t> obstacle, std::span<const float> pockets);
+  // The regions again, on the map of Reset with obstacles learned since (cells only ever become
+  // obstacles) and its pocket map: the readings so far are kept; Update next.
+  void Relabel(std::span<const uint8_t> obstacle, std::span<const float> pockets);
   // One reading of `cpm` counts at `at`.
   void AddReading(Cell at, int64_t cpm);
   // The posterior, given the cells agents have stood on (visited[i] > 0).
