@@ -20,6 +20,7 @@
 #include "env/game.h"
 #include "env/grid.h"
 #include "env/state.h"
+#include "learner/eval/evaluate.h"
 #include "learner/eval/model_policy.h"
 
 namespace locus::learner {
@@ -384,17 +385,20 @@ void Deploy(const model::ModelFile& policy_file, const nn::PolicyNetSpec& spec,
 StatusOr<EstimatorData> CollectEstimatorData(nn::ModelBundle& policy,
                                              const config::LocusConfig& config,
                                              const EstimatorOptions& options) {
+  // Unreachable boards only, the belief not told so (RestrictEnv: it keeps the problem's
+  // scenario weights, as a deployed team's would).
   config::LocusConfig c = config;
-  auto* w = c.mutable_env()->mutable_scenario_weights();
-  w->set_reachable(0);
-  w->set_absent(0);
-  w->set_unreachable(1);
+  auto restricted = RestrictEnv(c.env(), env::Scenario::kUnreachable, std::nullopt);
+  if (!restricted.ok()) return restricted.status();
+  *c.mutable_env() = *restricted;
   auto game = env::Game::Create(c.env());
   if (!game.ok()) return game.status();
   if (policy.actor->obs_size() != (*game)->actor_obs_size())
     return InvalidArgument(fmt::format(
         "the policy's actor takes {} observation values, the config's environment gives {}",
         policy.actor->obs_size(), (*game)->actor_obs_size()));
+  // The layout encoder must fit the grid too (another grid's encoder is refused by name).
+  LOCUS_RETURN_IF_ERROR(CheckModelFitsGame(policy, **game, c.env(), "--model"));
   GreedyModelPolicy greedy(&policy);
   greedy.set_flag_belief_threshold(c.model().flag_belief_threshold());
   env::State state(*game);
