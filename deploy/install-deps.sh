@@ -1,15 +1,22 @@
 #!/usr/bin/env bash
-# Installs every Debian 12 package locus needs to build, test and run, and the packages named
-# as arguments (deploy/fuzz.sh adds clang's). Idempotent: installs only what is missing (and runs
-# `apt-get update` only then). Works as root or as a user with sudo.
-# Usage: deploy/install-deps.sh [PACKAGE...]
+# Installs the Debian 12 packages locus needs, and the packages named as arguments (deploy/fuzz.sh
+# adds clang's). Two sets:
+#   --main: what building and running the main job needs (the quick start, deploy/quickstart.sh:
+#           the programs, a distributed training run with spawned actors, evaluation, the curves);
+#   default (no --main): those and the rest, what the test command (deploy/test.sh) needs: the
+#           tests and the format check, the data-parallel learner ranks (MPI), the one-node Slurm,
+#           the cluster's discovery server, the Python module, the interoperability test's
+#           Cyclone DDS, the monitor's browser test, the clean-root package test.
+# Idempotent: installs only what is missing (and runs `apt-get update` only then). Works as root
+# or as a user with sudo.
+# Usage: deploy/install-deps.sh [--main] [PACKAGE...]
 set -euo pipefail
 
-PACKAGES=(
+MAIN=(
   # toolchain
   build-essential cmake ninja-build pkg-config
-  # DDS: Fast DDS 2.9, the IDL code generator, and the `fastdds` CLI (discovery server)
-  libfastrtps-dev fastddsgen fastdds-tools
+  # DDS: Fast DDS 2.9 and the IDL code generator
+  libfastrtps-dev fastddsgen
   # numerics (oneDNN: the float32 conv and linear kernels; its runtime libdnnl2 comes with it),
   # serialization, logging
   libeigen3-dev libdnnl-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev
@@ -17,15 +24,21 @@ PACKAGES=(
   zlib1g-dev
   # command lines and JSON output
   libcli11-dev nlohmann-json3-dev
+  # training curves as PNG (deploy/plot_run.sh)
+  gnuplot-nox
+  # episode replays as PNG and animated GIF (locus-eval --render)
+  libcairo2-dev libgif-dev
+  # locus-monitor (built with every program): its HTTP server and the charts of its page
+  libcpp-httplib-dev libjs-chart.js
+)
+REST=(
+  # the `fastdds` CLI (the discovery server of multi-host runs, deploy/cluster)
+  fastdds-tools
   # tests and benchmarks; clang-format for the format check (deploy/check-format.sh)
   libgtest-dev libgmock-dev libbenchmark-dev clang-format
   # network namespaces for the multi-host tests; nftables drops packets for the loss test where
   # the kernel has no netem
   iproute2 nftables
-  # training curves as PNG (deploy/plot_run.sh)
-  gnuplot-nox
-  # episode replays as PNG and animated GIF (locus-eval --render)
-  libcairo2-dev libgif-dev
   # the interoperability test: a Cyclone DDS client of locus's topics (tests/interop)
   cyclonedds-dev cyclonedds-tools
   # DDS Security keys, certificates and signed documents (deploy/security/make-certs.sh)
@@ -34,12 +47,22 @@ PACKAGES=(
   libopenmpi-dev openmpi-bin
   # a one-node Slurm for the test of deploy/slurm/train.sbatch (started by the test, as root)
   slurm-wlm munge
-  # the Python module `import locus` (deploy/python): pybind11, the interpreter's headers, numpy
-  pybind11-dev python3-dev python3-numpy
-  # locus-monitor: its HTTP server and the charts of its page (the browser its test loads the page
-  # in, chromium, is the test command's: deploy/test.sh)
-  libcpp-httplib-dev libjs-chart.js
+  # the Python module `import locus` (deploy/python): pybind11, the interpreter's headers, numpy;
+  # protobuf for Python: the model reader deploy/locus_model.py (numpy and protobuf; its test
+  # compares it with locus-eval model-forward)
+  pybind11-dev python3-dev python3-numpy python3-protobuf
+  # the browser the monitor's test loads its pages in
+  chromium
+  # the clean-root test of the .deb (tests/install): a minimal Debian 12 root to install it into
+  debootstrap
 )
+
+if [[ "${1:-}" == "--main" ]]; then
+  shift
+  PACKAGES=("${MAIN[@]}")
+else
+  PACKAGES=("${MAIN[@]}" "${REST[@]}")
+fi
 PACKAGES+=("$@")
 
 missing=()

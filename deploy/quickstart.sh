@@ -6,11 +6,18 @@
 # then a greedy evaluation of the trained policy and of the `uniform` baseline on the same 300
 # episodes, and the training curves as a PNG. Everything lands in runs/quickstart/.
 # A run directory is never overwritten: an earlier quickstart run is moved aside first.
+# It installs only what building and running this needs (deploy/install-deps.sh --main) and builds
+# the programs alone in build/quickstart: the release preset without the tests (GoogleTest,
+# Benchmark), the MPI learner ranks (Open MPI) and the Python module (pybind11). The test command
+# (deploy/test.sh) installs the rest and builds everything in build/release and build/debug.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash deploy/install-deps.sh
-bash deploy/build.sh release
-bin=build/release/learner
+bash deploy/install-deps.sh --main
+build=build/quickstart
+cmake --preset release -B "$build" -DLOCUS_BUILD_TESTS=OFF -DLOCUS_MPI=OFF -DLOCUS_PYTHON=OFF \
+  >/dev/null
+cmake --build "$build" -j "$(nproc)"
+bin=$build/learner
 run=runs/quickstart
 if [[ -e "$run" ]]; then
   old="$run.$(date +%Y%m%d-%H%M%S)"

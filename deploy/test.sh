@@ -4,10 +4,12 @@
 # (each build also checks the layering rule, docs/ARCHITECTURE.md), run every test of both
 # through ctest, then fuzz each parser that takes outside input for a short time
 # (deploy/fuzz.sh: a clang build of the libFuzzer targets, ASan + UBSan, 10 s per target).
+# It installs every package (deploy/install-deps.sh without --main): the quick start's and the
+# rest (the tests' libraries, MPI, Slurm, Cyclone DDS, the Python module's and the model reader's,
+# Chromium for the monitor's browser test, debootstrap for the package's clean-root test).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# The test suite's own: the browser the monitor's test loads its pages in.
-bash deploy/install-deps.sh chromium
+bash deploy/install-deps.sh
 bash deploy/check-format.sh
 for preset in release debug; do
   bash deploy/build.sh "$preset"
