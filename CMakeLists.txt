@@ -265,15 +265,27 @@ set(CPACK_PACKAGE_NAME locus)
 set(CPACK_PACKAGE_CONTACT "locus developers <locus@localhost>")
 set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
     "Distributed actor-learner MADRL for radioactive source localization (Fast DDS)")
-# The Debian 12 runtime packages of the build dependencies.
-set(CPACK_DEBIAN_PACKAGE_DEPENDS
-    "libfastrtps2.9, libfastcdr1, libprotobuf32, libspdlog1.10, libfmt9, zlib1g, libgomp1, libssl3, libdnnl2, libcairo2, libgif7, libcpp-httplib0.11, libstdc++6, libc6")
-# locus-report draws its figures with gnuplot, and the Python module (`import locus`, built for
-# the build machine's python3 minor version) needs numpy; everything else runs without them.
+# Depends comes from the binaries themselves: dpkg-shlibdeps (dpkg-dev, with build-essential)
+# reads the shared libraries that each shipped program and module links (Fast DDS, Protobuf,
+# oneDNN, Open MPI where LOCUS_MPI is on, cairo, ...) and names the Debian packages that hold
+# them, with their minimal versions; no hand-kept list. CleanRootTest (tests/install) installs
+# the package into a fresh Debian 12 root with apt and runs every program it ships.
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+# What no binary links: locus-report draws its figures with gnuplot, and the Python module
+# (`import locus`, built for the build machine's python3 minor version) needs numpy; everything
+# else runs without them. Suggested: mpirun for the learner ranks, openssl for make-certs.sh, and
+# protobuf for Python and protoc for the model reader scripts/locus_model.py (with numpy).
 set(CPACK_DEBIAN_PACKAGE_RECOMMENDS "gnuplot-nox")
 if(LOCUS_PYTHON)
   set(CPACK_DEBIAN_PACKAGE_RECOMMENDS
       "gnuplot-nox, python3 (>= ${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}), python3 (<< ${Python_VERSION_MAJOR}.${LOCUS_PYTHON_NEXT_MINOR}), python3-numpy")
+endif()
+set(CPACK_DEBIAN_PACKAGE_SUGGESTS "openssl, python3-protobuf, protobuf-compiler")
+if(NOT LOCUS_PYTHON)
+  string(APPEND CPACK_DEBIAN_PACKAGE_SUGGESTS ", python3-numpy")
+endif()
+if(LOCUS_MPI)
+  string(PREPEND CPACK_DEBIAN_PACKAGE_SUGGESTS "openmpi-bin, ")
 endif()
 # The package states the instruction set it was built for (LOCUS_ARCH) in its file name and
 # description; deploy/package.sh builds one for a stated x86-64 level. A package of a native

@@ -147,6 +147,29 @@ if(LOCUS_PYTHON)
                                                  LOCUS_CMAKE="${CMAKE_COMMAND}")
 endif()
 
+# The .deb of this build (cpack) installed with apt into a fresh Debian 12 root (debootstrap
+# minbase) and its programs run there (tests/install). One ctest test: the root is made once per
+# process. Not in the sanitizer preset (its package would need the sanitizer runtimes); skipped
+# (exit 77) where the root cannot be made: not root, no debootstrap, no mirror.
+if(NOT LOCUS_SANITIZE)
+  add_executable(clean_root_test install/clean_root_test.cc)
+  locus_warnings(clean_root_test)
+  target_link_libraries(clean_root_test PRIVATE locus_common GTest::gtest GTest::gmock
+                                                nlohmann_json::nlohmann_json)
+  target_compile_definitions(clean_root_test PRIVATE LOCUS_BINARY_DIR="${PROJECT_BINARY_DIR}"
+                                                     LOCUS_CPACK="${CMAKE_CPACK_COMMAND}"
+                                                     LOCUS_TEST_MPI=$<BOOL:${LOCUS_MPI}>)
+  add_dependencies(clean_root_test locus-learner locus-actor locus-agent locus-eval locus-report
+                   locus-monitor)
+  if(LOCUS_PYTHON)
+    add_dependencies(clean_root_test locus_python)
+  endif()
+  add_test(NAME CleanRootTest COMMAND clean_root_test)
+  # COST: ctest starts it first, so that its two minutes (mostly downloading and unpacking
+  # packages) overlap the other tests instead of trailing them.
+  set_tests_properties(CleanRootTest PROPERTIES TIMEOUT 1500 SKIP_RETURN_CODE 77 COST 10000)
+endif()
+
 if(LOCUS_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()
