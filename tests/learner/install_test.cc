@@ -1,9 +1,12 @@
 // The installed programs (`cmake --install` into a fresh prefix, as the .deb lays them out) run
 // from the installed files alone: locus-eval on an installed config, a short serial training,
 // and the distributed learner with a spawned actor, which finds the installed DDS profiles and
-// the installed locus-actor rather than the source and build trees'.
+// the installed locus-actor rather than the source and build trees', and the installed model
+// reader (scripts/locus_model.py) on the installed team. The .deb itself, installed by apt into a
+// fresh Debian 12 root, is CleanRootTest's (tests/install).
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -69,6 +72,25 @@ TEST(InstallTest, InstalledProgramsRunFromTheInstalledFiles) {
   EXPECT_THAT(
       log, HasSubstr("DDS profiles: " + (prefix / "share/locus/dds/locus_profiles.xml").string()));
   EXPECT_THAT(Slurp(run / "actors" / "actor-0.log"), HasSubstr("got weights"));
+
+  // The installed model reader finds the installed .proto files (PREFIX/share/locus/proto) and
+  // reads the installed team. It needs python3 with numpy and protobuf, and protoc, which the
+  // test command installs (PythonReaderTest checks what it computes).
+  Child probe = Spawn(
+      {"/bin/sh", "-c", "/usr/bin/python3 -c 'import numpy, google.protobuf' && command -v protoc"},
+      dir, "reader_probe");
+  if (Wait(probe) == 0) {
+    Child info =
+        Spawn({"/usr/bin/python3", (prefix / "share/locus/scripts/locus_model.py").string(), "info",
+               "--model", (prefix / "share/locus/models/default/policy.pb").string()},
+              dir, "reader");
+    ASSERT_EQ(Wait(info), 0) << Slurp(info.err);
+    const auto networks = nlohmann::json::parse(Slurp(info.out))["networks"];
+    EXPECT_TRUE(networks.contains("actor")) << networks.dump();
+  } else if (std::getenv("CI") != nullptr) {
+    ADD_FAILURE() << "python3-numpy, python3-protobuf or protoc is missing (CI must run this): "
+                  << Slurp(probe.err);
+  }
   fs::remove_all(dir);
 }
 

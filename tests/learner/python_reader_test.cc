@@ -1,8 +1,8 @@
 // deploy/locus_model.py, the Python reader of model files, against `locus-eval model-forward`:
 // the same model file and observations give the same logits, probabilities, greedy actions,
 // embeddings, values and estimates (a deployed model's separate estimator). Needs /usr/bin/python3
-// with torch and protobuf (Debian's python3-torch and python3-protobuf) and protoc; skipped, with
-// the reason, without them.
+// with numpy and protobuf (Debian's python3-numpy and python3-protobuf, which the test command
+// installs) and protoc; skipped, with the reason, without them, and failed without them under CI.
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -32,15 +32,16 @@ class PythonReaderTest : public ::testing::Test {
     dir_ = fs::path(::testing::TempDir()) / ("locus_pyreader_" + std::to_string(::getpid()));
     fs::remove_all(dir_);
     fs::create_directories(dir_);
+    RequireReader();  // a skip or failure here leaves the test's body out
   }
   void TearDown() override { fs::remove_all(dir_); }
 
   // Why the reader cannot run here, or empty.
   std::string Missing() {
     if (::access(kPython, X_OK) != 0) return std::string(kPython) + " is not installed";
-    Child c = Spawn({kPython, "-c", "import torch, google.protobuf"}, dir_, "probe");
+    Child c = Spawn({kPython, "-c", "import numpy, google.protobuf"}, dir_, "probe");
     if (Wait(c, std::chrono::seconds(120)) != 0)
-      return "python3-torch or python3-protobuf is not installed: " + Slurp(c.err);
+      return "python3-numpy or python3-protobuf is not installed: " + Slurp(c.err);
     Child p = Spawn({"/bin/sh", "-c", "command -v protoc"}, dir_, "protoc");
     if (Wait(p) != 0) return "protoc (protobuf-compiler) is not installed";
     return "";
@@ -131,12 +132,20 @@ class PythonReaderTest : public ::testing::Test {
     ASSERT_TRUE(nn::WriteModelFile(path, *file).ok());
   }
 
+  // Skips the test where the reader cannot run; the test command installs what it needs, so
+  // under CI that fails instead.
+  void RequireReader() {
+    const std::string why = Missing();
+    if (why.empty()) return;
+    if (std::getenv("CI") != nullptr) FAIL() << why << " (CI must run this test)";
+    GTEST_SKIP() << why;
+  }
+
   static constexpr const char* kPython = "/usr/bin/python3";
   fs::path dir_;
 };
 
 TEST_F(PythonReaderTest, TinyModelGivesTheSameOutputsAsModelForward) {
-  if (const std::string why = Missing(); !why.empty()) GTEST_SKIP() << why;
   // The tiny nets: 10 x 10 grid, window 5, one conv of 4 filters, max-pool 2, FC 16.
   const std::string model = MakeModel("tiny", kTinyConfigText);
   AddEstimator(model);
@@ -144,7 +153,6 @@ TEST_F(PythonReaderTest, TinyModelGivesTheSameOutputsAsModelForward) {
 }
 
 TEST_F(PythonReaderTest, SpecModelWithPocketChannelsGivesTheSameOutputs) {
-  if (const std::string why = Missing(); !why.empty()) GTEST_SKIP() << why;
   // The SPEC networks on 11 actor and 17 critic channels (observe_pockets and
   // critic_state_channels) and the SPEC encoder (untrained: init-model's random one).
   const std::string model = MakeModel("spec", R"(
