@@ -36,7 +36,7 @@ class BayesSearch {
     // P(no source) or P(in a pocket) at which the team flags: 0.999 was the best of 0.95, 0.99
     // and 0.999 (and of 1 or 2 walkers) on the validation seed (docs/TRAINING.md, "Baselines").
     double flag_threshold = 0.999;
-    int walkers = 1;               // agents that walk toward the most likely cell
+    int walkers = 1;  // agents that walk toward the most likely cell
     // The physics and priors the posterior assumes; unset: the game's config, with its
     // env.assumed fields in place of the world's (AssumedModel).
     std::optional<config::EnvConfig> model;
