@@ -30,10 +30,18 @@ allow_file=deploy/check-paths.allow
 pattern='(?<![\w.~$}/@%+-])(?:/(?:work|root)(?![\w.-])|/(?:home|Users|mnt|media|scratch)/[\w.-]+|/(?:var/)?tmp/(?![\w.-]*XXX)[\w.][\w.-]*)'
 
 status=0
-hits=$(git grep -I -n -P -e "$pattern" -- . ":(exclude)deploy/check-paths.sh" \
-  ":(exclude)$allow_file") || status=$?
+# The tracked files of a git checkout; without git (a copy of the tree), every text file but the
+# build and run outputs.
+if command -v git >/dev/null 2>&1 && git rev-parse --is-inside-work-tree >/dev/null 2>&1; then
+  hits=$(git grep -I -n -P -e "$pattern" -- . ":(exclude)deploy/check-paths.sh" \
+    ":(exclude)$allow_file") || status=$?
+else
+  hits=$(grep -r -I -n -P -e "$pattern" --exclude-dir=.git --exclude-dir=build --exclude-dir=runs \
+    --exclude-dir=__pycache__ --exclude=check-paths.sh --exclude=check-paths.allow . |
+    sed 's#^\./##') || status=$?
+fi
 if [[ $status -gt 1 ]]; then
-  echo "check-paths: git grep failed (status $status)" >&2
+  echo "check-paths: grep failed (status $status)" >&2
   exit 2
 fi
 
