@@ -31,6 +31,7 @@
 #include <nlohmann/json.hpp>
 
 #include "common/file_util.h"
+#include "tests/learner/tiny_config.h"
 #include "tests/process_util.h"
 #include "tests/test_domain.h"
 
@@ -45,18 +46,7 @@ using std::chrono::seconds;
 
 // The tiny training run of the learner tests (tests/learner/tiny_config.h): two updates take a
 // second or two.
-constexpr const char* kTinyConfig = R"(
-    seed: 7
-    env { height: 10 width: 10 num_agents: 2 window: 5 max_steps: 12 strength_values: [1e9] }
-    eval { interval_env_steps: 96 test_env_steps: 48 }
-    model {
-      net { conv { out_channels: 4 } hidden: [16] }
-      autoencoder { embedding_dim: 8 encoder_conv { out_channels: 4 } encoder_hidden: 16
-                    decoder_hidden: 16 decoder_channels: 2 train_layouts: 256
-                    heldout_layouts: 32 batch_size: 32 }
-    }
-    ppo { num_envs: 4 horizon_env_steps: 48 epochs: 2 minibatch_size: 40 lr_schedule: LINEAR }
-    train { total_env_steps: 192 checkpoint_every_updates: 1 keep_checkpoints: 2 })";
+constexpr const char* kTinyConfig = locus::learner::kTinyConfigText;
 
 // The programs the install rules put in bin/ (CMakeLists.txt, install(TARGETS ...)); the package
 // must ship at least these, and each program it ships runs its --help.
