@@ -223,5 +223,16 @@ TEST(EstimatorTest, APolicyThatNeverFlagsIsAClearError) {
               ::testing::HasSubstr("flagged 'unreachable' in only 0 of 120"));
 }
 
+// A policy of another grid (its layout encoder embeds 10 x 10 layouts) on a 12 x 12 config of the
+// same window, whose observations have the same size, is refused by name before any episode.
+TEST(EstimatorTest, APolicyWhoseEncoderDoesNotFitTheGridIsAClearError) {
+  config::LocusConfig other = TinyConfig();
+  other.mutable_env()->set_height(12);
+  other.mutable_env()->set_width(12);
+  auto result = FitEstimator(PolicyThatAlways(10), other, Small());
+  ASSERT_FALSE(result.ok());
+  EXPECT_THAT(result.status().message(), ::testing::HasSubstr("the config's grid is 12 x 12"));
+}
+
 }  // namespace
 }  // namespace locus::learner
