@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <random>
@@ -92,9 +93,15 @@ enum class Took { kIgnored, kNewRun, kNewVersion };
 // starts a new run; any other one is a new version of the current run.
 class FollowedRun {
  public:
+  // `newer_weights` says whether a weights sample waits to be taken: in sync mode a chunk
+  // under way is abandoned then (its version is no longer the learner's).
   FollowedRun(uint32_t actor_id, uint64_t incarnation, const ActorOptions& options,
-              Clock::time_point start)
-      : id_(actor_id), incarnation_(incarnation), options_(options), start_(start) {}
+              Clock::time_point start, std::function<bool()> newer_weights)
+      : id_(actor_id),
+        incarnation_(incarnation),
+        options_(options),
+        start_(start),
+        newer_weights_(std::move(newer_weights)) {}
 
   // An error only when a new run's environments cannot be built; weights that do not parse are
   // ignored with a warning.
@@ -122,16 +129,18 @@ class FollowedRun {
   int envs() const { return venv_->num_envs(); }
   ChunkQuota& quota() { return *quota_; }
 
+  enum class Collected { kChunk, kStopped, kPreempted };
   // One chunk's rollout with the current policy, next in the run's sequence, into `chunk`, and
-  // its env steps. False (no chunk) when the stop flag was raised.
-  bool CollectChunk(idl::TrajectoryChunk* chunk, int64_t* env_steps) {
+  // its env steps; no chunk when the stop flag was raised, or (sync) newer weights arrived
+  // during it. The envs keep their state: the next chunk goes on from there.
+  Collected CollectChunk(idl::TrajectoryChunk* chunk, int64_t* env_steps) {
     episodes_.clear();
     if (!worker_->Collect(ChunkSteps(policy_->config), *rng_, policy_->scale, buffer_,
                           [&](const env::EpisodeStats& e) { episodes_.push_back(e); }))
-      return false;
+      return worker_->preempted() ? Collected::kPreempted : Collected::kStopped;
     ToChunk(buffer_, episodes_, ChunkMeta{id_, policy_->run_id, seq_++, policy_->version}, chunk);
     *env_steps = int64_t{buffer_.steps} * venv_->num_envs();
-    return true;
+    return Collected::kChunk;
   }
 
  private:
@@ -151,6 +160,7 @@ class FollowedRun {
     venv_->Reset();
     worker_ = std::make_unique<RolloutWorker>(&policy_->bundle, venv_.get());
     worker_->set_stop(options_.stop);
+    if (cfg.dist().mode() == config::SYNC) worker_->set_preempt(newer_weights_);
     worker_->set_flag_belief_threshold(cfg.model().flag_belief_threshold());
     rng_ = std::make_unique<Rng>(DeriveSeed(cfg.seed(), {kActorActionStream, id_, incarnation_}));
     seq_ = 0;
@@ -195,6 +205,7 @@ class FollowedRun {
   const uint64_t incarnation_;
   const ActorOptions& options_;
   const Clock::time_point start_;
+  const std::function<bool()> newer_weights_;
   std::unique_ptr<Policy> policy_;
   std::shared_ptr<const env::Game> game_;
   std::unique_ptr<env::VectorEnv> venv_;
@@ -222,7 +233,7 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
                options.transport.domain, options.transport.participant_profile);
   HeartbeatThread heartbeat(id, [&](idl::v2::ActorHeartbeat& hb) { transport.WriteHeartbeat(hb); });
 
-  FollowedRun run(id, incarnation, options, start);
+  FollowedRun run(id, incarnation, options, start, [&] { return transport.HasNewWeights(); });
   idl::TrajectoryChunk chunk;
   ActorResult result;
   auto last_wait_note = start;
@@ -282,7 +293,16 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
     if (run.quota().spent()) continue;
     const auto t0 = Clock::now();
     int64_t steps = 0;
-    if (!run.CollectChunk(&chunk, &steps)) break;
+    const auto collected = run.CollectChunk(&chunk, &steps);
+    if (collected == FollowedRun::Collected::kStopped) break;
+    if (collected == FollowedRun::Collected::kPreempted) {
+      if (++result.chunks_preempted <= 3 || result.chunks_preempted % 100 == 0)
+        spdlog::info(
+            "actor {}: chunk of policy v{} abandoned: newer weights arrived (sync mode; {} so "
+            "far)",
+            id, run.policy().version, result.chunks_preempted);
+      continue;
+    }
     if (SendChunk(chunk, link, options.stop)) ++result.chunks_sent;
     run.quota().Count();
     result.env_steps += steps;
@@ -290,8 +310,8 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
                           static_cast<double>(steps) / std::max(1e-9, SecondsSince(t0)));
     if (options.max_chunks > 0 && result.chunks_sent >= options.max_chunks) break;
   }
-  spdlog::info("actor {}: stopping after {} chunks ({} env steps)", id, result.chunks_sent,
-               result.env_steps);
+  spdlog::info("actor {}: stopping after {} chunks ({} env steps; {} abandoned for newer weights)",
+               id, result.chunks_sent, result.env_steps, result.chunks_preempted);
   return result;
 }
 

@@ -42,6 +42,7 @@ struct ActorOptions {
 struct ActorResult {
   int64_t chunks_sent = 0;
   int64_t env_steps = 0;
+  int64_t chunks_preempted = 0;  // sync: abandoned when newer weights came during them
 };
 
 StatusOr<ActorResult> RunActor(const ActorOptions& options);

@@ -7,6 +7,8 @@
 #include <chrono>
 #include <cmath>
 
+#include <fastdds/dds/core/condition/StatusCondition.hpp>
+#include <fastdds/dds/core/condition/WaitSet.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -141,6 +143,15 @@ StatusOr<int64_t> RunAgent(const AgentOptions& options) {
   idl::Weights w;
   idl::AgentObservation o;
   dds::fdds::SampleInfo info;
+  // One wait for either reader, so that new weights are taken as soon as they arrive between
+  // decisions (not at the next observation or poll); the timeout only checks the stop flag.
+  dds::fdds::WaitSet waitset;
+  for (dds::fdds::DataReader* r : {*weights, *observations}) {
+    dds::fdds::StatusCondition& condition = r->get_statuscondition();
+    condition.set_enabled_statuses(dds::fdds::StatusMask::data_available());
+    waitset.attach_condition(condition);
+  }
+  dds::fdds::ConditionSeq active;
   while (!(options.stop && options.stop->load())) {
     if (!part.joined()) {  // no --run: the weights of the domain's only run
       auto joined = part.TryJoinTheOnlyRun();
@@ -153,17 +164,28 @@ StatusOr<int64_t> RunAgent(const AgentOptions& options) {
     while ((*weights)->take_next_sample(&w, &info) == ReturnCode_t::RETCODE_OK) {
       if (!info.valid_data) continue;
       const int64_t before = policy.version();
+      // How long after the writer sent them they were taken, and then loaded (its source
+      // timestamp: the same clock on one host; across hosts, as good as their clocks' agreement).
+      const auto since_sent_ms = [&] {
+        return (std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+                    .count() -
+                info.source_timestamp.to_ns() * 1e-9) *
+               1e3;
+      };
+      const double taken_ms = since_sent_ms();
       Status loaded = policy.Load(w);
-      if (!loaded.ok())
+      if (!loaded.ok()) {
         spdlog::warn("agent {}/{}: ignoring weights v{} of '{}': {}", options.team_id,
                      options.agent_id, w.policy_version(), w.run_id().substr(0, 64),
                      loaded.message());
-      else
-        spdlog::info("agent {}/{}: policy v{} of '{}' (was v{}){}", options.team_id,
-                     options.agent_id, policy.version(), policy.run_id(), before,
-                     policy.has_estimate_head() ? ", with the estimate head" : "");
+        continue;
+      }
+      spdlog::info(
+          "agent {}/{}: policy v{} of '{}' (was v{}){}, taken {:.2f} ms and loaded {:.2f} ms "
+          "after it was sent",
+          options.team_id, options.agent_id, policy.version(), policy.run_id(), before,
+          policy.has_estimate_head() ? ", with the estimate head" : "", taken_ms, since_sent_ms());
     }
-    (*observations)->wait_for_unread_message(eprosima::fastrtps::Duration_t(0.05));
     while ((*observations)->take_next_sample(&o, &info) == ReturnCode_t::RETCODE_OK) {
       if (!info.valid_data || o.team_id() != options.team_id || o.agent_id() != options.agent_id)
         continue;
@@ -175,6 +197,7 @@ StatusOr<int64_t> RunAgent(const AgentOptions& options) {
       ++decisions;
       if (options.max_decisions > 0 && decisions >= options.max_decisions) return decisions;
     }
+    waitset.wait(active, eprosima::fastrtps::Duration_t(0.2));
   }
   return decisions;
 }

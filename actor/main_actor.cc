@@ -55,7 +55,14 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber);
   app.add_option("--security", options.transport.security_dir,
                  "DDS Security directory (deploy/security/make-certs.sh); role actor");
+  int64_t shm_segment_mib = locus::dds::kActorShmSegmentBytes >> 20;
+  app.add_option("--shm-segment-mib", shm_segment_mib,
+                 "With --profile locus_shm: this process's shared-memory segment, MiB (a chunk in "
+                 "flight, in fragments of at most a quarter of it, and heartbeats)")
+      ->check(CLI::Range(1, 2048))
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  options.transport.shm_segment_bytes = shm_segment_mib << 20;
   options.transport.name = "locus-actor";
   options.transport.security_role = "actor";
   options.stop = &locus::InstallStopSignals();

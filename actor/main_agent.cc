@@ -32,7 +32,14 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   app.add_option("--security", options.transport.security_dir,
                  "DDS Security directory (deploy/security/make-certs.sh); role agent");
+  int64_t shm_segment_mib = locus::dds::kAgentShmSegmentBytes >> 20;
+  app.add_option(
+         "--shm-segment-mib", shm_segment_mib,
+         "With --profile locus_shm: this process's shared-memory segment, MiB (its actions)")
+      ->check(CLI::Range(1, 2048))
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  options.transport.shm_segment_bytes = shm_segment_mib << 20;
   options.transport.name = "locus-agent";
   options.transport.security_role = "agent";
   options.stop = &locus::InstallStopSignals();

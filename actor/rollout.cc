@@ -80,8 +80,13 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
   const int action_head = actor.head_index("action");
   const int value_head = critic.head_index("value");
 
+  preempted_ = false;
   for (int t = 0; t < steps; ++t) {
     if (stop_ && stop_->load(std::memory_order_relaxed)) return false;
+    if (preempt_ && preempt_()) {
+      preempted_ = true;
+      return false;
+    }
     RefreshEmbeddings();
     const size_t base = static_cast<size_t>(t) * rows_;
     float* emb = out.embedding.data() + base * dim_;

@@ -57,7 +57,8 @@ class RolloutWorker {
 
   // Steps every env `steps` times with actions sampled from the actor under the mask, and
   // writes the samples; `on_episode` (may be empty) sees every finished episode. Returns false
-  // (the buffer incomplete) when the stop flag was raised.
+  // (the buffer incomplete) when the stop flag was raised or the preemption test held
+  // (preempted() then says which).
   bool Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer& out,
                const std::function<void(const env::EpisodeStats&)>& on_episode);
 
@@ -65,6 +66,11 @@ class RolloutWorker {
   void InvalidateEmbeddings();
   // A flag checked between steps (may be null).
   void set_stop(const std::atomic<bool>* stop) { stop_ = stop; }
+  // A test made between steps (may be empty): true abandons the rollout, as when newer weights
+  // have made it stale (a sync-mode actor, docs/DISTRIBUTED.md "Stragglers").
+  void set_preempt(std::function<bool()> preempt) { preempt_ = std::move(preempt); }
+  // Whether the last Collect stopped on the preemption test.
+  bool preempted() const { return preempted_; }
   // model.flag_belief_threshold: the flags the observation's belief rules out are masked out
   // of the sampled actions and of the stored masks (so the update sees the same choice).
   void set_flag_belief_threshold(double threshold) { flag_belief_threshold_ = threshold; }
@@ -75,6 +81,8 @@ class RolloutWorker {
   nn::ModelBundle* model_;
   env::VectorEnv* env_;
   const std::atomic<bool>* stop_ = nullptr;
+  std::function<bool()> preempt_;
+  bool preempted_ = false;
   double flag_belief_threshold_ = 0.0;
   int n_, rows_, dim_;
   std::vector<float> env_embedding_;  // E x D, embedding of each env's current layout

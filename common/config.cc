@@ -257,6 +257,10 @@ Status ValidateConfig(const config::LocusConfig& config) {
                                    dist.actor_timeout_s() / 2));
   LOCUS_RETURN_IF_ERROR(
       CheckRange("dist", "sync_patience_s", dist.sync_patience_s(), 0.1, 86400.0));
+  if (!(dist.sync_quorum() > 0.0 && dist.sync_quorum() <= 1.0))
+    return InvalidArgument(
+        fmt::format("dist.sync_quorum = {} is out of range (0, 1]", dist.sync_quorum()));
+  LOCUS_RETURN_IF_ERROR(CheckRange("dist", "straggler_grace", dist.straggler_grace(), 0.0, 100.0));
   if (dist.hung_actor_s() != 0.0)
     LOCUS_RETURN_IF_ERROR(
         CheckRange("dist", "hung_actor_s", dist.hung_actor_s(), dist.actor_timeout_s(), 86400.0));

@@ -227,7 +227,29 @@ StatusOr<fdds::DomainParticipantQos> ParticipantQos(const TransportOptions& opti
     return InvalidArgument(
         fmt::format("no participant profile '{}' in {}", options.participant_profile, file));
   qos.name(options.name);
+  // Every process's first participant has id 0, so the N-th participant on a host (a network
+  // namespace) finds its UDP ports by trying the next ones, N times; Fast DDS gives up after
+  // 100, and the 101st participant of a host is never met (64 actors and 64 agents on one
+  // host: none of them got weights in 90 s; locus-bench scale, docs/DISTRIBUTED.md "Scale").
+  // The SHM profile picks its ids itself (below).
+  qos.wire_protocol().builtin.mutation_tries = kPortMutationTries;
   LOCUS_RETURN_IF_ERROR(AddTcpTransport(options, qos));
+  if (options.shm_segment_bytes > 0) {
+    if (options.shm_segment_bytes < (int64_t{1} << 20) ||
+        options.shm_segment_bytes > (int64_t{1} << 31))
+      return InvalidArgument(fmt::format("a shared-memory segment of {} bytes: not 1 MiB..2 GiB",
+                                         options.shm_segment_bytes));
+    // A copy: the profile's descriptor is shared with every participant made from it.
+    for (auto& t : qos.transport().user_transports)
+      if (auto shm =
+              std::dynamic_pointer_cast<eprosima::fastdds::rtps::SharedMemTransportDescriptor>(t)) {
+        auto sized = std::make_shared<eprosima::fastdds::rtps::SharedMemTransportDescriptor>(*shm);
+        const auto bytes = static_cast<uint32_t>(options.shm_segment_bytes);
+        sized->segment_size(bytes);
+        sized->max_message_size(std::min(shm->max_message_size(), bytes / 4));
+        t = sized;
+      }
+  }
   if (!options.discovery_server.empty()) {
     if (!options.security_dir.empty())
       // Tried (docs/DISTRIBUTED.md, "Security"): a secured server and secured clients never

@@ -77,7 +77,22 @@ struct TransportOptions {
   // learner passes its own to the actors it spawns (Participant::shm_discovery_port), so that
   // they meet it even when the shared port has been made anew (idl/shm_housekeeping.h). 0: none.
   int shm_peer_port = 0;
+  // With the SHM profile: this participant's segment, where the samples it writes wait for
+  // their readers, instead of the profile's 64 MiB (Fast DDS fills a segment when it makes it,
+  // so every participant's segment is memory held; docs/DISTRIBUTED.md, "Scale"). Its largest
+  // message becomes at most a quarter of it (a larger sample goes in fragments). 0: the
+  // profile's.
+  int64_t shm_segment_bytes = 0;
 };
+
+// The ports a UDP participant tries before it gives up (Fast DDS: 100): the participants one
+// host can hold.
+inline constexpr uint32_t kPortMutationTries = 1000;
+
+// The segments of the roles that write little: an actor (a chunk in flight, in fragments of at
+// most 4 MiB, and heartbeats) and a live agent (its actions).
+inline constexpr int64_t kActorShmSegmentBytes = int64_t{16} << 20;
+inline constexpr int64_t kAgentShmSegmentBytes = int64_t{2} << 20;
 
 // A run name is 1-64 of [A-Za-z0-9._-] (no partition wildcards). The error names `what`.
 Status CheckRunName(std::string_view name, std::string_view what);

@@ -45,7 +45,7 @@ locus_test(idl_test idl ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 target_link_libraries(idl_test PRIVATE locus_idl)
 # The distributed tests run learners and actors as real processes over shared-memory DDS.
 locus_test(dist_test dist ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
-target_link_libraries(dist_test PRIVATE locus_dist locus_actor locus_agent locus_idl)
+target_link_libraries(dist_test PRIVATE locus_dist locus_actor locus_agent locus_idl locus_bench_scale)
 locus_pch(dist_test tests)
 target_compile_definitions(dist_test PRIVATE LOCUS_LEARNER_BIN="$<TARGET_FILE:locus-learner>"
                                              LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"

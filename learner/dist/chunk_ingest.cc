@@ -1,6 +1,7 @@
 #include "learner/dist/chunk_ingest.h"
 
 #include <algorithm>
+#include <cmath>
 #include <utility>
 
 #include <fmt/format.h>
@@ -34,6 +35,8 @@ void ChunkIngest::BeginCollect(int64_t version, Clock::time_point now) {
     return too_old;
   });
   first_chunk_ = pending_.empty() ? Clock::time_point::max() : now;
+  collect_start_ = now;
+  quorum_at_ = Clock::time_point::max();
 }
 
 int64_t ChunkIngest::PendingSteps(int64_t version) const {
@@ -230,11 +233,32 @@ bool ChunkIngest::Ready(Clock::time_point now) {
     return steps >= env_steps_per_update_;
   }
   // Sync: a rollout's worth of this version, or one chunk of it from every live actor (or the
-  // patience ran out).
+  // patience ran out), or the stragglers' grace after the quorum ran out.
   if (PendingSteps(version_) >= env_steps_per_update_) return true;
   if (Seconds(now - first_chunk_) > dist_.sync_patience_s()) return true;
+  std::vector<uint32_t> owed;
   for (const auto& [id, seen] : live_)
-    if (!Delivered(id, version_)) return false;
+    if (!Delivered(id, version_)) owed.push_back(id);
+  if (owed.empty()) return true;
+  const int live = live_actors();
+  const int quorum = static_cast<int>(std::ceil(dist_.sync_quorum() * live - 1e-9));
+  if (live - static_cast<int>(owed.size()) < quorum) return false;
+  if (quorum_at_ == Clock::time_point::max()) quorum_at_ = now;
+  const double grace = dist_.straggler_grace() * Seconds(quorum_at_ - collect_start_);
+  if (Seconds(now - quorum_at_) < grace) return false;
+  preempted_ += static_cast<int64_t>(owed.size());
+  if (++preemptions_ <= 5 || preemptions_ % 100 == 0) {
+    std::string ids;
+    for (size_t i = 0; i < owed.size() && i < 8; ++i) ids += fmt::format(" {}", owed[i]);
+    log_->info(
+        "policy v{}: the update goes ahead without {} straggler(s) (actor{}{}): {} of {} live "
+        "actors delivered in {:.2f} s, and the rest had {:.2f} s more (dist.sync_quorum {}, "
+        "dist.straggler_grace {}){}",
+        version_, owed.size(), ids, owed.size() > 8 ? " ..." : "", live - owed.size(), live,
+        Seconds(quorum_at_ - collect_start_), Seconds(now - quorum_at_), dist_.sync_quorum(),
+        dist_.straggler_grace(),
+        preemptions_ > 5 ? fmt::format(" ({} updates so far)", preemptions_) : "");
+  }
   return true;
 }
 
@@ -255,11 +279,21 @@ void ChunkIngest::Take(actor::RolloutBuffer& out, ScenarioSummary& episodes, Col
   stats.actors = live_actors();
   stats.chunks = static_cast<int>(use.size());
   double lag_sum = 0;
+  const int64_t lag_allowed = dist_.mode() == config::ASYNC ? dist_.max_policy_lag() : 0;
   for (const auto* c : use) {
     const int lag = static_cast<int>(version_ - c->policy_version());
     lag_sum += lag;
     stats.lag_max = std::max(stats.lag_max, lag);
-    ++used_per_actor_[c->actor_id()];
+    const int64_t n = ++used_per_actor_[c->actor_id()];
+    auto [last, first] = last_used_version_.try_emplace(c->actor_id(), c->policy_version());
+    if (first) {
+      log_->info("actor {}: first chunk used (policy v{}); {} actor(s) have had a chunk used",
+                 c->actor_id(), c->policy_version(), used_per_actor_.size());
+    } else if (c->policy_version() - last->second > 2 + lag_allowed) {
+      log_->info("actor {}: a chunk used again (policy v{}), {} versions after its last ({} used)",
+                 c->actor_id(), c->policy_version(), c->policy_version() - last->second, n);
+    }
+    last->second = c->policy_version();
   }
   stats.lag_mean = lag_sum / static_cast<double>(use.size());
   const int64_t total_rejected = rejected();
@@ -280,8 +314,11 @@ std::string ChunkIngest::Summary() const {
     if (rejects_[r] > 0)
       rejects += fmt::format(" {} {},", ChunkRejectName(static_cast<ChunkReject>(r)), rejects_[r]);
   if (!rejects.empty()) rejects.pop_back();
-  return fmt::format("chunks used per actor:{}; stale {}; lost {};{} rejected:{}",
+  return fmt::format("chunks used per actor:{}; stale {}; lost {};{}{} rejected:{}",
                      used.empty() ? " none" : used, stale_, lost_,
+                     preempted_ > 0 ? fmt::format(" stragglers left behind {} (in {} updates);",
+                                                  preempted_, preemptions_)
+                                    : "",
                      duplicates_ > 0 ? fmt::format(" duplicates {};", duplicates_) : "",
                      rejects.empty() ? " none" : rejects);
 }

@@ -86,7 +86,11 @@ class ChunkIngest {
   // Of those, the chunks dropped because a rollout's worth per usable version already waited
   // (the bound on the learner's pending memory).
   int64_t excess() const { return excess_; }
-  int64_t lost() const { return lost_; }              // chunks that never arrived (sequence gaps)
+  int64_t lost() const { return lost_; }  // chunks that never arrived (sequence gaps)
+  // Sync: live actors an update went ahead without (dist.sync_quorum, straggler_grace), and
+  // the updates that did.
+  int64_t preempted() const { return preempted_; }
+  int64_t preemptions() const { return preemptions_; }
   int64_t duplicates() const { return duplicates_; }  // retransmissions dropped
   int64_t rejected() const;
   int64_t rejected(ChunkReject reason) const { return rejects_[static_cast<int>(reason)]; }
@@ -138,6 +142,11 @@ class ChunkIngest {
   bool Delivered(uint32_t actor, int64_t version) const;
 
   std::map<uint32_t, Clock::time_point> live_;  // actor -> last heard of
+  // This collection's start, and when the sync quorum was first met in it.
+  Clock::time_point collect_start_ = Clock::time_point::min();
+  Clock::time_point quorum_at_ = Clock::time_point::max();
+  int64_t preempted_ = 0, preemptions_ = 0;
+  std::map<uint32_t, int64_t> last_used_version_;  // actor -> policy version of its last used chunk
   std::map<uint32_t, Progress> progress_;
   std::set<uint32_t> foreign_;  // actors heard of that follow another run (logged once each)
   std::map<std::string, uint64_t> last_seq_;  // writer (or "actor N") -> last chunk_seq

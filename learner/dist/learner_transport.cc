@@ -56,6 +56,10 @@ class LearnerTransport::ChunkListener : public dds::fdds::DataReaderListener {
 
 LearnerTransport::~LearnerTransport() {
   if (chunks_ != nullptr) chunks_->set_listener(nullptr);
+  // The last weights reach every matched reader (live agents above all: a transient-local
+  // sample goes with its writer) before the participant goes, within a bound: a stopped
+  // reader cannot hold the learner's exit.
+  if (weights_ != nullptr) weights_->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2.0));
 }
 
 void LearnerTransport::Arrived(idl::TrajectoryChunk chunk, std::string writer) {

@@ -1,4 +1,8 @@
 # locus-bench: measurement programs that print JSON (numbers never come from timed tests).
+# `scale` is a library of its own: tests/dist/scale_test.cc runs it at K = 16 and checks it.
+add_library(locus_bench_scale STATIC bench_scale.cc)
+locus_warnings(locus_bench_scale)
+target_link_libraries(locus_bench_scale PUBLIC locus_common nlohmann_json::nlohmann_json)
 add_executable(locus-bench locus_bench.cc bench_nn.cc bench_train.cc bench_transport.cc bench_agent.cc
                            bench_soak.cc bench_isolation.cc
                            alloc_counter.cc)
@@ -9,7 +13,7 @@ locus_pch(locus-bench programs)
 # frees and warns of a mismatch).
 set_source_files_properties(alloc_counter.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON
                                                         SKIP_UNITY_BUILD_INCLUSION ON)
-target_link_libraries(locus-bench PRIVATE locus_cpu_check locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
+target_link_libraries(locus-bench PRIVATE locus_bench_scale locus_cpu_check locus_actor locus_agent locus_dist locus_training locus_env locus_common locus_idl CLI11::CLI11
   nlohmann_json::nlohmann_json)
 # `transport` spawns actors for its end-to-end case.
 target_compile_definitions(locus-bench PRIVATE LOCUS_ACTOR_BIN="$<TARGET_FILE:locus-actor>"

@@ -11,6 +11,12 @@
 //   locus-bench nn [--seconds S] [--threads T...] [--backend eigen|onednn] [--json]
 //     The SPEC actor's and critic's decision latency, batched inference and PPO minibatch speed,
 //     on the build's default backend or the one named (bench_nn.h).
+//   locus-bench scale [--config FILE] [--actors K] [--hosts H] [--agents A] [--envs E] [--updates
+//   N]
+//   [--mode sync|async] [--stop-actors S] [--slow-actors W] [--json]
+//     A learner fed by K locus-actor processes over H hosts (H > 1: network namespaces, UDP and
+//     a discovery server), A locus-agent processes on its weights: matching, chunks, weights
+//     fan-out, the learner's memory and file descriptors, stragglers (bench_scale.h).
 //   locus-bench soak [--config FILE] [--minutes M] [--actors K] [--kill-every S] [--json]
 //     A distributed run whose actors are killed at random and restarted, with every process's
 //     resident memory over time (bench_soak.h).
@@ -46,6 +52,7 @@
 #include "tests/bench/bench_agent.h"
 #include "tests/bench/bench_isolation.h"
 #include "tests/bench/bench_nn.h"
+#include "tests/bench/bench_scale.h"
 #include "tests/bench/bench_soak.h"
 #include "tests/bench/bench_train.h"
 #include "tests/bench/bench_transport.h"
@@ -237,6 +244,52 @@ int main(int argc, char** argv) {
   train_cmd->add_option("--threads", train.threads, "Overrides model.threads (0: the config's)")
       ->check(CLI::Range(0, 64));
   train_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
+  auto* scale_cmd = app.add_subcommand(
+      "scale", "a learner, K actors over H hosts and A live agents: what grows with K");
+  locus::bench::ScaleBenchOptions scale;
+  scale.config_path = std::string(LOCUS_SOURCE_DIR) + "/deploy/configs/quick.textproto";
+  scale.learner_bin = LOCUS_LEARNER_BIN;
+  scale.actor_bin = LOCUS_ACTOR_BIN;
+  scale.agent_bin = LOCUS_AGENT_BIN;
+  scale_cmd->add_option("--config", scale.config_path, "The run's problem and networks")
+      ->check(CLI::ExistingFile);
+  scale_cmd->add_option("--actors", scale.actors, "Actor processes (K)")
+      ->check(CLI::Range(1, 1024));
+  scale_cmd
+      ->add_option("--hosts", scale.hosts,
+                   "Hosts (H): 1, shared memory; more, network namespaces over UDP (root)")
+      ->check(CLI::Range(1, 64));
+  scale_cmd->add_option("--agents", scale.agents, "Live-agent processes on the weights (A)")
+      ->check(CLI::Range(0, 1024));
+  scale_cmd->add_flag("--discovery-server", scale.discovery_server,
+                      "With --hosts 1: UDP on the loopback and a discovery server, not shared "
+                      "memory with simple discovery");
+  scale_cmd->add_option("--envs", scale.envs_per_actor, "Environments per actor")
+      ->check(CLI::Range(1, 64));
+  scale_cmd
+      ->add_option("--updates", scale.updates,
+                   "Updates measured once every actor is used (and again with stragglers)")
+      ->check(CLI::Range(1, 100000));
+  auto* mode_opt = scale_cmd->add_option("--mode", "sync (default) or async")
+                       ->check(CLI::IsMember({"sync", "async"}));
+  scale_cmd
+      ->add_option("--stop-actors", scale.stop_actors,
+                   "Actors stopped (SIGSTOP) for the straggler phase, then continued")
+      ->check(CLI::Range(0, 1024));
+  scale_cmd
+      ->add_option("--slow-actors", scale.slow_actors,
+                   "Actors slowed by a SIGSTOP/SIGCONT duty cycle for the straggler phase")
+      ->check(CLI::Range(0, 1024));
+  scale_cmd
+      ->add_option("--slow-fraction", scale.slow_fraction,
+                   "The share of the time a slowed actor may run")
+      ->check(CLI::Range(0.01, 1.0));
+  scale_cmd->add_option("--domain", scale.domain, "DDS domain id (default 100 + pid % 100)")
+      ->check(CLI::Range(0, 232));
+  scale_cmd->add_option("--timeout", scale.timeout_s, "Deadline of the whole run, seconds")
+      ->check(CLI::PositiveNumber);
+  scale_cmd->add_option("--keep", scale.keep_dir, "Keep every process's log in this directory");
+  scale_cmd->add_flag("--json", json_output, "Print JSON (the only output format)");
   auto* soak_cmd = app.add_subcommand(
       "soak", "a distributed run with actors killed at random: every process's memory over time");
   locus::bench::SoakBenchOptions soak;
@@ -312,6 +365,13 @@ int main(int argc, char** argv) {
     if (sysconf(_SC_NPROCESSORS_ONLN) < 2)
       return Fail("isolation pins each run to a core of its own: it needs 2 cores");
     auto out = locus::bench::BenchIsolation(iso);
+    if (!out.ok()) return Fail(out.status().message());
+    std::cout << out->dump(2) << std::endl;
+    return 0;
+  }
+  if (scale_cmd->parsed()) {
+    scale.async = mode_opt->count() > 0 && mode_opt->as<std::string>() == "async";
+    auto out = locus::bench::BenchScale(scale);
     if (!out.ok()) return Fail(out.status().message());
     std::cout << out->dump(2) << std::endl;
     return 0;

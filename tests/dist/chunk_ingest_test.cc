@@ -303,6 +303,67 @@ TEST_F(ChunkIngestTest, SyncWaitsForEveryLiveActorThenGivesUpAfterThePatience) {
   EXPECT_EQ(ingest.pending_chunks(), 0);
 }
 
+// The straggler policy (dist.sync_quorum 0.75, dist.straggler_grace 0.5, the defaults): eight
+// live actors, a rollout's worth is all eight chunks. Once six have delivered (in 2 s), the
+// other two get half as long again (1 s); then the update goes ahead without them. Their
+// chunks, when they come, are stale; each actor's first chunk used is logged.
+TEST_F(ChunkIngestTest, SyncGoesAheadWithoutStragglersOnceTheQuorumsGraceHasPassed) {
+  ChunkIngest ingest = Make(config::SYNC, 0, 1, /*num_envs=*/8);
+  for (uint32_t id = 1; id <= 8; ++id) ingest.Heartbeat(MakeHeartbeat(id), t0_);
+  ingest.BeginCollect(0, t0_);
+  for (uint32_t id = 1; id <= 5; ++id) ingest.Accept(MakeIngestChunk(id, 0, 0), t0_ + Secs(1));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(1.9)));  // 5 of 8: below the quorum of 6
+  ingest.Accept(MakeIngestChunk(6, 0, 0), t0_ + Secs(2));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(2)));  // the quorum: its grace (1 s) starts
+  ingest.Accept(MakeIngestChunk(7, 0, 0), t0_ + Secs(2.5));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(2.9)));  // the seventh came within it; 8 still owed
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(3.01)));
+  CollectStats stats;
+  ingest.Take(out_, episodes_, stats);
+  EXPECT_EQ(stats.chunks, 7);
+  EXPECT_EQ(ingest.preempted(), 1);
+  EXPECT_EQ(ingest.preemptions(), 1);
+  EXPECT_NE(logged_.str().find("the update goes ahead without 1 straggler(s) (actor 8)"),
+            std::string::npos)
+      << logged_.str();
+  EXPECT_NE(logged_.str().find("actor 7: first chunk used (policy v0); 7 actor(s)"),
+            std::string::npos);
+  EXPECT_NE(ingest.Summary().find("stragglers left behind 1 (in 1 updates)"), std::string::npos)
+      << ingest.Summary();
+  // The straggler's chunk of v0 arrives during v1: stale, not used.
+  ingest.BeginCollect(1, t0_ + Secs(3.1));
+  ingest.Accept(MakeIngestChunk(8, 0, 0), t0_ + Secs(3.2));
+  EXPECT_EQ(ingest.stale(), 1);
+  // When everyone delivers, no grace is waited out: ready at once.
+  for (uint32_t id = 1; id <= 7; ++id) ingest.Accept(MakeIngestChunk(id, 1, 1), t0_ + Secs(4));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(4)));
+  ingest.Accept(MakeIngestChunk(8, 1, 1), t0_ + Secs(4.1));
+  EXPECT_TRUE(ingest.Ready(t0_ + Secs(4.1)));
+}
+
+// sync_quorum 1: the update waits for every live actor (within the patience), however long.
+TEST_F(ChunkIngestTest, AQuorumOfOneWaitsForEveryLiveActor) {
+  config::LocusConfig config;
+  config.mutable_ppo()->set_num_envs(8);
+  config.mutable_dist()->set_sync_quorum(1.0);
+  ChunkExpectation e;
+  e.run_id = "run-a";
+  e.steps = kSteps;
+  e.agents = 2;
+  e.actor_obs_size = 6;
+  e.critic_obs_size = 7;
+  e.embedding_dim = 3;
+  e.actions = env::kNumActions;
+  ChunkIngest ingest(log_.get(), config, e, 0);
+  for (uint32_t id = 1; id <= 8; ++id) ingest.Heartbeat(MakeHeartbeat(id), t0_);
+  ingest.BeginCollect(0, t0_);
+  for (uint32_t id = 1; id <= 7; ++id) ingest.Accept(MakeIngestChunk(id, 0, 0), t0_ + Secs(1));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(2.9)));  // heartbeats keep actor 8 live until 3 s
+  ingest.Heartbeat(MakeHeartbeat(8), t0_ + Secs(2.9));
+  EXPECT_FALSE(ingest.Ready(t0_ + Secs(30)));
+  EXPECT_EQ(ingest.preempted(), 0);
+}
+
 TEST_F(ChunkIngestTest, SyncStartsOnARolloutsWorthWithoutWaitingForEveryLiveActor) {
   // A rollout's worth is two chunks; actor 3 only beats (a heartbeat-only fake, or a slow one).
   ChunkIngest ingest = Make(config::SYNC);

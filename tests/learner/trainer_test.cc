@@ -216,6 +216,25 @@ TEST_F(RolloutTest, RaisedStopFlagEndsCollection) {
   Rng rng(5);
   actor::RolloutBuffer ro;
   EXPECT_FALSE(worker.Collect(5, rng, {}, ro, {}));
+  EXPECT_FALSE(worker.preempted());
+}
+
+// The preemption test (a sync actor's "newer weights have come"): asked between steps, it ends
+// the rollout at the step it first holds, says so, and leaves the envs where they were.
+TEST_F(RolloutTest, APreemptionEndsCollectionAtTheStepItHolds) {
+  env::VectorEnv venv(game_, 2, 11, 1);
+  venv.Reset();
+  actor::RolloutWorker worker(&bundle_, &venv);
+  int asked = 0;
+  worker.set_preempt([&] { return ++asked == 4; });
+  Rng rng(5);
+  actor::RolloutBuffer ro;
+  EXPECT_FALSE(worker.Collect(10, rng, {}, ro, {}));
+  EXPECT_TRUE(worker.preempted());
+  EXPECT_EQ(asked, 4);  // three steps taken, the fourth not
+  // Without it holding, the next rollout is whole.
+  EXPECT_TRUE(worker.Collect(10, rng, {}, ro, {}));
+  EXPECT_FALSE(worker.preempted());
 }
 
 // One-step episodes where the idle action (always legal) earns +1 and every other action -1:
