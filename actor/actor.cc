@@ -124,6 +124,11 @@ class FollowedRun {
     return Took::kNewVersion;
   }
 
+  // The chunk last collected was not sent (newer weights made it stale before a learner took
+  // it): its sequence number is the next one's, so that the learner sees no gap, which it would
+  // count as a chunk lost in transport.
+  void Withdraw() { --seq_; }
+
   bool started() const { return policy_ != nullptr; }
   const Policy& policy() const { return *policy_; }
   int envs() const { return venv_->num_envs(); }
@@ -303,7 +308,10 @@ StatusOr<ActorResult> RunActor(const ActorOptions& options) {
             id, run.policy().version, result.chunks_preempted);
       continue;
     }
-    if (SendChunk(chunk, link, options.stop)) ++result.chunks_sent;
+    if (SendChunk(chunk, link, options.stop))
+      ++result.chunks_sent;
+    else
+      run.Withdraw();  // never written: its number goes to the next chunk (no gap to count)
     run.quota().Count();
     result.env_steps += steps;
     heartbeat.SetProgress(result.env_steps, result.chunks_sent,

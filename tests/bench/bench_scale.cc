@@ -80,6 +80,19 @@ double ProcStatus(pid_t pid, const std::string& key) {
   return -1;
 }
 
+// utime + stime of /proc/PID/stat, seconds; -1 when gone.
+double CpuSeconds(pid_t pid) {
+  const std::string text = ReadAll(fmt::format("/proc/{}/stat", pid));
+  const size_t close = text.rfind(')');
+  if (close == std::string::npos) return -1;
+  std::stringstream rest(text.substr(close + 2));
+  std::string field;
+  double ticks = 0;
+  for (int i = 3; i <= 15 && rest >> field; ++i)
+    if (i >= 14) ticks += std::stod(field);
+  return ticks / static_cast<double>(::sysconf(_SC_CLK_TCK));
+}
+
 int OpenFds(pid_t pid) {
   std::error_code ec;
   int n = 0;
@@ -298,11 +311,11 @@ class Fleet {
 };
 
 // The SIGSTOP / SIGCONT duty cycle of the slowed actors: each may run `fraction` of every
-// 200 ms. Ends (every process continued) on destruction.
+// period. Ends (every process continued) on destruction.
 class DutyCycle {
  public:
-  DutyCycle(std::vector<pid_t> pids, double fraction) : pids_(std::move(pids)) {
-    const auto period = std::chrono::milliseconds(200);
+  DutyCycle(std::vector<pid_t> pids, double fraction, double period_s) : pids_(std::move(pids)) {
+    const auto period = std::chrono::milliseconds(static_cast<int64_t>(period_s * 1000));
     const auto on = std::chrono::duration_cast<std::chrono::milliseconds>(period * fraction);
     thread_ = std::thread([this, period, on] {
       while (!done_.load()) {
@@ -493,6 +506,9 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
   std::unique_ptr<DutyCycle> duty;
   std::string failure;
   std::set<std::string> ours;  // the /dev/shm files this run's processes mapped
+  std::vector<double> phase2_cpu0;
+  double slowed_cpu_ratio = -1;
+  double learner_cpu0 = 0, actors_cpu0 = 0, learner_cpu_per_update = -1, actors_cpu_per_update = -1;
   auto next_shm_look = Clock::now();
   const std::atomic<bool>& interrupted = InstallStopSignals();  // Ctrl-C still cleans up
   while (phase < 4) {
@@ -542,7 +558,12 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
         phase_rows = rows;
       }
       // The baseline starts once the update that used them all is written.
-      if (all_matched_at > 0 && rows > phase_rows) phase = 1, phase_rows = rows, phase_t = now_s;
+      if (all_matched_at > 0 && rows > phase_rows) {
+        phase = 1, phase_rows = rows, phase_t = now_s;
+        learner_cpu0 = CpuSeconds(learner.pid);
+        actors_cpu0 = 0;
+        for (Proc* a : actors) actors_cpu0 += CpuSeconds(a->pid);
+      }
     } else if (phase == 1 && rows >= phase_rows + o.updates / 2 && actor_rss < 0) {
       // Mid-baseline: the other processes' memory.
       // Their own (anonymous) memory: VmRSS also counts the shared segments they map.
@@ -554,13 +575,31 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
       agent_rss = agents.empty() ? -1 : sum / agents.size();
     } else if (phase == 1 && rows >= phase_rows + o.updates) {
       baseline_s = now_s - phase_t;
+      learner_cpu_per_update = (CpuSeconds(learner.pid) - learner_cpu0) / (rows - phase_rows);
+      double actors_cpu = 0;
+      for (Proc* a : actors) actors_cpu += CpuSeconds(a->pid);
+      actors_cpu_per_update = (actors_cpu - actors_cpu0) / (rows - phase_rows);
       phase_rows = rows, phase_t = now_s;
       phase = stragglers ? 2 : 4;
       for (pid_t p : stopped) ::kill(p, SIGSTOP);
-      if (!slowed.empty()) duty = std::make_unique<DutyCycle>(slowed, o.slow_fraction);
+      if (!slowed.empty())
+        duty = std::make_unique<DutyCycle>(slowed, o.slow_fraction, o.slow_period_s);
+      // The CPU each actor uses while the stragglers are: the slowed ones' against the rest's.
+      phase2_cpu0.clear();
+      for (Proc* a : actors) phase2_cpu0.push_back(CpuSeconds(a->pid));
     } else if (phase == 2 && rows >= phase_rows + o.updates) {
       straggler_s = now_s - phase_t;
       straggler_updates = rows - phase_rows;
+      double slow_cpu = 0, other_cpu = 0;
+      for (size_t k = 0; k < actors.size(); ++k) {
+        const double used = CpuSeconds(actors[k]->pid) - phase2_cpu0[k];
+        const bool is_slow = static_cast<int>(k) >= o.stop_actors &&
+                             static_cast<int>(k) < o.stop_actors + o.slow_actors;
+        const bool is_stopped = static_cast<int>(k) < o.stop_actors;
+        if (is_slow) slow_cpu += used / o.slow_actors;
+        if (!is_slow && !is_stopped) other_cpu += used / (o.actors - o.stop_actors - o.slow_actors);
+      }
+      slowed_cpu_ratio = o.slow_actors > 0 && other_cpu > 0 ? slow_cpu / other_cpu : -1;
       duty.reset();
       for (pid_t p : stopped) ::kill(p, SIGCONT);
       continued_at = UnixNow();
@@ -585,17 +624,28 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
   const int64_t updates = CsvRows(run / "train.csv");
   for (Proc* p : actors) ::kill(p->pid, SIGINT);
   for (Proc* p : agents) ::kill(p->pid, SIGINT);
-  for (Proc* p : actors) WaitExit(*p, 20);
-  for (Proc* p : agents) WaitExit(*p, 20);
+  // Those that do not end on SIGINT within 30 s of it are killed (and counted).
+  int killed = learner_rc < 0 ? 1 : 0;
+  const auto ends_by = Clock::now() + std::chrono::seconds(30);
+  std::map<std::string, int> exits;  // exit status -> processes, of the actors and agents
+  for (std::vector<Proc*>* group : {&actors, &agents})
+    for (Proc* p : *group) {
+      const double left = std::chrono::duration<double>(ends_by - Clock::now()).count();
+      const int rc = WaitExit(*p, std::max(0.1, left));
+      killed += rc < 0;
+      ++exits[rc < 0 ? "killed" : std::to_string(rc)];
+    }
   const double wall_s = std::chrono::duration<double>(Clock::now() - start).count();
   fleet.Close();
 
   // /dev/shm: what this run's processes left (counted, then removed), of the files they mapped
   // and that were not there before.
   int shm_left = 0;
+  std::map<std::string, int> left_kinds;  // fastrtps_<segment>, fastrtps_port<N>, ...: counts
   for (const std::string& name : ours)
     if (!shm_before.count(name) && fs::exists(fs::path(kShmDir) / name, ec)) {
       ++shm_left;
+      ++left_kinds[std::regex_replace(name, std::regex("[0-9a-f]{16}|[0-9]+"), "N")];
       fs::remove(fs::path(kShmDir) / name, ec);
     }
 
@@ -681,7 +731,12 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
       {"shm_held_peak_mib", shm_peak_held / 1048576.0},
       {"shm_apparent_peak_mib", shm_peak_apparent / 1048576.0},
       {"shm_files_left", shm_left},
+      {"shm_files_left_by_kind", left_kinds},
       {"learner_exit", learner_rc},
+      {"processes_killed", killed},
+      {"exit_statuses", exits},
+      {"learner_cpu_s_per_update", learner_cpu_per_update},
+      {"actors_cpu_s_per_update", actors_cpu_per_update},
       {"wall_s", wall_s}};
   if (stragglers) {
     int back = 0;
@@ -692,6 +747,11 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
     out["stopped_actors"] = o.stop_actors;
     out["slowed_actors"] = o.slow_actors;
     out["slow_fraction"] = o.slow_fraction;
+    out["slow_period_s"] = o.slow_period_s;
+    // A slowed actor's CPU time over an unslowed one's, while the stragglers were.
+    out["slowed_cpu_ratio"] = slowed_cpu_ratio;
+    out["sync_quorum"] = cfg->dist().sync_quorum();
+    out["straggler_grace"] = cfg->dist().straggler_grace();
     out["updates_per_min_with_stragglers"] = rate(straggler_updates, straggler_s);
     out["stopped_actors_rejoined"] = back;
     out["updates_left_stragglers_behind"] = log.left_behind_updates;

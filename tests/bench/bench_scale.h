@@ -35,6 +35,7 @@ struct ScaleBenchOptions {
   int stop_actors = 0;         // stopped (SIGSTOP) for the straggler phase, then continued
   int slow_actors = 0;         // slowed for the straggler phase (a duty cycle of the OS)
   double slow_fraction = 0.1;  // of the time a slowed actor may run
+  double slow_period_s = 1.0;  // of its duty cycle
   int domain = -1;             // DDS domain (-1: 100 + pid % 100)
   double timeout_s = 900;      // the whole run's deadline
   std::string keep_dir;        // keep every process's log here (default: removed)

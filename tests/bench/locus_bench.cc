@@ -284,6 +284,10 @@ int main(int argc, char** argv) {
       ->add_option("--slow-fraction", scale.slow_fraction,
                    "The share of the time a slowed actor may run")
       ->check(CLI::Range(0.01, 1.0));
+  scale_cmd
+      ->add_option("--slow-period", scale.slow_period_s,
+                   "Seconds of a slowed actor's duty cycle (it runs --slow-fraction of it)")
+      ->check(CLI::Range(0.05, 60.0));
   scale_cmd->add_option("--domain", scale.domain, "DDS domain id (default 100 + pid % 100)")
       ->check(CLI::Range(0, 232));
   scale_cmd->add_option("--timeout", scale.timeout_s, "Deadline of the whole run, seconds")
