@@ -441,6 +441,14 @@ StatusOr<std::unique_ptr<Participant>> Participant::Create(const TransportOption
     // still reads the old copy would never hear of the newcomer (a learner resumed after a
     // SIGKILL then never met its standalone actors: 1 start in 9 under load).
     std::vector<int> peers = LiveShmDiscoveryPorts(options.domain);
+    // Simple discovery's traffic grows with the square of the participants: on a 2-core host
+    // 96 processes matched in 27 s, 129 never did (docs/DISTRIBUTED.md, "Scale").
+    if (peers.size() >= kShmSimpleDiscoveryWarnAt)
+      spdlog::warn(
+          "{} shared-memory participants already on DDS domain {}: simple discovery's traffic "
+          "grows with the square of them (on 2 cores 129 never all matched); beyond about 100 "
+          "on a host, run every process with --profile locus_udp --discovery-server IP:PORT",
+          peers.size(), options.domain);
     if (options.shm_peer_port > 0) peers.push_back(options.shm_peer_port);
     std::sort(peers.begin(), peers.end());
     peers.erase(std::unique(peers.begin(), peers.end()), peers.end());

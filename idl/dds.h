@@ -89,6 +89,10 @@ struct TransportOptions {
 // host can hold.
 inline constexpr uint32_t kPortMutationTries = 1000;
 
+// Shared-memory participants on a domain from which a new one warns that simple discovery
+// will not keep up.
+inline constexpr size_t kShmSimpleDiscoveryWarnAt = 96;
+
 // The segments of the roles that write little: an actor (a chunk in flight, in fragments of at
 // most 4 MiB, and heartbeats) and a live agent (its actions).
 inline constexpr int64_t kActorShmSegmentBytes = int64_t{16} << 20;
