@@ -692,7 +692,9 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
   const auto rate = [](int64_t n, double s) { return s > 0 ? 60.0 * n / s : -1.0; };
   json out = {
       {"benchmark", "scale"},
-      {"config", o.config_path},
+      {"config", fs::relative(o.config_path, ec).empty()
+                     ? o.config_path
+                     : fs::relative(o.config_path, ec).string()},
       {"actors", o.actors},
       {"hosts", o.hosts},
       {"transport",
