@@ -43,6 +43,11 @@ locus_pch(learner_test tests)
 # is off for the DDS tests, every other ASan check stays on.
 locus_test(idl_test idl ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 target_link_libraries(idl_test PRIVATE locus_idl)
+# `locus-bench scale`'s code, a library of its own: tests/dist/scale_test.cc runs it at K = 16
+# and checks it (built with the tests, also where locus-bench is not).
+add_library(locus_bench_scale STATIC bench/bench_scale.cc)
+locus_warnings(locus_bench_scale)
+target_link_libraries(locus_bench_scale PUBLIC locus_common nlohmann_json::nlohmann_json)
 # The distributed tests run learners and actors as real processes over shared-memory DDS.
 locus_test(dist_test dist ENVIRONMENT "ASAN_OPTIONS=new_delete_type_mismatch=0")
 target_link_libraries(dist_test PRIVATE locus_dist locus_actor locus_agent locus_idl locus_bench_scale)

@@ -31,12 +31,38 @@
         <sendBufferSize>4194304</sendBufferSize>
         <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
+      <!-- The loopback only: a discovery server's traffic on one host (locus_shm_ds). -->
+      <transport_descriptor>
+        <transport_id>locus_loopback_transport</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+      </transport_descriptor>
     </transport_descriptors>
 
     <participant profile_name="locus_shm">
       <rtps>
         <userTransports>
           <transport_id>locus_shm_transport</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>5</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
+
+    <!-- One host, many processes: the data on shared memory, discovery through a server on
+         the loopback (pass 127.0.0.1:PORT as discovery-server). Simple discovery's traffic
+         grows with the square of the participants: on 2 cores 129 processes never all matched
+         with locus_shm (docs/DISTRIBUTED.md, "Scale"). -->
+    <participant profile_name="locus_shm_ds">
+      <rtps>
+        <userTransports>
+          <transport_id>locus_shm_transport</transport_id>
+          <transport_id>locus_loopback_transport</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>

@@ -1,8 +1,5 @@
 # locus-bench: measurement programs that print JSON (numbers never come from timed tests).
-# `scale` is a library of its own: tests/dist/scale_test.cc runs it at K = 16 and checks it.
-add_library(locus_bench_scale STATIC bench_scale.cc)
-locus_warnings(locus_bench_scale)
-target_link_libraries(locus_bench_scale PUBLIC locus_common nlohmann_json::nlohmann_json)
+# `scale` is a library of its own, defined in tests/CMakeLists.txt (the test suites run it).
 add_executable(locus-bench locus_bench.cc bench_nn.cc bench_train.cc bench_transport.cc bench_agent.cc
                            bench_soak.cc bench_isolation.cc
                            alloc_counter.cc)

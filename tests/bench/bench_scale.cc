@@ -456,18 +456,23 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
   const bool net = o.hosts > 1 || o.discovery_server;
   if (net) LOCUS_RETURN_IF_ERROR(fleet.MakeHosts(o.hosts));
   const std::string run_name = fmt::format("scale{}", ::getpid());
-  std::vector<std::string> dds = {"--domain",  std::to_string(domain),         "--run", run_name,
-                                  "--profile", net ? "locus_udp" : "locus_shm"};
+  const bool shm_ds = !net && o.shm_discovery_server;
+  std::vector<std::string> dds = {
+      "--domain",  std::to_string(domain),
+      "--run",     run_name,
+      "--profile", net ? "locus_udp" : (shm_ds ? "locus_shm_ds" : "locus_shm")};
   const double t0 = UnixNow();
   const auto start = Clock::now();
-  if (net) {
+  if (net || shm_ds) {
     const std::string fastdds = Which("fastdds");
     if (fastdds.empty())
       return FailedPrecondition("unavailable: fastdds (fastdds-tools) is missing");
-    fleet.Start(0, {fastdds, "discovery", "-i", "0", "-l", fleet.Address(0), "-p", "11811"},
-                "discovery");
+    // On one host, the loopback and a port of this process's own.
+    const std::string ip = net ? fleet.Address(0) : "127.0.0.1";
+    const std::string port = net ? "11811" : std::to_string(20000 + ::getpid() % 20000);
+    fleet.Start(0, {fastdds, "discovery", "-i", "0", "-l", ip, "-p", port}, "discovery");
     dds.push_back("--discovery-server");
-    dds.push_back(fleet.Address(0) + ":11811");
+    dds.push_back(ip + ":" + port);
   }
   std::vector<std::string> learner_cmd = {
       o.learner_bin, "--config",     config_file.string(),    "--out",
@@ -697,8 +702,9 @@ StatusOr<json> BenchScale(const ScaleBenchOptions& o) {
                      : fs::relative(o.config_path, ec).string()},
       {"actors", o.actors},
       {"hosts", o.hosts},
-      {"transport",
-       net ? "udp + discovery server, a network namespace per host" : "shm, simple discovery"},
+      {"transport", net      ? "udp + discovery server, a network namespace per host"
+                    : shm_ds ? "shm + discovery server on the loopback"
+                             : "shm, simple discovery"},
       {"agents", o.agents},
       {"envs_per_actor", o.envs_per_actor},
       {"mode", o.async ? "async" : "sync"},

@@ -28,6 +28,9 @@ struct ScaleBenchOptions {
   // H = 1: UDP on the loopback with a discovery server on 127.0.0.1 instead of shared memory
   // with SIMPLE discovery (H > 1 always has one).
   bool discovery_server = false;
+  // H = 1: the data on shared memory, discovery through a server on 127.0.0.1 (the
+  // locus_shm_ds profile) instead of simple discovery.
+  bool shm_discovery_server = false;
   bool async = false;  // dist.mode ASYNC (else SYNC)
   // Updates measured once every actor has had a chunk used (and as many again with the
   // stragglers, if any).

@@ -264,6 +264,9 @@ int main(int argc, char** argv) {
   scale_cmd->add_flag("--discovery-server", scale.discovery_server,
                       "With --hosts 1: UDP on the loopback and a discovery server, not shared "
                       "memory with simple discovery");
+  scale_cmd->add_flag("--shm-discovery-server", scale.shm_discovery_server,
+                      "With --hosts 1: shared memory for the data and a discovery server on "
+                      "127.0.0.1 (profile locus_shm_ds), not simple discovery");
   scale_cmd->add_option("--envs", scale.envs_per_actor, "Environments per actor")
       ->check(CLI::Range(1, 64));
   scale_cmd

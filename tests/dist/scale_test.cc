@@ -124,6 +124,9 @@ TEST(ScaleTest, OneHostOnSharedMemoryLeavesNoSegmentBehind) {
   // The files its processes mapped (segments, ports, their locks) that were still there once
   // every process had ended (the bench then removes them).
   EXPECT_GT((*out)["shm_files_peak"].get<int>(), 0);
+  // Every segment is memory held (Fast DDS fills it): the learner's 64 MiB, 16 MiB per actor
+  // and 2 MiB per agent, 132 MiB here (at 64 MiB each it was 384).
+  EXPECT_LT((*out)["shm_held_peak_mib"].get<double>(), 64 + 4 * 16 + 2 * 2 + 24);
   EXPECT_EQ((*out)["shm_files_left"], 0) << "the run's processes left files in /dev/shm";
   ExpectNothingLeft();
 }
