@@ -53,9 +53,10 @@ class ChunkIngestTest : public ::testing::Test {
  protected:
   // `num_envs` 2: a rollout's worth is two chunks; 4: four.
   ChunkIngest Make(config::DistMode mode, int first_update_actors = 0, int max_lag = 1,
-                   int num_envs = 2) {
+                   int num_envs = 2, double sync_quorum = 0.75) {
     config::LocusConfig config;
     config.mutable_ppo()->set_num_envs(num_envs);
+    config.mutable_dist()->set_sync_quorum(sync_quorum);
     config.mutable_dist()->set_mode(mode);
     config.mutable_dist()->set_max_policy_lag(max_lag);
     config.mutable_dist()->set_actor_timeout_s(3.0);
@@ -343,18 +344,7 @@ TEST_F(ChunkIngestTest, SyncGoesAheadWithoutStragglersOnceTheQuorumsGraceHasPass
 
 // sync_quorum 1: the update waits for every live actor (within the patience), however long.
 TEST_F(ChunkIngestTest, AQuorumOfOneWaitsForEveryLiveActor) {
-  config::LocusConfig config;
-  config.mutable_ppo()->set_num_envs(8);
-  config.mutable_dist()->set_sync_quorum(1.0);
-  ChunkExpectation e;
-  e.run_id = "run-a";
-  e.steps = kSteps;
-  e.agents = 2;
-  e.actor_obs_size = 6;
-  e.critic_obs_size = 7;
-  e.embedding_dim = 3;
-  e.actions = env::kNumActions;
-  ChunkIngest ingest(log_.get(), config, e, 0);
+  ChunkIngest ingest = Make(config::SYNC, 0, 1, /*num_envs=*/8, /*sync_quorum=*/1.0);
   for (uint32_t id = 1; id <= 8; ++id) ingest.Heartbeat(MakeHeartbeat(id), t0_);
   ingest.BeginCollect(0, t0_);
   for (uint32_t id = 1; id <= 7; ++id) ingest.Accept(MakeIngestChunk(id, 0, 0), t0_ + Secs(1));

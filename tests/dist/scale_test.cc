@@ -79,19 +79,27 @@ bool Unavailable(const Status& s) {
   return s.code() == StatusCode::kFailedPrecondition && s.message().rfind("unavailable: ", 0) == 0;
 }
 
+// Under the sanitizers every process runs several times slower: the same checks at 4 actors
+// and 4 agents there (the release build runs the 16).
+#if defined(__SANITIZE_ADDRESS__)
+constexpr int kFleet = 4;
+#else
+constexpr int kFleet = 16;
+#endif
+
 TEST(ScaleTest, SixteenActorsOnTwoHostsAndSixteenAgentsWithAStoppedActor) {
-  ScaleBenchOptions o = Options(16, 2, 16);
+  ScaleBenchOptions o = Options(kFleet, 2, kFleet);
   o.stop_actors = 1;
   auto out = BenchScale(o);
   if (!out.ok() && Unavailable(out.status())) GTEST_SKIP() << out.status().message();
   ASSERT_TRUE(out.ok()) << out.status().ToString();
   const nlohmann::json& j = *out;
   std::printf("%s\n", j.dump().c_str());
-  EXPECT_EQ(j["actors_matched"], 16);
+  EXPECT_EQ(j["actors_matched"], kFleet);
   EXPECT_EQ(j["chunks_lost"], 0);
   EXPECT_EQ(j["chunks_rejected"], 0);
   EXPECT_GE(j["updates"].get<int>(), 8);
-  EXPECT_EQ(j["agents_with_latest"], 16) << "newest version v" << j["latest_version"];
+  EXPECT_EQ(j["agents_with_latest"], kFleet) << "newest version v" << j["latest_version"];
   EXPECT_GT(j["weights_versions_timed"].get<int>(), 0);
   // The straggler policy: the run went on while actor 0 was stopped, and took it back.
   EXPECT_GT(j["updates_per_min_with_stragglers"].get<double>(), 0.0);
