@@ -34,6 +34,7 @@ void RolloutBuffer::Resize(int steps_in, int streams_in, int actor_size, int cri
   next_values.resize(s);
   terminal.resize(s);
   scenario.assign(s, kUnknownScenario);
+  expert.assign(s, -1);
   episode_end.resize(s);
 }
 
@@ -54,7 +55,54 @@ RolloutWorker::RolloutWorker(nn::ModelBundle* model, env::VectorEnv* env)
   bootstrap_obs_.resize(static_cast<size_t>(rows_) * env_->game().critic_obs_size());
 }
 
-void RolloutWorker::InvalidateEmbeddings() { std::fill(stale_.begin(), stale_.end(), 1); }
+void RolloutWorker::InvalidateEmbeddings() {
+  std::fill(stale_.begin(), stale_.end(), 1);
+  experts_synced_ = false;
+}
+
+void RolloutWorker::set_expert(const env::BayesSearch::Options& options) {
+  experts_.assign(env_->num_envs(), env::BayesSearch(options));
+  expert_actions_.resize(rows_);
+  experts_synced_ = false;
+}
+
+void RolloutWorker::SyncExperts() {
+  const std::vector<env::EnvSnapshot> snaps = env_->Snapshot();
+  std::vector<int> scratch(n_);
+  for (int e = 0; e < env_->num_envs(); ++e) {
+    env::State replay(env_->shared_game());
+    replay.Reset(snaps[e].episode_seed);
+    experts_[e].Reset(replay);
+    const size_t steps = snaps[e].actions.size() / n_;
+    for (size_t t = 0; t < steps; ++t) {
+      experts_[e].Act(replay, scratch);  // what it learned at each step (readings, walls)
+      replay.ApplyActions(std::span<const int>(snaps[e].actions).subspan(t * n_, n_));
+    }
+  }
+  expert_fresh_.assign(env_->num_envs(), 0);
+  experts_synced_ = true;
+}
+
+void RolloutWorker::LabelStep(const uint8_t* masks, int32_t* labels) {
+  if (experts_.empty()) return;
+  if (!experts_synced_) SyncExperts();
+  const int A = env::kNumActions;
+  nn::RunHalves(env_->num_envs(), [&](int begin, int end) {
+    for (int e = begin; e < end; ++e) {
+      const env::State& state = env_->env(e);
+      if (expert_fresh_[e]) {
+        experts_[e].Reset(state);
+        expert_fresh_[e] = 0;
+      }
+      const std::span<int> acts(expert_actions_.data() + static_cast<size_t>(e) * n_, n_);
+      experts_[e].Act(state, acts);
+      for (int a = 0; a < n_; ++a) {
+        const int r = e * n_ + a;
+        labels[r] = masks[static_cast<size_t>(r) * A + acts[a]] ? acts[a] : -1;
+      }
+    }
+  });
+}
 
 // One layout at a time: an embedding then never depends on which other envs were reset in the
 // same step, so a resumed run (which embeds every env afresh) computes the same bits.
@@ -103,6 +151,7 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
       for (int r = 0; r < rows_; ++r)
         env::Game::MaskFlagsByBelief(game.config(), aobs + static_cast<size_t>(r) * actor_size,
                                      masks + r * A, flag_belief_threshold_);
+    LabelStep(masks, out.expert.data() + base);
     nn::RunConcurrently([&] { actor.Forward(aobs, emb, rows_); },
                         [&] { critic.Forward(cobs, emb, rows_); });
     const float* logits = actor.head_output(action_head);
@@ -138,7 +187,10 @@ bool RolloutWorker::Collect(int steps, Rng& rng, ValueScale scale, RolloutBuffer
         out.next_values[i] = 0.0f;
         if (ended && !terminal) bootstrap_rows_.push_back(e * n_ + a);
       }
-      if (ended) stale_[e] = 1;
+      if (ended) {
+        stale_[e] = 1;
+        if (!experts_.empty()) expert_fresh_[e] = 1;
+      }
     }
     // Time-outs: bootstrap from the critic's value of the final state (with the embedding of
     // the layout that episode had, still in env_embedding_ until the next refresh).

@@ -15,6 +15,7 @@
 #include "common/proto/config.pb.h"
 #include "common/rng.h"
 #include "common/running_stats.h"
+#include "env/bayes_search.h"
 #include "env/vector_env.h"
 
 namespace locus::actor {
@@ -34,6 +35,9 @@ struct RolloutBuffer {
   // ppo.normalize_advantages_by_scenario; never an input of the networks.
   static constexpr uint8_t kUnknownScenario = 255;
   std::vector<uint8_t> scenario;
+  // train.imitation: the action the expert would take at each sample (legal under its mask),
+  // -1 where there is none (no expert, or the label is masked). Never sent in chunks.
+  std::vector<int32_t> expert;
 
   int64_t size() const { return int64_t{steps} * streams; }
   void Resize(int steps, int streams, int actor_obs_size, int critic_obs_size, int embedding_dim,
@@ -74,9 +78,19 @@ class RolloutWorker {
   // model.flag_belief_threshold: the flags the observation's belief rules out are masked out
   // of the sampled actions and of the stored masks (so the update sees the same choice).
   void set_flag_belief_threshold(double threshold) { flag_belief_threshold_ = threshold; }
+  // train.imitation: every sample is labelled (RolloutBuffer::expert) with the action a
+  // BayesSearch of these options, following each env's episode from its start, would take
+  // (after env->Restore, InvalidateEmbeddings makes the searchers replay the episodes so far,
+  // so a resumed run labels the same). Without it the labels are -1.
+  void set_expert(const env::BayesSearch::Options& options);
+  void clear_expert() { experts_.clear(); }  // no more labels (-1)
 
  private:
   void RefreshEmbeddings();
+  // Rebuilds every env's searcher from its episode so far (the env's snapshot).
+  void SyncExperts();
+  // Writes the experts' labels of the current step into `labels` (rows_), -1 where masked.
+  void LabelStep(const uint8_t* masks, int32_t* labels);
 
   nn::ModelBundle* model_;
   env::VectorEnv* env_;
@@ -89,6 +103,10 @@ class RolloutWorker {
   std::vector<uint8_t> stale_;        // per env: layout changed since the last embedding
   std::vector<float> bootstrap_emb_, row_embedding_, bootstrap_obs_, log_probs_;
   std::vector<int> actions_, bootstrap_rows_;
+  std::vector<env::BayesSearch> experts_;  // one per env (train.imitation), else empty
+  std::vector<uint8_t> expert_fresh_;      // per env: a new episode, not yet Reset in its searcher
+  std::vector<int> expert_actions_;
+  bool experts_synced_ = false;
 };
 
 }  // namespace locus::actor

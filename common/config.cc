@@ -192,6 +192,38 @@ config::EnvConfig CurriculumEnv(const config::LocusConfig& config, int stage) {
   return env;
 }
 
+double ImitationCoefAt(const config::TrainConfig& train, int64_t env_steps) {
+  if (!train.has_imitation()) return 0.0;
+  const config::ImitationConfig& im = train.imitation();
+  if (env_steps < im.anneal_from_env_steps()) return im.coef();
+  if (env_steps >= im.anneal_until_env_steps()) return im.final_coef();
+  const double f = static_cast<double>(env_steps - im.anneal_from_env_steps()) /
+                   static_cast<double>(im.anneal_until_env_steps() - im.anneal_from_env_steps());
+  return im.coef() + f * (im.final_coef() - im.coef());
+}
+
+namespace {
+Status ValidateImitationConfig(const config::TrainConfig& train) {
+  if (!train.has_imitation()) return Status::Ok();
+  const config::ImitationConfig& im = train.imitation();
+  const std::string_view p = "train.imitation";
+  if (im.expert() != "bayes")
+    return InvalidArgument(
+        fmt::format("train.imitation.expert = \"{}\" is not an expert: \"bayes\"", im.expert()));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "coef", im.coef(), 0.0, 1000.0));
+  LOCUS_RETURN_IF_ERROR(CheckRange(p, "final_coef", im.final_coef(), 0.0, 1000.0));
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>(p, "anneal_from_env_steps", im.anneal_from_env_steps(),
+                                            0, 1'000'000'000'000));
+  LOCUS_RETURN_IF_ERROR(CheckRange<int64_t>(p, "anneal_until_env_steps",
+                                            im.anneal_until_env_steps(), im.anneal_from_env_steps(),
+                                            1'000'000'000'000));
+  if (!(im.flag_threshold() > 0.5 && im.flag_threshold() < 1.0))
+    return InvalidArgument(fmt::format(
+        "train.imitation.flag_threshold = {} is out of range (0.5, 1)", im.flag_threshold()));
+  return Status::Ok();
+}
+}  // namespace
+
 Status ValidateConfig(const config::LocusConfig& config) {
   LOCUS_RETURN_IF_ERROR(ValidateEnvConfig(config.env()));
   const auto& eval = config.eval();
@@ -248,6 +280,7 @@ Status ValidateConfig(const config::LocusConfig& config) {
     // playable_size and the rest, as the stage's env.
     LOCUS_RETURN_IF_ERROR(ValidateEnvConfig(CurriculumEnv(config, i), p));
   }
+  LOCUS_RETURN_IF_ERROR(ValidateImitationConfig(train));
   const auto& dist = config.dist();
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "max_policy_lag", dist.max_policy_lag(), 0, 100));
   LOCUS_RETURN_IF_ERROR(CheckRange("dist", "chunk_steps", dist.chunk_steps(), 0, 100000));

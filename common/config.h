@@ -34,6 +34,8 @@ int CurriculumStageAt(const config::TrainConfig& train, int64_t env_steps);
 // The env of curriculum stage `stage`: env with the stage's fields set; env itself for a stage
 // past the last one. The caller pins reading_ref_cpm to the full problem's.
 config::EnvConfig CurriculumEnv(const config::LocusConfig& config, int stage);
+// train.imitation's coefficient at `env_steps` (0 without imitation).
+double ImitationCoefAt(const config::TrainConfig& train, int64_t env_steps);
 
 // Env steps per env in one trajectory chunk: dist.chunk_steps, or
 // ceil(ppo.horizon_env_steps / ppo.num_envs).

@@ -45,6 +45,7 @@ class VectorEnv {
   int num_agents() const { return game_->num_agents(); }
   int rows() const { return num_envs() * num_agents(); }
   const Game& game() const { return *game_; }
+  const std::shared_ptr<const Game>& shared_game() const { return game_; }
   const State& env(int e) const { return envs_[e]; }
 
   // Resets every environment and writes the first observations.

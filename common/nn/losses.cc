@@ -129,6 +129,19 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
     for (int j = 0; j < k; ++j)
       if (m[j]) entropy -= std::exp(static_cast<double>(lp[j])) * lp[j];
     s.entropy += entropy * inv_n;
+    const int e = mb.expert != nullptr ? mb.expert[i] : -1;
+    LOCUS_CHECK_MSG(e < k && (e < 0 || m[e]),
+                    "PPO sample's expert label is out of range or masked");
+    // Imitation: c (-log p_e) / n, d/dz_j = c (p_j - [j == e]) / n.
+    const double c_im = e >= 0 ? o.imitation_coef * inv_n : 0.0;
+    if (e >= 0) {
+      s.imitation_loss -= lp[e] * inv_n;
+      s.labelled += inv_n;
+      int best = -1;
+      for (int j = 0; j < k; ++j)
+        if (m[j] && (best < 0 || lp[j] > lp[best])) best = j;
+      if (best == e) s.expert_agreement += inv_n;
+    }
     for (int j = 0; j < k; ++j) {
       if (!m[j]) {
         dz[j] = T(0);
@@ -138,7 +151,8 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
       // policy: d log p_a / d z_j = [j == a] - p_j; entropy bonus -c2 H: c2 p_j (log p_j + H) / n.
       const double d_policy = d_logp * ((j == a ? 1.0 : 0.0) - p);
       const double d_entropy = o.entropy_coef * p * (lp[j] + entropy) * inv_n;
-      dz[j] = static_cast<T>(d_policy + d_entropy);
+      const double d_imitation = c_im * (p - (j == e ? 1.0 : 0.0));
+      dz[j] = static_cast<T>(d_policy + d_entropy + d_imitation);
     }
     // Value.
     const double v = values[i], r = mb.returns[i];
@@ -155,7 +169,8 @@ PpoLossStats PpoLoss(const PpoMinibatch<T>& mb, const T* logits, const T* values
     s.value_loss += 0.5 * err * err * inv_n;
     d_values[i] = static_cast<T>(o.value_coef * grad * inv_n);
   }
-  s.total = s.policy_loss + o.value_coef * s.value_loss - o.entropy_coef * s.entropy;
+  s.total = s.policy_loss + o.value_coef * s.value_loss - o.entropy_coef * s.entropy +
+            o.imitation_coef * s.imitation_loss;
   return s;
 }
 

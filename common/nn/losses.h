@@ -51,6 +51,9 @@ struct PpoLossOptions {
   int batch_size = 0;  // 0: the minibatch's own size
   bool external_advantage_stats = false;
   double advantage_mean = 0.0, advantage_std = 1.0;
+  // Imitation (train.imitation): with a minibatch's expert labels, the loss adds
+  // imitation_coef x mean(-log pi(expert)) over the samples (those labelled -1 add nothing).
+  double imitation_coef = 0.0;
 };
 
 template <typename T>
@@ -63,15 +66,20 @@ struct PpoMinibatch {
   const T* advantages = nullptr;     // [size] (raw; normalised here if asked)
   const T* returns = nullptr;        // [size] value targets
   const T* old_values = nullptr;     // [size] values at collection (for value clipping)
+  const int32_t* expert = nullptr;   // [size] an expert's legal actions, -1: none (may be null)
 };
 
 struct PpoLossStats {
-  double total = 0.0;          // policy + c1 value - c2 entropy
+  double total = 0.0;          // policy + c1 value - c2 entropy (+ imitation_coef imitation_loss)
   double policy_loss = 0.0;    // -mean(min(r A, clip(r) A))
   double value_loss = 0.0;     // 0.5 mean((V - R)^2) (or its clipped form)
   double entropy = 0.0;        // mean entropy
   double approx_kl = 0.0;      // mean((r - 1) - log r)
   double clip_fraction = 0.0;  // fraction with |r - 1| > clip
+  // With expert labels (each a mean over the minibatch's samples, unlabelled ones counting 0):
+  double imitation_loss = 0.0;    // -log pi(expert) (the loss adds imitation_coef times it)
+  double labelled = 0.0;          // fraction of samples with a label
+  double expert_agreement = 0.0;  // fraction of samples whose greedy action is the label
 };
 
 // logits [size, actions] and values [size] of the current networks. Writes d_logits (policy and

@@ -88,7 +88,10 @@ CsvRow TrainRow(const UpdateRecord& r) {
       .Fixed("eval_s", r.eval_s, 3)
       .Sig("update_gflops", r.update_gflops, 4)
       .Int("train_wrong_flags", r.episodes.wrong_absent_flags + r.episodes.wrong_unreachable_flags)
-      .Int("train_timeouts", r.episodes.timeouts);
+      .Int("train_timeouts", r.episodes.timeouts)
+      .Sig("imitation_coef", st.imitation_coef)
+      .Sig("imitation_loss", st.imitation_loss)
+      .Sig("expert_agreement", st.expert_agreement);
   const auto first = [](const std::vector<double>& v) { return v.empty() ? 0.0 : v.front(); };
   const auto last = [](const std::vector<double>& v) { return v.empty() ? 0.0 : v.back(); };
   row.Sig("kl_first_epoch", first(st.epoch_kl))
@@ -127,6 +130,9 @@ std::string UpdateLogLine(const UpdateRecord& r, bool distributed, double last_e
     if (last_eval_success >= 0)
       sources += fmt::format(" | last eval {:.0f}%", 100 * last_eval_success);
   }
+  if (st.imitation_coef > 0)
+    sources += fmt::format(" | imitation {:.3g} loss {:.3f} agree {:.0f}%", st.imitation_coef,
+                           st.imitation_loss, 100 * st.expert_agreement);
   const std::string eta = r.eta_s >= 0 ? " ETA " + FormatDuration(r.eta_s) : std::string();
   return fmt::format(
       "update {} | {} env steps {:.1f}%{} | {:.0f} env steps/s | policy v{} | train return {:.1f} "

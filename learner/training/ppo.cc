@@ -147,6 +147,8 @@ actor::RolloutBuffer SliceStreams(const actor::RolloutBuffer& ro, int first, int
   out.Resize(ro.steps, count, ro.actor_obs_size, ro.critic_obs_size, ro.embedding_dim, ro.actions);
   const bool tagged = ro.scenario.size() == static_cast<size_t>(ro.size());
   if (!tagged) out.scenario.clear();
+  const bool labelled = ro.expert.size() == static_cast<size_t>(ro.size());
+  if (!labelled) out.expert.clear();
   for (int t = 0; t < ro.steps; ++t) {
     for (int k = 0; k < count; ++k) {
       const size_t i = static_cast<size_t>(t) * ro.streams + first + k;
@@ -166,6 +168,7 @@ actor::RolloutBuffer SliceStreams(const actor::RolloutBuffer& ro, int first, int
       copy(ro.terminal, out.terminal, 1);
       copy(ro.episode_end, out.episode_end, 1);
       if (tagged) copy(ro.scenario, out.scenario, 1);
+      if (labelled) copy(ro.expert, out.expert, 1);
     }
   }
   return out;
@@ -249,6 +252,7 @@ void PpoUpdater::ResizeBuffers(const actor::RolloutBuffer& ro, int64_t mb_local,
   mb_emb_.resize(mb_local * ro.embedding_dim);
   mb_masks_.resize(mb_local * A);
   mb_taken_.resize(mb_local);
+  mb_expert_.resize(mb_local);
   mb_logp_.resize(mb_local);
   mb_adv_.resize(mb_local);
   mb_ret_.resize(mb_local);
@@ -290,6 +294,7 @@ int PpoUpdater::Gather(const actor::RolloutBuffer& ro, const Layout& at, int64_t
     std::copy_n(ro.embedding.begin() + i * d, d, mb_emb_.begin() + int64_t{bl} * d);
     std::copy_n(ro.masks.begin() + i * A, A, mb_masks_.begin() + int64_t{bl} * A);
     mb_taken_[bl] = ro.taken[i];
+    mb_expert_[bl] = ro.expert.empty() ? -1 : ro.expert[i];
     mb_logp_[bl] = ro.log_probs[i];
     mb_adv_[bl] = advantages_[i];
     mb_ret_[bl] = targets_[i];
@@ -315,6 +320,7 @@ PpoUpdater::StepResult PpoUpdater::Step(int bl, int actions, nn::PpoLossOptions&
   mb.advantages = mb_adv_.data();
   mb.returns = mb_ret_.data();
   mb.old_values = mb_oldv_.data();
+  mb.expert = mb_expert_.data();
   actor.ZeroGrad();
   critic.ZeroGrad();
   if (bl > 0) {
@@ -346,10 +352,12 @@ PpoUpdater::StepResult PpoUpdater::Step(int bl, int actions, nn::PpoLossOptions&
     std::copy_n(grad_pack_.begin() + ga.size(), gc.size(), gc.begin());
   }
   const bool stop_asked = stop_ && stop_->load(std::memory_order_relaxed);
-  std::array<double, 7> parts{
-      finite ? ls->policy_loss : 0.0, finite ? ls->value_loss : 0.0,    finite ? ls->entropy : 0.0,
-      finite ? ls->approx_kl : 0.0,   finite ? ls->clip_fraction : 0.0, finite ? 0.0 : 1.0,
-      stop_asked ? 1.0 : 0.0};
+  const auto part = [&](double v) { return finite ? v : 0.0; };
+  std::array<double, 10> parts{part(ls->policy_loss),   part(ls->value_loss),
+                               part(ls->entropy),       part(ls->approx_kl),
+                               part(ls->clip_fraction), finite ? 0.0 : 1.0,
+                               stop_asked ? 1.0 : 0.0,  part(ls->imitation_loss),
+                               part(ls->labelled),      part(ls->expert_agreement)};
   ranks.Sum(parts);
   if (parts[6] > 0) return StepResult::kStopped;
   if (parts[5] > 0) return StepResult::kSkipped;
@@ -358,6 +366,9 @@ PpoUpdater::StepResult PpoUpdater::Step(int bl, int actions, nn::PpoLossOptions&
   ls->entropy = parts[2];
   ls->approx_kl = parts[3];
   ls->clip_fraction = parts[4];
+  ls->imitation_loss = parts[7];
+  ls->labelled = parts[8];
+  ls->expert_agreement = parts[9];
   nn::RunConcurrently([&] { *gn_a = nn::ClipGradNorm(actor.grads(), config_.max_grad_norm()); },
                       [&] { *gn_c = nn::ClipGradNorm(critic.grads(), config_.max_grad_norm()); });
   if (!std::isfinite(*gn_a) || !std::isfinite(*gn_c)) return StepResult::kSkipped;
@@ -370,9 +381,13 @@ namespace {
 // The minibatch statistics of an update, summed over its Adam steps.
 struct StepSums {
   double kl = 0, policy = 0, value = 0, entropy = 0, clip = 0, gn_a = 0, gn_c = 0;
+  double imitation = 0, labelled = 0, agreement = 0;
   int count = 0;
   void Add(const nn::PpoLossStats& ls, double gn_a_in, double gn_c_in) {
     ++count;
+    imitation += ls.imitation_loss;
+    labelled += ls.labelled;
+    agreement += ls.expert_agreement;
     kl += ls.approx_kl;
     policy += ls.policy_loss;
     value += ls.value_loss;
@@ -390,6 +405,9 @@ struct StepSums {
     st->clip_fraction = clip / count;
     st->actor_grad_norm = gn_a / count;
     st->critic_grad_norm = gn_c / count;
+    st->imitation_loss = imitation / count;
+    st->labelled = labelled / count;
+    st->expert_agreement = labelled > 0 ? agreement / labelled : 0.0;
   }
 };
 }  // namespace
@@ -414,6 +432,8 @@ PpoUpdateStats PpoUpdater::Update(const actor::RolloutBuffer& ro, double lr, Rng
   actor_opt_.set_learning_rate(lr);
   critic_opt_.set_learning_rate(lr);
   nn::PpoLossOptions loss_opts = LossOptions();
+  loss_opts.imitation_coef = imitation_coef_;
+  st.imitation_coef = imitation_coef_;
   const int64_t mb_max = std::min<int64_t>(config_.minibatch_size(), total);
   ResizeBuffers(ro, std::min<int64_t>(mb_max, ro.size()), total);
   StepSums sums;

@@ -38,6 +38,10 @@ struct PpoUpdateStats {
   double explained_variance = 0;  // 1 - Var(returns - values) / Var(returns), before the update
   double actor_grad_norm = 0, critic_grad_norm = 0;  // mean, before clipping
   double learning_rate = 0;
+  // train.imitation (means over the update's Adam steps; 0 without labels): the coefficient,
+  // -log pi(expert), and the fractions of samples labelled and of those whose greedy action is
+  // the label.
+  double imitation_coef = 0, imitation_loss = 0, labelled = 0, expert_agreement = 0;
   double mean_advantage = 0, mean_return = 0, mean_value = 0;
   int epochs = 0;       // run (fewer than configured when target_kl stopped them)
   int minibatches = 0;  // Adam steps taken
@@ -76,6 +80,9 @@ class PpoUpdater {
   // and value-normaliser statistics are the whole rollout's. `shuffle` must be in the same state
   // on every rank.
   void set_collective(Collective* collective) { collective_ = collective; }
+  // train.imitation's coefficient for the next updates: the actor's loss adds coef x
+  // -log pi(expert) over the rollout's labelled samples (RolloutBuffer::expert).
+  void set_imitation_coef(double coef) { imitation_coef_ = coef; }
 
  private:
   config::PpoConfig config_;
@@ -115,6 +122,7 @@ class PpoUpdater {
 
   const std::atomic<bool>* stop_ = nullptr;
   Collective* collective_ = nullptr;
+  double imitation_coef_ = 0.0;
   std::vector<float> advantages_, returns_, targets_, old_values_;
   std::vector<float> grad_pack_;        // both networks' gradients, summed over ranks at once
   std::vector<double> mb_sum_, mb_sq_;  // per-minibatch advantage means and squared deviations
@@ -122,7 +130,7 @@ class PpoUpdater {
   // Minibatch gather buffers.
   std::vector<float> mb_actor_, mb_critic_, mb_emb_, mb_logp_, mb_adv_, mb_ret_, mb_oldv_;
   std::vector<uint8_t> mb_masks_;
-  std::vector<int32_t> mb_taken_;
+  std::vector<int32_t> mb_taken_, mb_expert_;
   std::vector<float> scratch_, d_logits_, d_values_;
 };
 

@@ -32,8 +32,16 @@ Session::Session(const config::LocusConfig& config, std::shared_ptr<const env::G
                                              config.seed(), kTrainEnvStream);
     worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
     worker_->set_flag_belief_threshold(config_.model().flag_belief_threshold());
+    SetExpert();
     venv_->Reset();
   }
+}
+
+void Session::SetExpert() {
+  if (!config_.train().has_imitation()) return;
+  env::BayesSearch::Options expert;
+  expert.flag_threshold = config_.train().imitation().flag_threshold();
+  worker_->set_expert(expert);
 }
 
 Status Session::Restore(const model::ModelFile& file) {
@@ -99,6 +107,7 @@ void Session::ShardEnvs(int rank, int ranks) {
                                            kTrainEnvStream, first);
   worker_ = std::make_unique<actor::RolloutWorker>(&bundle_, venv_.get());
   worker_->set_flag_belief_threshold(config_.model().flag_belief_threshold());
+  SetExpert();
   venv_->Reset();
 }
 

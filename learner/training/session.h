@@ -75,6 +75,8 @@ class Session {
  private:
   // The game of curriculum stage `stage` (game_ itself past the last stage).
   std::shared_ptr<const env::Game> StageGame(int stage) const;
+  // train.imitation: the worker labels its samples with the expert's actions.
+  void SetExpert();
 };
 
 }  // namespace locus::learner

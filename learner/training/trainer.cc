@@ -286,6 +286,10 @@ Status Trainer::Start() {
         "its share of every update's streams and computes the gradients of its share of every "
         "minibatch",
         ranks_->Describe());
+  if (options_.source && config_.train().has_imitation())
+    return InvalidArgument(
+        "train.imitation needs the serial learner (--serial): the actors' chunks carry no "
+        "expert labels");
   if (options_.source) {
     LOCUS_RETURN_IF_ERROR(options_.source->Attach(&log_, run_.run_id(), config_));
     log_.info(
@@ -366,6 +370,10 @@ double Trainer::LearningRate() const {
 
 StatusOr<bool> Trainer::Collect(UpdateRecord& r) {
   if (s_.AdvanceCurriculum()) log_.info("{}", CurriculumLine());
+  if (const auto& train = config_.train();
+      train.has_imitation() && s_.worker_ && train.imitation().final_coef() == 0.0 &&
+      s_.env_steps_ >= train.imitation().anneal_until_env_steps())
+    s_.worker_->clear_expert();  // the labels would weigh nothing from here on
   if (options_.source == nullptr) {
     r.collect.env_steps = env_steps_per_update_;
     const bool complete =
@@ -403,6 +411,7 @@ StatusOr<bool> Trainer::Collect(UpdateRecord& r) {
 }
 
 bool Trainer::Update(UpdateRecord& r) {
+  s_.updater_.set_imitation_coef(ImitationCoefAt(config_.train(), s_.env_steps_));
   r.ppo = s_.updater_.Update(s_.rollout_, LearningRate(), s_.shuffle_rng_);
   if (r.ppo.cancelled) return false;
   ++s_.update_;
