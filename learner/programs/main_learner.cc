@@ -275,6 +275,7 @@ int ServeWeights(const std::string& model_path, const locus::dds::TransportOptio
 struct TrainFlags {
   std::string config, out, resume;
   int64_t stop_after_updates = 0;
+  int64_t seed = -1;  // --seed (>= 0): the new run's seed in place of the config's
   bool serial = false;
   locus::learner::DistributedOptions dist;
 };
@@ -290,6 +291,9 @@ int Train(const TrainFlags& flags) {
   if (resume_dir.empty() && config_path.empty())
     return Fail("training needs --config FILE (or --resume RUN_DIR)");
   if (resume_dir.empty() && out_dir.empty()) return Fail("training needs --out RUN_DIR");
+  if (flags.seed >= 0 && !resume_dir.empty())
+    return Fail("--seed is for a new run; a resumed run keeps its own seed");
+  if (flags.seed >= 0) config.set_seed(static_cast<uint64_t>(flags.seed));
   if (flags.serial && flags.dist.spawn_actors > 0)
     return Fail("--spawn-actors is for the distributed learner; drop --serial");
   if (!resume_dir.empty() && !out_dir.empty() && out_dir != resume_dir)
@@ -421,6 +425,10 @@ void AddTrainFlags(CLI::App& app, TrainFlags* f) {
   app.add_option("--stop-after-updates", f->stop_after_updates,
                  "Checkpoint and stop once the run has done this many updates in total")
       ->check(CLI::PositiveNumber);
+  app.add_option("--seed", f->seed,
+                 "A new run's seed in place of its config's `seed` (the run's config.textproto "
+                 "records it)")
+      ->check(CLI::NonNegativeNumber);
 }
 
 // Each subcommand: its flags' values and a function that runs it once parsed.

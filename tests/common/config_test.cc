@@ -158,7 +158,33 @@ INSTANTIATE_TEST_SUITE_P(
         BadCase{"train { curriculum { until_env_steps: 50 max_obstacles: 7 } }",
                 {"train.curriculum[0].max_obstacles", "7", "[-1, 6]"}},
         BadCase{"train { curriculum { until_env_steps: 50 strength_values: [1e9, 0] } }",
-                {"train.curriculum[0].strength_values[1]"}}));
+                {"train.curriculum[0].strength_values[1]"}},
+        BadCase{"train { imitation { expert: \"oracle\" } }",
+                {"train.imitation.expert", "oracle", "bayes"}},
+        BadCase{"train { imitation { coef: -1 } }", {"train.imitation.coef", "-1"}},
+        BadCase{"train { imitation { final_coef: nan } }", {"train.imitation.final_coef"}},
+        BadCase{"train { imitation { anneal_from_env_steps: 10 anneal_until_env_steps: 5 } }",
+                {"train.imitation.anneal_until_env_steps", "5"}},
+        BadCase{"train { imitation { flag_threshold: 0.5 } }",
+                {"train.imitation.flag_threshold", "0.5", "(0.5, 1)"}}));
+
+TEST(ConfigTest, ImitationCoefficientFollowsItsScheduleOfEnvSteps) {
+  auto config = ParseConfigText(R"(
+      train { imitation { coef: 2 anneal_from_env_steps: 100 anneal_until_env_steps: 300
+                          final_coef: 0.5 } })",
+                                "i");
+  ASSERT_TRUE(config.ok()) << config.status().ToString();
+  ASSERT_TRUE(ValidateConfig(*config).ok()) << ValidateConfig(*config).ToString();
+  const auto& train = config->train();
+  EXPECT_EQ(ImitationCoefAt(train, 0), 2.0);
+  EXPECT_EQ(ImitationCoefAt(train, 99), 2.0);
+  EXPECT_EQ(ImitationCoefAt(train, 100), 2.0);
+  EXPECT_DOUBLE_EQ(ImitationCoefAt(train, 200), 1.25);
+  EXPECT_DOUBLE_EQ(ImitationCoefAt(train, 250), 0.875);
+  EXPECT_EQ(ImitationCoefAt(train, 300), 0.5);
+  EXPECT_EQ(ImitationCoefAt(train, 1'000'000), 0.5);
+  EXPECT_EQ(ImitationCoefAt(config::TrainConfig(), 0), 0.0);  // no imitation
+}
 
 TEST(ConfigTest, CurriculumStagesFollowTheRunsEnvSteps) {
   auto config = ParseConfigText(R"(

@@ -173,6 +173,51 @@ TEST(GradientTest, PpoLossAllTerms) {
   }
 }
 
+TEST(GradientTest, PpoLossWithImitationOfExpertLabels) {
+  Rng rng(12);
+  const int n = 12, k = 11;
+  std::vector<double> logits = RandomDoubles(n * k, rng), values = RandomDoubles(n, rng);
+  std::vector<uint8_t> masks(n * k, 1);
+  std::vector<int32_t> taken(n), expert(n);
+  std::vector<double> old_logp(n), adv = RandomDoubles(n, rng), ret = RandomDoubles(n, rng),
+                                   old_v = RandomDoubles(n, rng), logp(n * k);
+  for (int i = 0; i < n; ++i) {
+    masks[i * k + 10] = i % 2;  // flag 10 masked on even rows
+    taken[i] = i % 9;
+    expert[i] = i % 4 == 3 ? -1 : (i * 5) % 10;  // every fourth sample unlabelled
+  }
+  MaskedLogSoftmax(logits.data(), masks.data(), n, k, logp.data());
+  for (int i = 0; i < n; ++i) old_logp[i] = logp[i * k + taken[i]] + 0.3 * rng.Normal();
+  PpoMinibatch<double> mb{n,          k,          masks.data(), taken.data(), old_logp.data(),
+                          adv.data(), ret.data(), old_v.data(), expert.data()};
+  PpoLossOptions o;
+  o.imitation_coef = 0.7;
+  std::vector<double> d_logits(n * k), d_values(n), s1(n * k), s2(n * k), s3(n);
+  const PpoLossStats with =
+      PpoLoss(mb, logits.data(), values.data(), o, logp.data(), d_logits.data(), d_values.data());
+  // The loss is the plain PPO loss plus coef x the mean cross-entropy of the labels.
+  double ce = 0.0;
+  for (int i = 0; i < n; ++i)
+    if (expert[i] >= 0) ce -= logp[i * k + expert[i]] / n;
+  PpoLossOptions plain = o;
+  plain.imitation_coef = 0.0;
+  const PpoLossStats without =
+      PpoLoss(mb, logits.data(), values.data(), plain, s1.data(), s2.data(), s3.data());
+  EXPECT_NEAR(with.imitation_loss, ce, 1e-12);
+  EXPECT_NEAR(with.total, without.total + 0.7 * ce, 1e-12);
+  EXPECT_NEAR(with.labelled, 9.0 / 12.0, 1e-12);
+  auto total = [&] {
+    return PpoLoss(mb, logits.data(), values.data(), o, s1.data(), s2.data(), s3.data()).total;
+  };
+  ExpectGradient(logits, d_logits, total, "ppo + imitation logits", 1e-5);
+  // Labels equal to the greedy actions agree on every labelled sample.
+  for (int i = 0; i < n; ++i)
+    if (expert[i] >= 0) expert[i] = MaskedArgmax(logits.data() + i * k, masks.data() + i * k, k);
+  EXPECT_NEAR(PpoLoss(mb, logits.data(), values.data(), o, s1.data(), s2.data(), s3.data())
+                  .expert_agreement,
+              9.0 / 12.0, 1e-12);
+}
+
 TEST(GradientTest, PolicyNetEndToEnd) {
   Rng rng(12);
   PolicyNetSpec spec;

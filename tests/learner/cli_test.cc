@@ -198,6 +198,15 @@ TEST_F(CliTest, ExportPolicyOfTheLastCheckpointIsTheRunsPolicyFile) {
   EXPECT_THAT(Slurp(exp.out), HasSubstr("\"policy_version\":4"));
   EXPECT_EQ(Slurp(out), Slurp(run / "policy.pb"));
   EXPECT_LT(fs::file_size(out), fs::file_size(last));  // no optimizer state
+  // --seed: the same command, another seed, recorded in the run's config.
+  const fs::path seeded = dir_ / "seeded";
+  Child second = Spawn({learner_, "--serial", "--config", config_, "--out", seeded.string(),
+                        "--seed", "2", "--stop-after-updates", "1"},
+                       dir_, "seeded");
+  ASSERT_EQ(Wait(second), 0) << Slurp(second.err);
+  EXPECT_THAT(Slurp(seeded / "config.textproto"), HasSubstr("seed: 2\n"));
+  EXPECT_THAT(Slurp(run / "config.textproto"), HasSubstr("seed: 7\n"));
+  EXPECT_NE(Slurp(seeded / "policy.pb"), Slurp(run / "policy.pb"));
   Child again = Spawn({learner_, "export-policy", "--checkpoint", (run / "policy.pb").string(),
                        "--out", (dir_ / "x.pb").string()},
                       dir_, "export_policy");
@@ -223,6 +232,7 @@ TEST_F(CliTest, BadArgumentsNameTheProblem) {
         "nohost"},
        "discovery server 'nohost' is not IP:PORT"},
       {{learner_, "--serial", "--resume", dir_.string()}, "no checkpoint to resume"},
+      {{learner_, "--serial", "--resume", dir_.string(), "--seed", "3"}, "--seed is for a new run"},
       {{eval_, "--model", config_, "--episodes", "1"}, "tiny.textproto"},
       {{eval_, "--config", config_, "--strength", "-1"}, "--strength"},
       {{learner_, "--config", config_, "--out", (dir_ / "t").string(), "--profile", "locus_tcp"},

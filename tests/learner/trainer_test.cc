@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <numeric>
 #include <set>
 #include <sstream>
 #include <string>
@@ -26,6 +27,7 @@
 #include "common/nn/losses.h"
 #include "common/nn/model_bundle.h"
 #include "common/nn/model_io.h"
+#include "env/bayes_search.h"
 #include "env/game.h"
 #include "env/types.h"
 #include "env/vector_env.h"
@@ -174,6 +176,62 @@ TEST_F(RolloutTest, SamplesCarryValuesBootstrapsAndLogProbs) {
   actor::RolloutBuffer again;
   ASSERT_TRUE(worker.Collect(2, rng, scale, again, {}));
   (void)terminals;
+}
+
+// train.imitation: each sample's label is what a BayesSearch following that env's episode from
+// its start would do there, and a worker on envs restored from a snapshot mid-episode (a
+// resumed run) labels the rest of those episodes the same.
+TEST_F(RolloutTest, ExpertLabelsAreTheSearchersActionsAndSurviveARestore) {
+  env::VectorEnv venv(game_, 3, 11, 1);
+  venv.Reset();
+  actor::RolloutWorker worker(&bundle_, &venv);
+  const env::BayesSearch::Options options;
+  worker.set_expert(options);
+  Rng rng(5);
+  actor::RolloutBuffer ro;
+  ASSERT_TRUE(worker.Collect(20, rng, {}, ro, {}));
+  // The same episodes replayed with the actions taken, each followed by its own searcher.
+  env::VectorEnv ref(game_, 3, 11, 1);
+  ref.Reset();
+  std::vector<env::BayesSearch> searchers(3, env::BayesSearch(options));
+  std::vector<uint8_t> fresh(3, 1);
+  std::vector<int> acts(2), taken(6);
+  std::array<int, env::kNumActions> kinds{};
+  for (int t = 0; t < ro.steps; ++t) {
+    for (int e = 0; e < 3; ++e) {
+      if (fresh[e]) searchers[e].Reset(ref.env(e));
+      fresh[e] = 0;
+      searchers[e].Act(ref.env(e), acts);
+      for (int a = 0; a < 2; ++a) {
+        const size_t i = static_cast<size_t>(t) * ro.streams + e * 2 + a;
+        ASSERT_EQ(ro.expert[i], acts[a]) << "step " << t << " env " << e << " agent " << a;
+        ASSERT_TRUE(ro.masks[i * env::kNumActions + acts[a]]);
+        ++kinds[acts[a]];
+      }
+    }
+    std::copy_n(ro.taken.begin() + static_cast<size_t>(t) * ro.streams, 6, taken.begin());
+    ref.Step(taken);
+    for (int e = 0; e < 3; ++e) fresh[e] = ref.resets()[e];
+  }
+  // The labels are the searcher's kinds of action: a walker's moves and the others' idling.
+  EXPECT_GT(std::accumulate(kinds.begin(), kinds.begin() + env::kNumMoves, 0), 0);
+  EXPECT_GT(kinds[env::kActionIdle], 0);
+
+  // A worker on a copy of the envs, mid-episode, labels the next steps as the first one does.
+  env::VectorEnv restored(game_, 3, 11, 1);
+  ASSERT_TRUE(restored.Restore(venv.Snapshot()).ok());
+  actor::RolloutWorker second(&bundle_, &restored);
+  second.set_expert(options);
+  Rng rng2 = rng;
+  actor::RolloutBuffer a, b;
+  ASSERT_TRUE(worker.Collect(10, rng, {}, a, {}));
+  ASSERT_TRUE(second.Collect(10, rng2, {}, b, {}));
+  EXPECT_EQ(a.taken, b.taken);
+  EXPECT_EQ(a.expert, b.expert);
+  // Without an expert every label is -1.
+  worker.clear_expert();
+  ASSERT_TRUE(worker.Collect(2, rng, {}, a, {}));
+  EXPECT_TRUE(std::all_of(a.expert.begin(), a.expert.end(), [](int32_t x) { return x == -1; }));
 }
 
 // model.flag_belief_threshold: the worker masks a flag exactly where the observation's belief
@@ -1005,6 +1063,79 @@ TEST(TrainerTest, SourceFailureEndsTheRunWithACheckpointOfTheLastCompleteUpdate)
   EXPECT_THAT(ReadFile((fs::path(dir) / "learner.log").string()).value(),
               HasSubstr("saving the last complete update (3) before stopping"));
   fs::remove_all(dir);
+}
+
+// train.imitation: the coefficient each update used follows the schedule (1 until 96 env steps,
+// then to 0 at 144), the labels pull the actor (another run than without them), and a resume
+// inside the schedule gives the same run bit for bit.
+TEST(TrainerTest, ImitationScheduleIsDeterministicAndSurvivesResumeBitForBit) {
+  config::LocusConfig config = TinyConfig();
+  auto* im = config.mutable_train()->mutable_imitation();
+  im->set_anneal_from_env_steps(48);
+  im->set_anneal_until_env_steps(144);
+  ASSERT_TRUE(ValidateConfig(config).ok()) << ValidateConfig(config).ToString();
+  const std::string full = TempRunDir("im_full");
+  TrainerOptions opts;
+  opts.log_to_stderr = false;
+  opts.run_dir = full;
+  auto a = TrainSerial(&config, opts);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  ASSERT_EQ(a->updates, 4);
+  // The updates start at 0, 48, 96 and 144 env steps.
+  const auto rows = ReadCsv(fs::path(full) / "train.csv");
+  ASSERT_EQ(rows.size(), 5u);
+  const auto column = [&](const std::string& name) {
+    const auto at = std::find(rows[0].begin(), rows[0].end(), name) - rows[0].begin();
+    EXPECT_LT(static_cast<size_t>(at), rows[0].size()) << name;
+    std::vector<double> v;
+    for (size_t r = 1; r < rows.size(); ++r) v.push_back(std::stod(rows[r][at]));
+    return v;
+  };
+  EXPECT_EQ(column("imitation_coef"), (std::vector<double>{1.0, 1.0, 0.5, 0.0}));
+  const std::vector<double> loss = column("imitation_loss"), agree = column("expert_agreement");
+  for (int u = 0; u < 3; ++u) {
+    EXPECT_GT(loss[u], 0.0) << "update " << u + 1;
+    EXPECT_GT(agree[u], 0.0) << "update " << u + 1;
+  }
+  // Past the schedule's end with final_coef 0 the labels are no longer made.
+  EXPECT_EQ(loss[3], 0.0);
+  EXPECT_EQ(agree[3], 0.0);
+
+  config::LocusConfig plain = config;
+  plain.mutable_train()->clear_imitation();
+  const std::string other = TempRunDir("im_plain");
+  opts.run_dir = other;
+  auto p = TrainSerial(&plain, opts);
+  ASSERT_TRUE(p.ok()) << p.status().ToString();
+  auto pa = nn::ModelBundle::Load(a->policy_path), pp = nn::ModelBundle::Load(p->policy_path);
+  ASSERT_TRUE(pa.ok() && pp.ok());
+  const auto xa = pa->actor->params();
+  EXPECT_NE(std::memcmp(xa.data(), pp->actor->params().data(), xa.size() * sizeof(float)), 0);
+
+  const std::string split = TempRunDir("im_split");
+  opts.run_dir = split;
+  opts.stop_after_updates = 2;
+  ASSERT_TRUE(TrainSerial(&config, opts).ok());
+  opts.stop_after_updates = 0;
+  opts.resume = true;
+  auto b = TrainSerial(nullptr, opts);
+  ASSERT_TRUE(b.ok()) << b.status().ToString();
+  auto pb = nn::ModelBundle::Load(b->policy_path);
+  ASSERT_TRUE(pb.ok());
+  EXPECT_EQ(std::memcmp(xa.data(), pb->actor->params().data(), xa.size() * sizeof(float)), 0)
+      << "actor weights differ after a resume at update 2";
+  EXPECT_EQ(TrainRowsWithoutTimes(fs::path(full) / "train.csv"),
+            TrainRowsWithoutTimes(fs::path(split) / "train.csv"));
+
+  // The distributed learner has no labels: it refuses the field by name.
+  FailingSource source(10);
+  TrainerOptions dist;
+  dist.log_to_stderr = false;
+  dist.run_dir = TempRunDir("im_dist");
+  dist.source = &source;
+  EXPECT_THAT(TrainSerial(&config, dist).status().message(),
+              HasSubstr("train.imitation needs the serial learner"));
+  for (const std::string& dir : {full, other, split, dist.run_dir}) fs::remove_all(dir);
 }
 
 TEST(TrainerTest, GuardRailsNameTheProblem) {
