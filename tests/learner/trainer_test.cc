@@ -1101,16 +1101,22 @@ TEST(TrainerTest, ImitationScheduleIsDeterministicAndSurvivesResumeBitForBit) {
   EXPECT_EQ(loss[3], 0.0);
   EXPECT_EQ(agree[3], 0.0);
 
+  // Whether two policy files' actors hold the same bits.
+  const auto same_actor = [](const std::string& x, const std::string& y) {
+    auto px = nn::ModelBundle::Load(x), py = nn::ModelBundle::Load(y);
+    EXPECT_TRUE(px.ok() && py.ok()) << x << " " << y;
+    if (!px.ok() || !py.ok()) return false;
+    const auto wx = px->actor->params(), wy = py->actor->params();
+    return wx.size() == wy.size() &&
+           std::memcmp(wx.data(), wy.data(), wx.size() * sizeof(float)) == 0;
+  };
   config::LocusConfig plain = config;
   plain.mutable_train()->clear_imitation();
   const std::string other = TempRunDir("im_plain");
   opts.run_dir = other;
   auto p = TrainSerial(&plain, opts);
   ASSERT_TRUE(p.ok()) << p.status().ToString();
-  auto pa = nn::ModelBundle::Load(a->policy_path), pp = nn::ModelBundle::Load(p->policy_path);
-  ASSERT_TRUE(pa.ok() && pp.ok());
-  const auto xa = pa->actor->params();
-  EXPECT_NE(std::memcmp(xa.data(), pp->actor->params().data(), xa.size() * sizeof(float)), 0);
+  EXPECT_FALSE(same_actor(a->policy_path, p->policy_path)) << "the labels changed nothing";
 
   const std::string split = TempRunDir("im_split");
   opts.run_dir = split;
@@ -1120,9 +1126,7 @@ TEST(TrainerTest, ImitationScheduleIsDeterministicAndSurvivesResumeBitForBit) {
   opts.resume = true;
   auto b = TrainSerial(nullptr, opts);
   ASSERT_TRUE(b.ok()) << b.status().ToString();
-  auto pb = nn::ModelBundle::Load(b->policy_path);
-  ASSERT_TRUE(pb.ok());
-  EXPECT_EQ(std::memcmp(xa.data(), pb->actor->params().data(), xa.size() * sizeof(float)), 0)
+  EXPECT_TRUE(same_actor(a->policy_path, b->policy_path))
       << "actor weights differ after a resume at update 2";
   EXPECT_EQ(TrainRowsWithoutTimes(fs::path(full) / "train.csv"),
             TrainRowsWithoutTimes(fs::path(split) / "train.csv"));
