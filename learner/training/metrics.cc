@@ -88,10 +88,7 @@ CsvRow TrainRow(const UpdateRecord& r) {
       .Fixed("eval_s", r.eval_s, 3)
       .Sig("update_gflops", r.update_gflops, 4)
       .Int("train_wrong_flags", r.episodes.wrong_absent_flags + r.episodes.wrong_unreachable_flags)
-      .Int("train_timeouts", r.episodes.timeouts)
-      .Sig("imitation_coef", st.imitation_coef)
-      .Sig("imitation_loss", st.imitation_loss)
-      .Sig("expert_agreement", st.expert_agreement);
+      .Int("train_timeouts", r.episodes.timeouts);
   const auto first = [](const std::vector<double>& v) { return v.empty() ? 0.0 : v.front(); };
   const auto last = [](const std::vector<double>& v) { return v.empty() ? 0.0 : v.back(); };
   row.Sig("kl_first_epoch", first(st.epoch_kl))
@@ -106,6 +103,9 @@ CsvRow TrainRow(const UpdateRecord& r) {
         .Sig(name + "_adv_std", sig.advantage_std)
         .Sig(name + "_return_mean", sig.return_mean);
   }
+  row.Sig("imitation_coef", st.imitation_coef)
+      .Sig("imitation_loss", st.imitation_loss)
+      .Sig("expert_agreement", st.expert_agreement);
   return row;
 }
 

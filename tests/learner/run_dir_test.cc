@@ -98,7 +98,7 @@ UpdateRecord SomeUpdate() {
 
 TEST(RunDirTest, TrainHeaderIsTheColumnsOfARow) {
   const CsvRow row = TrainRow(SomeUpdate());
-  EXPECT_EQ(Split(row.header()).size(), 55u);
+  EXPECT_EQ(Split(row.header()).size(), 58u);
   EXPECT_EQ(Split(row.row()).size(), Split(row.header()).size());
   EXPECT_EQ(TrainHeader(), row.header());
   // The column names and order of docs/TRAINING.md (what scripts that read train.csv expect).
@@ -112,7 +112,8 @@ TEST(RunDirTest, TrainHeaderIsTheColumnsOfARow) {
             "kl_first_epoch,kl_last_epoch,clip_first_epoch,clip_last_epoch,reachable_samples,"
             "reachable_adv_mean,reachable_adv_std,reachable_return_mean,unreachable_samples,"
             "unreachable_adv_mean,unreachable_adv_std,unreachable_return_mean,absent_samples,"
-            "absent_adv_mean,absent_adv_std,absent_return_mean");
+            "absent_adv_mean,absent_adv_std,absent_return_mean,imitation_coef,imitation_loss,"
+            "expert_agreement");
 }
 
 TEST(RunDirTest, TrainRowFieldsReadBackAsGiven) {
