@@ -1,5 +1,6 @@
 // locus-agent: the policy on a deployed team member (actor/agent.h, docs/AGENT.md).
 //   locus-agent --agent-id A [--team T] [--domain D] [--profile P] [--discovery-server IP:PORT]
+//               [--policy bayes --config FILE]
 #include <atomic>
 #include <cstdio>
 
@@ -8,6 +9,7 @@
 #include <spdlog/spdlog.h>
 
 #include "actor/agent.h"
+#include "common/config.h"
 #include "common/stop_signal.h"
 
 int main(int argc, char** argv) {
@@ -38,7 +40,33 @@ int main(int argc, char** argv) {
          "With --profile locus_shm: this process's shared-memory segment, MiB (its actions)")
       ->check(CLI::Range(1, 2048))
       ->capture_default_str();
+  std::string policy = "model", config_path;
+  app.add_option("--policy", policy,
+                 "model: the policy of the weights on locus/weights; bayes: the Bayesian searcher "
+                 "(env/bayes_search.h) on team observations, no weights (needs --config)")
+      ->check(CLI::IsMember({"model", "bayes"}))
+      ->capture_default_str();
+  app.add_option("--config", config_path,
+                 "With --policy bayes: the problem's config (area, team, physics and priors)")
+      ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
+  if (policy == "bayes") {
+    if (config_path.empty()) {
+      std::fprintf(stderr, "locus-agent: error: --policy bayes needs --config FILE\n");
+      return 2;
+    }
+    auto config = locus::LoadConfigFile(config_path);
+    if (!config.ok()) {
+      std::fprintf(stderr, "locus-agent: error: %s\n", config.status().message().c_str());
+      return 2;
+    }
+    options.bayes = *std::move(config);
+  } else if (!config_path.empty()) {
+    std::fprintf(stderr,
+                 "locus-agent: error: --config is for --policy bayes (a model's config "
+                 "comes with its weights)\n");
+    return 2;
+  }
   options.transport.shm_segment_bytes = shm_segment_mib << 20;
   options.transport.name = "locus-agent";
   options.transport.security_role = "agent";

@@ -30,6 +30,20 @@
 
 namespace locus::env {
 
+// What a searcher reads of one step: what the team has, not the board. Live agents
+// (locus-agent --policy bayes) fill it from their controller's TeamObservation; State's
+// overloads below fill it from the state.
+struct TeamView {
+  int height = 0, width = 0;
+  int step = 0;  // decisions made this episode: the readings of a step are added once
+  std::span<const Cell> cells;        // every agent's cell
+  std::span<const int64_t> readings;  // every agent's latest count (CPM)
+  std::span<const uint8_t> masks;     // num_agents() x kNumActions, 1 = legal
+  std::span<const uint8_t> map;       // the team's map of the obstacles, h w, 1 = obstacle
+  int num_agents() const { return static_cast<int>(cells.size()); }
+  bool IsLegal(int agent, int action) const { return masks[agent * kNumActions + action] != 0; }
+};
+
 class BayesSearch {
  public:
   struct Options {
@@ -48,16 +62,23 @@ class BayesSearch {
   void Reset(const State& state);
   // Writes one legal action per agent for the current step of `state`.
   void Act(const State& state, std::span<int> actions);
+  // The same from a view of the team: an episode of `game` that starts at `view` (the
+  // readings of view.step are added at the next Act), and a step of it. The view's spans are
+  // read during the call only; view.map is read by Reset only.
+  void Reset(const Game& game, const TeamView& view);
+  void Act(const TeamView& view, std::span<int> actions);
   // The posterior after the readings of the current step (valid after Act).
   const SourceBelief& belief() const { return *belief_; }
   const Options& options() const { return options_; }
 
  private:
   // Adds the readings the team took at the current step, once.
-  void Observe(const State& state);
+  void Observe(const TeamView& view);
   // Marks on the planning map the cells around `agent` that its legal moves show blocked and
   // the map showed free; true if it marked one.
-  bool LearnBlocked(const State& state, int agent);
+  bool LearnBlocked(const TeamView& view, int agent);
+  // view_ over the state's cells, readings and masks.
+  const TeamView& ViewOf(const State& state);
 
   Options options_;
   std::optional<SourceBelief> belief_;
@@ -67,6 +88,11 @@ class BayesSearch {
   std::vector<float> pockets_;
   std::vector<int> dist_, queue_, label_, sizes_, stack_;
   int observed_step_ = -1;
+  bool flag_actions_ = true;
+  TeamView view_;  // ViewOf's, over the buffers below
+  std::vector<Cell> cells_;
+  std::vector<int64_t> readings_;
+  std::vector<uint8_t> masks_;
 };
 
 class OracleSearch {

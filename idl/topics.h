@@ -18,6 +18,7 @@ inline constexpr const char* kActorStatusTopic = "locus/actor_status";
 inline constexpr const char* kLearnerStatusTopic = "locus/learner_status";
 inline constexpr const char* kAgentObservationTopic = "locus/agent/observation";
 inline constexpr const char* kAgentActionTopic = "locus/agent/action";
+inline constexpr const char* kTeamObservationTopic = "locus/agent/team_observation";
 
 // The topics of a training run (weights, chunks, heartbeats, learner status) travel in the run's
 // DDS partition, so that runs sharing a domain neither see nor stall each other; the live

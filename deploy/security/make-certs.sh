@@ -12,9 +12,10 @@
 #   learner                 subscribes locus/trajectories and locus/actor_status;
 #   actor                   publishes locus/trajectories and locus/actor_status, subscribes
 #                           locus/weights;
-#   agent                   publishes locus/agent/action, subscribes locus/weights and
-#                           locus/agent/observation;
-#   controller              publishes locus/agent/observation, subscribes locus/agent/action;
+#   agent                   publishes locus/agent/action, subscribes locus/weights,
+#                           locus/agent/observation and locus/agent/team_observation;
+#   controller              publishes locus/agent/observation and locus/agent/team_observation,
+#                           subscribes locus/agent/action;
 #   monitor                 subscribes locus/learner_status and locus/actor_status.
 # Re-runnable: keys and certificates already in DIR are kept (new roles get theirs from the same
 # CAs); the documents are written and signed again. --force replaces every key and certificate.
@@ -157,8 +158,8 @@ XML
   grant learner "locus/weights locus/learner_status" "locus/trajectories locus/actor_status"
   grant weight_server "locus/weights locus/learner_status" ""
   grant actor "locus/trajectories locus/actor_status" "locus/weights"
-  grant agent "locus/agent/action" "locus/weights locus/agent/observation"
-  grant controller "locus/agent/observation" "locus/agent/action"
+  grant agent "locus/agent/action" "locus/weights locus/agent/observation locus/agent/team_observation"
+  grant controller "locus/agent/observation locus/agent/team_observation" "locus/agent/action"
   grant monitor "" "locus/learner_status locus/actor_status"
   cat <<XML
   </permissions>

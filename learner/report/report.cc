@@ -41,47 +41,79 @@ namespace locus::learner {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-StatusOr<std::vector<CurvePoint>> ReadEvalCurve(const fs::path& eval_csv) {
-  auto text = ReadFile(eval_csv.string());
+namespace {
+
+// The numeric columns `wanted` of a CSV file with a header, by name (columns added later do not
+// move them), row by row; `optional` columns may be absent (NaN). Errors name the file, the
+// line and the column.
+StatusOr<std::vector<std::vector<double>>> ReadCsvColumns(const fs::path& path,
+                                                          const std::vector<std::string>& wanted,
+                                                          const std::set<std::string>& optional) {
+  auto text = ReadFile(path.string());
   if (!text.ok()) return text.status();
   std::istringstream in(*text);
   std::string line;
-  if (!std::getline(in, line)) return InvalidArgument(eval_csv.string() + ": empty, no header");
-  // The overall columns by name, so that columns added later do not move them.
+  if (!std::getline(in, line)) return InvalidArgument(path.string() + ": empty, no header");
   std::map<std::string, int> index;
   {
     std::istringstream header(line);
     std::string name;
     for (int i = 0; std::getline(header, name, ','); ++i) index[name] = i;
   }
-  const std::array<const char*, 5> wanted = {"env_steps", "return", "length", "cost", "success"};
-  std::array<int, 5> col{};
+  std::vector<int> col(wanted.size(), -1);
   for (size_t i = 0; i < wanted.size(); ++i) {
     auto it = index.find(wanted[i]);
-    if (it == index.end())
+    if (it != index.end())
+      col[i] = it->second;
+    else if (!optional.count(wanted[i]))
       return InvalidArgument(
-          fmt::format("{}: no column '{}' in the header", eval_csv.string(), wanted[i]));
-    col[i] = it->second;
+          fmt::format("{}: no column '{}' in the header", path.string(), wanted[i]));
   }
-  std::vector<CurvePoint> curve;
+  std::vector<std::vector<double>> rows;
   for (int row = 2; std::getline(in, line); ++row) {
     if (line.empty()) continue;
     std::vector<std::string> cells;
     std::istringstream cs(line);
     for (std::string cell; std::getline(cs, cell, ',');) cells.push_back(cell);
-    std::array<double, 5> v{};
+    std::vector<double> v(wanted.size(), std::nan(""));
     for (size_t i = 0; i < wanted.size(); ++i) {
+      if (col[i] < 0) continue;
       const size_t c = static_cast<size_t>(col[i]);
       char* end = nullptr;
       if (c < cells.size()) v[i] = std::strtod(cells[c].c_str(), &end);
       if (c >= cells.size() || end == cells[c].c_str() || *end != '\0' || !std::isfinite(v[i]))
-        return InvalidArgument(fmt::format("{}: line {}: column '{}' is not a number",
-                                           eval_csv.string(), row, wanted[i]));
+        return InvalidArgument(
+            fmt::format("{}: line {}: column '{}' is not a number", path.string(), row, wanted[i]));
     }
-    curve.push_back({static_cast<int64_t>(v[0]), v[1], v[2], v[3], v[4]});
+    rows.push_back(std::move(v));
   }
+  return rows;
+}
+
+}  // namespace
+
+StatusOr<std::vector<CurvePoint>> ReadEvalCurve(const fs::path& eval_csv) {
+  auto rows = ReadCsvColumns(
+      eval_csv, {"env_steps", "return", "length", "cost", "success", "update"}, {"update"});
+  if (!rows.ok()) return rows.status();
+  std::vector<CurvePoint> curve;
+  for (const std::vector<double>& v : *rows)
+    curve.push_back({static_cast<int64_t>(v[0]), v[1], v[2], v[3], v[4],
+                     std::isnan(v[5]) ? -1 : static_cast<int64_t>(v[5])});
   if (curve.empty()) return InvalidArgument(eval_csv.string() + ": no evaluation rows");
   return curve;
+}
+
+Status AddTrainingHours(const fs::path& train_csv, std::vector<CurvePoint>* curve) {
+  auto rows = ReadCsvColumns(train_csv, {"update", "seconds"}, {});
+  if (!rows.ok()) return rows.status();
+  std::map<int64_t, double> seconds = {{0, 0.0}};
+  for (const std::vector<double>& v : *rows) seconds[static_cast<int64_t>(v[0])] = v[1];
+  for (CurvePoint& p : *curve) {
+    auto it = seconds.find(p.update);
+    if (it != seconds.end()) p.hours = it->second / 3600.0;
+  }
+  return Status::Ok();
 }
 
 std::optional<int64_t> EnvStepsToReach(const std::vector<CurvePoint>& curve, double target) {
@@ -337,6 +369,9 @@ class Report {
     for (const ReportRun& r : o_.runs) {
       auto curve = ReadEvalCurve(r.dir / "eval.csv");
       if (!curve.ok()) return InvalidArgument("run " + r.label + ": " + curve.status().message());
+      if (fs::exists(r.dir / "train.csv"))
+        if (Status hours = AddTrainingHours(r.dir / "train.csv", &*curve); !hours.ok())
+          return InvalidArgument("run " + r.label + ": " + hours.message());
       runs_.push_back({r.label, r.dir.string(), std::move(curve).value()});
     }
     if (o_.train_env_steps > 0) {
@@ -413,6 +448,7 @@ class Report {
         return StoppedError(fmt::format("training N = {} checkpointed in {}", n, dir.string()));
       auto curve = ReadEvalCurve(dir / "eval.csv");
       if (!curve.ok()) return curve.status();
+      LOCUS_RETURN_IF_ERROR(AddTrainingHours(dir / "train.csv", &*curve));
       runs_.push_back({fmt::format("N={}", n), dir.string(), std::move(curve).value()});
       trained_.push_back(n);
     }
@@ -574,25 +610,43 @@ class Report {
         "training'\nset xlabel 'training env steps'\nset format x '%.1s%c'\n"
         "set key bottom right\n";
     for (size_t i = 0; i < runs_.size(); ++i) {
-      std::string csv = "env_steps,return,length,cost,success\n";
+      // hours: -1 where the run's train.csv does not say (gnuplot skips those points).
+      std::string csv = "env_steps,return,length,cost,success,hours\n";
       for (const CurvePoint& p : runs_[i].curve)
-        csv += fmt::format("{},{:.6g},{:.6g},{:.6g},{:.6g}\n", p.env_steps, p.ret, p.length, p.cost,
-                           p.success);
+        csv += fmt::format("{},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g}\n", p.env_steps, p.ret, p.length,
+                           p.cost, p.success, p.hours);
       LOCUS_RETURN_IF_ERROR(Put(fmt::format("curve_{}.csv", i + 1), csv));
     }
     const std::array<std::pair<const char*, int>, 4> panels = {
         {{"return", 2}, {"episode length", 3}, {"cost", 4}, {"success", 5}}};
-    for (const auto& [label, col] : panels) {
-      gp += fmt::format("set title 'mean {}'\n", label);
-      gp += std::string(label) == "success" ? "set yrange [0:1]\n" : "set autoscale y\n";
-      gp += "plot ";
-      for (size_t i = 0; i < runs_.size(); ++i)
-        gp += fmt::format("{}{} using 1:{} skip 1 with lines lw 2 title '{}'", i ? ", " : "",
-                          Quoted(fmt::format("curve_{}.csv", i + 1)), col, runs_[i].label);
-      gp += "\n";
-    }
-    gp += "unset multiplot\n";
-    return Plot("curves", 900, gp);
+    // The same panels against env steps, and against the training wall time when some run's
+    // train.csv gives it (curves_hours.png).
+    const auto panels_against = [&](const std::string& x) {
+      std::string plots;
+      for (const auto& [label, col] : panels) {
+        plots += fmt::format("set title 'mean {}'\n", label);
+        plots += std::string(label) == "success" ? "set yrange [0:1]\n" : "set autoscale y\n";
+        plots += "plot ";
+        for (size_t i = 0; i < runs_.size(); ++i)
+          plots += fmt::format("{}{} using {}:{} skip 1 with lines lw 2 title '{}'", i ? ", " : "",
+                               Quoted(fmt::format("curve_{}.csv", i + 1)), x, col, runs_[i].label);
+        plots += "\n";
+      }
+      return plots + "unset multiplot\n";
+    };
+    LOCUS_RETURN_IF_ERROR(Plot("curves", 900, gp + panels_against("1")));
+    if (!HaveHours()) return Status::Ok();
+    return Plot("curves_hours", 900,
+                "set multiplot layout 2,2 title 'training curves against the training wall "
+                "time'\nset xlabel 'training wall time (hours)'\nset key bottom right\n" +
+                    panels_against("($6 < 0 ? NaN : $6)"));
+  }
+
+  bool HaveHours() const {
+    for (const Run& r : runs_)
+      for (const CurvePoint& p : r.curve)
+        if (p.hours >= 0) return true;
+    return false;
   }
 
   // Mean microseconds of `passes` forward passes of batch 1 (zero inputs: the time does not
@@ -836,17 +890,28 @@ class Report {
         "overall success.\n\n"
         "![curves](curves.png)\n\n",
         100 * o_.target_success);
+    if (HaveHours())
+      md +=
+          "The same curves against the training wall time (`train.csv`'s `seconds` at each "
+          "evaluation's update, summed over a run's legs; the encoder's pre-training and "
+          "stopped time not counted):\n\n![curves against wall time](curves_hours.png)\n\n";
     md += fmt::format(
-        "| run | evaluations | env steps | last success | best success | to {:.0f}% "
-        "|\n|---|---|---|---|---|---|\n",
-        100 * o_.target_success);
+        "| run | evaluations | env steps | training hours | last success | best success | to "
+        "{:.0f}% (env steps) | to {:.0f}% (hours) |\n|---|---|---|---|---|---|---|---|\n",
+        100 * o_.target_success, 100 * o_.target_success);
+    const auto hours = [](double h) { return h < 0 ? std::string("-") : fmt::format("{:.2f}", h); };
     for (const auto& r : runs_) {
       double best = 0;
-      for (const CurvePoint& p : r.curve) best = std::max(best, p.success);
-      const auto reach = EnvStepsToReach(r.curve, o_.target_success);
-      md += fmt::format("| {} (`{}`) | {} | {} | {:.1f}% | {:.1f}% | {} |\n", r.label, r.dir,
-                        r.curve.size(), r.curve.back().env_steps, 100 * r.curve.back().success,
-                        100 * best, reach ? std::to_string(*reach) : "not reached");
+      const CurvePoint* reached = nullptr;
+      for (const CurvePoint& p : r.curve) {
+        best = std::max(best, p.success);
+        if (!reached && p.success >= o_.target_success) reached = &p;
+      }
+      md += fmt::format("| {} (`{}`) | {} | {} | {} | {:.1f}% | {:.1f}% | {} | {} |\n", r.label,
+                        r.dir, r.curve.size(), r.curve.back().env_steps,
+                        hours(r.curve.back().hours), 100 * r.curve.back().success, 100 * best,
+                        reached ? std::to_string(reached->env_steps) : "not reached",
+                        reached ? hours(reached->hours) : "-");
     }
     return md;
   }

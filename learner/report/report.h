@@ -40,9 +40,15 @@ struct ReportRun {
 struct CurvePoint {
   int64_t env_steps = 0;
   double ret = 0, length = 0, cost = 0, success = 0;
+  int64_t update = -1;  // eval.csv's `update` column, -1 without one
+  double hours = -1;    // training wall time at the evaluation (AddTrainingHours), -1 unknown
 };
 // RUN_DIR/eval.csv's rows; an error naming the file and the line when it does not parse.
 StatusOr<std::vector<CurvePoint>> ReadEvalCurve(const std::filesystem::path& eval_csv);
+// Sets each point's `hours` from RUN_DIR/train.csv: the `seconds` of training (summed over
+// the run's legs) at the point's update, 0 at update 0. An error naming the file and line when
+// train.csv does not parse; points whose update it lacks keep -1.
+Status AddTrainingHours(const std::filesystem::path& train_csv, std::vector<CurvePoint>* curve);
 // The env steps of the first evaluation whose success is >= target; nullopt when none is.
 std::optional<int64_t> EnvStepsToReach(const std::vector<CurvePoint>& curve, double target);
 

@@ -1,7 +1,9 @@
 // Live agents: the decision rule against the in-process greedy policy and the estimate head,
 // malformed observations, and a simulated deployment: two locus-agent processes drive a team
 // through full episodes, the test process playing the environment and talking to them only
-// over DDS, with a weight update mid-run.
+// over DDS, with a weight update mid-run. The Bayesian searcher as a live agent (--policy bayes):
+// each agent's part of the in-process searcher's joint action, refusals, and a team of
+// locus-agent processes driving episodes over DDS.
 #include "actor/agent.h"
 
 #include <signal.h>
@@ -9,16 +11,19 @@
 
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <map>
 
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <gmock/gmock.h>
+#include <google/protobuf/text_format.h>
 #include <gtest/gtest.h>
 
 #include "actor/model_factory.h"
 #include "common/nn/losses.h"
 #include "common/nn/model_io.h"
 #include "common/rng.h"
+#include "env/bayes_search.h"
 #include "env/game.h"
 #include "env/state.h"
 #include "idl/dds.h"
@@ -84,6 +89,181 @@ idl::AgentObservation Observe(const env::State& s, int agent, uint64_t decision,
     s.LayoutTensor(o.layout());
   }
   return o;
+}
+
+// A problem where the searcher both walks and flags within its steps: 3 agents on 12 x 12.
+config::LocusConfig BayesConfig() {
+  auto config = ParseConfigText(
+      "seed: 3 env { height: 12 width: 12 num_agents: 3 max_obstacles: 3 max_steps: 60 }", "bayes");
+  EXPECT_TRUE(config.ok()) << config.status().ToString();
+  return *config;
+}
+
+// What agent `agent`'s controller sends of the team: every cell, reading and mask; the map at
+// the episode's first step.
+idl::TeamObservation TeamObserve(const env::State& s, int agent, uint64_t episode,
+                                 uint64_t decision) {
+  const env::Game& g = s.game();
+  const int n = g.num_agents();
+  idl::TeamObservation o;
+  o.team_id(0);
+  o.agent_id(static_cast<uint32_t>(agent));
+  o.schema_version(idl::kSchemaVersion);
+  o.decision_id(decision);
+  o.episode_id(episode);
+  o.step(s.step());
+  o.height(g.height());
+  o.width(g.width());
+  if (s.step() == 0) o.obstacles().assign(s.agents_map().begin(), s.agents_map().end());
+  o.masks().resize(static_cast<size_t>(n) * env::kNumActions);
+  for (int a = 0; a < n; ++a) {
+    o.cell_x().push_back(s.agent_cell(a).x);
+    o.cell_y().push_back(s.agent_cell(a).y);
+    o.readings().push_back(s.last_reading(a));
+    s.LegalActionMask(
+        a, std::span<uint8_t>(o.masks()).subspan(a * env::kNumActions, env::kNumActions));
+  }
+  return o;
+}
+
+TEST(BayesAgentPolicyTest, EachAgentAnswersItsPartOfTheSearchersJointAction) {
+  const config::LocusConfig config = BayesConfig();
+  auto game = env::Game::Create(config.env());
+  ASSERT_TRUE(game.ok());
+  const int n = (*game)->num_agents();
+  std::vector<std::unique_ptr<BayesAgentPolicy>> agents;
+  for (int a = 0; a < n; ++a) {
+    auto p = BayesAgentPolicy::Create(config);
+    ASSERT_TRUE(p.ok()) << p.status().ToString();
+    agents.push_back(std::move(*p));
+  }
+  env::State s(*game);
+  env::BayesSearch reference;
+  std::map<int, int> moves, flags, estimates;
+  uint64_t decision = 0;
+  for (uint64_t ep = 0; ep < 12; ++ep) {
+    s.Reset(500 + ep);
+    reference.Reset(s);
+    while (!s.done()) {
+      std::vector<int> expected(n), actions(n);
+      reference.Act(s, expected);
+      ++decision;
+      for (int a = 0; a < n; ++a) {
+        const idl::AgentAction got = agents[a]->Decide(TeamObserve(s, a, ep, decision));
+        ASSERT_EQ(got.error(), "") << "episode " << ep << " step " << s.step();
+        EXPECT_EQ(got.policy_version(), -1);
+        EXPECT_EQ(got.decision_id(), decision);
+        ASSERT_EQ(got.action(), expected[a])
+            << "episode " << ep << " step " << s.step() << " agent " << a;
+        actions[a] = got.action();
+        if (got.action() < env::kNumMoves) ++moves[a];
+        if (got.action() >= env::kActionFlagNoTarget) ++flags[a];
+        if (got.action() == env::kActionFlagUnreachable) {
+          double x = 0, y = 0;
+          ASSERT_EQ(got.has_estimate(), reference.belief().PocketMean(&x, &y));
+          if (got.has_estimate()) {
+            EXPECT_DOUBLE_EQ(got.estimate_x_m(), x * config.env().cell_size_m());
+            EXPECT_DOUBLE_EQ(got.estimate_y_m(), y * config.env().cell_size_m());
+            ++estimates[a];
+          }
+        }
+      }
+      s.ApplyActions(actions);
+    }
+  }
+  // The episodes exercised both walking and flagging, and the unreachable estimate.
+  int moved = 0, flagged = 0, estimated = 0;
+  for (int a = 0; a < n; ++a) moved += moves[a], flagged += flags[a], estimated += estimates[a];
+  EXPECT_GT(moved, 0);
+  EXPECT_GT(flagged, 0);
+  EXPECT_GT(estimated, 0);
+}
+
+TEST(BayesAgentPolicyTest, RefusesMalformedTeamObservationsWithTheReasonAndKeepsItsPosterior) {
+  const config::LocusConfig config = BayesConfig();
+  auto game = env::Game::Create(config.env());
+  ASSERT_TRUE(game.ok());
+  auto policy = BayesAgentPolicy::Create(config);
+  ASSERT_TRUE(policy.ok());
+  // A board where the searcher is still searching after 3 steps.
+  uint64_t seed = 41;
+  for (;; ++seed) {
+    ASSERT_LT(seed, 141u) << "no board of 100 keeps the searcher busy for 3 steps";
+    env::State t(*game);
+    t.Reset(seed);
+    env::BayesSearch b;
+    b.Reset(t);
+    std::vector<int> actions(3);
+    for (int step = 0; step < 3 && !t.done(); ++step) {
+      b.Act(t, actions);
+      t.ApplyActions(actions);
+    }
+    if (!t.done()) break;
+  }
+  env::State s(*game);
+  s.Reset(seed);
+  const auto refused = [&](idl::TeamObservation o) {
+    const idl::AgentAction a = (*policy)->Decide(o);
+    EXPECT_EQ(a.action(), -1);
+    return a.error();
+  };
+  idl::TeamObservation o = TeamObserve(s, 0, 1, 1);
+  o.obstacles().clear();
+  EXPECT_THAT(refused(o), HasSubstr("starts without its obstacles map"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.agent_id(3);
+  EXPECT_THAT(refused(o), HasSubstr("agent_id 3 (the team has 3 agents)"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.width(11);
+  EXPECT_THAT(refused(o), HasSubstr("area 12 x 11"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.readings().pop_back();
+  EXPECT_THAT(refused(o), HasSubstr("readings has 2 entries, 3 needed"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.cell_x()[1] = 12;
+  EXPECT_THAT(refused(o), HasSubstr("agent 1's cell (12,"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.readings()[2] = -5;
+  EXPECT_THAT(refused(o), HasSubstr("agent 2's reading -5 is negative"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.masks()[4] = 2;
+  EXPECT_THAT(refused(o), HasSubstr("not 0 or 1"));
+  o = TeamObserve(s, 0, 1, 1);
+  std::fill_n(o.masks().begin() + env::kNumActions, env::kNumActions, 0);
+  EXPECT_THAT(refused(o), HasSubstr("agent 1's allows no action"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.obstacles()[0] = 7;
+  EXPECT_THAT(refused(o), HasSubstr("obstacles entries must be 0 or 1"));
+  o = TeamObserve(s, 0, 1, 1);
+  o.schema_version(99);
+  EXPECT_THAT(refused(o), HasSubstr("schema_version 99"));
+  // After the refusals, the episode is decided as the in-process searcher decides it; then a
+  // step back, or another map, within the episode is refused and changes nothing.
+  env::BayesSearch reference;
+  reference.Reset(s);
+  for (int step = 0; step < 3 && !s.done(); ++step) {
+    std::vector<int> expected(3), actions(3);
+    reference.Act(s, expected);
+    for (int a = 0; a < 3; ++a) {
+      const idl::AgentAction got = (*policy)->Decide(TeamObserve(s, a, 1, 10 + step));
+      ASSERT_EQ(got.error(), "");
+      ASSERT_EQ(got.action(), expected[a]);
+      actions[a] = got.action();
+    }
+    s.ApplyActions(actions);
+  }
+  ASSERT_FALSE(s.done());
+  o = TeamObserve(s, 0, 1, 20);
+  o.step(1);
+  EXPECT_THAT(refused(o), HasSubstr("step 1 after step 2 of episode 1"));
+  o = TeamObserve(s, 0, 1, 20);
+  o.obstacles().assign(s.agents_map().begin(), s.agents_map().end());
+  o.obstacles()[o.obstacles()[0] ? 1 : 0] ^= 1;
+  EXPECT_THAT(refused(o), HasSubstr("the obstacles map changed within episode 1"));
+  std::vector<int> expected(3);
+  reference.Act(s, expected);
+  for (int a = 0; a < 3; ++a)
+    EXPECT_EQ((*policy)->Decide(TeamObserve(s, a, 1, 21)).action(), expected[a]);
 }
 
 TEST(AgentPolicyTest, DecidesLikeTheInProcessGreedyPolicyAndEstimatesWithItsHead) {
@@ -366,6 +546,101 @@ TEST(WeightServerTest, ServesAFixedModelToLateJoinersAndRefusesACorruptOne) {
                     dir, "bad");
   EXPECT_EQ(Wait(bad, 30s), 2);
   EXPECT_THAT(Slurp(bad.err), HasSubstr("corrupt.pb"));
+  fs::remove_all(dir);
+}
+
+// A team of locus-agent --policy bayes processes plays full episodes over DDS: every answer is
+// the in-process searcher's, and a malformed observation is answered with its reason.
+TEST(AgentDeploymentTest, BayesAgentsDriveFullEpisodesOverDds) {
+  const fs::path dir =
+      fs::path(::testing::TempDir()) / ("locus_bayes_agent_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const config::LocusConfig config = BayesConfig();
+  std::string text;
+  ASSERT_TRUE(google::protobuf::TextFormat::PrintToString(config, &text));
+  const fs::path config_path = dir / "bayes.textproto";
+  { std::ofstream(config_path) << text; }
+  const std::string domain = std::to_string(TestDomain());
+  const int n = config.env().num_agents();
+  std::vector<Child> agents;
+  for (int a = 0; a < n; ++a)
+    agents.push_back(Spawn({LOCUS_AGENT_BIN, "--agent-id", std::to_string(a), "--domain", domain,
+                            "--policy", "bayes", "--config", config_path.string()},
+                           dir, "agent" + std::to_string(a)));
+  dds::TransportOptions opt;
+  opt.domain = TestDomain();
+  auto p = dds::Participant::Create(opt);
+  ASSERT_TRUE(p.ok());
+  auto ot = (*p)->Topic<idl::TeamObservationPubSubType>(idl::kTeamObservationTopic);
+  auto at = (*p)->Topic<idl::AgentActionPubSubType>(idl::kAgentActionTopic);
+  auto owriter = (*p)->Writer(*ot, dds::kAgentWriterProfile);
+  auto areader = (*p)->Reader(*at, dds::kAgentReaderProfile);
+  ASSERT_TRUE(owriter.ok() && areader.ok());
+  ASSERT_TRUE(dds::WaitUntil(
+      [&] { return dds::MatchedReaders(*owriter) >= n && dds::MatchedWriters(*areader) >= n; },
+      30s));
+  auto game = env::Game::Create(config.env());
+  env::State s(*game);
+  env::BayesSearch reference;
+  idl::AgentAction act;
+  dds::fdds::SampleInfo info;
+  uint64_t decision = 0;
+  const auto answers = [&](uint64_t id) {
+    std::map<uint32_t, idl::AgentAction> got;
+    EXPECT_TRUE(WaitFor(
+        [&] {
+          while ((*areader)->take_next_sample(&act, &info) == ReturnCode_t::RETCODE_OK)
+            if (info.valid_data && act.decision_id() == id) got[act.agent_id()] = act;
+          return static_cast<int>(got.size()) == n;
+        },
+        10s))
+        << "decision " << id << ": " << got.size() << " of " << n << " answers";
+    return got;
+  };
+  int successes = 0;
+  for (uint64_t ep = 0; ep < 4; ++ep) {
+    s.Reset(700 + ep);
+    reference.Reset(s);
+    while (!s.done()) {
+      ++decision;
+      for (int a = 0; a < n; ++a) {
+        idl::TeamObservation o = TeamObserve(s, a, ep, decision);
+        ASSERT_TRUE((*owriter)->write(&o));
+      }
+      std::vector<int> expected(n), actions(n);
+      reference.Act(s, expected);
+      std::map<uint32_t, idl::AgentAction> got = answers(decision);
+      ASSERT_EQ(static_cast<int>(got.size()), n);
+      for (auto& [id, a] : got) {
+        ASSERT_EQ(a.error(), "");
+        EXPECT_EQ(a.action(), expected[id]) << "decision " << decision << " agent " << id;
+        actions[id] = a.action();
+      }
+      s.ApplyActions(actions);
+    }
+    successes += s.success();
+  }
+  EXPECT_GT(successes, 0);
+  // A hostile sample: refused with the reason; the agent goes on serving.
+  idl::TeamObservation bad = TeamObserve(s, 0, 99, ++decision);
+  bad.readings().clear();
+  ASSERT_TRUE((*owriter)->write(&bad));
+  std::map<uint32_t, idl::AgentAction> got;
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        while ((*areader)->take_next_sample(&act, &info) == ReturnCode_t::RETCODE_OK)
+          if (info.valid_data && act.decision_id() == decision) got[act.agent_id()] = act;
+        return got.count(0) > 0;
+      },
+      10s));
+  EXPECT_EQ(got[0].action(), -1);
+  EXPECT_THAT(got[0].error(), HasSubstr("readings has 0 entries"));
+  for (Child& c : agents) {
+    kill(c.pid, SIGTERM);
+    EXPECT_EQ(Wait(c, 20s), 0) << Slurp(c.err);
+  }
+  EXPECT_THAT(Slurp(dir / "agent0.err"), HasSubstr("the Bayesian searcher"));
   fs::remove_all(dir);
 }
 

@@ -111,6 +111,30 @@ TEST_F(ReportTest, ReadsTheEvalCurveByColumnNameAndNamesABadLine) {
   EXPECT_THAT(ReadEvalCurve(dir_ / "d.csv").status().message(), HasSubstr("no evaluation rows"));
 }
 
+TEST_F(ReportTest, TakesEachEvaluationsTrainingHoursFromTrainCsv) {
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "eval.csv").string(),
+                              "update,env_steps,return,length,cost,success\n"
+                              "0,0,-5,4,3,0.1\n2,200,-4,3,2,0.5\n5,500,-3,2,1,0.9\n")
+                  .ok());
+  // Two legs of a run (a resume): `seconds` goes on from the first leg's.
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "train.csv").string(),
+                              "update,env_steps,samples,policy_version,seconds\n"
+                              "1,100,1,1,1800\n2,200,1,2,3600\n3,300,1,3,5400\n")
+                  .ok());
+  auto curve = ReadEvalCurve(dir_ / "eval.csv");
+  ASSERT_TRUE(curve.ok()) << curve.status().ToString();
+  EXPECT_EQ((*curve)[1].update, 2);
+  ASSERT_TRUE(AddTrainingHours(dir_ / "train.csv", &*curve).ok());
+  EXPECT_DOUBLE_EQ((*curve)[0].hours, 0.0);  // update 0: before any training
+  EXPECT_DOUBLE_EQ((*curve)[1].hours, 1.0);
+  EXPECT_DOUBLE_EQ((*curve)[2].hours, -1.0);  // update 5 is not in train.csv
+  ASSERT_TRUE(WriteFileAtomic((dir_ / "bad.csv").string(), "update,seconds\n1,10\n2,ten\n").ok());
+  EXPECT_THAT(AddTrainingHours(dir_ / "bad.csv", &*curve).message(),
+              HasSubstr("bad.csv: line 3: column 'seconds' is not a number"));
+  EXPECT_THAT(AddTrainingHours(dir_ / "eval.csv", &*curve).message(),
+              HasSubstr("no column 'seconds'"));
+}
+
 TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem) {
   if (!HaveGnuplot()) GTEST_SKIP() << "gnuplot is not installed (deploy/install-deps.sh)";
   const std::string model = TinyModel();
@@ -156,7 +180,9 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   EXPECT_THAT(md, HasSubstr("trained for 400 of its config's 400 env steps"));
   EXPECT_THAT(md, HasSubstr("the centralized DDQN"));
   EXPECT_THAT(md, HasSubstr("| scratch | - | - | - | 34.3 | - |"));
-  for (const char* png : {"benchmark.png", "curves.png", "estimator.png"}) {
+  // The trained runs have train.csv: the curves against the training wall time too.
+  EXPECT_THAT(md, HasSubstr("![curves against wall time](curves_hours.png)"));
+  for (const char* png : {"benchmark.png", "curves.png", "curves_hours.png", "estimator.png"}) {
     const std::string bytes = locus::testing::Slurp(o.out / png);
     ASSERT_GT(bytes.size(), 1000u) << png;
     EXPECT_EQ(bytes.substr(1, 3), "PNG") << png;
@@ -263,7 +289,8 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
 
   // The two trained runs (N = 2, 3) and the given one, each in the curves table.
   EXPECT_THAT(md, HasSubstr("| given ("));
-  EXPECT_THAT(md, HasSubstr("| 2 | 96 | 60.0% | 60.0% | not reached |"));  // 0.6 < 0.9
+  // 0.6 < 0.9; no train.csv: no hours.
+  EXPECT_THAT(md, HasSubstr("| 2 | 96 | - | 60.0% | 60.0% | not reached | - |"));
   for (int n : {2, 3}) {
     const fs::path run = o.out / "train" / fmt::format("n{}", n);
     EXPECT_TRUE(fs::exists(run / "policy.pb")) << run;
