@@ -809,10 +809,12 @@ class Report {
                          m.model_path, m.model->policy_version,
                          m.odmtl() ? ", without the flag actions (ODMTL)" : "");
     if (m.name == "bayes")
-      return "- **bayes**: the Bayesian searcher, no learning: the exact posterior of the "
-             "source from every reading; every agent flags when P(no source) or P(in a "
-             "pocket) reaches 0.95, else the agent nearest to the most likely reachable cell "
-             "walks a shortest path to it and the others stay idle (`env/bayes_search.h`)\n";
+      return fmt::format(
+          "- **bayes**: the Bayesian searcher, no learning: the exact posterior of the source "
+          "from every reading; every agent flags when P(no source) or P(in a pocket) reaches "
+          "{}, else the agent nearest to the most likely reachable cell walks a shortest path "
+          "to it and the others stay idle (`env/bayes_search.h`)\n",
+          env::BayesSearch::Options{}.flag_threshold);
     if (m.name == "oracle")
       return "- **oracle**: knows the board: the nearest agent walks a shortest path to a "
              "reachable source, the others stay idle; unreachable and absent flagged at the "

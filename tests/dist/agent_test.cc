@@ -13,6 +13,7 @@
 #include <cmath>
 #include <fstream>
 #include <map>
+#include <set>
 
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <gmock/gmock.h>
@@ -585,6 +586,29 @@ TEST(AgentDeploymentTest, BayesAgentsDriveFullEpisodesOverDds) {
   env::BayesSearch reference;
   idl::AgentAction act;
   dds::fdds::SampleInfo info;
+  // Our writer matching an agent's reader does not mean that reader has matched our writer (a
+  // sample sent before it has is lost to it): until every agent has answered, send each a
+  // sample of an unknown schema, which it refuses without touching its posterior.
+  {
+    std::set<uint32_t> answered;
+    uint64_t ping = 1'000'000;
+    ASSERT_TRUE(WaitFor(
+        [&] {
+          if (ping++ % 10 == 0)  // every 10th poll: 200 ms
+            for (int a = 0; a < n; ++a) {
+              idl::TeamObservation o;
+              o.agent_id(static_cast<uint32_t>(a));
+              o.schema_version(0);
+              o.decision_id(ping);
+              (*owriter)->write(&o);
+            }
+          while ((*areader)->take_next_sample(&act, &info) == ReturnCode_t::RETCODE_OK)
+            if (info.valid_data && act.action() == -1) answered.insert(act.agent_id());
+          return static_cast<int>(answered.size()) == n;
+        },
+        30s))
+        << answered.size() << " of " << n << " agents answered";
+  }
   uint64_t decision = 0;
   const auto answers = [&](uint64_t id) {
     std::map<uint32_t, idl::AgentAction> got;
