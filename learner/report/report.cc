@@ -212,7 +212,7 @@ std::string Sci(double s) { return fmt::format("{:.0e}", s); }
 
 // Runs `gnuplot script` in the script's directory (the scripts name their data and PNGs by
 // file name, so that a report's folder can move and its figures still redraw), its output into
-// script.log; an error with the log's tail.
+// script.log, removed when it succeeds; an error with the log's tail.
 Status RunGnuplot(const std::string& gnuplot, const fs::path& script) {
   const fs::path log = fs::path(script).replace_extension(".log");
   const fs::path dir = script.has_parent_path() ? script.parent_path() : fs::path(".");
@@ -241,6 +241,8 @@ Status RunGnuplot(const std::string& gnuplot, const fs::path& script) {
     if (tail.size() > 600) tail = tail.substr(tail.size() - 600);
     return Internal(fmt::format("gnuplot failed on {}: {}", script.string(), tail));
   }
+  std::error_code ec;
+  fs::remove(log, ec);  // nothing to read in it
   return Status::Ok();
 }
 
@@ -314,6 +316,8 @@ class Report {
     // gnuplot first: everything else takes time.
     LOCUS_RETURN_IF_ERROR(Put("gnuplot_check.gp", "print 'ok'\n"));
     LOCUS_RETURN_IF_ERROR(RunGnuplot(o_.gnuplot, o_.out / "gnuplot_check.gp"));
+    std::error_code removed;
+    fs::remove(o_.out / "gnuplot_check.gp", removed);
     // The scripted methods (kScripted of them, first): the lawnmower, the Bayesian searcher and
     // the bound.
     for (const char* scripted : {"uniform", "bayes", "oracle"})
@@ -764,8 +768,8 @@ class Report {
 
   // REPORT.md: the heading and the methods, then a section per part of the report.
   std::string Markdown() const {
-    return IntroMarkdown() + BenchmarkMarkdown() + ReplaysMarkdown() + CurvesMarkdown() +
-           ComplexityMarkdown() + EstimatorMarkdown();
+    return IntroMarkdown() + BenchmarkMarkdown() + AgainstBayesMarkdown() + ReplaysMarkdown() +
+           CurvesMarkdown() + ComplexityMarkdown() + EstimatorMarkdown();
   }
 
   // The title, the command, the benchmark's problem, the methods and the paper's baselines that
@@ -840,6 +844,69 @@ class Report {
                         r.summary.mean_length(), r.summary.mean_cost(), r.summary.timeouts,
                         r.summary.wrong_absent_flags + r.summary.wrong_unreachable_flags);
     return md;
+  }
+
+  // Each learned method cell by cell against `bayes` on the same boards, with the bar of
+  // issue 40: success within 1 point of bayes's in every cell, and on reachable boards a mean
+  // length within 10% and a mean cost within 20% of its. Cells that miss it say by what.
+  std::string AgainstBayesMarkdown() const {
+    std::map<std::pair<double, std::string>, const ScenarioSummary*> bayes;
+    for (const BenchRow& r : bench_)
+      if (r.method == "bayes" && r.scenario != "overall")
+        bayes[{r.strength, r.scenario}] = &r.summary;
+    std::string md =
+        "\n## Against `bayes`\n\nEach learned method against the Bayesian searcher on the "
+        "same boards, cell by cell: the difference in success (points), the ratio of mean "
+        "length and of mean cost, and the time-outs and wrong flags of both (method / bayes), "
+        "which say where the episodes that fail went. A cell **matches** when the success is "
+        "within 1 point of bayes's and, on reachable boards, the length within 10% and the cost "
+        "within 20% of its (elsewhere bayes flags within a few steps and idles, so length and "
+        "cost are not held to it).\n\n"
+        "| method | S | scenario | success (bayes) | difference | length ratio | cost ratio | "
+        "time-outs | wrong flags | matches |\n|---|---|---|---|---|---|---|---|---|---|\n";
+    std::map<std::string, std::pair<int, int>> matched;  // method: (cells matched, cells)
+    std::vector<std::string> order;
+    for (const BenchRow& r : bench_) {
+      const auto b = bayes.find({r.strength, r.scenario});
+      if (b == bayes.end() || !IsLearned(r.method)) continue;
+      const ScenarioSummary& m = r.summary;
+      const ScenarioSummary& y = *b->second;
+      const double diff = 100 * (m.success_rate() - y.success_rate());
+      const auto ratio = [](double a, double c) { return c > 0 ? a / c : 0.0; };
+      const double len = ratio(m.mean_length(), y.mean_length());
+      const double cost = ratio(m.mean_cost(), y.mean_cost());
+      const bool reachable = r.scenario == "reachable";
+      std::vector<std::string> misses;
+      if (diff < -1.0) misses.push_back(fmt::format("success {:.1f} points", diff));
+      if (reachable && len > 1.10)
+        misses.push_back(fmt::format("length +{:.0f}%", 100 * (len - 1)));
+      if (reachable && cost > 1.20)
+        misses.push_back(fmt::format("cost +{:.0f}%", 100 * (cost - 1)));
+      if (!matched.count(r.method)) order.push_back(r.method);
+      auto& [yes, all] = matched[r.method];
+      ++all;
+      yes += misses.empty();
+      md += fmt::format(
+          "| {} | {} | {} | {:.1f}% ({:.1f}%) | {:+.1f} | {:.2f} | {:.2f} | {} / {} | {} / {} | {} "
+          "|\n",
+          r.method, Sci(r.strength), r.scenario, 100 * m.success_rate(), 100 * y.success_rate(),
+          diff, len, cost, m.timeouts, y.timeouts, m.wrong_absent_flags + m.wrong_unreachable_flags,
+          y.wrong_absent_flags + y.wrong_unreachable_flags,
+          misses.empty() ? std::string("yes")
+                         : "no: " + fmt::format("{}", fmt::join(misses, ", ")));
+    }
+    if (order.empty()) return md + "\nNo learned method was given.\n";
+    md += "\n";
+    for (const std::string& name : order)
+      md += fmt::format("- **{}** matches `bayes` in {} of {} cells.\n", name, matched[name].first,
+                        matched[name].second);
+    return md;
+  }
+
+  bool IsLearned(const std::string& name) const {
+    for (const Method& m : methods_)
+      if (m.name == name) return m.learned();
+    return false;
   }
 
   // Empty when no learned method was drawn.

@@ -169,9 +169,13 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   auto result = WriteReport(o);
   ASSERT_TRUE(result.ok()) << result.status().ToString();
   const std::string md = locus::testing::Slurp(result->report);
-  for (const char* section :
-       {"## Benchmark", "## Training curves", "## Complexity", "## Estimator"})
+  for (const char* section : {"## Benchmark", "## Against `bayes`", "## Training curves",
+                              "## Complexity", "## Estimator"})
     EXPECT_THAT(md, HasSubstr(section));
+  // Every learned method, cell by cell against bayes; the scripted ones are not in it.
+  EXPECT_THAT(md, HasSubstr("- **tiny** matches `bayes` in "));
+  EXPECT_THAT(md, HasSubstr("- **ddqn** matches `bayes` in "));
+  EXPECT_THAT(md, Not(HasSubstr("- **uniform** matches")));
   // The baselines are known by what their models are: the DDQN is, ODMTL (a model without the
   // flag actions) is not given.
   EXPECT_THAT(md, HasSubstr("The paper's ODMTL (a model without the flag actions) is not in "
@@ -182,6 +186,9 @@ TEST_F(ReportTest, WritesTheBenchmarkCurvesComplexityAndEstimatorOfATinyProblem)
   EXPECT_THAT(md, HasSubstr("| scratch | - | - | - | 34.3 | - |"));
   // The trained runs have train.csv: the curves against the training wall time too.
   EXPECT_THAT(md, HasSubstr("![curves against wall time](curves_hours.png)"));
+  // gnuplot's logs and the check script are gone once the figures are drawn.
+  for (const char* left : {"benchmark.log", "curves.log", "gnuplot_check.gp", "gnuplot_check.log"})
+    EXPECT_FALSE(fs::exists(o.out / left)) << left;
   for (const char* png : {"benchmark.png", "curves.png", "curves_hours.png", "estimator.png"}) {
     const std::string bytes = locus::testing::Slurp(o.out / png);
     ASSERT_GT(bytes.size(), 1000u) << png;
