@@ -25,6 +25,24 @@
 
 namespace locus::actor {
 
+namespace {
+
+// The answer to observation `o` (either topic's), action -1 until a decision is made.
+template <typename Observation>
+idl::AgentAction RefusedAnswer(const Observation& o, int64_t policy_version) {
+  idl::AgentAction a;
+  a.team_id(o.team_id());
+  a.agent_id(o.agent_id());
+  a.schema_version(idl::kSchemaVersion);
+  a.decision_id(o.decision_id());
+  a.observation_sent_ns(o.sent_ns());
+  a.policy_version(policy_version);
+  a.action(-1);
+  return a;
+}
+
+}  // namespace
+
 Status AgentPolicy::Load(const idl::Weights& w) {
   auto loaded = LoadWeights(w);
   if (!loaded.ok()) return loaded.status();
@@ -52,14 +70,7 @@ Status AgentPolicy::Load(const idl::Weights& w) {
 }
 
 idl::AgentAction AgentPolicy::Decide(const idl::AgentObservation& o) {
-  idl::AgentAction a;
-  a.team_id(o.team_id());
-  a.agent_id(o.agent_id());
-  a.schema_version(idl::kSchemaVersion);
-  a.decision_id(o.decision_id());
-  a.observation_sent_ns(o.sent_ns());
-  a.policy_version(version_);
-  a.action(-1);
+  idl::AgentAction a = RefusedAnswer(o, version_);
   auto refuse = [&](std::string why) {
     a.error(std::move(why));
     return a;
@@ -185,14 +196,7 @@ std::string BayesAgentPolicy::Check(const idl::TeamObservation& o, bool new_epis
 }
 
 idl::AgentAction BayesAgentPolicy::Decide(const idl::TeamObservation& o) {
-  idl::AgentAction a;
-  a.team_id(o.team_id());
-  a.agent_id(o.agent_id());
-  a.schema_version(idl::kSchemaVersion);
-  a.decision_id(o.decision_id());
-  a.observation_sent_ns(o.sent_ns());
-  a.policy_version(-1);
-  a.action(-1);
+  idl::AgentAction a = RefusedAnswer(o, -1);
   const bool new_episode = !started_ || o.episode_id() != episode_;
   if (std::string why = Check(o, new_episode); !why.empty()) {
     a.error(std::move(why));
